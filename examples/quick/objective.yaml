@@ -1,0 +1,59 @@
+# An agentic-robotics objective. It is immutable for the life of a run: the run binds this
+# file's sha256 at start and halts, with a ledger event, if the file changes.
+# Check it with `agentic-robot validate FILE`; start a run with `agentic-robot run FILE`.
+
+# Where the run lives (ledger, artifacts, notebook). Relative to this file's folder.
+run_dir: runs/quick
+
+# The benchmark the metric is measured on; tool quality is keyed by it.
+suite: quick
+
+# Which backend executes actions and evaluations. `scripted` is the deterministic in-process
+# backend (a latent-skill model with paired per-episode noise) used for demos and crash tests.
+backend: scripted
+
+# What is optimised, in which direction, and the exit threshold: the run ends when the champion's
+# measured metric satisfies `metric <comparison> target` (and the acceptance holdout, if any, passes).
+metric: success_rate
+comparison: ">="
+target: 0.8
+
+# How a candidate is measured: a registry tool (the host runs it; skills never can), or an argv
+# template whose only placeholders are {checkpoint} and {eval_dir}, e.g.
+#   evaluator: { command: ["python", "-m", "agentic_backend.evaluate", "--checkpoint", "{checkpoint}", "--out", "{eval_dir}"] }
+evaluator:
+  tool: scripted.evaluate
+
+# Every evaluation runs the same (task, seed) episodes, so candidates are compared pairwise.
+# episodes must equal len(tasks) x len(seeds).
+tasks: [reach, push]
+seeds: { start: 0, count: 50 }
+episodes: 100
+
+# The promotion gate: `fixed` (Agresti-Caffo margin, McNemar confirmation), `e-process` or `msprt`
+# (anytime-valid). alpha bounds false promotions; margin multiplies the half-width; min_delta, if
+# given, replaces margin x half-width as the outright-promotion threshold.
+gate:
+  rule: fixed
+  alpha: 0.05
+  margin: 1.5
+
+# After this many non-improving rounds in a row the next action set must switch strategy class.
+stagnation_rounds: 2
+
+# The run also ends when any budget is spent.
+budget:
+  max_rounds: 12
+  max_episodes: 5000
+  max_wall_time_s: 3600
+
+# Executables a command in this objective (or a tool descriptor) may start. No shell is ever used.
+allowed_executables: [python]
+
+# Optional locked holdout, read only in the acceptance phase. Give it with its own evaluator:
+# acceptance:
+#   evaluator: { tool: scripted.evaluate }
+#   tasks: [reach, push]
+#   seeds: { start: 1000, count: 25 }
+#   episodes: 50
+#   target: 0.75

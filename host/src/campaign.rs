@@ -1,0 +1,148 @@
+//! Campaigns: the controller loop that drives rounds to an exit, the built-in autopilot, and the
+//! `run` / `resume` entry points.
+//!
+//! A campaign never ends except through the objective's exit condition. Stopping early (a kill,
+//! `--max-phases`) leaves the run resumable: `resume` takes a new generation and completes the
+//! first missing phase.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+
+use crate::artifacts::ArtifactStore;
+use crate::gate::{self, Counts, ObjectiveGate};
+use crate::ledger::{Header, Ledger, FORMAT_VERSION, now_us};
+use crate::objective::{self, Loaded};
+use crate::round::{Action, ActionSet, Controller, Engine, ExitRecord, Phase, RoundContext, RunState, Step};
+use crate::scripted::{self, ScriptedBackend};
+
+/// The built-in controller: baseline first, then the strategy class with the best promotion
+/// record, switching away from the last class when the gate says the run is stagnating.
+#[derive(Debug, Default)]
+pub struct Autopilot;
+
+impl Controller for Autopilot {
+    fn name(&self) -> String {
+        "autopilot".into()
+    }
+
+    fn analyze(&mut self, ctx: &RoundContext<'_>) -> Result<ActionSet> {
+        let s = ctx.state;
+        if s.champion.is_none() {
+            return Ok(ActionSet {
+                actions: vec![action("collect-demos", "recorder"), action("train", "trainer")],
+                strategy_class: "baseline".into(),
+                rationale: "no champion yet: collect demonstrations, train, and measure a baseline".into(),
+            });
+        }
+        let o = ctx.objective;
+        let must_switch = o.stagnation_rounds > 0 && s.stagnation >= o.stagnation_rounds;
+        let banned = if must_switch { s.last_strategy.as_deref() } else { None };
+        // Laplace-smoothed promotion rate; ties keep the listed order.
+        let rate = |class: &str| s.strategy_stats.get(class).map_or(0.5, |st| (st.promoted as f64 + 1.0) / (st.tried as f64 + 2.0));
+        let (class, _) = scripted::CLASSES
+            .iter()
+            .filter(|(c, _)| Some(*c) != banned)
+            .fold(None::<(&str, f64)>, |best, (c, _)| match best {
+                Some((_, r)) if r >= rate(c) => best,
+                _ => Some((c, rate(c))),
+            })
+            .context("no strategy class left to try")?;
+        let mut rationale = format!("{class}: best promotion record ({:.2} smoothed)", rate(class));
+        if let Some(b) = banned {
+            rationale.push_str(&format!("; switched away from {b} after {} non-improving round(s)", s.stagnation));
+        }
+        let actions = match class {
+            "collect-demos" => vec![action("collect-demos", "recorder"), action("train", "trainer")],
+            "dagger-relabel" => vec![action("dagger-relabel", "policy"), action("train", "trainer")],
+            _ => vec![action("continue-training", "trainer")],
+        };
+        Ok(ActionSet { actions, strategy_class: class.to_string(), rationale })
+    }
+}
+
+fn action(skill: &str, tool: &str) -> Action {
+    Action { skill: skill.into(), tool: tool.into(), params: serde_json::Value::Null }
+}
+
+/// Knobs for one controller process.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Stop (resumably) after this many phases; for tests, benchmarks and demos of recovery.
+    pub max_phases: Option<u64>,
+    /// Print nothing per round.
+    pub quiet: bool,
+}
+
+/// How a controller process ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    Exited(ExitRecord),
+    /// Stopped by `max_phases`; the run is resumable.
+    Paused,
+}
+
+/// Creates a run from an objective and drives it.
+pub fn run(objective_path: &Path, opts: &RunOptions) -> Result<(PathBuf, Outcome)> {
+    let loaded = objective::load(objective_path)?;
+    if loaded.objective.acceptance.is_some() {
+        bail!("acceptance: the locked holdout phase is not available in this build; remove `acceptance` to run without it");
+    }
+    let run_dir = loaded.run_dir.clone();
+    let abs = std::path::absolute(objective_path).unwrap_or_else(|_| objective_path.to_path_buf());
+    let nonce = format!("{}:{}:{}", loaded.digest, now_us(), std::process::id());
+    let run_id = format!("run-{}", &crate::digest::sha256(nonce.as_bytes())[7..19]);
+    let header = Header { run_id: run_id.clone(), objective_digest: loaded.digest.clone(), objective_path: abs.to_string_lossy().into_owned(), format_version: FORMAT_VERSION };
+    let objective_json = serde_json::to_value(&loaded.objective)?;
+    let ledger = Ledger::create(&run_dir, &header, &objective_json, &RunState::new(run_id, loaded.digest.clone()))?;
+    // Keep the exact objective bytes with the run, named by the digest the run is bound to.
+    ArtifactStore::open(run_dir.join("artifacts"))?.put(&std::fs::read(objective_path)?)?;
+    let outcome = drive(ledger, loaded, opts)?;
+    Ok((run_dir, outcome))
+}
+
+/// Continues an interrupted run: takes the next generation and completes the first missing phase.
+pub fn resume(run_dir: &Path, opts: &RunOptions) -> Result<Outcome> {
+    let ledger = Ledger::open(run_dir)?;
+    if let Some(exit) = ledger.state()?.exit {
+        return Ok(Outcome::Exited(exit));
+    }
+    let header = ledger.header()?;
+    let loaded = objective::load(Path::new(&header.objective_path)).with_context(|| format!("loading the objective run {} is bound to", header.run_id))?;
+    drive(ledger, loaded, opts)
+}
+
+fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcome> {
+    let mut controller = Autopilot;
+    let mut backend = ScriptedBackend::default();
+    let scorer = ObjectiveGate;
+    let objective = loaded.objective.clone();
+    let mut engine = Engine::start(ledger, loaded, &mut controller, &mut backend, &scorer)?;
+    let quiet = opts.quiet;
+    let exit = engine.run(opts.max_phases, |step, state| {
+        if !quiet && let Step::Phase { phase: Phase::LedgerCommitted, .. } = step {
+            println!("{}", round_summary(&objective, state));
+        }
+    })?;
+    Ok(exit.map_or(Outcome::Paused, Outcome::Exited))
+}
+
+/// One line per committed round: round, action set, metric with its 95% Wilson interval,
+/// verdict, champion.
+pub fn round_summary(objective: &objective::Objective, state: &RunState) -> String {
+    let r = &state.round;
+    let class = r.action_set.as_ref().map_or("-", |a| a.strategy_class.as_str());
+    let metric = match &r.measurement {
+        Some(m) => {
+            let interval = Counts::new("candidate", m.successes, m.episodes).and_then(|c| gate::wilson(c, 0.95));
+            match interval {
+                Ok((lo, hi)) => format!("{} {:.3} [{lo:.3}, {hi:.3}]", objective.metric, m.value),
+                Err(_) => format!("{} {:.3}", objective.metric, m.value),
+            }
+        }
+        None => format!("{} error", objective.metric),
+    };
+    let verdict = r.score.as_ref().map_or("-", |s| s.verdict.as_str());
+    let champion = state.champion.as_ref().map_or("none".to_string(), |c| format!("round {} ({:.3})", c.round, c.value));
+    format!("round {:>3}  {:<18} {:<34} {:<11} champion {champion}", r.round, class, metric, verdict)
+}

@@ -1,0 +1,248 @@
+//! The `agentic-robot` command line. Results go to stdout (JSON behind `--json`), diagnostics
+//! and errors to stderr. Exit status: 0 success, 1 problems found (invalid objective, replay
+//! violation, failed run), 2 input that cannot be read or parsed, 3 run halted (objective changed)
+//! or locked by another controller.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+
+use crate::campaign::{self, Outcome, RunOptions};
+use crate::ledger::{Ledger, LedgerError};
+use crate::objective::{self, ObjectiveError};
+use crate::replay;
+use crate::round::Halt;
+
+#[derive(Parser, Debug)]
+#[command(name = "agentic-robot", version, about = "Unattended, evidence-gated robot-policy improvement")]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Check an objective file: every problem with its field path (exit 1), or OK and its sha256.
+    Validate {
+        objective: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write a commented example objective; never overwrites.
+    Init { objective: PathBuf },
+    /// Start a run from an objective and drive it to its exit condition.
+    Run {
+        objective: PathBuf,
+        #[command(flatten)]
+        opts: DriveArgs,
+    },
+    /// Continue an interrupted run: complete the first missing phase, then go on.
+    Resume {
+        run: PathBuf,
+        #[command(flatten)]
+        opts: DriveArgs,
+    },
+    /// Print a run's id, objective digest, round, phase, champion and stagnation counter.
+    Status {
+        run: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write every ledger event as one JSON line.
+    Export {
+        run: PathBuf,
+        /// JSON lines (the only format).
+        #[arg(long, required = true)]
+        jsonl: bool,
+        /// Write to this file instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Re-check every recorded invariant of a run's ledger (a pure function of the ledger).
+    Replay {
+        run: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measure the host (prints numbers; see `bench --help`).
+    #[command(subcommand)]
+    Bench(crate::bench::BenchCommand),
+}
+
+#[derive(clap::Args, Debug)]
+struct DriveArgs {
+    /// Stop, resumably, after this many phases (recovery drills, benchmarks).
+    #[arg(long, hide = true)]
+    max_phases: Option<u64>,
+    /// No per-round summary lines.
+    #[arg(long)]
+    quiet: bool,
+}
+
+impl DriveArgs {
+    fn options(&self) -> RunOptions {
+        RunOptions { max_phases: self.max_phases, quiet: self.quiet }
+    }
+}
+
+/// Parses arguments, runs the command, prints errors to stderr; returns the exit status.
+pub fn main() -> i32 {
+    tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(tracing_subscriber::EnvFilter::from_env("AGENTIC_ROBOT_LOG")).init();
+    let cli = Cli::parse();
+    match dispatch(cli.command) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            exit_code(&e)
+        }
+    }
+}
+
+fn exit_code(e: &anyhow::Error) -> i32 {
+    if let Some(o) = e.downcast_ref::<ObjectiveError>() {
+        return o.exit_code();
+    }
+    if e.downcast_ref::<Halt>().is_some() || matches!(e.downcast_ref::<LedgerError>(), Some(LedgerError::Locked(_))) {
+        return 3;
+    }
+    if matches!(e.downcast_ref::<LedgerError>(), Some(LedgerError::Missing(_))) {
+        return 2;
+    }
+    1
+}
+
+fn dispatch(command: Command) -> Result<i32> {
+    match command {
+        Command::Validate { objective, json } => validate(&objective, json),
+        Command::Init { objective } => init(&objective),
+        Command::Run { objective, opts } => {
+            let (run_dir, outcome) = campaign::run(&objective, &opts.options())?;
+            report_outcome(&run_dir, &outcome);
+            Ok(0)
+        }
+        Command::Resume { run, opts } => {
+            let outcome = campaign::resume(&run, &opts.options())?;
+            report_outcome(&run, &outcome);
+            Ok(0)
+        }
+        Command::Status { run, json } => status(&run, json),
+        Command::Export { run, out, .. } => export(&run, out.as_deref()),
+        Command::Replay { run, json } => replay_cmd(&run, json),
+        Command::Bench(b) => crate::bench::run(b),
+    }
+}
+
+fn report_outcome(run_dir: &Path, outcome: &Outcome) {
+    match outcome {
+        Outcome::Exited(exit) => println!("{}: {} ({})", run_dir.display(), serde_json::to_value(exit.reason).expect("serializes").as_str().unwrap_or("EXIT"), exit.detail),
+        Outcome::Paused => println!("{}: paused; continue with `agentic-robot resume {}`", run_dir.display(), run_dir.display()),
+    }
+}
+
+fn validate(path: &Path, json: bool) -> Result<i32> {
+    match objective::load(path) {
+        Ok(loaded) => {
+            if json {
+                println!("{}", serde_json::json!({ "ok": true, "digest": loaded.digest }));
+            } else {
+                println!("OK {}", loaded.digest);
+            }
+            Ok(0)
+        }
+        Err(ObjectiveError::Invalid { problems, .. }) => {
+            if json {
+                println!("{}", serde_json::json!({ "ok": false, "problems": problems }));
+            } else {
+                for p in &problems {
+                    println!("{p}");
+                }
+                eprintln!("{}: {} problem(s)", path.display(), problems.len());
+            }
+            Ok(1)
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+fn init(path: &Path) -> Result<i32> {
+    let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::AlreadyExists {
+            anyhow::anyhow!("{} already exists; init never overwrites", path.display())
+        } else {
+            anyhow::anyhow!("cannot create {}: {e}", path.display())
+        }
+    })?;
+    f.write_all(objective::EXAMPLE.as_bytes())?;
+    println!("wrote {}; check it with `agentic-robot validate {}`", path.display(), path.display());
+    Ok(0)
+}
+
+fn status(run: &Path, json: bool) -> Result<i32> {
+    let ledger = Ledger::open_read_only(run)?;
+    let header = ledger.header()?;
+    let state = ledger.state()?;
+    let phase = state.next_phase().map_or("EXITED", |p| p.as_str());
+    if json {
+        let v = serde_json::json!({
+            "run_id": header.run_id,
+            "objective_digest": header.objective_digest,
+            "round": state.round.round,
+            "next_phase": phase,
+            "last_completed": state.round.completed.map(|p| p.as_str()),
+            "champion": state.champion,
+            "stagnation": state.stagnation,
+            "episodes_spent": state.episodes_spent,
+            "exit": state.exit,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!("run        {}", header.run_id);
+        println!("objective  {} ({})", header.objective_digest, header.objective_path);
+        println!("round      {}", state.round.round);
+        println!("phase      next {phase}, last completed {}", state.round.completed.map_or("-", |p| p.as_str()));
+        match &state.champion {
+            Some(c) => println!("champion   round {} {:.3} ({}/{}) {}", c.round, c.value, c.successes, c.episodes, c.candidate_digest),
+            None => println!("champion   none"),
+        }
+        println!("stagnation {}", state.stagnation);
+        println!("episodes   {}", state.episodes_spent);
+        if let Some(x) = &state.exit {
+            println!("exit       {:?}: {}", x.reason, x.detail);
+        }
+    }
+    Ok(0)
+}
+
+fn export(run: &Path, out: Option<&Path>) -> Result<i32> {
+    let ledger = Ledger::open_read_only(run)?;
+    let mut sink: Box<dyn Write> = match out {
+        Some(p) => Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
+        None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
+    };
+    for e in ledger.events()? {
+        serde_json::to_writer(&mut sink, &e)?;
+        sink.write_all(b"\n")?;
+    }
+    sink.flush()?;
+    Ok(0)
+}
+
+fn replay_cmd(run: &Path, json: bool) -> Result<i32> {
+    let ledger = Ledger::open_read_only(run)?;
+    let snapshot = replay::Snapshot::read(&ledger)?;
+    let result = replay::check(&snapshot);
+    if json {
+        println!("{}", match &result {
+            Ok(r) => serde_json::json!({ "ok": true, "report": r }),
+            Err(v) => serde_json::json!({ "ok": false, "violation": v }),
+        });
+    } else {
+        match &result {
+            Ok(r) => println!("OK — {} rounds replay consistently ({} events, {} generations, {} measurements)", r.rounds, r.events, r.generations, r.measurements),
+            Err(v) => println!("REPLAY VIOLATION: {v}"),
+        }
+    }
+    Ok(if result.is_ok() { 0 } else { 1 })
+}

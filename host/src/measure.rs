@@ -1,0 +1,115 @@
+//! Host-owned measurement: parsing per-episode outcomes and recomputing the metric.
+//!
+//! A backend's evaluator writes one JSON line per episode; the host reads those lines itself and
+//! recomputes the metric. A figure a backend or skill reports is never used. Any defect in the
+//! file (malformed line, an episode missing, duplicated or outside the declared set) makes the
+//! measurement an error, never a number.
+
+use std::collections::BTreeSet;
+
+use serde::{Deserialize, Serialize};
+
+/// One episode of an evaluation, identified by (task, seed).
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct EpisodeId {
+    pub task: String,
+    pub seed: u64,
+}
+
+/// One parsed episode outcome.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeOutcome {
+    pub task: String,
+    pub seed: u64,
+    pub success: bool,
+    #[serde(default)]
+    pub steps: Option<u64>,
+    #[serde(default, rename = "return")]
+    pub episode_return: Option<f64>,
+}
+
+impl EpisodeOutcome {
+    pub fn id(&self) -> EpisodeId {
+        EpisodeId { task: self.task.clone(), seed: self.seed }
+    }
+}
+
+/// The episodes an evaluation must contain: every (task, seed) pair, tasks outer.
+pub fn episode_set(tasks: &[String], seeds: &[u64]) -> Vec<EpisodeId> {
+    tasks.iter().flat_map(|t| seeds.iter().map(move |&s| EpisodeId { task: t.clone(), seed: s })).collect()
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum MeasureError {
+    #[error("line {line}: not an episode record: {reason}")]
+    Malformed { line: usize, reason: String },
+    #[error("line {line}: episode ({task}, {seed}) appears twice")]
+    Duplicate { line: usize, task: String, seed: u64 },
+    #[error("line {line}: episode ({task}, {seed}) is not in the declared seed set")]
+    Undeclared { line: usize, task: String, seed: u64 },
+    #[error("{count} declared episode(s) missing, first ({task}, {seed})")]
+    Missing { count: usize, task: String, seed: u64 },
+}
+
+/// Parses an evaluator's JSONL output against the declared episode set. Outcomes come back in
+/// the declared order, so two evaluations of the same set pair up index by index.
+pub fn parse_episodes(bytes: &[u8], expected: &[EpisodeId]) -> Result<Vec<EpisodeOutcome>, MeasureError> {
+    let declared: BTreeSet<&EpisodeId> = expected.iter().collect();
+    let mut seen = std::collections::BTreeMap::new();
+    for (i, line) in bytes.split(|&b| b == b'\n').enumerate() {
+        let line_no = i + 1;
+        if line.iter().all(u8::is_ascii_whitespace) {
+            continue;
+        }
+        let outcome: EpisodeOutcome = serde_json::from_slice(line).map_err(|e| MeasureError::Malformed { line: line_no, reason: e.to_string() })?;
+        let id = outcome.id();
+        if !declared.contains(&id) {
+            return Err(MeasureError::Undeclared { line: line_no, task: id.task, seed: id.seed });
+        }
+        if seen.insert(id.clone(), outcome).is_some() {
+            return Err(MeasureError::Duplicate { line: line_no, task: id.task, seed: id.seed });
+        }
+    }
+    let missing: Vec<&EpisodeId> = expected.iter().filter(|e| !seen.contains_key(*e)).collect();
+    if let Some(first) = missing.first() {
+        return Err(MeasureError::Missing { count: missing.len(), task: first.task.clone(), seed: first.seed });
+    }
+    Ok(expected.iter().map(|e| seen.remove(e).expect("checked present")).collect())
+}
+
+/// Success count of a parsed evaluation.
+pub fn successes(outcomes: &[EpisodeOutcome]) -> u64 {
+    outcomes.iter().filter(|o| o.success).count() as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn set() -> Vec<EpisodeId> {
+        episode_set(&["a".into(), "b".into()], &[0, 1])
+    }
+    fn line(task: &str, seed: u64, success: bool) -> String {
+        format!("{{\"task\":\"{task}\",\"seed\":{seed},\"success\":{success}}}\n")
+    }
+
+    #[test]
+    fn parses_in_declared_order_and_counts() {
+        let text = [line("b", 1, true), line("a", 0, false), line("b", 0, true), line("a", 1, true)].concat();
+        let out = parse_episodes(text.as_bytes(), &set()).unwrap();
+        assert_eq!(out.iter().map(|o| (o.task.as_str(), o.seed)).collect::<Vec<_>>(), vec![("a", 0), ("a", 1), ("b", 0), ("b", 1)]);
+        assert_eq!(successes(&out), 3);
+    }
+
+    #[test]
+    fn every_defect_is_an_error() {
+        let ok = [line("a", 0, true), line("a", 1, true), line("b", 0, true)].concat();
+        assert!(matches!(parse_episodes(ok.as_bytes(), &set()), Err(MeasureError::Missing { count: 1, .. })));
+        let dup = format!("{ok}{}", line("a", 0, false));
+        assert!(matches!(parse_episodes(dup.as_bytes(), &set()), Err(MeasureError::Duplicate { line: 4, .. })));
+        let extra = format!("{ok}{}", line("a", 9, false));
+        assert!(matches!(parse_episodes(extra.as_bytes(), &set()), Err(MeasureError::Undeclared { seed: 9, .. })));
+        let bad = format!("{ok}{{\"task\":\"b\",\"seed\":1,\"success\":\"yes\"}}\n");
+        assert!(matches!(parse_episodes(bad.as_bytes(), &set()), Err(MeasureError::Malformed { line: 4, .. })));
+    }
+}

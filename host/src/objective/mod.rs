@@ -1,0 +1,477 @@
+//! The immutable objective: what a run optimises, how it is measured, when it may stop.
+//!
+//! An objective is loaded once per controller start and once per round (Bind). Loading never
+//! half-applies: the file is parsed, checked against `schemas/objective.schema.json`, then checked
+//! semantically (command preflight, seed/episode consistency, holdout disjointness), and only a
+//! file with no problem at all becomes an [`Objective`]. Its digest is the sha256 of the file's
+//! exact bytes, so a whitespace edit is a change too.
+
+pub mod preflight;
+
+use std::collections::BTreeSet;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::digest::{self, Sha256Hex};
+
+/// The objective schema, shipped in the repository and compiled into the binary.
+pub const SCHEMA: &str = include_str!("../../../schemas/objective.schema.json");
+
+/// The only placeholders an evaluator command may use.
+pub const EVAL_PLACEHOLDERS: &[&str] = &["checkpoint", "eval_dir"];
+
+/// The built-in evaluator tool of the scripted backend.
+pub const SCRIPTED_EVALUATOR: &str = "scripted.evaluate";
+
+/// A validated objective. Constructed only by [`load`] / [`parse`], so every instance passed
+/// every check.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Objective {
+    pub run_dir: PathBuf,
+    pub suite: String,
+    #[serde(default)]
+    pub backend: BackendKind,
+    pub metric: String,
+    pub comparison: Comparison,
+    pub target: f64,
+    pub evaluator: Evaluator,
+    #[serde(default = "default_tasks")]
+    pub tasks: Vec<String>,
+    pub seeds: Seeds,
+    pub episodes: u32,
+    #[serde(default)]
+    pub gate: GateConfig,
+    #[serde(default = "default_stagnation")]
+    pub stagnation_rounds: u32,
+    pub budget: Budget,
+    pub allowed_executables: Vec<String>,
+    #[serde(default)]
+    pub acceptance: Option<Acceptance>,
+}
+
+/// Which backend executes actions and evaluations.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum BackendKind {
+    /// The deterministic in-process backend of `scripted.rs` (demo and crash tests).
+    #[default]
+    Scripted,
+}
+
+/// Direction of the objective: `candidate <cmp> target` is the exit test, and the sign of an
+/// improvement follows it (`<=`/`<` minimise).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+pub enum Comparison {
+    #[serde(rename = ">=")]
+    Ge,
+    #[serde(rename = ">")]
+    Gt,
+    #[serde(rename = "<=")]
+    Le,
+    #[serde(rename = "<")]
+    Lt,
+}
+
+impl Comparison {
+    /// Whether `value` satisfies `value <cmp> target`.
+    pub fn holds(self, value: f64, target: f64) -> bool {
+        match self {
+            Comparison::Ge => value >= target,
+            Comparison::Gt => value > target,
+            Comparison::Le => value <= target,
+            Comparison::Lt => value < target,
+        }
+    }
+
+    /// +1 when larger is better, -1 when smaller is better.
+    pub fn sign(self) -> f64 {
+        match self {
+            Comparison::Ge | Comparison::Gt => 1.0,
+            Comparison::Le | Comparison::Lt => -1.0,
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Comparison::Ge => ">=",
+            Comparison::Gt => ">",
+            Comparison::Le => "<=",
+            Comparison::Lt => "<",
+        }
+    }
+}
+
+impl fmt::Display for Comparison {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// How a candidate is measured: a registry tool, or an argv template.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum Evaluator {
+    Tool {
+        tool: String,
+        #[serde(default)]
+        args: serde_json::Map<String, Value>,
+    },
+    Command {
+        command: Vec<String>,
+    },
+}
+
+/// The fixed evaluation seeds; every candidate is evaluated on the same ones (paired).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum Seeds {
+    List(Vec<u64>),
+    Range { start: u64, count: u64 },
+}
+
+impl Seeds {
+    pub fn to_vec(&self) -> Vec<u64> {
+        match self {
+            Seeds::List(v) => v.clone(),
+            Seeds::Range { start, count } => (*start..start + count).collect(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum GateRule {
+    #[default]
+    Fixed,
+    EProcess,
+    Msprt,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct GateConfig {
+    #[serde(default)]
+    pub rule: GateRule,
+    #[serde(default = "default_alpha")]
+    pub alpha: f64,
+    #[serde(default = "default_margin")]
+    pub margin: f64,
+    #[serde(default)]
+    pub min_delta: Option<f64>,
+}
+
+impl Default for GateConfig {
+    fn default() -> Self {
+        GateConfig { rule: GateRule::Fixed, alpha: default_alpha(), margin: default_margin(), min_delta: None }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+pub struct Budget {
+    #[serde(default)]
+    pub max_rounds: Option<u64>,
+    #[serde(default)]
+    pub max_episodes: Option<u64>,
+    #[serde(default)]
+    pub max_wall_time_s: Option<f64>,
+}
+
+/// The locked holdout: read only in the acceptance phase.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Acceptance {
+    pub evaluator: Evaluator,
+    #[serde(default = "default_tasks")]
+    pub tasks: Vec<String>,
+    pub seeds: Seeds,
+    pub episodes: u32,
+    pub target: f64,
+}
+
+fn default_tasks() -> Vec<String> {
+    vec!["default".to_string()]
+}
+fn default_stagnation() -> u32 {
+    2
+}
+fn default_alpha() -> f64 {
+    0.05
+}
+fn default_margin() -> f64 {
+    1.5
+}
+
+/// One thing wrong with an objective, located by its field path (`gate.alpha`, `evaluator.command[2]`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Problem {
+    pub field: String,
+    pub message: String,
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)
+    }
+}
+
+impl Problem {
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Problem { field: field.into(), message: message.into() }
+    }
+}
+
+/// Why an objective could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ObjectiveError {
+    #[error("cannot read objective {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("cannot parse objective {path} at line {line}, column {column}: {message}")]
+    Parse { path: PathBuf, line: usize, column: usize, message: String },
+    #[error("objective {path} has {} problem(s):\n{}", .problems.len(), list(.problems))]
+    Invalid { path: PathBuf, problems: Vec<Problem> },
+}
+
+fn list(problems: &[Problem]) -> String {
+    problems.iter().map(|p| format!("  {p}")).collect::<Vec<_>>().join("\n")
+}
+
+impl ObjectiveError {
+    /// Exit status for the CLI: 1 for a file with problems, 2 for one that cannot be read or parsed.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            ObjectiveError::Invalid { .. } => 1,
+            ObjectiveError::Read { .. } | ObjectiveError::Parse { .. } => 2,
+        }
+    }
+}
+
+/// A loaded objective together with the facts the run binds: its digest and where it came from.
+#[derive(Debug, Clone)]
+pub struct Loaded {
+    pub objective: Objective,
+    /// sha256 of the file's exact bytes.
+    pub digest: Sha256Hex,
+    /// The objective file, as given.
+    pub path: PathBuf,
+    /// The run directory, resolved against the objective file's folder.
+    pub run_dir: PathBuf,
+}
+
+/// Reads, parses and fully checks an objective file.
+pub fn load(path: &Path) -> Result<Loaded, ObjectiveError> {
+    let bytes = std::fs::read(path).map_err(|source| ObjectiveError::Read { path: path.to_path_buf(), source })?;
+    parse(path, &bytes)
+}
+
+/// Parses and checks objective bytes; `path` picks the format (`.toml` is TOML, anything else
+/// YAML, which JSON also is) and anchors relative paths.
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<Loaded, ObjectiveError> {
+    let value = parse_document(path, bytes)?;
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let mut problems = schema_problems(&value);
+    problems.extend(semantic_problems(&value, &base));
+    if !problems.is_empty() {
+        return Err(ObjectiveError::Invalid { path: path.to_path_buf(), problems });
+    }
+    let objective: Objective = serde_json::from_value(value).map_err(|e| ObjectiveError::Invalid {
+        path: path.to_path_buf(),
+        problems: vec![Problem::new("(root)", e.to_string())],
+    })?;
+    let run_dir = absolute_under(&base, &objective.run_dir);
+    Ok(Loaded { objective, digest: digest::sha256(bytes), path: path.to_path_buf(), run_dir })
+}
+
+fn parse_document(path: &Path, bytes: &[u8]) -> Result<Value, ObjectiveError> {
+    let parse_error = |line: usize, column: usize, message: String| ObjectiveError::Parse {
+        path: path.to_path_buf(),
+        line,
+        column,
+        message,
+    };
+    let text = std::str::from_utf8(bytes).map_err(|e| {
+        let (line, column) = line_column(bytes, e.valid_up_to());
+        parse_error(line, column, "file is not UTF-8".into())
+    })?;
+    let is_toml = path.extension().is_some_and(|e| e == "toml");
+    if is_toml {
+        toml::from_str::<Value>(text).map_err(|e| {
+            let (line, column) = e.span().map_or((1, 1), |s| line_column(bytes, s.start));
+            parse_error(line, column, e.message().to_string())
+        })
+    } else {
+        serde_norway::from_str::<Value>(text).map_err(|e| {
+            let (line, column) = e.location().map_or((1, 1), |l| (l.line(), l.column()));
+            parse_error(line, column, e.to_string())
+        })
+    }
+}
+
+/// 1-based line and column of a byte offset.
+fn line_column(bytes: &[u8], offset: usize) -> (usize, usize) {
+    let before = &bytes[..offset.min(bytes.len())];
+    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+    let column = before.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+    (line, column)
+}
+
+fn validator() -> &'static jsonschema::Validator {
+    static VALIDATOR: OnceLock<jsonschema::Validator> = OnceLock::new();
+    VALIDATOR.get_or_init(|| {
+        let schema: Value = serde_json::from_str(SCHEMA).expect("shipped objective schema is JSON");
+        jsonschema::validator_for(&schema).expect("shipped objective schema compiles")
+    })
+}
+
+fn schema_problems(value: &Value) -> Vec<Problem> {
+    validator()
+        .iter_errors(value)
+        .map(|e| Problem::new(field_path(e.instance_path().as_str()), e.to_string()))
+        .collect()
+}
+
+/// Turns a JSON pointer (`/evaluator/command/2`) into a field path (`evaluator.command[2]`).
+pub fn field_path(pointer: &str) -> String {
+    if pointer.is_empty() {
+        return "(root)".into();
+    }
+    let mut out = String::new();
+    for segment in pointer.split('/').skip(1) {
+        let segment = segment.replace("~1", "/").replace("~0", "~");
+        if segment.bytes().all(|b| b.is_ascii_digit()) && !out.is_empty() {
+            out.push_str(&format!("[{segment}]"));
+        } else {
+            if !out.is_empty() {
+                out.push('.');
+            }
+            out.push_str(&segment);
+        }
+    }
+    out
+}
+
+/// Checks the schema cannot express. They read the raw document so that they run (and report)
+/// even when the schema already found problems elsewhere.
+fn semantic_problems(value: &Value, base: &Path) -> Vec<Problem> {
+    let mut problems = Vec::new();
+    let run_dir = value.get("run_dir").and_then(Value::as_str).map(|d| absolute_under(base, Path::new(d)));
+    let allowed: Vec<String> = strings(value.get("allowed_executables"));
+
+    for (field, evaluator) in [("evaluator", value.get("evaluator")), ("acceptance.evaluator", value.pointer("/acceptance/evaluator"))] {
+        if let Some(argv) = evaluator.and_then(|e| e.get("command")).and_then(Value::as_array) {
+            let argv: Vec<String> = argv.iter().filter_map(|a| a.as_str().map(str::to_owned)).collect();
+            problems.extend(preflight::check(&format!("{field}.command"), &argv, EVAL_PLACEHOLDERS, &allowed, run_dir.as_deref()));
+        }
+    }
+
+    let backend = value.get("backend").and_then(Value::as_str).unwrap_or("scripted");
+    if backend == "scripted" {
+        let tool = value.pointer("/evaluator/tool").and_then(Value::as_str);
+        if tool != Some(SCRIPTED_EVALUATOR) {
+            problems.push(Problem::new(
+                "evaluator",
+                format!("the scripted backend measures with the built-in tool `{SCRIPTED_EVALUATOR}`; give `evaluator: {{tool: {SCRIPTED_EVALUATOR}}}`"),
+            ));
+        }
+    }
+
+    check_episodes(value, "", &mut problems);
+    check_episodes(value, "/acceptance", &mut problems);
+    check_success_rate_targets(value, &mut problems);
+    check_holdout_disjoint(value, &mut problems);
+
+    if let (Some(max), Some(per_eval)) = (
+        value.pointer("/budget/max_episodes").and_then(Value::as_u64),
+        value.get("episodes").and_then(Value::as_u64),
+    ) && max < per_eval
+    {
+        problems.push(Problem::new(
+            "budget.max_episodes",
+            format!("{max} is fewer than one evaluation ({per_eval} episodes); the baseline could not be measured"),
+        ));
+    }
+    problems
+}
+
+fn strings(value: Option<&Value>) -> Vec<String> {
+    value.and_then(Value::as_array).map_or_else(Vec::new, |a| a.iter().filter_map(|s| s.as_str().map(str::to_owned)).collect())
+}
+
+fn seeds_of(value: Option<&Value>) -> Option<Vec<u64>> {
+    let seeds: Seeds = serde_json::from_value(value?.clone()).ok()?;
+    Some(seeds.to_vec())
+}
+
+fn tasks_of(section: Option<&Value>) -> Vec<String> {
+    match section.and_then(|s| s.get("tasks")) {
+        Some(t) => strings(Some(t)),
+        None => default_tasks(),
+    }
+}
+
+/// `episodes` must equal len(tasks) x len(seeds): every episode is one (task, seed) pair.
+fn check_episodes(root: &Value, section: &str, problems: &mut Vec<Problem>) {
+    let Some(s) = root.pointer(section) else { return };
+    let (Some(episodes), Some(seeds)) = (s.get("episodes").and_then(Value::as_u64), seeds_of(s.get("seeds"))) else { return };
+    let tasks = tasks_of(Some(s)).len() as u64;
+    let pairs = tasks * seeds.len() as u64;
+    if episodes != pairs {
+        let prefix = if section.is_empty() { String::new() } else { format!("{}.", &section[1..]) };
+        problems.push(Problem::new(
+            format!("{prefix}episodes"),
+            format!("{episodes} does not match {tasks} task(s) x {} seed(s) = {pairs}; each episode is one (task, seed) pair", seeds.len()),
+        ));
+    }
+}
+
+fn check_success_rate_targets(root: &Value, problems: &mut Vec<Problem>) {
+    if root.get("metric").and_then(Value::as_str) != Some("success_rate") {
+        return;
+    }
+    for field in ["target", "acceptance.target"] {
+        let pointer = format!("/{}", field.replace('.', "/"));
+        if let Some(t) = root.pointer(&pointer).and_then(Value::as_f64)
+            && !(0.0..=1.0).contains(&t)
+        {
+            problems.push(Problem::new(field, format!("{t} is not a success rate; expected a number in [0, 1]")));
+        }
+    }
+}
+
+/// The holdout must not share any (task, seed) episode with the selection evaluation.
+fn check_holdout_disjoint(root: &Value, problems: &mut Vec<Problem>) {
+    let Some(acc) = root.get("acceptance") else { return };
+    let (Some(sel), Some(hold)) = (seeds_of(root.get("seeds")), seeds_of(acc.get("seeds"))) else { return };
+    let sel_tasks: BTreeSet<String> = tasks_of(Some(root)).into_iter().collect();
+    let hold_tasks: BTreeSet<String> = tasks_of(Some(acc)).into_iter().collect();
+    if sel_tasks.is_disjoint(&hold_tasks) {
+        return;
+    }
+    let sel: BTreeSet<u64> = sel.into_iter().collect();
+    let shared: Vec<String> = hold.iter().filter(|s| sel.contains(s)).map(u64::to_string).collect();
+    if !shared.is_empty() {
+        problems.push(Problem::new(
+            "acceptance.seeds",
+            format!("seed(s) {} are also evaluation seeds on a shared task; a holdout must not overlap the selection episodes", shared.join(", ")),
+        ));
+    }
+}
+
+/// `path` if absolute, else `base/path`, with `.` and `..` folded lexically.
+pub fn absolute_under(base: &Path, path: &Path) -> PathBuf {
+    let joined = if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        let base = if base.as_os_str().is_empty() { Path::new(".") } else { base };
+        let base = std::path::absolute(base).unwrap_or_else(|_| base.to_path_buf());
+        base.join(path)
+    };
+    preflight::normalize(&joined)
+}
+
+/// The commented example `agentic-robot init` writes.
+pub const EXAMPLE: &str = include_str!("../../../examples/quick/objective.yaml");
+
+#[cfg(test)]
+mod tests;

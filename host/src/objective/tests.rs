@@ -1,0 +1,161 @@
+use super::*;
+
+fn yaml(text: &str) -> Result<Loaded, ObjectiveError> {
+    parse(Path::new("/objectives/o.yaml"), text.as_bytes())
+}
+
+fn problems(text: &str) -> Vec<Problem> {
+    match yaml(text) {
+        Err(ObjectiveError::Invalid { problems, .. }) => problems,
+        other => panic!("expected problems, got {other:?}"),
+    }
+}
+
+const MINIMAL: &str = r#"
+run_dir: runs/a
+suite: quick
+metric: success_rate
+comparison: ">="
+target: 0.7
+evaluator: {tool: scripted.evaluate}
+seeds: [0, 1, 2]
+episodes: 3
+budget: {max_rounds: 3}
+allowed_executables: [python]
+"#;
+
+#[test]
+fn the_shipped_example_is_valid_and_digested_over_exact_bytes() {
+    let loaded = parse(Path::new("examples/quick/objective.yaml"), EXAMPLE.as_bytes()).unwrap();
+    assert_eq!(loaded.digest, digest::sha256(EXAMPLE.as_bytes()));
+    assert_eq!(loaded.objective.episodes, 100);
+    assert_eq!(loaded.objective.seeds.to_vec().len(), 50);
+    assert_eq!(loaded.objective.tasks, vec!["reach", "push"]);
+    // A comment edit is a different objective.
+    let edited = format!("{EXAMPLE}\n# edited\n");
+    assert_ne!(parse(Path::new("o.yaml"), edited.as_bytes()).unwrap().digest, loaded.digest);
+}
+
+#[test]
+fn defaults_are_applied() {
+    let o = yaml(MINIMAL).unwrap().objective;
+    assert_eq!(o.gate, GateConfig { rule: GateRule::Fixed, alpha: 0.05, margin: 1.5, min_delta: None });
+    assert_eq!(o.stagnation_rounds, 2);
+    assert_eq!(o.tasks, vec!["default"]);
+    assert_eq!(o.backend, BackendKind::Scripted);
+    assert_eq!(o.acceptance, None);
+}
+
+#[test]
+fn run_dir_resolves_against_the_objective_folder() {
+    assert_eq!(yaml(MINIMAL).unwrap().run_dir, PathBuf::from("/objectives/runs/a"));
+}
+
+#[test]
+fn toml_and_yaml_give_the_same_objective() {
+    let toml_text = r#"
+run_dir = "runs/a"
+suite = "quick"
+metric = "success_rate"
+comparison = ">="
+target = 0.7
+seeds = [0, 1, 2]
+episodes = 3
+allowed_executables = ["python"]
+[evaluator]
+tool = "scripted.evaluate"
+[budget]
+max_rounds = 3
+"#;
+    let t = parse(Path::new("/objectives/o.toml"), toml_text.as_bytes()).unwrap();
+    assert_eq!(t.objective, yaml(MINIMAL).unwrap().objective);
+}
+
+#[test]
+fn every_problem_is_reported_at_once_with_its_field() {
+    let text = MINIMAL
+        .replace("comparison: \">=\"", "comparison: \"=>\"")
+        .replace("episodes: 3", "episodes: 4\ngate: {alpha: 1.5}\nstagnation_rounds: -1");
+    let p = problems(&text);
+    let fields: Vec<&str> = p.iter().map(|p| p.field.as_str()).collect();
+    for f in ["comparison", "gate.alpha", "stagnation_rounds", "episodes"] {
+        assert!(fields.contains(&f), "missing {f} in {p:#?}");
+    }
+    let episodes = p.iter().find(|p| p.field == "episodes").unwrap();
+    assert!(episodes.message.contains("1 task(s) x 3 seed(s) = 3"), "{}", episodes.message);
+}
+
+#[test]
+fn evaluator_commands_are_preflighted() {
+    let text = MINIMAL.replace("backend: scripted\n", "").replace(
+        "evaluator: {tool: scripted.evaluate}",
+        r#"evaluator: {command: ["python", "-m", "ev;rm", "{checkpoint}", "{steps}", ">", "/tmp/out"]}"#,
+    );
+    let p = problems(&text);
+    let get = |f: &str| p.iter().filter(|p| p.field == f).map(|p| p.message.clone()).collect::<Vec<_>>();
+    assert!(get("evaluator.command[2]")[0].contains("shell metacharacter \";\""));
+    assert!(get("evaluator.command[4]")[0].contains("unknown placeholder {steps}"));
+    assert!(get("evaluator.command[6]")[0].contains("outside the run dir"));
+    // The scripted backend also says which evaluator it needs.
+    assert!(get("evaluator")[0].contains(SCRIPTED_EVALUATOR));
+}
+
+#[test]
+fn acceptance_needs_its_evaluator_and_a_disjoint_holdout() {
+    let without = format!("{MINIMAL}acceptance: {{seeds: [7], episodes: 1, target: 0.7}}\n");
+    let p = problems(&without);
+    assert!(p.iter().any(|p| p.field == "acceptance" && p.message.contains("evaluator")), "{p:#?}");
+
+    let overlapping = format!("{MINIMAL}acceptance: {{evaluator: {{tool: scripted.evaluate}}, seeds: [2, 9], episodes: 2, target: 0.7}}\n");
+    let p = problems(&overlapping);
+    assert_eq!(p.len(), 1, "{p:#?}");
+    assert_eq!(p[0].field, "acceptance.seeds");
+    assert!(p[0].message.contains("seed(s) 2 "), "{}", p[0].message);
+
+    let disjoint_tasks = format!(
+        "{MINIMAL}acceptance: {{evaluator: {{tool: scripted.evaluate}}, tasks: [other], seeds: [2], episodes: 1, target: 0.7}}\n"
+    );
+    assert!(yaml(&disjoint_tasks).is_ok());
+}
+
+#[test]
+fn success_rate_targets_must_be_rates() {
+    let p = problems(&MINIMAL.replace("target: 0.7", "target: 70"));
+    assert_eq!(p, vec![Problem::new("target", "70 is not a success rate; expected a number in [0, 1]")]);
+}
+
+#[test]
+fn budget_must_fit_one_evaluation() {
+    let p = problems(&MINIMAL.replace("{max_rounds: 3}", "{max_episodes: 2}"));
+    assert_eq!(p[0].field, "budget.max_episodes");
+}
+
+#[test]
+fn parse_errors_carry_line_and_column() {
+    match yaml("run_dir: a\nsuite: [unclosed\n") {
+        Err(e @ ObjectiveError::Parse { line, .. }) => {
+            assert!(line >= 2, "{e}");
+            assert_eq!(e.exit_code(), 2);
+        }
+        other => panic!("{other:?}"),
+    }
+    match parse(Path::new("o.toml"), b"run_dir = \"a\"\nsuite = = 3\n") {
+        Err(ObjectiveError::Parse { line, column, .. }) => assert_eq!((line, column), (2, 9)),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn field_paths_read_like_fields() {
+    assert_eq!(field_path(""), "(root)");
+    assert_eq!(field_path("/evaluator/command/2"), "evaluator.command[2]");
+    assert_eq!(field_path("/gate/alpha"), "gate.alpha");
+}
+
+#[test]
+fn comparison_direction() {
+    assert!(Comparison::Ge.holds(0.7, 0.7));
+    assert!(!Comparison::Gt.holds(0.7, 0.7));
+    assert!(Comparison::Lt.holds(0.1, 0.2));
+    assert_eq!(Comparison::Le.sign(), -1.0);
+}
