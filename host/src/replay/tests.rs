@@ -1,0 +1,253 @@
+//! Each test breaks one thing in an honest ledger's snapshot and asserts the exact violation.
+
+use super::*;
+use crate::campaign::{self, Outcome, RunOptions};
+use crate::round::Phase;
+
+/// An honest run: interrupted once (two generations), resumed to its exit.
+fn honest() -> (tempfile::TempDir, Snapshot) {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = dir.path().join("objective.yaml");
+    std::fs::write(&obj, crate::objective::EXAMPLE.replace("max_rounds: 12", "max_rounds: 4")).unwrap();
+    let quiet = RunOptions { max_phases: Some(17), quiet: true };
+    let (run, outcome) = campaign::run(&obj, &quiet).unwrap();
+    assert_eq!(outcome, Outcome::Paused);
+    let outcome = campaign::resume(&run, &RunOptions { max_phases: None, quiet: true }).unwrap();
+    assert!(matches!(outcome, Outcome::Exited(_)));
+    let snap = Snapshot::read(&Ledger::open_read_only(&run).unwrap()).unwrap();
+    (dir, snap)
+}
+
+fn violation(s: &Snapshot) -> Violation {
+    check(s).expect_err("the tampered ledger must not replay")
+}
+
+fn seq_of(s: &Snapshot, pred: impl Fn(&Event) -> bool) -> usize {
+    s.events.iter().position(pred).expect("event present")
+}
+
+fn phase_seq(s: &Snapshot, round: u64, phase: Phase) -> usize {
+    seq_of(s, |e| e.round == round && matches!(&e.kind, EventKind::PhaseCompleted { receipt } if receipt.phase == phase))
+}
+
+/// Edits a receipt in its event and in the receipts table alike (a consistent forgery).
+fn edit_receipt(s: &mut Snapshot, seq: usize, f: impl Fn(&mut Receipt)) {
+    let EventKind::PhaseCompleted { receipt } = &mut s.events[seq].kind else { panic!("not a phase event") };
+    let old = receipt.clone();
+    f(receipt);
+    let new = receipt.clone();
+    let stored = s.receipts.iter_mut().find(|r| **r == old).expect("stored receipt");
+    *stored = new;
+}
+
+/// Removes an event and renumbers the rest so only the intended invariant breaks.
+fn remove_event(s: &mut Snapshot, seq: usize) {
+    s.events.remove(seq);
+    for (i, e) in s.events.iter_mut().enumerate() {
+        e.seq = i as u64;
+    }
+}
+
+#[test]
+fn an_honest_interrupted_run_replays() {
+    let (_d, s) = honest();
+    let r = check(&s).unwrap();
+    assert_eq!(r.rounds, 4);
+    assert_eq!(r.generations, 2);
+    assert_eq!(r.measurements, 4);
+}
+
+#[test]
+fn objective_digest_must_stay_constant() {
+    let (_d, mut s) = honest();
+    let seq = phase_seq(&s, 2, Phase::Bind);
+    edit_receipt(&mut s, seq, |r| r.effect["objective_digest"] = "sha256:other".into());
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::ObjectiveImmutability);
+    assert_eq!(v.at, format!("event {seq} (round 2)"));
+    assert!(v.what.starts_with("BIND ran against objective \"sha256:other\""), "{}", v.what);
+}
+
+#[test]
+fn phases_must_come_in_order() {
+    let (_d, mut s) = honest();
+    let seq = phase_seq(&s, 1, Phase::Analyze);
+    edit_receipt(&mut s, seq, |r| r.phase = Phase::Act);
+    let v = violation(&s);
+    assert_eq!((v.invariant, v.what.as_str()), (Invariant::VerifiedTransitions, "ACT completed where ANALYZE was next"));
+}
+
+#[test]
+fn receipts_are_frozen_and_never_without_their_event() {
+    let (_d, mut s) = honest();
+    let seq = phase_seq(&s, 1, Phase::ScoreApplied);
+    let EventKind::PhaseCompleted { receipt } = &s.events[seq].kind else { unreachable!() };
+    let key = receipt.key.clone();
+    s.receipts.iter_mut().find(|r| r.key == key && r.phase == Phase::ScoreApplied).unwrap().effect["stagnation_after"] = 9.into();
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::LogBeforeAdvance);
+    assert_eq!(v.what, format!("receipt ({key}, SCORE_APPLIED) differs from the receipt its event logged (receipts are frozen)"));
+
+    let (_d, mut s) = honest();
+    let mut extra = s.receipts[0].clone();
+    extra.key = "round-99".into();
+    s.receipts.push(extra.clone());
+    let v = violation(&s);
+    assert_eq!(v.at, "receipts table");
+    assert_eq!(v.what, format!("receipt (round-99, {}) has no PhaseCompleted event", extra.phase.as_str()));
+}
+
+#[test]
+fn commit_keys_rederive_and_key_every_commit_phase() {
+    let (_d, mut s) = honest();
+    let seq = phase_seq(&s, 2, Phase::ReadyToScore);
+    edit_receipt(&mut s, seq, |r| r.effect["material"]["target"] = 0.5.into());
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::CommitKeyedEffects);
+    assert!(v.what.contains("does not re-derive from its material"), "{}", v.what);
+
+    let (_d, mut s) = honest();
+    let seq = phase_seq(&s, 1, Phase::CleanupComplete);
+    edit_receipt(&mut s, seq, |r| r.key = "sha256:forged".into());
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::CommitKeyedEffects);
+    assert!(v.what.starts_with("CLEANUP_COMPLETE receipt keyed sha256:forged"), "{}", v.what);
+}
+
+#[test]
+fn generations_never_repeat_and_stale_writers_are_caught() {
+    let (_d, mut s) = honest();
+    let second = s.events.iter().enumerate().filter(|(_, e)| matches!(e.kind, EventKind::ControllerStarted { .. })).nth(1).unwrap().0;
+    s.events[second].generation = 1;
+    let v = violation(&s);
+    assert_eq!((v.invariant, v.what.as_str()), (Invariant::GenerationScopedWakeups, "controller generation 1 reused or decreased (previous 1)"));
+
+    let (_d, mut s) = honest();
+    let late = s.events.len() - 3;
+    s.events[late].generation = 1;
+    let v = violation(&s);
+    assert_eq!(v.what, "written by generation 1 while generation 2 is current");
+}
+
+#[test]
+fn high_water_marks_cover_what_the_log_used() {
+    let (_d, mut s) = honest();
+    s.high_water.insert("measurement", 1);
+    let v = violation(&s);
+    assert_eq!(v.at, "high_water table");
+    assert_eq!(v.what, "measurement high-water mark 1 is below the 4 the log used");
+}
+
+#[test]
+fn a_wait_completes_in_its_phase_transaction() {
+    let (_d, mut s) = honest();
+    let seq = phase_seq(&s, 1, Phase::Act);
+    let completion = seq_of(&s, |e| e.round == 1 && matches!(e.kind, EventKind::WaitCompleted { .. }));
+    s.events[completion].txn = 0;
+    let v = violation(&s);
+    assert_eq!(v.at, format!("event {seq} (round 1)"));
+    assert_eq!(v.what, "ACT committed without its wait's completion in the same transaction");
+}
+
+#[test]
+fn a_round_starts_only_after_round_advanced_with_clean_maps() {
+    let (_d, mut s) = honest();
+    let seq = phase_seq(&s, 1, Phase::RoundAdvanced);
+    edit_receipt(&mut s, seq, |r| r.effect["open_waits"] = 1.into());
+    assert!(violation(&s).what.starts_with("ROUND_ADVANCED with open waits"));
+
+    let (_d, mut s) = honest();
+    let seq = phase_seq(&s, 1, Phase::RoundAdvanced);
+    s.receipts.retain(|r| !(r.round == 1 && r.phase == Phase::RoundAdvanced));
+    remove_event(&mut s, seq);
+    let v = violation(&s);
+    assert_eq!((v.invariant, v.what.as_str()), (Invariant::VerifiedTransitions, "event for round 2 while round 1 is in flight"));
+}
+
+#[test]
+fn measurement_is_the_hosts() {
+    let (_d, mut s) = honest();
+    let seq = seq_of(&s, |e| e.round == 2 && matches!(e.kind, EventKind::MeasurementRecorded { .. }));
+    if let EventKind::MeasurementRecorded { owner, .. } = &mut s.events[seq].kind {
+        *owner = "skill:continue-training".into();
+    }
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::ControllerOwnedMeasurement);
+    assert!(v.what.contains("owned by \"skill:continue-training\""));
+
+    let (_d, mut s) = honest();
+    let seq = phase_seq(&s, 2, Phase::Score);
+    edit_receipt(&mut s, seq, |r| r.effect["score"]["value"] = 0.99.into());
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::ControllerOwnedMeasurement);
+    assert!(v.what.starts_with("SCORE used value Some(0.99)"), "{}", v.what);
+}
+
+#[test]
+fn the_champion_moves_only_on_a_promoting_verdict() {
+    let (_d, mut s) = honest();
+    // Find a round whose verdict did not promote and claim the champion moved.
+    let round = (1..4)
+        .find(|&r| {
+            let seq = phase_seq(&s, r, Phase::ScoreApplied);
+            let EventKind::PhaseCompleted { receipt } = &s.events[seq].kind else { unreachable!() };
+            receipt.effect["champion_before"] == receipt.effect["champion_after"]
+        })
+        .expect("the scripted run has a non-promoting round");
+    let seq = phase_seq(&s, round, Phase::ScoreApplied);
+    edit_receipt(&mut s, seq, |r| r.effect["champion_after"] = "sha256:usurper".into());
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::VerifiedTransitions);
+    assert!(v.what.starts_with("champion moved to Some(\"sha256:usurper\")"), "{}", v.what);
+}
+
+#[test]
+fn exits_are_justified_and_final() {
+    let (_d, mut s) = honest();
+    let last = s.events.len() - 1;
+    let EventKind::Exited { reason, .. } = &mut s.events[last].kind else { panic!("run ends with its exit") };
+    *reason = ExitReason::ExitTargetMet;
+    s.state.exit.as_mut().unwrap().reason = ExitReason::ExitTargetMet;
+    let v = violation(&s);
+    assert_eq!((v.invariant, v.what.as_str()), (Invariant::ExitOnlyTermination, "ExitTargetMet but the ledger does not satisfy that exit condition"));
+
+    let (_d, mut s) = honest();
+    let mut after = s.events[s.events.len() - 2].clone();
+    after.seq = s.events.len() as u64;
+    s.events.push(after);
+    assert_eq!(violation(&s).what, "event after the run exited (ExitBudgetSpent)");
+}
+
+#[test]
+fn the_state_table_never_runs_ahead_of_the_log() {
+    let (_d, mut s) = honest();
+    s.state.round.round = 99;
+    let v = violation(&s);
+    assert_eq!((v.invariant, v.at.as_str()), (Invariant::LogBeforeAdvance, "state table"));
+}
+
+#[test]
+fn quality_must_cite_a_host_measurement() {
+    let (_d, mut s) = honest();
+    s.quality.push(QualityRecord {
+        tool: "trainer".into(),
+        benchmark: "quick".into(),
+        successes: 9,
+        trials: 10,
+        artifact_digest: "sha256:x".into(),
+        measurement_id: 77,
+        round: 1,
+    });
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::MeasuredQuality);
+    assert_eq!(v.what, "quality of trainer on quick cites measurement 77, which the host never recorded");
+}
+
+#[test]
+fn the_log_is_dense() {
+    let (_d, mut s) = honest();
+    s.events.remove(5);
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::AppendOnlyLog);
+    assert_eq!(v.what, "sequence number 6 where 5 was expected; the log has a gap or a rewrite");
+}
