@@ -469,8 +469,9 @@ impl<'a> Engine<'a> {
         Ok(())
     }
 
-    /// Records a wait for work that leaves the transaction, under this generation.
-    fn launch(&self, purpose: &str) -> Result<u64> {
+    /// Records a wait for work that leaves the transaction (a backend action, an evaluation, a
+    /// timer), under this generation; only this generation may complete it.
+    pub fn launch(&self, purpose: &str) -> Result<u64> {
         let round = self.ledger.state()?.round.round;
         let id = self.ledger.write(self.generation, |w| {
             let id = w.next(Counter::Wait)?;

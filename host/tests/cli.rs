@@ -1,0 +1,131 @@
+//! The `agentic-robot` binary: exit codes, stdout/stderr split, and every command of the foundation.
+
+mod common;
+
+use common::bin;
+use predicates::prelude::*;
+
+const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/objectives");
+
+#[test]
+fn validate_ok_prints_the_digest_of_the_exact_bytes() {
+    let path = format!("{FIXTURES}/../../../examples/quick/objective.yaml");
+    let digest = agentic_robotics::digest::sha256(&std::fs::read(&path).unwrap());
+    bin().args(["validate", &path]).assert().success().stdout(format!("OK {digest}\n"));
+}
+
+#[test]
+fn validate_lists_every_problem_with_its_field_and_exits_1() {
+    let out = bin().args(["validate", &format!("{FIXTURES}/many-problems.yaml")]).assert().code(1).get_output().stdout.clone();
+    let out = String::from_utf8(out).unwrap();
+    for field in ["comparison:", "gate.alpha:", "evaluator.command[0]:", "evaluator.command[2]:", "evaluator.command[3]:", "evaluator.command[5]:", "episodes:", "acceptance.seeds:"] {
+        assert!(out.lines().any(|l| l.starts_with(field)), "missing {field} in\n{out}");
+    }
+    bin()
+        .args(["validate", "--json", &format!("{FIXTURES}/many-problems.yaml")])
+        .assert()
+        .code(1)
+        .stdout(predicate::str::contains("\"ok\":false").and(predicate::str::contains("\"field\":\"gate.alpha\"")));
+}
+
+#[test]
+fn validate_exits_2_with_line_and_column_for_unparseable_files() {
+    bin()
+        .args(["validate", &format!("{FIXTURES}/unparseable.toml")])
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("at line 3, column"));
+    bin().args(["validate", "/no/such/objective.yaml"]).assert().code(2).stderr(predicate::str::contains("cannot read objective"));
+}
+
+#[test]
+fn init_writes_a_valid_example_and_refuses_to_overwrite() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("objective.yaml");
+    bin().args(["init", path.to_str().unwrap()]).assert().success();
+    bin().args(["validate", path.to_str().unwrap()]).assert().success();
+    std::fs::write(&path, "mine").unwrap();
+    bin().args(["init", path.to_str().unwrap()]).assert().code(1).stderr(predicate::str::contains("never overwrites"));
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), "mine");
+}
+
+#[test]
+fn run_status_export_replay_resume_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 3);
+    let run = common::run_dir(dir.path());
+    let run_s = run.to_str().unwrap();
+    bin()
+        .args(["run", obj.to_str().unwrap(), "--max-phases", "14"])
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("round   0  baseline").and(predicate::str::contains("paused; continue with `agentic-robot resume")));
+    let status = bin().args(["status", run_s, "--json"]).assert().success().get_output().stdout.clone();
+    let status: serde_json::Value = serde_json::from_slice(&status).unwrap();
+    assert_eq!(status["round"], 1);
+    assert_eq!(status["next_phase"], "MEASURE");
+    assert_eq!(status["stagnation"], 0);
+    assert!(status["champion"]["candidate_digest"].as_str().unwrap().starts_with("sha256:"));
+
+    // A second `run` of the same objective refuses to clobber the run.
+    bin().args(["run", obj.to_str().unwrap()]).assert().code(1).stderr(predicate::str::contains("a run already exists"));
+
+    bin().args(["resume", run_s, "--quiet"]).assert().success().stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
+    bin().args(["replay", run_s]).assert().success().stdout(predicate::str::starts_with("OK — 3 rounds replay consistently"));
+    // Resuming an exited run does nothing and says so.
+    bin().args(["resume", run_s]).assert().success().stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
+
+    let out = bin().args(["export", run_s, "--jsonl"]).assert().success().get_output().stdout.clone();
+    let lines: Vec<serde_json::Value> = String::from_utf8(out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines[0]["event"], "run_created");
+    assert_eq!(lines.last().unwrap()["event"], "exited");
+    assert!(lines.iter().enumerate().all(|(i, e)| e["seq"] == i));
+    assert_eq!(lines.iter().filter(|e| e["event"] == "controller_started").count(), 2);
+}
+
+#[test]
+fn tampering_with_the_ledger_file_is_reported_by_replay() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 2);
+    let run = common::run_dir(dir.path());
+    bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    // Forge a measurement owner directly in the redb file, as an attacker with file access could.
+    {
+        let db = redb::Database::create(run.join("ledger.redb")).unwrap();
+        let txn = db.begin_write().unwrap();
+        {
+            let def: redb::TableDefinition<u64, &[u8]> = redb::TableDefinition::new("events");
+            let mut t = txn.open_table(def).unwrap();
+            let (seq, mut event) = {
+                use redb::ReadableTable;
+                let hit = t
+                    .iter()
+                    .unwrap()
+                    .map(|e| e.unwrap())
+                    .map(|(k, v)| (k.value(), serde_json::from_slice::<serde_json::Value>(v.value()).unwrap()))
+                    .find(|(_, e)| e["event"] == "measurement_recorded")
+                    .unwrap();
+                hit
+            };
+            event["owner"] = "skill:evil".into();
+            t.insert(seq, serde_json::to_vec(&event).unwrap().as_slice()).unwrap();
+        }
+        txn.commit().unwrap();
+    }
+    bin()
+        .args(["replay", run.to_str().unwrap()])
+        .assert()
+        .code(1)
+        .stdout(predicate::str::starts_with("REPLAY VIOLATION: controller-owned-measurement at event"));
+}
+
+#[test]
+fn missing_runs_and_locked_runs_have_clear_errors() {
+    bin().args(["status", "/no/such/run"]).assert().code(2).stderr(predicate::str::contains("no run at /no/such/run"));
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 2);
+    let run = common::run_dir(dir.path());
+    bin().args(["run", obj.to_str().unwrap(), "--max-phases", "3"]).assert().success();
+    let _held = agentic_robotics::ledger::Ledger::open(&run).unwrap();
+    bin().args(["resume", run.to_str().unwrap()]).assert().code(3).stderr(predicate::str::contains("already being driven by another controller"));
+}
