@@ -93,10 +93,14 @@ pub fn run(objective_path: &Path, opts: &RunOptions) -> Result<(PathBuf, Outcome
     let nonce = format!("{}:{}:{}", loaded.digest, now_us(), std::process::id());
     let run_id = format!("run-{}", &crate::digest::sha256(nonce.as_bytes())[7..19]);
     let header = Header { run_id: run_id.clone(), objective_digest: loaded.digest.clone(), objective_path: abs.to_string_lossy().into_owned(), format_version: FORMAT_VERSION };
+    if run_dir.join(crate::ledger::LEDGER_FILE).exists() {
+        return Err(crate::ledger::LedgerError::Exists(run_dir).into());
+    }
+    // Keep the exact objective bytes with the run, named by the digest the run is bound to
+    // (before the ledger exists, so a crash here leaves no run to resume, only a file to reuse).
+    ArtifactStore::open(run_dir.join("artifacts"))?.put(&std::fs::read(objective_path)?)?;
     let objective_json = serde_json::to_value(&loaded.objective)?;
     let ledger = Ledger::create(&run_dir, &header, &objective_json, &RunState::new(run_id, loaded.digest.clone()))?;
-    // Keep the exact objective bytes with the run, named by the digest the run is bound to.
-    ArtifactStore::open(run_dir.join("artifacts"))?.put(&std::fs::read(objective_path)?)?;
     let outcome = drive(ledger, loaded, opts)?;
     Ok((run_dir, outcome))
 }

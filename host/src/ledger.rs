@@ -246,31 +246,40 @@ enum Db {
 
 impl Ledger {
     /// Creates a new run's ledger with its header, the `RunCreated` event and the initial state.
+    ///
+    /// Creation is atomic: the ledger is built under a temporary name and renamed into place
+    /// only once its first transaction is durable, so a crash leaves either no run or a whole one.
     pub fn create(run_dir: &Path, header: &Header, objective: &Value, initial: &RunState) -> Result<Ledger> {
         let path = run_dir.join(LEDGER_FILE);
         if path.exists() {
             return Err(LedgerError::Exists(run_dir.to_path_buf()));
         }
         std::fs::create_dir_all(run_dir).map_err(LedgerError::storage)?;
-        let db = builder().create(&path).map_err(|e| open_error(run_dir, e))?;
-        let ledger = Ledger { db: Db::Write(db), run_dir: run_dir.to_path_buf(), durable: true };
-        ledger.write(0, |w| {
-            let mut meta = w.txn.open_table(META).map_err(LedgerError::storage)?;
-            meta.insert("header", serde_json::to_string(header).expect("header serializes").as_str()).map_err(LedgerError::storage)?;
-            drop(meta);
-            for t in [CALLS, MEASUREMENTS] {
-                w.txn.open_table(t).map_err(LedgerError::storage)?;
-            }
-            w.txn.open_table(TOOL_QUALITY).map_err(LedgerError::storage)?;
-            w.append(0, EventKind::RunCreated {
-                run_id: header.run_id.clone(),
-                objective_digest: header.objective_digest.clone(),
-                objective_path: header.objective_path.clone(),
-                objective: objective.clone(),
+        let staging = run_dir.join(format!("{LEDGER_FILE}.creating"));
+        let _ = std::fs::remove_file(&staging); // a leftover of a crashed creation
+        {
+            let db = builder().create(&staging).map_err(|e| open_error(run_dir, e))?;
+            let ledger = Ledger { db: Db::Write(db), run_dir: run_dir.to_path_buf(), durable: true };
+            ledger.write(0, |w| {
+                let mut meta = w.txn.open_table(META).map_err(LedgerError::storage)?;
+                meta.insert("header", serde_json::to_string(header).expect("header serializes").as_str()).map_err(LedgerError::storage)?;
+                drop(meta);
+                for t in [CALLS, MEASUREMENTS] {
+                    w.txn.open_table(t).map_err(LedgerError::storage)?;
+                }
+                w.txn.open_table(TOOL_QUALITY).map_err(LedgerError::storage)?;
+                w.append(0, EventKind::RunCreated {
+                    run_id: header.run_id.clone(),
+                    objective_digest: header.objective_digest.clone(),
+                    objective_path: header.objective_path.clone(),
+                    objective: objective.clone(),
+                })?;
+                w.put_state(initial)
             })?;
-            w.put_state(initial)
-        })?;
-        Ok(ledger)
+        }
+        std::fs::rename(&staging, &path).map_err(LedgerError::storage)?;
+        crate::artifacts::sync_dir(run_dir).map_err(LedgerError::storage)?;
+        Ledger::open(run_dir)
     }
 
     /// Opens an existing run for writing; fails with [`LedgerError::Locked`] if another process has it.
