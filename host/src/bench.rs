@@ -1,9 +1,20 @@
-//! `agentic-robot bench`: measurements of the host itself, printed as numbers.
-use anyhow::Result;
+//! `agentic-robot bench`: measurements of the host itself, printed as numbers (JSON behind
+//! `--json`). Benchmarks are never timed assertions in tests.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+
+use crate::campaign::{self, RunOptions};
+use crate::ledger::Ledger;
+use crate::round::Phase;
 
 #[derive(clap::Subcommand, Debug)]
 pub enum BenchCommand {
-    /// Resume latency (process start to first new durable phase) against ledger size.
+    /// Resume latency: from spawning `agentic-robot resume` to the exit of a process that
+    /// completed one new durable phase, against ledger size.
     Resume {
         /// Ledger sizes to measure, in committed rounds.
         #[arg(long, value_delimiter = ',', default_value = "10,1000,10000")]
@@ -18,6 +29,106 @@ pub enum BenchCommand {
 
 pub fn run(cmd: BenchCommand) -> Result<i32> {
     match cmd {
-        BenchCommand::Resume { .. } => anyhow::bail!("not yet"),
+        BenchCommand::Resume { rounds, samples, json } => resume(&rounds, samples, json),
     }
+}
+
+/// One row of the resume benchmark.
+#[derive(Debug, serde::Serialize)]
+struct ResumeRow {
+    rounds: u64,
+    events: u64,
+    ledger_bytes: u64,
+    samples: usize,
+    median_ms: f64,
+    p90_ms: f64,
+    /// Open + lock + new generation + state read, in process (no spawn).
+    in_process_median_ms: f64,
+}
+
+fn resume(sizes: &[u64], samples: usize, json: bool) -> Result<i32> {
+    if samples == 0 {
+        bail!("--samples must be at least 1");
+    }
+    let exe = std::env::current_exe().context("locating the agentic-robot binary")?;
+    let mut rows = Vec::new();
+    for &n in sizes {
+        let dir = tempfile::tempdir()?;
+        let run = build_ledger(dir.path(), n)?;
+        let (events, ledger_bytes) = {
+            let l = Ledger::open_read_only(&run)?;
+            (l.event_count()?, std::fs::metadata(run.join(crate::ledger::LEDGER_FILE))?.len())
+        };
+        let mut spawn_ms = Vec::new();
+        let mut local_ms = Vec::new();
+        for i in 0..samples {
+            let copy = dir.path().join(format!("sample-{i}"));
+            copy_dir(&run, &copy)?;
+            let t = Instant::now();
+            let status = Command::new(&exe).args(["resume", copy.to_str().context("utf-8 path")?, "--max-phases", "1", "--quiet"]).stdout(Stdio::null()).status()?;
+            spawn_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            if !status.success() {
+                bail!("resume of a {n}-round ledger failed: {status}");
+            }
+            let t = Instant::now();
+            let l = Ledger::open(&copy)?;
+            l.write(0, |w| w.next(crate::ledger::Counter::Generation).map(|_| ()))?;
+            let _ = l.state()?;
+            local_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            std::fs::remove_dir_all(&copy)?;
+        }
+        let row = ResumeRow { rounds: n, events, ledger_bytes, samples, median_ms: quantile(&mut spawn_ms, 0.5), p90_ms: quantile(&mut spawn_ms, 0.9), in_process_median_ms: quantile(&mut local_ms, 0.5) };
+        if !json {
+            eprintln!("{n:>6} rounds  {events:>7} events  {:>9} bytes  resume median {:.2} ms  p90 {:.2} ms  (in-process open+generation {:.2} ms)", ledger_bytes, row.median_ms, row.p90_ms, row.in_process_median_ms);
+        }
+        rows.push(row);
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    }
+    Ok(0)
+}
+
+/// Builds a run with `n` committed rounds (durably, as a real run would).
+fn build_ledger(dir: &Path, n: u64) -> Result<std::path::PathBuf> {
+    let text = crate::objective::EXAMPLE
+        .replace("max_rounds: 12", &format!("max_rounds: {}", n + 100))
+        .replace("tasks: [reach, push]", "tasks: [reach]")
+        .replace("seeds: { start: 0, count: 50 }", "seeds: { start: 0, count: 10 }")
+        .replace("episodes: 100", "episodes: 10")
+        .replace("max_episodes: 5000", "max_episodes: 100000000")
+        .replace("max_wall_time_s: 3600", "max_wall_time_s: 1000000")
+        .replace("target: 0.8", "target: 1.0")
+        .replace("comparison: \">=\"", "comparison: \">\"");
+    let obj = dir.join("objective.yaml");
+    std::fs::write(&obj, text)?;
+    let (ledger, loaded) = campaign::create(&obj)?;
+    let run = loaded.run_dir.clone();
+    let phases = n * Phase::ALL.len() as u64;
+    let opts = RunOptions { max_phases: Some(phases), quiet: true };
+    campaign::drive(ledger, loaded, &opts)?;
+    let rounds = Ledger::open_read_only(&run)?.state()?.round.round;
+    if rounds != n {
+        bail!("benchmark ledger has {rounds} rounds, wanted {n}");
+    }
+    Ok(run)
+}
+
+fn copy_dir(from: &Path, to: &Path) -> Result<()> {
+    std::fs::create_dir_all(to)?;
+    for entry in std::fs::read_dir(from)? {
+        let entry = entry?;
+        let dest = to.join(entry.file_name());
+        if entry.file_type()?.is_dir() {
+            copy_dir(&entry.path(), &dest)?;
+        } else {
+            std::fs::copy(entry.path(), dest)?;
+        }
+    }
+    Ok(())
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
 }

@@ -84,6 +84,14 @@ pub enum Outcome {
 
 /// Creates a run from an objective and drives it.
 pub fn run(objective_path: &Path, opts: &RunOptions) -> Result<(PathBuf, Outcome)> {
+    let (ledger, loaded) = create(objective_path)?;
+    let run_dir = loaded.run_dir.clone();
+    let outcome = drive(ledger, loaded, opts)?;
+    Ok((run_dir, outcome))
+}
+
+/// Creates a run (its ledger, bound to the objective's digest) without driving it.
+pub fn create(objective_path: &Path) -> Result<(Ledger, Loaded)> {
     let loaded = objective::load(objective_path)?;
     if loaded.objective.acceptance.is_some() {
         bail!("acceptance: the locked holdout phase is not available in this build; remove `acceptance` to run without it");
@@ -101,8 +109,7 @@ pub fn run(objective_path: &Path, opts: &RunOptions) -> Result<(PathBuf, Outcome
     ArtifactStore::open(run_dir.join("artifacts"))?.put(&std::fs::read(objective_path)?)?;
     let objective_json = serde_json::to_value(&loaded.objective)?;
     let ledger = Ledger::create(&run_dir, &header, &objective_json, &RunState::new(run_id, loaded.digest.clone()))?;
-    let outcome = drive(ledger, loaded, opts)?;
-    Ok((run_dir, outcome))
+    Ok((ledger, loaded))
 }
 
 /// Continues an interrupted run: takes the next generation and completes the first missing phase.
@@ -116,7 +123,8 @@ pub fn resume(run_dir: &Path, opts: &RunOptions) -> Result<Outcome> {
     drive(ledger, loaded, opts)
 }
 
-fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcome> {
+/// Drives an open run with the autopilot, the scripted backend and the objective's gate.
+pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcome> {
     let mut controller = Autopilot;
     let mut backend = ScriptedBackend::default();
     let scorer = ObjectiveGate;

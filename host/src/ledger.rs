@@ -236,7 +236,6 @@ pub fn now_us() -> u64 {
 pub struct Ledger {
     db: Db,
     run_dir: PathBuf,
-    durable: bool,
 }
 
 enum Db {
@@ -259,7 +258,7 @@ impl Ledger {
         let _ = std::fs::remove_file(&staging); // a leftover of a crashed creation
         {
             let db = builder().create(&staging).map_err(|e| open_error(run_dir, e))?;
-            let ledger = Ledger { db: Db::Write(db), run_dir: run_dir.to_path_buf(), durable: true };
+            let ledger = Ledger { db: Db::Write(db), run_dir: run_dir.to_path_buf() };
             ledger.write(0, |w| {
                 let mut meta = w.txn.open_table(META).map_err(LedgerError::storage)?;
                 meta.insert("header", serde_json::to_string(header).expect("header serializes").as_str()).map_err(LedgerError::storage)?;
@@ -286,7 +285,7 @@ impl Ledger {
     pub fn open(run_dir: &Path) -> Result<Ledger> {
         let path = existing(run_dir)?;
         let db = guarded(run_dir, || builder().open(&path))?;
-        let ledger = Ledger { db: Db::Write(db), run_dir: run_dir.to_path_buf(), durable: true };
+        let ledger = Ledger { db: Db::Write(db), run_dir: run_dir.to_path_buf() };
         ledger.check()?;
         Ok(ledger)
     }
@@ -295,15 +294,9 @@ impl Ledger {
     pub fn open_read_only(run_dir: &Path) -> Result<Ledger> {
         let path = existing(run_dir)?;
         let db = guarded(run_dir, || builder().open_read_only(&path))?;
-        let ledger = Ledger { db: Db::Read(db), run_dir: run_dir.to_path_buf(), durable: true };
+        let ledger = Ledger { db: Db::Read(db), run_dir: run_dir.to_path_buf() };
         ledger.check()?;
         Ok(ledger)
-    }
-
-    /// Turns fsync-per-commit off (benchmarks that build large ledgers only). Durability is
-    /// restored by the next durable commit.
-    pub fn set_durable(&mut self, durable: bool) {
-        self.durable = durable;
     }
 
     pub fn run_dir(&self) -> &Path {
@@ -315,10 +308,7 @@ impl Ledger {
         let Db::Write(db) = &self.db else {
             return Err(LedgerError::Storage("ledger is open read-only".into()));
         };
-        let mut txn = db.begin_write().map_err(LedgerError::storage)?;
-        if !self.durable {
-            txn.set_durability(redb::Durability::None).map_err(LedgerError::storage)?;
-        }
+        let txn = db.begin_write().map_err(LedgerError::storage)?;
         let next_seq = {
             let events = txn.open_table(EVENTS).map_err(LedgerError::storage)?;
             events.last().map_err(LedgerError::storage)?.map_or(0, |(k, _)| k.value() + 1)
@@ -329,9 +319,7 @@ impl Ledger {
         crash::boundary("ledger.before_commit");
         txn.commit().map_err(LedgerError::storage)?;
         crash::boundary("ledger.after_commit");
-        if let Some(tip) = tip
-            && self.durable
-        {
+        if let Some(tip) = tip {
             crash::boundary("tip.before_write");
             let bytes = serde_json::to_vec(&tip).expect("tip serializes");
             write_atomic(&self.run_dir.join(TIP_FILE), &bytes).map_err(LedgerError::storage)?;
