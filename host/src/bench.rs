@@ -122,7 +122,9 @@ fn copy_dir(from: &Path, to: &Path) -> Result<()> {
         if entry.file_type()?.is_dir() {
             copy_dir(&entry.path(), &dest)?;
         } else {
-            std::fs::copy(entry.path(), dest)?;
+            std::fs::copy(entry.path(), &dest)?;
+            // Flush the copy now, so the timed resume does not pay for writing back its pages.
+            std::fs::File::open(&dest)?.sync_all()?;
         }
     }
     Ok(())

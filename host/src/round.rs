@@ -770,3 +770,44 @@ pub fn scratch_dir(run_dir: &std::path::Path, round: u64) -> PathBuf {
 fn fmt_rate(v: f64) -> String {
     format!("{v:.3}")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The byte form documented in docs/ledger-format.md; changing it breaks every stored key.
+    #[test]
+    fn commit_key_byte_form_is_pinned() {
+        let m = CommitKeyMaterial {
+            objective_digest: digest::sha256(b"objective"),
+            round: 3,
+            measurement_generation: 7,
+            candidate_digest: digest::sha256(b"candidate"),
+            evidence_digest: digest::sha256(b"evidence"),
+            metric: "success_rate".into(),
+            comparison: ">=".into(),
+            target: 0.7,
+        };
+        let bytes = String::from_utf8(digest::canonical_json(&m)).unwrap();
+        assert_eq!(
+            bytes,
+            format!(
+                r#"{{"candidate_digest":"{}","comparison":">=","evidence_digest":"{}","measurement_generation":7,"metric":"success_rate","objective_digest":"{}","round":3,"target":0.7}}"#,
+                digest::sha256(b"candidate"),
+                digest::sha256(b"evidence"),
+                digest::sha256(b"objective")
+            )
+        );
+        assert_eq!(m.key(), digest::sha256(bytes.as_bytes()));
+        assert_eq!(m.key(), "sha256:246957b05c0e8bd094c09e8309f55410a3a1cbbb5f269befafa9e3c962416a20");
+    }
+
+    #[test]
+    fn phases_are_totally_ordered_and_commit_phases_follow_score() {
+        let order: Vec<Phase> = std::iter::successors(Some(Phase::Bind), |p| p.next()).collect();
+        assert_eq!(order, Phase::ALL);
+        assert!(Phase::ALL.iter().filter(|p| p.is_commit()).eq(Phase::ALL[5..].iter()));
+        assert_eq!(serde_json::to_value(Phase::ReadyToScore).unwrap(), "READY_TO_SCORE");
+        assert_eq!(Phase::RegistrationCommitted.as_str(), serde_json::to_value(Phase::RegistrationCommitted).unwrap());
+    }
+}

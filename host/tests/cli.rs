@@ -128,4 +128,7 @@ fn missing_runs_and_locked_runs_have_clear_errors() {
     bin().args(["run", obj.to_str().unwrap(), "--max-phases", "3"]).assert().success();
     let _held = agentic_robotics::ledger::Ledger::open(&run).unwrap();
     bin().args(["resume", run.to_str().unwrap()]).assert().code(3).stderr(predicate::str::contains("already being driven by another controller"));
+    // Readers work beside the writer.
+    bin().args(["status", run.to_str().unwrap()]).assert().success().stdout(predicate::str::contains("phase      next MEASURE, last completed ACT"));
+    bin().args(["replay", run.to_str().unwrap()]).assert().success();
 }

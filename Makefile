@@ -1,0 +1,25 @@
+# The two commands a newcomer runs (see README.md):
+#   make demo   set everything up from a fresh clone and run the quick campaign end to end
+#   make test   run the whole test suite (what .ci/run runs)
+
+CARGO ?= cargo
+BIN := target/release/agentic-robot
+DEMO_OBJECTIVE := examples/quick/objective.yaml
+DEMO_RUN := examples/quick/runs/quick
+
+.PHONY: demo test setup build bench
+
+setup:
+	@scripts/setup.sh
+
+build: setup
+	$(CARGO) build --release --locked
+
+demo: build
+	@scripts/demo.sh $(BIN) $(DEMO_OBJECTIVE) $(DEMO_RUN)
+
+test: setup
+	$(CARGO) test --release --locked --workspace --features failpoints
+
+bench: build
+	$(BIN) bench resume
