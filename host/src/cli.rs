@@ -66,6 +66,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The promotion gate's statistics: compare, mcnemar, wilson, eprocess, study.
+    #[command(subcommand)]
+    Gate(crate::gate::cli::GateCommand),
     /// Measure the host (prints numbers; see `bench --help`).
     #[command(subcommand)]
     Bench(crate::bench::BenchCommand),
@@ -131,6 +134,7 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Export { run, out, .. } => export(&run, out.as_deref()),
         Command::Replay { run, json } => replay_cmd(&run, json),
         Command::Bench(b) => crate::bench::run(b),
+        Command::Gate(g) => crate::gate::cli::run(g),
     }
 }
 

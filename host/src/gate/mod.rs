@@ -4,6 +4,11 @@
 //! re-derived from the ledger. Bad inputs (k > n, n = 0, alpha outside (0, 1), unpaired vectors)
 //! are errors, never a silent verdict.
 
+pub mod bootstrap;
+pub mod cli;
+pub mod sequential;
+pub mod study;
+
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
 
@@ -72,6 +77,8 @@ pub enum GateError {
     MinDelta(f64),
     #[error("paired outcomes have different lengths: champion {champion}, challenger {challenger}")]
     Unpaired { champion: usize, challenger: usize },
+    #[error("resamples = {0}; the paired bootstrap needs at least {min}", min = bootstrap::MIN_RESAMPLES)]
+    Resamples(usize),
 }
 
 /// Successes out of trials for one arm.
@@ -322,6 +329,23 @@ mod tests {
         assert_eq!(confirm(None, Some(&chall), Comparison::Ge, 0.05).unwrap(), (Verdict::NoProgress, None));
     }
 
+    proptest::proptest! {
+        #[test]
+        fn wilson_brackets_the_point_estimate(n in 1u64..2000, frac in 0.0f64..=1.0, conf in 0.5f64..0.999) {
+            let k = ((n as f64) * frac).floor() as u64;
+            let (lo, hi) = wilson(c(k, n), conf).unwrap();
+            let p = k as f64 / n as f64;
+            proptest::prop_assert!(lo <= p + 1e-12 && p <= hi + 1e-12 && (0.0..=1.0).contains(&lo) && hi <= 1.0);
+        }
+
+        #[test]
+        fn half_width_shrinks_with_more_episodes_at_the_same_rate(k in 0u64..=50, m in 2u64..10) {
+            let small = agresti_caffo_half_width(c(k, 50), c(k, 50));
+            let big = agresti_caffo_half_width(c(k * m, 50 * m), c(k * m, 50 * m));
+            proptest::prop_assert!(big < small);
+        }
+    }
+
     #[test]
     fn stagnation_counter_rules() {
         assert_eq!(Verdict::NoProgress.next_stagnation(1), 2);
@@ -331,6 +355,13 @@ mod tests {
 }
 
 /// The gate an objective configures, as the round engine's scorer.
+///
+/// `fixed`: the margin rule, with a CONFIRM resolved by McNemar on the round's paired episodes.
+/// `e-process` / `msprt`: the sequential rule of `sequential.rs` over the paired episodes; the
+/// state (wealth, looks, episodes, discordant counts) goes into the SCORE receipt next to the
+/// measurement, so a later confirmation look continues the same process. A sequential verdict is
+/// PROGRESS when the e-value for "better" reaches 1/alpha, REGRESSION when the mirror-image
+/// process for "worse" does, NO_PROGRESS otherwise.
 pub struct ObjectiveGate;
 
 impl crate::round::Scorer for ObjectiveGate {
@@ -341,22 +372,39 @@ impl crate::round::Scorer for ObjectiveGate {
         candidate: crate::round::Arm<'_>,
     ) -> anyhow::Result<(Verdict, serde_json::Value)> {
         use crate::objective::GateRule;
+        use sequential::{Rule, State};
         let g = &objective.gate;
         let Some(champion) = champion else {
             return Ok((Verdict::Baseline, serde_json::json!({ "rule": "baseline" })));
         };
-        if g.rule != GateRule::Fixed {
-            anyhow::bail!("gate.rule {:?} is not available in this build; use `fixed`", g.rule);
-        }
-        let champ = Counts::new("champion", champion.successes, champion.episodes)?;
-        let chall = Counts::new("challenger", candidate.successes, candidate.episodes)?;
-        let decision = compare(champ, chall, objective.comparison, g.margin, g.min_delta)?;
-        if decision.verdict != Verdict::Confirm {
-            return Ok((decision.verdict, serde_json::json!({ "rule": "fixed", "margin": decision })));
-        }
         let a: Vec<bool> = champion.outcomes.iter().map(|o| o.success).collect();
         let b: Vec<bool> = candidate.outcomes.iter().map(|o| o.success).collect();
-        let (verdict, test) = confirm(Some(&a), Some(&b), objective.comparison, g.alpha)?;
-        Ok((verdict, serde_json::json!({ "rule": "fixed", "margin": decision, "confirmation": test })))
+        let rule = match g.rule {
+            GateRule::Fixed => {
+                let champ = Counts::new("champion", champion.successes, champion.episodes)?;
+                let chall = Counts::new("challenger", candidate.successes, candidate.episodes)?;
+                let decision = compare(champ, chall, objective.comparison, g.margin, g.min_delta)?;
+                if decision.verdict != Verdict::Confirm {
+                    return Ok((decision.verdict, serde_json::json!({ "rule": "fixed", "margin": decision })));
+                }
+                let (verdict, test) = confirm(Some(&a), Some(&b), objective.comparison, g.alpha)?;
+                return Ok((verdict, serde_json::json!({ "rule": "fixed", "margin": decision, "confirmation": test })));
+            }
+            GateRule::EProcess => Rule::E_PROCESS,
+            GateRule::Msprt => Rule::MSPRT,
+        };
+        let sign = objective.comparison.sign();
+        let mut better = State::new(rule);
+        better.push_look(&a, &b, sign)?;
+        let mut worse = State::new(rule);
+        worse.push_look(&a, &b, -sign)?;
+        let verdict = if better.rejects(g.alpha)? {
+            Verdict::Progress
+        } else if worse.rejects(g.alpha)? {
+            Verdict::Regression
+        } else {
+            Verdict::NoProgress
+        };
+        Ok((verdict, serde_json::json!({ "rule": g.rule, "alpha": g.alpha, "state": better, "e_value": better.e_value(), "reverse_e_value": worse.e_value() })))
     }
 }
