@@ -52,7 +52,7 @@ pub enum GateCommand {
     /// Anytime-valid e-value path over paired per-episode outcomes (JSONL, one episode per line).
     Eprocess {
         /// champion.jsonl,challenger.jsonl; episodes pair by (task, seed).
-        #[arg(long, value_delimiter = ',', num_args = 2)]
+        #[arg(long, value_delimiter = ',', required = true)]
         outcomes: Vec<PathBuf>,
         #[arg(long, default_value_t = 0.05)]
         alpha: f64,
@@ -176,6 +176,9 @@ fn eprocess(paths: &[PathBuf], alpha: f64, rule: &str, look: usize, comparison: 
     };
     if look == 0 {
         bail!("--look must be at least 1");
+    }
+    if paths.len() != 2 {
+        bail!("--outcomes takes two files, champion.jsonl,challenger.jsonl; got {}", paths.len());
     }
     let champion = read_outcomes(&paths[0], None)?;
     let ids: Vec<EpisodeId> = champion.iter().map(EpisodeOutcome::id).collect();
