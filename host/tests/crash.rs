@@ -164,13 +164,15 @@ fn a_crash_at_every_boundary_loses_and_duplicates_nothing() {
 }
 
 #[test]
-#[ignore = "paper scale: 14,000 injections, about an hour here; run with --ignored"]
+#[ignore = "paper scale: 14,000 injections, about 15 minutes here; run with --ignored"]
 fn paper_scale() {
     let target = std::env::var("CRASH_INJECTIONS").ok().and_then(|v| v.parse().ok()).unwrap_or(14_000);
     let mut tally = Tally::default();
     let mut seed_start = 0;
     while tally.injections < target {
+        let before = tally.injections;
         sweep(12, seed_start, target, &mut tally);
+        assert!(tally.injections > before, "a sweep injected nothing: is the binary built with --features failpoints?");
         seed_start += 1000;
     }
     eprintln!("paper-scale sweep: {} injections, {} lost, {} duplicated", tally.injections, tally.lost, tally.duplicated);
