@@ -66,6 +66,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The tool registry: list, show, call, quality, check.
+    #[command(subcommand)]
+    Tools(crate::registry::cli::ToolsCommand),
     /// The promotion gate's statistics: compare, mcnemar, wilson, eprocess, study.
     #[command(subcommand)]
     Gate(crate::gate::cli::GateCommand),
@@ -104,6 +107,9 @@ pub fn main() -> i32 {
 }
 
 fn exit_code(e: &anyhow::Error) -> i32 {
+    if e.downcast_ref::<crate::invoke::Refusal>().is_some() {
+        return 1;
+    }
     if let Some(o) = e.downcast_ref::<ObjectiveError>() {
         return o.exit_code();
     }
@@ -135,6 +141,7 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Replay { run, json } => replay_cmd(&run, json),
         Command::Bench(b) => crate::bench::run(b),
         Command::Gate(g) => crate::gate::cli::run(g),
+        Command::Tools(t) => crate::registry::cli::run(t),
     }
 }
 

@@ -53,16 +53,19 @@ pub enum Counter {
     Measurement,
     /// Wait ids (one per launched wait/worker/timer).
     Wait,
+    /// Tool-call ids (one per recorded call).
+    Call,
 }
 
 impl Counter {
-    pub const ALL: [Counter; 3] = [Counter::Generation, Counter::Measurement, Counter::Wait];
+    pub const ALL: [Counter; 4] = [Counter::Generation, Counter::Measurement, Counter::Wait, Counter::Call];
 
     pub fn key(self) -> &'static str {
         match self {
             Counter::Generation => "generation",
             Counter::Measurement => "measurement",
             Counter::Wait => "wait",
+            Counter::Call => "call",
         }
     }
 }
@@ -103,6 +106,10 @@ pub enum EventKind {
     /// The objective file no longer matches the bound digest; the controller halted.
     ObjectiveChanged { expected: Sha256Hex, found: String },
     Exited { reason: ExitReason, detail: String },
+    /// A tool call ran (its record is in the `calls` table under the same id).
+    ToolCalled { call: u64, tool: String, caller: String, clean: bool },
+    /// A tool call was refused before anything ran.
+    ToolCallRefused { tool: String, caller: String, reason: String },
 }
 
 /// Why a run ended. Interruption is never an exit.
@@ -374,6 +381,22 @@ impl Ledger {
         self.read(|r| {
             let t = r.open_table(MEASUREMENTS).map_err(LedgerError::storage)?;
             t.iter().map_err(LedgerError::storage)?.map(|e| decode(e.map_err(LedgerError::storage)?.1.value())).collect()
+        })
+    }
+
+    /// All call records, in id order.
+    pub fn calls(&self) -> Result<Vec<CallRecord>> {
+        self.read(|r| {
+            let t = r.open_table(CALLS).map_err(LedgerError::storage)?;
+            t.iter().map_err(LedgerError::storage)?.map(|e| decode(e.map_err(LedgerError::storage)?.1.value())).collect()
+        })
+    }
+
+    /// The quality record of one tool on one benchmark.
+    pub fn quality_of(&self, tool: &str, benchmark: &str) -> Result<Option<QualityRecord>> {
+        self.read(|r| {
+            let t = r.open_table(TOOL_QUALITY).map_err(LedgerError::storage)?;
+            t.get((tool, benchmark)).map_err(LedgerError::storage)?.map(|v| decode(v.value())).transpose()
         })
     }
 

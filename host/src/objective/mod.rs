@@ -51,6 +51,17 @@ pub struct Objective {
     pub allowed_executables: Vec<String>,
     #[serde(default)]
     pub acceptance: Option<Acceptance>,
+    /// The rate a tool must be shown to reach (Wilson lower bound) to be labelled effective on
+    /// this benchmark; defaults to `target`.
+    #[serde(default)]
+    pub tool_quality_threshold: Option<f64>,
+}
+
+impl Objective {
+    /// The effective/ineffective threshold for tool quality.
+    pub fn quality_threshold(&self) -> f64 {
+        self.tool_quality_threshold.unwrap_or(self.target)
+    }
 }
 
 /// Which backend executes actions and evaluations.

@@ -14,7 +14,7 @@ use serde::Serialize;
 use serde_json::Value;
 
 use crate::gate::Verdict;
-use crate::ledger::{Counter, Event, EventKind, ExitReason, Header, Ledger, LedgerError, MeasurementRecord, QualityRecord, Receipt};
+use crate::ledger::{CallRecord, Counter, Event, EventKind, ExitReason, Header, Ledger, LedgerError, MeasurementRecord, QualityRecord, Receipt};
 use crate::objective::Objective;
 use crate::round::{CommitKeyMaterial, Phase, RunState, Score, round_key};
 
@@ -26,6 +26,7 @@ pub struct Snapshot {
     pub receipts: Vec<Receipt>,
     pub measurements: Vec<MeasurementRecord>,
     pub quality: Vec<QualityRecord>,
+    pub calls: Vec<CallRecord>,
     pub high_water: BTreeMap<&'static str, u64>,
     pub state: RunState,
 }
@@ -42,6 +43,7 @@ impl Snapshot {
             receipts: ledger.receipts()?,
             measurements: ledger.measurements()?,
             quality: ledger.quality()?,
+            calls: ledger.calls()?,
             high_water,
             state: ledger.state()?,
         })
@@ -112,6 +114,7 @@ struct Replay<'s> {
     open_waits: BTreeMap<u64, u64>,
     max_wait: u64,
     max_measurement: u64,
+    max_call: u64,
     round_measurement: Option<&'s MeasurementRecord>,
     round_score: Option<Score>,
     champion: Option<String>,
@@ -143,6 +146,7 @@ impl<'s> Replay<'s> {
             open_waits: BTreeMap::new(),
             max_wait: 0,
             max_measurement: 0,
+            max_call: 0,
             round_measurement: None,
             round_score: None,
             champion: None,
@@ -229,6 +233,18 @@ impl<'s> Replay<'s> {
                 Ok(())
             }
             EventKind::PhaseCompleted { receipt } => self.phase(e, receipt),
+            EventKind::ToolCalled { call, tool, caller, .. } => {
+                if *call <= self.max_call {
+                    return Err(v(Invariant::LogBeforeAdvance, at(e), format!("call id {call} reused or decreased (previous {})", self.max_call)));
+                }
+                self.max_call = *call;
+                match self.s.calls.iter().find(|c| c.call_id == *call) {
+                    Some(c) if c.tool == *tool && c.caller == *caller && c.generation == e.generation => Ok(()),
+                    Some(_) => Err(v(Invariant::LogBeforeAdvance, at(e), format!("call {call} in the calls table differs from its log entry"))),
+                    None => Err(v(Invariant::LogBeforeAdvance, at(e), format!("call {call} is logged but not in the calls table"))),
+                }
+            }
+            EventKind::ToolCallRefused { .. } => Ok(()),
             EventKind::Exited { reason, .. } => self.exit(e, *reason),
         }
     }
@@ -436,7 +452,12 @@ impl<'s> Replay<'s> {
                 return Err(v(Invariant::MeasuredQuality, "tool_quality table".into(), format!("quality of {} on {} cites measurement {}, which the host never recorded", q.tool, q.benchmark, q.measurement_id)));
             }
         }
-        let maxima = [("generation", self.generation), ("measurement", self.max_measurement), ("wait", self.max_wait)];
+        for c in &self.s.calls {
+            if !self.s.events.iter().any(|e| matches!(&e.kind, EventKind::ToolCalled { call, .. } if *call == c.call_id)) {
+                return Err(v(Invariant::LogBeforeAdvance, "calls table".into(), format!("call {} has no ToolCalled event", c.call_id)));
+            }
+        }
+        let maxima = [("generation", self.generation), ("measurement", self.max_measurement), ("wait", self.max_wait), ("call", self.max_call)];
         for (name, seen) in maxima {
             let hw = self.s.high_water.get(name).copied().unwrap_or(0);
             if hw < seen {

@@ -1,0 +1,358 @@
+//! The invocation pipeline: the one function every caller (CLI, skills, MCP, the controller) uses
+//! to run a tool.
+//!
+//! `call` validates the arguments against the descriptor's schema (defaults applied first),
+//! refuses run-path arguments that escape the run directory, renders the argv template (a value
+//! is always exactly one argv element; no shell is ever involved), checks the executable against
+//! the allowlist, runs the process in its own process group under the descriptor's timeout, and
+//! captures stdout/stderr up to a cap (full sizes and digests are kept). A launch failure or a
+//! timeout is a *result* in the [`Envelope`], not an error; a [`Refusal`] means nothing ran.
+//! When the call ends, the whole process group is killed, so a tool leaves nothing running.
+
+use std::io::Read;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
+use sha2::{Digest as _, Sha256};
+
+use crate::digest::{self, Sha256Hex};
+use crate::ledger::{CallRecord, Counter, EventKind, Ledger, now_us};
+use crate::objective::{Problem, field_path, preflight};
+use crate::registry::{Invoke, Tool};
+
+/// Default cap on captured bytes per stream.
+pub const OUTPUT_CAP: usize = 64 * 1024;
+
+/// Who is calling, on behalf of which generation and round, and within which bounds.
+#[derive(Debug, Clone)]
+pub struct CallContext {
+    /// `cli`, `mcp`, `controller`, or `skill:NAME@sha256:...`.
+    pub caller: String,
+    pub generation: u64,
+    pub round: u64,
+    /// The run directory: the process's working directory and the bound for run-path arguments.
+    pub run_dir: PathBuf,
+    /// The objective's executable allowlist, when known.
+    pub allowlist: Option<Vec<String>>,
+    pub output_cap: usize,
+}
+
+/// One captured output stream.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Stream {
+    /// The first `output_cap` bytes, as (lossy) UTF-8.
+    pub text: String,
+    /// The full size of the stream.
+    pub bytes: u64,
+    /// sha256 of the full stream.
+    pub digest: Sha256Hex,
+    pub truncated: bool,
+}
+
+/// The result of a call that ran (or tried to): a failed launch and a timeout are results here.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Envelope {
+    /// Set once the call is recorded in a run's ledger.
+    pub call_id: Option<u64>,
+    pub tool: String,
+    pub caller: String,
+    pub generation: u64,
+    pub round: u64,
+    /// The arguments after defaults, as validated.
+    pub args: Value,
+    pub args_digest: Sha256Hex,
+    pub argv: Vec<String>,
+    pub started_us: u64,
+    pub ended_us: u64,
+    pub duration_ms: f64,
+    pub exit_code: Option<i32>,
+    /// The signal that ended the process, if one did.
+    pub signal: Option<i32>,
+    pub timed_out: bool,
+    pub launch_error: Option<String>,
+    pub stdout: Stream,
+    pub stderr: Stream,
+    /// stdout parsed as JSON and checked against the output schema, when the tool declares one.
+    pub output: Option<Value>,
+    pub output_error: Option<String>,
+}
+
+impl Envelope {
+    /// Exit 0, no timeout, no launch error, and (with an output schema) a conforming output.
+    pub fn clean(&self) -> bool {
+        self.exit_code == Some(0) && !self.timed_out && self.launch_error.is_none() && self.output_error.is_none()
+    }
+}
+
+/// Why the host refused to run a call. Nothing was started.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Refusal {
+    #[error("no tool named {0:?} in the registry")]
+    UnknownTool(String),
+    #[error("tool {tool} is not invocable: {reason}")]
+    NotInvocable { tool: String, reason: String },
+    #[error("invalid arguments for {tool}: {}", problems.iter().map(|p| p.to_string()).collect::<Vec<_>>().join("; "))]
+    InvalidArgs { tool: String, problems: Vec<Problem> },
+    #[error("argument {arg} = {value:?} is outside the run directory {run_dir}")]
+    PathEscape { arg: String, value: String, run_dir: PathBuf },
+    #[error("tool {tool}: executable `{exe}` is not in allowed_executables")]
+    NotAllowed { tool: String, exe: String },
+}
+
+/// Validates, renders and runs one call.
+pub fn call(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Refusal> {
+    let d = &tool.descriptor;
+    if !d.invocable {
+        return Err(Refusal::NotInvocable { tool: d.name.clone(), reason: d.reason.clone().unwrap_or_default() });
+    }
+    let args = with_defaults(&d.args_schema, args);
+    let problems: Vec<Problem> = tool.args_validator.iter_errors(&args).map(|e| Problem::new(arg_field(e.instance_path().as_str()), e.to_string())).collect();
+    if !problems.is_empty() {
+        return Err(Refusal::InvalidArgs { tool: d.name.clone(), problems });
+    }
+    let mut values: Map<String, Value> = args.as_object().cloned().unwrap_or_default();
+    for name in tool.run_path_args() {
+        if let Some(Value::String(v)) = values.get(&name) {
+            let resolved = preflight::normalize(&ctx.run_dir.join(v));
+            if !resolved.starts_with(preflight::normalize(&ctx.run_dir)) {
+                return Err(Refusal::PathEscape { arg: name, value: v.clone(), run_dir: ctx.run_dir.clone() });
+            }
+            values.insert(name, Value::String(resolved.to_string_lossy().into_owned()));
+        }
+    }
+    let template = match &d.invoke {
+        Invoke::Argv { argv } => argv.clone(),
+        Invoke::Python { python } => {
+            let started = now_us();
+            return Ok(not_launched(tool, &args, ctx, vec![format!("python:{python}")], started, "python entry points run in the backend worker, which this build does not include".into()));
+        }
+    };
+    values.insert(crate::registry::TOOL_DIR.to_string(), Value::String(tool.dir().to_string_lossy().into_owned()));
+    let argv = render(&template, &values).map_err(|p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] })?;
+    if let Some(allow) = &ctx.allowlist
+        && !allow.iter().any(|a| a == &argv[0])
+    {
+        return Err(Refusal::NotAllowed { tool: d.name.clone(), exe: argv[0].clone() });
+    }
+    Ok(run(tool, &args, ctx, argv))
+}
+
+/// Applies the top-level `default`s of an object schema to missing keys.
+fn with_defaults(schema: &Value, args: &Value) -> Value {
+    let Value::Object(given) = args else { return args.clone() };
+    let mut out = given.clone();
+    if let Some(props) = schema.get("properties").and_then(Value::as_object) {
+        for (k, p) in props {
+            if let (false, Some(default)) = (out.contains_key(k), p.get("default")) {
+                out.insert(k.clone(), default.clone());
+            }
+        }
+    }
+    Value::Object(out)
+}
+
+fn arg_field(pointer: &str) -> String {
+    let f = field_path(pointer);
+    if f == "(root)" { "args".into() } else { format!("args.{f}") }
+}
+
+/// Renders each template element; a placeholder's value never splits into several elements.
+fn render(template: &[String], values: &Map<String, Value>) -> Result<Vec<String>, Problem> {
+    template
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            let names = preflight::placeholder_names(t).map_err(|m| Problem::new(format!("invoke.argv[{i}]"), m))?;
+            let mut pairs = Vec::new();
+            for n in &names {
+                let v = values.get(n).ok_or_else(|| Problem::new(format!("args.{n}"), format!("required by the command template ({t:?}); give it or declare a default")))?;
+                pairs.push((n.as_str(), match v {
+                    Value::String(s) => s.clone(),
+                    Value::Null => String::new(),
+                    other => other.to_string(),
+                }));
+            }
+            let refs: Vec<(&str, &str)> = pairs.iter().map(|(n, v)| (*n, v.as_str())).collect();
+            preflight::render(t, &refs).map_err(|m| Problem::new(format!("invoke.argv[{i}]"), m))
+        })
+        .collect()
+}
+
+fn empty_stream() -> Stream {
+    Stream { text: String::new(), bytes: 0, digest: digest::sha256(b""), truncated: false }
+}
+
+fn base_envelope(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>, started_us: u64) -> Envelope {
+    Envelope {
+        call_id: None,
+        tool: tool.name().to_string(),
+        caller: ctx.caller.clone(),
+        generation: ctx.generation,
+        round: ctx.round,
+        args: args.clone(),
+        args_digest: digest::canonical_sha256(args),
+        argv,
+        started_us,
+        ended_us: started_us,
+        duration_ms: 0.0,
+        exit_code: None,
+        signal: None,
+        timed_out: false,
+        launch_error: None,
+        stdout: empty_stream(),
+        stderr: empty_stream(),
+        output: None,
+        output_error: None,
+    }
+}
+
+fn not_launched(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>, started_us: u64, error: String) -> Envelope {
+    let mut e = base_envelope(tool, args, ctx, argv, started_us);
+    e.ended_us = now_us();
+    e.launch_error = Some(error);
+    e
+}
+
+fn run(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>) -> Envelope {
+    let started_us = now_us();
+    let started = Instant::now();
+    let mut cmd = Command::new(&argv[0]);
+    cmd.args(&argv[1..]).current_dir(&ctx.run_dir).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
+    let mut child = match cmd.spawn() {
+        Ok(c) => c,
+        Err(e) => {
+            let msg = format!("cannot start `{}`: {e}", argv[0]);
+            return not_launched(tool, args, ctx, argv, started_us, msg);
+        }
+    };
+    let pgid = child.id() as i32;
+    let cap = ctx.output_cap;
+    let out = capture(child.stdout.take().expect("piped"), cap);
+    let err = capture(child.stderr.take().expect("piped"), cap);
+    let (tx, rx) = std::sync::mpsc::channel();
+    let waiter = std::thread::spawn(move || {
+        let status = child.wait();
+        let _ = tx.send(());
+        status
+    });
+    let timeout = Duration::from_secs_f64(tool.descriptor.timeout_s);
+    let timed_out = rx.recv_timeout(timeout).is_err();
+    // Kill the whole group: on timeout to stop the tool, afterwards to reap anything it left.
+    kill_group(pgid);
+    let status = waiter.join().expect("waiter thread");
+    let stdout = out.join().expect("stdout reader");
+    let stderr = err.join().expect("stderr reader");
+    let mut e = base_envelope(tool, args, ctx, argv, started_us);
+    e.ended_us = now_us();
+    e.duration_ms = started.elapsed().as_secs_f64() * 1e3;
+    e.timed_out = timed_out;
+    match status {
+        Ok(s) => {
+            e.exit_code = s.code();
+            e.signal = s.signal();
+        }
+        Err(err) => e.launch_error = Some(format!("waiting for the process failed: {err}")),
+    }
+    if let Some(v) = &tool.output_validator
+        && !timed_out
+    {
+        match parse_output(&stdout, v) {
+            Ok(value) => e.output = Some(value),
+            Err(msg) => e.output_error = Some(msg),
+        }
+    }
+    e.stdout = stdout;
+    e.stderr = stderr;
+    e
+}
+
+fn parse_output(stdout: &Stream, validator: &jsonschema::Validator) -> Result<Value, String> {
+    if stdout.truncated {
+        return Err(format!("stdout was truncated at {} of {} bytes; output not parsed", stdout.text.len(), stdout.bytes));
+    }
+    let value: Value = serde_json::from_str(stdout.text.trim()).map_err(|e| format!("stdout is not one JSON document: {e}"))?;
+    let problems: Vec<String> = validator.iter_errors(&value).map(|e| format!("{}: {e}", field_path(e.instance_path().as_str()))).collect();
+    if problems.is_empty() { Ok(value) } else { Err(format!("output does not match output_schema: {}", problems.join("; "))) }
+}
+
+fn kill_group(pgid: i32) {
+    // SAFETY: killpg only sends a signal; a group that no longer exists yields ESRCH, ignored.
+    unsafe {
+        libc::killpg(pgid, libc::SIGKILL);
+    }
+}
+
+/// Reads a stream to its end on a thread, keeping the first `cap` bytes and hashing all of it.
+fn capture(mut r: impl Read + Send + 'static, cap: usize) -> std::thread::JoinHandle<Stream> {
+    std::thread::spawn(move || {
+        let mut kept = Vec::new();
+        let mut hasher = Sha256::new();
+        let mut total = 0u64;
+        let mut buf = [0u8; 8192];
+        loop {
+            match r.read(&mut buf) {
+                Ok(0) | Err(_) => break,
+                Ok(n) => {
+                    hasher.update(&buf[..n]);
+                    total += n as u64;
+                    let room = cap.saturating_sub(kept.len());
+                    kept.extend_from_slice(&buf[..n.min(room)]);
+                }
+            }
+        }
+        Stream {
+            text: String::from_utf8_lossy(&kept).into_owned(),
+            bytes: total,
+            digest: format!("{}{}", digest::PREFIX, hex::encode(hasher.finalize())),
+            truncated: total as usize > kept.len(),
+        }
+    })
+}
+
+/// Appends the call to the run's call log (record + event, one transaction) and sets `call_id`.
+pub fn record(ledger: &Ledger, envelope: &mut Envelope) -> crate::ledger::Result<u64> {
+    let id = ledger.write(envelope.generation, |w| {
+        let id = w.next(Counter::Call)?;
+        w.put_call(&CallRecord {
+            call_id: id,
+            tool: envelope.tool.clone(),
+            caller: envelope.caller.clone(),
+            generation: envelope.generation,
+            round: envelope.round,
+            args_digest: envelope.args_digest.clone(),
+            argv: envelope.argv.clone(),
+            started_us: envelope.started_us,
+            ended_us: envelope.ended_us,
+            exit_code: envelope.exit_code,
+            timed_out: envelope.timed_out,
+            launch_error: envelope.launch_error.clone(),
+            stdout_digest: envelope.stdout.digest.clone(),
+            stderr_digest: envelope.stderr.digest.clone(),
+        })?;
+        w.append(envelope.round, EventKind::ToolCalled { call: id, tool: envelope.tool.clone(), caller: envelope.caller.clone(), clean: envelope.clean() })?;
+        Ok(id)
+    })?;
+    envelope.call_id = Some(id);
+    Ok(id)
+}
+
+/// Logs a refused call (nothing ran) in the run's ledger.
+pub fn record_refusal(ledger: &Ledger, ctx: &CallContext, tool: &str, refusal: &Refusal) -> crate::ledger::Result<()> {
+    ledger.write(ctx.generation, |w| w.append(ctx.round, EventKind::ToolCallRefused { tool: tool.to_string(), caller: ctx.caller.clone(), reason: refusal.to_string() }).map(|_| ()))
+}
+
+/// The working directory for calls made outside any run (`tools call` without `--run`).
+pub fn scratch_run_dir() -> std::io::Result<tempfile::TempDir> {
+    tempfile::Builder::new().prefix("agentic-robot-call-").tempdir()
+}
+
+impl CallContext {
+    /// A context for a call from `caller` into `run_dir`, outside any controller generation.
+    pub fn new(caller: &str, run_dir: &Path) -> Self {
+        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP }
+    }
+}

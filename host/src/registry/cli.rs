@@ -1,0 +1,236 @@
+//! `agentic-robot tools ...`: list, show, call, quality, check.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde_json::{Value, json};
+
+use super::{Registry, Tool, reliability};
+use crate::invoke::{self, CallContext};
+use crate::ledger::Ledger;
+use crate::objective;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct Scope {
+    /// The descriptor folder.
+    #[arg(long, default_value = "tools")]
+    tools: PathBuf,
+    /// A run: its objective gives the allowlist, benchmark and threshold; its ledger the quality
+    /// records and call log.
+    #[arg(long)]
+    run: Option<PathBuf>,
+    /// An objective (allowlist, benchmark, threshold) when there is no run.
+    #[arg(long, conflicts_with = "run")]
+    objective: Option<PathBuf>,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum ToolsCommand {
+    /// Every tool: kind, invocable, status on the benchmark, Wilson lower bound, reliability.
+    List {
+        #[command(flatten)]
+        scope: Scope,
+        #[arg(long)]
+        json: bool,
+    },
+    /// One tool's descriptor, artifact digest, quality and reliability.
+    Show {
+        name: String,
+        #[command(flatten)]
+        scope: Scope,
+    },
+    /// Run a tool through the invocation pipeline and print its envelope (JSON).
+    Call {
+        name: String,
+        /// The arguments as a JSON object.
+        #[arg(long, default_value = "{}")]
+        args: String,
+        #[command(flatten)]
+        scope: Scope,
+    },
+    /// A tool's measured quality on the benchmark.
+    Quality {
+        name: String,
+        #[command(flatten)]
+        scope: Scope,
+    },
+    /// Validate every descriptor; exit 1 listing every problem.
+    Check {
+        #[command(flatten)]
+        scope: Scope,
+    },
+}
+
+/// What a scope resolves to.
+struct Resolved {
+    registry: Registry,
+    ledger: Option<Ledger>,
+    run_dir: Option<PathBuf>,
+    objective: Option<objective::Objective>,
+}
+
+impl Scope {
+    fn resolve(&self, write: bool) -> Result<Resolved> {
+        let (ledger, objective_path, run_dir) = match &self.run {
+            Some(run) => {
+                let ledger = if write { Ledger::open(run)? } else { Ledger::open_read_only(run)? };
+                let path = PathBuf::from(ledger.header()?.objective_path);
+                (Some(ledger), Some(path), Some(run.clone()))
+            }
+            None => (None, self.objective.clone(), None),
+        };
+        let objective = objective_path.map(|p| objective::load(&p)).transpose()?.map(|l| l.objective);
+        let allow = objective.as_ref().map(|o| o.allowed_executables.clone());
+        let registry = Registry::load(&self.tools, allow.as_deref()).with_context(|| format!("reading tool descriptors in {}", self.tools.display()))?;
+        Ok(Resolved { registry, ledger, run_dir, objective })
+    }
+}
+
+impl Resolved {
+    fn benchmark(&self) -> Option<&str> {
+        self.objective.as_ref().map(|o| o.suite.as_str())
+    }
+
+    fn threshold(&self) -> f64 {
+        self.objective.as_ref().map_or(0.5, objective::Objective::quality_threshold)
+    }
+
+    fn tool(&self, name: &str) -> Result<&Tool> {
+        self.registry.get(name).with_context(|| match self.registry.rejected.iter().find(|r| r.file.file_stem().is_some_and(|s| s == name)) {
+            Some(r) => format!("tool {name:?} was rejected: {r}"),
+            None => format!("no tool named {name:?} in the registry"),
+        })
+    }
+
+    /// Quality on the objective's benchmark, and reliability from the call log.
+    fn summary(&self, tool: &Tool) -> Result<Value> {
+        let quality = match (self.benchmark(), &self.ledger) {
+            (Some(b), ledger) => {
+                let record = ledger.as_ref().map(|l| l.quality_of(tool.name(), b)).transpose()?.flatten();
+                Some(self.registry.quality(tool, b, record.as_ref(), self.threshold()))
+            }
+            (None, _) => None,
+        };
+        let calls: Vec<_> = match &self.ledger {
+            Some(l) => l.calls()?.into_iter().filter(|c| c.tool == tool.name()).collect(),
+            None => Vec::new(),
+        };
+        let rel = reliability(&calls).map(|(ok, n, lb)| json!({ "clean": ok, "calls": n, "wilson_lower": lb }));
+        Ok(json!({
+            "name": tool.name(),
+            "kind": tool.descriptor.kind,
+            "invocable": tool.descriptor.invocable,
+            "artifact_digest": tool.artifact_digest(),
+            "quality": quality,
+            "reliability": rel,
+        }))
+    }
+}
+
+pub fn run(cmd: ToolsCommand) -> Result<i32> {
+    match cmd {
+        ToolsCommand::List { scope, json } => {
+            let r = scope.resolve(false)?;
+            let rows: Vec<Value> = r.registry.tools().map(|t| r.summary(t)).collect::<Result<_>>()?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&json!({ "tools": rows, "rejected": r.registry.rejected }))?);
+            } else {
+                let bench = r.benchmark().unwrap_or("(no benchmark: give --run or --objective)");
+                println!("{:<16} {:<15} {:<10} {:<12} {:>9} {:>12}   on {bench}", "tool", "kind", "invocable", "status", "wilson_lb", "reliability");
+                for row in &rows {
+                    let q = &row["quality"];
+                    let rel = row["reliability"].get("wilson_lower").and_then(Value::as_f64).map_or("-".into(), |v| format!("{v:.3}"));
+                    println!(
+                        "{:<16} {:<15} {:<10} {:<12} {:>9} {:>12}",
+                        row["name"].as_str().unwrap_or(""),
+                        row["kind"].as_str().unwrap_or(""),
+                        if row["invocable"] == true { "yes" } else { "no" },
+                        q.get("status").and_then(Value::as_str).unwrap_or("-"),
+                        q.get("wilson_lower").and_then(Value::as_f64).map_or("-".into(), |v| format!("{v:.3}")),
+                        rel
+                    );
+                }
+                for rej in &r.registry.rejected {
+                    eprintln!("rejected: {rej}");
+                }
+            }
+            Ok(0)
+        }
+        ToolsCommand::Show { name, scope } => {
+            let r = scope.resolve(false)?;
+            let t = r.tool(&name)?;
+            let mut v = r.summary(t)?;
+            v["descriptor"] = serde_json::to_value(&t.descriptor)?;
+            v["file"] = json!(t.file);
+            v["descriptor_digest"] = json!(t.descriptor_digest);
+            println!("{}", serde_json::to_string_pretty(&v)?);
+            Ok(0)
+        }
+        ToolsCommand::Quality { name, scope } => {
+            let r = scope.resolve(false)?;
+            let t = r.tool(&name)?;
+            let v = r.summary(t)?;
+            match v.get("quality").filter(|q| !q.is_null()) {
+                Some(q) => println!("{}: {} on {} — {}", name, q["status"].as_str().unwrap_or("-"), q["benchmark"].as_str().unwrap_or("-"), q["note"].as_str().unwrap_or("")),
+                None => bail!("no benchmark to read quality on: give --run RUN or --objective OBJ"),
+            }
+            Ok(0)
+        }
+        ToolsCommand::Call { name, args, scope } => call(&name, &args, &scope),
+        ToolsCommand::Check { scope } => {
+            let r = scope.resolve(false)?;
+            for rej in &r.registry.rejected {
+                println!("{rej}");
+            }
+            if r.objective.is_none() {
+                eprintln!("note: allowlist not checked (give --objective or --run)");
+            }
+            if r.registry.rejected.is_empty() {
+                println!("OK {} tool(s)", r.registry.len());
+                Ok(0)
+            } else {
+                eprintln!("{} descriptor problem(s); {} tool(s) loaded", r.registry.rejected.len(), r.registry.len());
+                Ok(1)
+            }
+        }
+    }
+}
+
+fn call(name: &str, args: &str, scope: &Scope) -> Result<i32> {
+    let args: Value = serde_json::from_str(args).map_err(|e| anyhow::anyhow!("--args is not JSON: {e}"))?;
+    let r = scope.resolve(true)?;
+    let tool = r.tool(name)?;
+    let scratch;
+    let run_dir: &Path = match &r.run_dir {
+        Some(d) => d,
+        None => {
+            scratch = invoke::scratch_run_dir()?;
+            scratch.path()
+        }
+    };
+    let mut ctx = CallContext::new("cli", run_dir);
+    ctx.allowlist = r.objective.as_ref().map(|o| o.allowed_executables.clone());
+    if let Some(l) = &r.ledger {
+        let state = l.state()?;
+        if let Some(exit) = state.exit {
+            bail!("run {} has exited ({:?}); its ledger is sealed", run_dir.display(), exit.reason);
+        }
+        ctx.generation = l.high_water(crate::ledger::Counter::Generation)?;
+        ctx.round = state.round.round;
+    }
+    match invoke::call(tool, &args, &ctx) {
+        Ok(mut envelope) => {
+            if let Some(l) = &r.ledger {
+                invoke::record(l, &mut envelope)?;
+            }
+            println!("{}", serde_json::to_string_pretty(&envelope)?);
+            Ok(0)
+        }
+        Err(refusal) => {
+            if let Some(l) = &r.ledger {
+                invoke::record_refusal(l, &ctx, name, &refusal)?;
+            }
+            Err(refusal.into())
+        }
+    }
+}
