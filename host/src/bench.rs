@@ -25,12 +25,117 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Invocation-pipeline overhead over a bare spawn of the same process.
+    Invoke {
+        #[arg(long, default_value_t = 300)]
+        calls: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Registry load and lookup latency for many tools.
+    Registry {
+        #[arg(long, default_value_t = 1000)]
+        tools: usize,
+        #[arg(long, default_value_t = 100_000)]
+        lookups: usize,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 pub fn run(cmd: BenchCommand) -> Result<i32> {
     match cmd {
         BenchCommand::Resume { rounds, samples, json } => resume(&rounds, samples, json),
+        BenchCommand::Invoke { calls, json } => invoke_overhead(calls, json),
+        BenchCommand::Registry { tools, lookups, json } => registry_lookup(tools, lookups, json),
     }
+}
+
+/// Writes a descriptor for a trivial tool named `name` (runs `/bin/true`).
+fn trivial_descriptor(dir: &Path, name: &str) -> Result<()> {
+    let text = format!(
+        "name = \"{name}\"\nversion = \"1\"\nkind = \"other\"\ndescription = \"d\"\nwhen_to_use = \"w\"\ntimeout_s = 10\ninvocable = true\n[invoke]\nargv = [\"/bin/true\", \"{{n}}\"]\n[args_schema]\ntype = \"object\"\nproperties.n = {{ type = \"integer\", default = 1 }}\n"
+    );
+    std::fs::write(dir.join(format!("{name}.toml")), text)?;
+    Ok(())
+}
+
+fn invoke_overhead(calls: usize, json: bool) -> Result<i32> {
+    if calls == 0 {
+        bail!("--calls must be at least 1");
+    }
+    let dir = tempfile::tempdir()?;
+    trivial_descriptor(dir.path(), "nop")?;
+    let reg = crate::registry::Registry::load(dir.path(), None)?;
+    let tool = reg.get("nop").context("benchmark tool")?;
+    let ctx = crate::invoke::CallContext::new("bench", dir.path());
+    let args = serde_json::json!({});
+    let mut bare = Vec::new();
+    let mut piped = Vec::new();
+    let mut pipeline = Vec::new();
+    for _ in 0..calls {
+        let t = Instant::now();
+        Command::new("/bin/true").arg("1").status()?;
+        bare.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        Command::new("/bin/true").arg("1").stdout(Stdio::piped()).stderr(Stdio::piped()).output()?;
+        piped.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        let e = crate::invoke::call(tool, &args, &ctx)?;
+        pipeline.push(t.elapsed().as_secs_f64() * 1e3);
+        if e.exit_code != Some(0) {
+            bail!("benchmark tool failed: {e:?}");
+        }
+    }
+    let (b50, p50, c50) = (quantile(&mut bare, 0.5), quantile(&mut piped, 0.5), quantile(&mut pipeline, 0.5));
+    let (b90, c90) = (quantile(&mut bare, 0.9), quantile(&mut pipeline, 0.9));
+    let out = serde_json::json!({
+        "calls": calls,
+        "bare_spawn_ms": { "p50": b50, "p90": b90 },
+        "spawn_with_captured_output_ms": { "p50": p50 },
+        "pipeline_ms": { "p50": c50, "p90": c90 },
+        "added_p50_ms": c50 - b50,
+    });
+    if json {
+        println!("{out}");
+    } else {
+        eprintln!("{calls} calls of /bin/true: bare spawn p50 {b50:.3} ms (p90 {b90:.3}); with captured output p50 {p50:.3} ms; full pipeline p50 {c50:.3} ms (p90 {c90:.3}); added p50 {:.3} ms", c50 - b50);
+    }
+    Ok(0)
+}
+
+fn registry_lookup(tools: usize, lookups: usize, json: bool) -> Result<i32> {
+    let dir = tempfile::tempdir()?;
+    for i in 0..tools {
+        trivial_descriptor(dir.path(), &format!("tool-{i:05}"))?;
+    }
+    let t = Instant::now();
+    let reg = crate::registry::Registry::load(dir.path(), None)?;
+    let load_ms = t.elapsed().as_secs_f64() * 1e3;
+    if reg.len() != tools {
+        bail!("loaded {} of {tools} tools: {:?}", reg.len(), reg.rejected.first());
+    }
+    let names: Vec<String> = (0..lookups).map(|i| format!("tool-{:05}", (i * 7919) % tools.max(1))).collect();
+    let mut ns = Vec::with_capacity(lookups);
+    for n in &names {
+        let t = Instant::now();
+        let found = reg.get(n).is_some();
+        ns.push(t.elapsed().as_secs_f64() * 1e9);
+        if !found {
+            bail!("lookup of {n} failed");
+        }
+    }
+    let t = Instant::now();
+    let listed = reg.tools().count();
+    let list_us = t.elapsed().as_secs_f64() * 1e6;
+    let (p50, p99) = (quantile(&mut ns, 0.5), quantile(&mut ns, 0.99));
+    let out = serde_json::json!({ "tools": tools, "load_ms": load_ms, "lookup_ns": { "p50": p50, "p99": p99 }, "list_all_us": list_us, "listed": listed });
+    if json {
+        println!("{out}");
+    } else {
+        eprintln!("{tools} tools: load (parse + schema + compile) {load_ms:.1} ms; lookup p50 {p50:.0} ns, p99 {p99:.0} ns; iterate all {list_us:.1} us");
+    }
+    Ok(0)
 }
 
 /// One row of the resume benchmark.

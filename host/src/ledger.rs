@@ -108,6 +108,8 @@ pub enum EventKind {
     Exited { reason: ExitReason, detail: String },
     /// A tool call ran (its record is in the `calls` table under the same id).
     ToolCalled { call: u64, tool: String, caller: String, clean: bool },
+    /// A host measurement of a tool's artifact set its quality on a benchmark (REGISTRATION_COMMITTED).
+    QualityRecorded { tool: String, benchmark: String, measurement: u64 },
     /// A tool call was refused before anything ran.
     ToolCallRefused { tool: String, caller: String, reason: String },
 }

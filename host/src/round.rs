@@ -164,6 +164,9 @@ pub struct RoundRecord {
     pub measure_error: Option<String>,
     pub score: Option<Score>,
     pub commit_key: Option<Sha256Hex>,
+    /// The registry tool this round's candidate is, when the round measures a tool directly.
+    #[serde(default)]
+    pub tool_under_test: Option<String>,
     /// Open waits (launched, not completed) by id.
     pub waits: BTreeMap<u64, Wait>,
 }
@@ -179,6 +182,7 @@ impl RoundRecord {
             measure_error: None,
             score: None,
             commit_key: None,
+            tool_under_test: None,
             waits: BTreeMap::new(),
         }
     }
@@ -275,6 +279,10 @@ pub trait Controller {
 pub struct ActOutput {
     pub artifact: Vec<u8>,
     pub summary: String,
+    /// Set when the candidate *is* a registry tool's current artifact (an `evaluate-tool` action):
+    /// the round's measurement is then a direct measurement of that tool and sets its quality
+    /// at REGISTRATION_COMMITTED.
+    pub measures_tool: Option<String>,
 }
 
 /// Executes actions and evaluations. Implementations must not decide anything the host owns:
@@ -528,8 +536,11 @@ impl<'a> Engine<'a> {
         let out = self.backend.act(round, champion.as_deref(), &actions, &scratch).context("backend action failed")?;
         let digest = self.store.put(&out.artifact)?;
         let candidate = Candidate { digest: digest.clone(), summary: out.summary };
-        let effect = json!({ "candidate": candidate });
-        self.complete(state, wait, Phase::Act, effect, |s| s.round.candidate = Some(candidate))
+        let effect = json!({ "candidate": candidate, "measures_tool": out.measures_tool });
+        self.complete(state, wait, Phase::Act, effect, |s| {
+            s.round.candidate = Some(candidate);
+            s.round.tool_under_test = out.measures_tool;
+        })
     }
 
     fn measure(&mut self, _state: RunState) -> Result<()> {
@@ -713,7 +724,18 @@ impl<'a> Engine<'a> {
     /// Tool-quality and skill-lifecycle updates ride this phase (the registry and skills land
     /// them); a round with none still records the empty update under its commit key.
     fn registration_committed(&mut self, state: RunState) -> Result<()> {
-        self.commit(state, Phase::RegistrationCommitted, json!({ "tool_quality": [], "skills": [] }), |_, _| Ok(Value::Null))
+        let update = match (&state.round.tool_under_test, &state.round.measurement, &state.round.candidate) {
+            (Some(tool), Some(m), Some(c)) => Some(crate::registry::quality_from_measurement(tool, &c.digest, m).map_err(|e| anyhow!(e))?),
+            _ => None,
+        };
+        let effect = json!({ "tool_quality": update.iter().collect::<Vec<_>>(), "skills": [] });
+        self.commit(state, Phase::RegistrationCommitted, effect, |w, s| {
+            if let Some(q) = &update {
+                w.put_quality(q)?;
+                w.append(s.round.round, EventKind::QualityRecorded { tool: q.tool.clone(), benchmark: q.benchmark.clone(), measurement: q.measurement_id })?;
+            }
+            Ok(Value::Null)
+        })
     }
 
     fn cleanup_complete(&mut self, state: RunState) -> Result<()> {

@@ -81,6 +81,11 @@ impl Backend for ScriptedBackend {
             Some(bytes) => serde_json::from_slice::<Checkpoint>(bytes).context("champion is not a scripted checkpoint")?,
             None => Checkpoint { kind: "scripted-checkpoint".into(), skill: BASELINE_SKILL, tries: BTreeMap::new(), round },
         };
+        if class == "evaluate-tool" {
+            // Re-measure the champion as the `policy` tool's artifact, unchanged.
+            let bytes = champion.context("evaluate-tool needs a champion to measure")?.to_vec();
+            return Ok(ActOutput { artifact: bytes, summary: "evaluate-tool: the champion as the policy tool".into(), measures_tool: Some("policy".into()) });
+        }
         ckpt.round = round;
         if class != "baseline" {
             let Some(&(_, gain)) = CLASSES.iter().find(|(c, _)| *c == class) else {
@@ -94,7 +99,7 @@ impl Backend for ScriptedBackend {
         // Scratch is the backend's working space for the round; the host removes it at cleanup.
         std::fs::write(scratch.join("train.log"), format!("round {round}: {class} -> skill {:.4}\n", ckpt.skill))?;
         let summary = format!("{class}: latent skill {:.3}", ckpt.skill);
-        Ok(ActOutput { artifact: serde_json::to_vec(&ckpt)?, summary })
+        Ok(ActOutput { artifact: serde_json::to_vec(&ckpt)?, summary, measures_tool: None })
     }
 
     fn evaluate(&mut self, _round: u64, candidate: &[u8], episodes: &[EpisodeId]) -> Result<Vec<u8>> {

@@ -245,6 +245,13 @@ impl<'s> Replay<'s> {
                 }
             }
             EventKind::ToolCallRefused { .. } => Ok(()),
+            EventKind::QualityRecorded { tool, measurement, .. } => {
+                let in_registration = self.s.events.iter().any(|x| x.txn == e.txn && matches!(&x.kind, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
+                if !in_registration || self.round_measurement.map(|m| m.id) != Some(*measurement) {
+                    return Err(v(Invariant::MeasuredQuality, at(e), format!("quality of {tool} set outside REGISTRATION_COMMITTED or from another round's measurement ({measurement})")));
+                }
+                Ok(())
+            }
             EventKind::Exited { reason, .. } => self.exit(e, *reason),
         }
     }

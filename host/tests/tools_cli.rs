@@ -1,0 +1,89 @@
+//! `agentic-robot tools ...` end to end: check, list, show, call (recorded in a run), quality.
+
+mod common;
+
+use common::bin;
+use predicates::prelude::*;
+use serde_json::Value;
+
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+
+fn path(rel: &str) -> String {
+    format!("{ROOT}/{rel}")
+}
+
+#[test]
+fn check_accepts_the_seeded_tools_and_lists_every_broken_one() {
+    bin()
+        .args(["tools", "check", "--tools", &path("tools"), "--objective", &path("examples/quick/objective.yaml")])
+        .assert()
+        .success()
+        .stdout("OK 6 tool(s)\n");
+    let out = bin()
+        .args(["tools", "check", "--tools", &path("tests/fixtures/tools-broken"), "--objective", &path("examples/quick/objective.yaml")])
+        .assert()
+        .code(1)
+        .get_output()
+        .stdout
+        .clone();
+    let out = String::from_utf8(out).unwrap();
+    assert!(out.lines().any(|l| l.contains("bad-name.toml: name:")), "{out}");
+    assert!(out.lines().any(|l| l.contains("no-timeout.toml: (root):") && l.contains("timeout_s")), "{out}");
+    assert!(out.lines().any(|l| l.contains("shell.toml: invoke.argv[0]: executable `bash` is not in allowed_executables")), "{out}");
+    // The objective allows `python`, not `python3`: the good fixture is refused too, by name.
+    assert!(out.lines().any(|l| l.contains("good.toml: invoke.argv[0]: executable `python3`")), "{out}");
+}
+
+#[test]
+fn list_and_show_report_kind_status_and_artifact() {
+    let out = bin().args(["tools", "list", "--json", "--tools", &path("tools"), "--objective", &path("examples/quick/objective.yaml")]).assert().success().get_output().stdout.clone();
+    let v: Value = serde_json::from_slice(&out).unwrap();
+    let tools = v["tools"].as_array().unwrap();
+    assert_eq!(tools.len(), 6);
+    assert!(tools.iter().all(|t| t["quality"]["status"] == "unvalidated" && t["quality"]["benchmark"] == "quick"));
+    let show = bin().args(["tools", "show", "evaluator", "--tools", &path("tools")]).assert().success().get_output().stdout.clone();
+    let show: Value = serde_json::from_slice(&show).unwrap();
+    assert_eq!(show["invocable"], false);
+    assert!(show["descriptor_digest"].as_str().unwrap().starts_with("sha256:"));
+    bin().args(["tools", "show", "nope", "--tools", &path("tools")]).assert().code(1).stderr(predicate::str::contains("no tool named \"nope\""));
+}
+
+#[test]
+fn calls_into_a_run_are_recorded_and_refusals_logged() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 3);
+    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace("allowed_executables: [python]", "allowed_executables: [python, python3]")).unwrap();
+    let run = common::run_dir(dir.path());
+    bin().args(["run", obj.to_str().unwrap(), "--max-phases", "4"]).assert().success();
+    let run_s = run.to_str().unwrap();
+    let tools = path("tests/fixtures/tools");
+    let out = bin().args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", r#"{"value": "$(whoami)"}"#]).assert().success().get_output().stdout.clone();
+    let env: Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!(env["call_id"], 1);
+    assert_eq!(env["caller"], "cli");
+    assert_eq!(env["output"]["argv"][0], "$(whoami)");
+    bin()
+        .args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", r#"{"value": "x", "path": "../../outside"}"#])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("argument path = \"../../outside\" is outside the run directory"));
+    bin().args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", "{not json"]).assert().code(1).stderr(predicate::str::contains("--args is not JSON"));
+    let list = bin().args(["tools", "list", "--json", "--tools", &tools, "--run", run_s]).assert().success().get_output().stdout.clone();
+    let list: Value = serde_json::from_slice(&list).unwrap();
+    let echo = list["tools"].as_array().unwrap().iter().find(|t| t["name"] == "echo").unwrap().clone();
+    assert_eq!(echo["reliability"]["calls"], 1);
+    assert_eq!(echo["reliability"]["clean"], 1);
+    let events = bin().args(["export", run_s, "--jsonl"]).assert().success().get_output().stdout.clone();
+    let events = String::from_utf8(events).unwrap();
+    assert_eq!(events.lines().filter(|l| l.contains("\"event\":\"tool_called\"")).count(), 1);
+    assert_eq!(events.lines().filter(|l| l.contains("\"event\":\"tool_call_refused\"")).count(), 1);
+    // The run continues to its exit and still replays.
+    bin().args(["resume", run_s, "--quiet"]).assert().success();
+    bin().args(["replay", run_s]).assert().success();
+    bin().args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", r#"{"value": "x"}"#]).assert().code(1).stderr(predicate::str::contains("its ledger is sealed"));
+    bin()
+        .args(["tools", "quality", "echo", "--tools", &tools, "--run", run_s])
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("echo: unvalidated on quick — never measured on quick"));
+}
