@@ -353,10 +353,7 @@ impl Ledger {
 
     /// All events in sequence order.
     pub fn events(&self) -> Result<Vec<Event>> {
-        self.read(|r| {
-            let t = r.open_table(EVENTS).map_err(LedgerError::storage)?;
-            t.iter().map_err(LedgerError::storage)?.map(|e| decode(e.map_err(LedgerError::storage)?.1.value())).collect()
-        })
+        self.all(EVENTS)
     }
 
     /// Number of events.
@@ -373,25 +370,16 @@ impl Ledger {
 
     /// All receipts, in key order.
     pub fn receipts(&self) -> Result<Vec<Receipt>> {
-        self.read(|r| {
-            let t = r.open_table(RECEIPTS).map_err(LedgerError::storage)?;
-            t.iter().map_err(LedgerError::storage)?.map(|e| decode(e.map_err(LedgerError::storage)?.1.value())).collect()
-        })
+        self.all(RECEIPTS)
     }
 
     pub fn measurements(&self) -> Result<Vec<MeasurementRecord>> {
-        self.read(|r| {
-            let t = r.open_table(MEASUREMENTS).map_err(LedgerError::storage)?;
-            t.iter().map_err(LedgerError::storage)?.map(|e| decode(e.map_err(LedgerError::storage)?.1.value())).collect()
-        })
+        self.all(MEASUREMENTS)
     }
 
     /// All call records, in id order.
     pub fn calls(&self) -> Result<Vec<CallRecord>> {
-        self.read(|r| {
-            let t = r.open_table(CALLS).map_err(LedgerError::storage)?;
-            t.iter().map_err(LedgerError::storage)?.map(|e| decode(e.map_err(LedgerError::storage)?.1.value())).collect()
-        })
+        self.all(CALLS)
     }
 
     /// The quality record of one tool on one benchmark.
@@ -404,14 +392,19 @@ impl Ledger {
 
     /// All tool-quality records.
     pub fn quality(&self) -> Result<Vec<QualityRecord>> {
-        self.read(|r| {
-            let t = r.open_table(TOOL_QUALITY).map_err(LedgerError::storage)?;
-            t.iter().map_err(LedgerError::storage)?.map(|e| decode(e.map_err(LedgerError::storage)?.1.value())).collect()
-        })
+        self.all(TOOL_QUALITY)
     }
 
     pub fn high_water(&self, counter: Counter) -> Result<u64> {
         self.read(|r| high_water_in(&r.open_table(HIGH_WATER).map_err(LedgerError::storage)?, counter))
+    }
+
+    /// Every value of a JSON-valued table, in key order.
+    fn all<K: redb::Key + 'static, T: DeserializeOwned>(&self, table: TableDefinition<'static, K, &'static [u8]>) -> Result<Vec<T>> {
+        self.read(|r| {
+            let t = r.open_table(table).map_err(LedgerError::storage)?;
+            t.iter().map_err(LedgerError::storage)?.map(|e| decode(e.map_err(LedgerError::storage)?.1.value())).collect()
+        })
     }
 
     fn read<T>(&self, f: impl FnOnce(&redb::ReadTransaction) -> Result<T>) -> Result<T> {

@@ -58,7 +58,7 @@ fn broken_descriptors_are_rejected_with_file_field_and_reason_and_the_rest_load(
     assert_eq!(why("b-duplicate.toml")[0].0, "name");
     assert!(why("b-duplicate.toml")[0].1.contains("already defined by"));
     assert_eq!(why("c-kind.toml")[0].0, "kind");
-    assert_eq!(why("d-placeholder.toml"), vec![("invoke.argv[3]".into(), "unknown placeholder {steps}; allowed: {n}".into())]);
+    assert_eq!(why("d-placeholder.toml"), vec![("invoke.argv[3]".into(), "unknown placeholder {steps}; allowed: {n}, {tool_dir}".into())]);
     assert!(why("e-timeout.toml")[0].1.contains("timeout_s"), "{:?}", why("e-timeout.toml"));
     assert_eq!(why("f-name.toml")[0].0, "name");
     assert_eq!(why("g-exe.toml"), vec![("invoke.argv[0]".into(), "executable `bash` is not in allowed_executables (python)".into())]);
