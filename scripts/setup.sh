@@ -13,5 +13,11 @@ if [ "$(printf '%s\n%s\n' "$need_rust" "$have" | sort -V | head -1)" != "$need_r
   echo "setup: rustc $have is older than the required $need_rust" >&2
   exit 1
 fi
+# Skills are compiled for wasm32-unknown-unknown (no WASI imports).
+if ! rustup target list --installed | grep -qx wasm32-unknown-unknown; then
+  rustup target add wasm32-unknown-unknown
+fi
 # Fetch crates once, so the build and the tests work offline afterwards.
 cargo fetch --locked >/dev/null
+cargo fetch --locked --manifest-path skills-wasm/Cargo.toml >/dev/null
+scripts/build-skills.sh

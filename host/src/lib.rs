@@ -20,3 +20,4 @@ pub mod registry;
 pub mod replay;
 pub mod round;
 pub mod scripted;
+pub mod skills;

@@ -1,0 +1,61 @@
+//! Misbehaves as `params.mode` asks; the host must contain every mode with its classified failure.
+
+use agentic_skill_sdk::{Input, Skill, invoke, refusal};
+use serde_json::{Value, json};
+
+struct Hostile;
+
+/// Recursion with a live frame per call, so it cannot be turned into a loop.
+#[allow(unconditional_recursion)]
+#[inline(never)]
+fn recurse(depth: u64) -> u64 {
+    let mut frame = [0u8; 512];
+    frame[(depth % 512) as usize] = 1;
+    std::hint::black_box(&mut frame);
+    recurse(std::hint::black_box(depth + 1)) + u64::from(frame[0])
+}
+
+impl Skill for Hostile {
+    const NAME: &'static str = "hostile";
+    const VERSION: &'static str = "0.1.0";
+
+    fn run(input: Input) -> Result<Value, String> {
+        let mode = input.params.get("mode").and_then(Value::as_str).unwrap_or("");
+        match mode {
+            "loop" => loop {
+                std::hint::black_box(());
+            },
+            "allocate" => {
+                let mut hoard: Vec<Vec<u8>> = Vec::new();
+                loop {
+                    hoard.push(vec![1u8; 1 << 20]);
+                    std::hint::black_box(&hoard);
+                }
+            }
+            "recurse" => Ok(json!(recurse(std::hint::black_box(0)))),
+            "trap" => {
+                let v: Vec<u32> = Vec::new();
+                Ok(json!(v[std::hint::black_box(3)]))
+            }
+            "huge-output" => Ok(Value::String("x".repeat(100 << 20))),
+            "big-output" => Ok(Value::String("x".repeat(2 << 20))),
+            "undeclared-tool" | "evaluator" => {
+                let tool = if mode == "evaluator" { "evaluator" } else { "dataset-editor" };
+                match invoke(tool, &json!({})) {
+                    Ok(_) => Err(format!("the host ran {tool}")),
+                    Err(e) => Err(refusal(&e)),
+                }
+            }
+            "spam-calls" => {
+                for _ in 0..1000 {
+                    let _ = invoke("trainer", &json!({}));
+                }
+                Ok(json!("done"))
+            }
+            "ok" => Ok(json!({ "fine": true })),
+            other => Err(format!("unknown mode {other:?}")),
+        }
+    }
+}
+
+agentic_skill_sdk::export_skill!(Hostile);
