@@ -66,6 +66,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The skill library: list, show, check, build, test.
+    #[command(subcommand)]
+    Skill(crate::skills::cli::SkillCommand),
     /// The tool registry: list, show, call, quality, check.
     #[command(subcommand)]
     Tools(crate::registry::cli::ToolsCommand),
@@ -142,6 +145,7 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Bench(b) => crate::bench::run(b),
         Command::Gate(g) => crate::gate::cli::run(g),
         Command::Tools(t) => crate::registry::cli::run(t),
+        Command::Skill(s) => crate::skills::cli::run(s),
     }
 }
 

@@ -4,7 +4,9 @@
 //! host `skill test` uses (a registry snapshot and canned tool replies); `componentize` wraps a
 //! core module built for `wasm32-unknown-unknown` into a component.
 
+pub mod cli;
 pub mod fixture;
+pub mod library;
 pub mod runtime;
 
 /// Wraps a core wasm module (with its embedded `component-type` section, as wit-bindgen emits

@@ -1,0 +1,251 @@
+//! `agentic-robot skill ...`: list, show, check, build, test.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result, bail};
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use super::fixture::{Fixture, FixtureHost};
+use super::library::{self, Entry, LOCK_FILE, Library, Lock};
+use super::runtime::{Limits, Runtime};
+use crate::digest;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct LibraryArg {
+    /// The skill library folder.
+    #[arg(long, default_value = "skills")]
+    skills: PathBuf,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum SkillCommand {
+    /// Every admitted skill: name, version, lifecycle, strategy class, allowed tools.
+    List {
+        #[command(flatten)]
+        lib: LibraryArg,
+        #[arg(long)]
+        json: bool,
+    },
+    /// One skill's manifest and body.
+    Show {
+        name: String,
+        #[command(flatten)]
+        lib: LibraryArg,
+    },
+    /// Validate every manifest, component digest and lock entry, and admit every component;
+    /// exit 1 listing every problem.
+    Check {
+        #[command(flatten)]
+        lib: LibraryArg,
+    },
+    /// Build the skills in skills-wasm/ and install their components into the library: each
+    /// component's digest goes into its SKILL.md and LIBRARY.lock. A changed component needs a new
+    /// `metadata.version` (old versions stay in the lock).
+    Build {
+        #[command(flatten)]
+        lib: LibraryArg,
+        /// The guests' cargo workspace.
+        #[arg(long, default_value = "skills-wasm")]
+        sources: PathBuf,
+    },
+    /// Run a skill against fixtures (a registry snapshot and scripted tool replies) and check the
+    /// calls it made and the output it returned. Without --fixture: every skills/NAME/tests/*.json.
+    Test {
+        name: String,
+        #[arg(long)]
+        fixture: Vec<PathBuf>,
+        #[command(flatten)]
+        lib: LibraryArg,
+    },
+}
+
+/// A `skill test` fixture: the round input, the host's fixture, and what must happen.
+#[derive(Debug, Deserialize)]
+struct TestCase {
+    input: Value,
+    #[serde(flatten)]
+    fixture: Fixture,
+    expect: Expect,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Expect {
+    /// The tools called, in order (refused attempts included).
+    #[serde(default)]
+    calls: Option<Vec<String>>,
+    /// Keys the output must contain with these values.
+    #[serde(default)]
+    output: Option<serde_json::Map<String, Value>>,
+    /// The failure class the run must end with (`skill`, `out_of_fuel`, ...), instead of an output.
+    #[serde(default)]
+    failure: Option<String>,
+}
+
+pub fn run(cmd: SkillCommand) -> Result<i32> {
+    match cmd {
+        SkillCommand::List { lib, json } => {
+            let l = Library::load(&lib.skills)?;
+            if json {
+                let rows: Vec<Value> = l.entries.values().map(|e| json!({ "name": e.manifest.name, "manifest": e.manifest, "caller": e.caller() })).collect();
+                println!("{}", serde_json::to_string_pretty(&json!({ "skills": rows, "problems": l.problems }))?);
+            } else {
+                println!("{:<20} {:<8} {:<10} {:<18} allowed tools", "skill", "version", "lifecycle", "strategy class");
+                for e in l.entries.values() {
+                    let m = &e.manifest;
+                    println!("{:<20} {:<8} {:<10} {:<18} {}", m.name, m.metadata.version, format!("{:?}", m.metadata.lifecycle).to_lowercase(), m.metadata.strategy_class, m.allowed_tools.join(" "));
+                }
+                for p in &l.problems {
+                    eprintln!("problem: {p}");
+                }
+            }
+            Ok(0)
+        }
+        SkillCommand::Show { name, lib } => {
+            let l = Library::load(&lib.skills)?;
+            let e = entry(&l, &name)?;
+            println!("{}", serde_json::to_string_pretty(&json!({ "manifest": e.manifest, "caller": e.caller(), "component": e.component_path }))?);
+            println!("{}", e.body);
+            Ok(0)
+        }
+        SkillCommand::Check { lib } => check(&lib.skills),
+        SkillCommand::Build { lib, sources } => build(&lib.skills, &sources),
+        SkillCommand::Test { name, fixture, lib } => test(&lib.skills, &name, &fixture),
+    }
+}
+
+fn entry<'a>(l: &'a Library, name: &str) -> Result<&'a Entry> {
+    l.get(name).with_context(|| match l.problems.iter().find(|p| p.skill == name) {
+        Some(p) => format!("skill {name} is not admitted: {p}"),
+        None => format!("no skill named {name} in the library"),
+    })
+}
+
+fn check(root: &Path) -> Result<i32> {
+    let l = Library::load(root)?;
+    let rt = Runtime::new(None).map_err(|e| anyhow::anyhow!("{e:#}"))?;
+    let mut problems: Vec<String> = l.problems.iter().map(ToString::to_string).collect();
+    for e in l.entries.values() {
+        let bytes = std::fs::read(&e.component_path)?;
+        match rt.admit(&bytes) {
+            Err(err) => problems.push(format!("{}: metadata.component: refused at admission: {err}", e.manifest.name)),
+            Ok(admitted) => match rt.describe(&admitted, Box::new(FixtureHost::new(Fixture::default()))) {
+                Ok(info) if info.name == e.manifest.name && info.version == e.manifest.metadata.version => {}
+                Ok(info) => problems.push(format!("{}: describe() says {} {}, the manifest {} {}", e.manifest.name, info.name, info.version, e.manifest.name, e.manifest.metadata.version)),
+                Err(f) => problems.push(format!("{}: describe() failed: {f}", e.manifest.name)),
+            },
+        }
+    }
+    for p in &problems {
+        println!("{p}");
+    }
+    if problems.is_empty() {
+        println!("OK {} skill(s)", l.entries.len());
+        Ok(0)
+    } else {
+        eprintln!("{} problem(s)", problems.len());
+        Ok(1)
+    }
+}
+
+fn build(root: &Path, sources: &Path) -> Result<i32> {
+    // The same flags as scripts/build-skills.sh: remapped paths make the bytes reproducible.
+    let abs = std::path::absolute(sources)?;
+    let cargo_home = std::env::var("CARGO_HOME").unwrap_or_else(|_| format!("{}/.cargo", std::env::var("HOME").unwrap_or_default()));
+    let status = Command::new("cargo")
+        .args(["build", "--release", "--locked", "--target", "wasm32-unknown-unknown", "--manifest-path"])
+        .arg(sources.join("Cargo.toml"))
+        .env("RUSTFLAGS", format!("--remap-path-prefix={}=/skills-wasm --remap-path-prefix={cargo_home}=/cargo", abs.display()))
+        .status()
+        .context("running cargo for the skills")?;
+    if !status.success() {
+        bail!("building the skills failed ({status})");
+    }
+    let lock_path = root.join(LOCK_FILE);
+    let mut lock: Lock = match std::fs::read_to_string(&lock_path) {
+        Ok(t) => toml::from_str(&t).with_context(|| format!("{}", lock_path.display()))?,
+        Err(_) => Lock::new(),
+    };
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join(library::MANIFEST).is_file()).collect();
+    dirs.sort();
+    for dir in dirs {
+        let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let core = sources.join("target/wasm32-unknown-unknown/release").join(format!("{}.wasm", name.replace('-', "_")));
+        let core = std::fs::read(&core).with_context(|| format!("{name}: no core module at {}", core.display()))?;
+        let component = super::componentize(&core).with_context(|| format!("{name}: wrapping into a component"))?;
+        let manifest_path = dir.join(library::MANIFEST);
+        let text = std::fs::read_to_string(&manifest_path)?;
+        let (front, _) = library::split_frontmatter(&text).with_context(|| format!("{name}: SKILL.md has no frontmatter"))?;
+        let m: library::Manifest = serde_norway::from_str(front).with_context(|| format!("{name}: SKILL.md frontmatter"))?;
+        let digest = digest::sha256(&component);
+        let versions = lock.entry(name.clone()).or_default();
+        if let Some(locked) = versions.get(&m.metadata.version)
+            && *locked != digest
+        {
+            bail!("{name}: the component changed but metadata.version is still {} (locked to {locked}); bump the version", m.metadata.version);
+        }
+        versions.insert(m.metadata.version.clone(), digest.clone());
+        std::fs::write(dir.join(&m.metadata.component), &component)?;
+        std::fs::write(&manifest_path, text.replacen(&format!("sha256: \"{}\"", m.metadata.sha256), &format!("sha256: \"{digest}\""), 1))?;
+        println!("{name} {} {digest} ({} bytes)", m.metadata.version, component.len());
+    }
+    let header = "# Admitted skill versions: name -> version -> component digest. Written by `agentic-robot skill build`.\n";
+    std::fs::write(&lock_path, format!("{header}{}", toml::to_string(&lock)?))?;
+    Ok(0)
+}
+
+fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
+    let l = Library::load(root)?;
+    let e = entry(&l, name)?;
+    let files: Vec<PathBuf> = if fixtures.is_empty() {
+        let mut f: Vec<PathBuf> = std::fs::read_dir(e.dir.join("tests")).map(|d| d.filter_map(|x| x.ok().map(|x| x.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect()).unwrap_or_default();
+        f.sort();
+        f
+    } else {
+        fixtures.to_vec()
+    };
+    if files.is_empty() {
+        bail!("{name} has no fixtures (skills/{name}/tests/*.json) and none were given");
+    }
+    let rt = Runtime::new(None).map_err(|err| anyhow::anyhow!("{err:#}"))?;
+    let admitted = rt.admit(&std::fs::read(&e.component_path)?)?;
+    let mut failed = 0;
+    for f in &files {
+        let case: TestCase = serde_json::from_str(&std::fs::read_to_string(f)?).with_context(|| format!("fixture {}", f.display()))?;
+        let report = rt.run(&admitted, Box::new(FixtureHost::new(case.fixture)), &e.manifest.allowed_tools, &Limits::default(), &case.input);
+        let mut why = Vec::new();
+        if let Some(calls) = &case.expect.calls {
+            let made: Vec<&str> = report.attempts.iter().map(|a| a.tool.as_str()).collect();
+            if made != calls.iter().map(String::as_str).collect::<Vec<_>>() {
+                why.push(format!("calls {made:?}, expected {calls:?}"));
+            }
+        }
+        match (&report.outcome, &case.expect.failure) {
+            (Ok(out), None) => {
+                for (k, v) in case.expect.output.iter().flatten() {
+                    if out.get(k) != Some(v) {
+                        why.push(format!("output.{k} = {}, expected {v}", out.get(k).unwrap_or(&Value::Null)));
+                    }
+                }
+            }
+            (Ok(out), Some(class)) => why.push(format!("succeeded with {out}, expected failure {class}")),
+            (Err(f), Some(class)) => {
+                let got = serde_json::to_value(f)?["class"].as_str().unwrap_or("").to_string();
+                if got != *class {
+                    why.push(format!("failed with {got} ({f}), expected {class}"));
+                }
+            }
+            (Err(f), None) => why.push(format!("failed: {f}")),
+        }
+        if why.is_empty() {
+            println!("ok   {name} {}", f.display());
+        } else {
+            failed += 1;
+            println!("FAIL {name} {}: {}", f.display(), why.join("; "));
+        }
+    }
+    println!("{} passed, {failed} failed", files.len() - failed);
+    Ok(if failed == 0 { 0 } else { 1 })
+}

@@ -1,0 +1,65 @@
+//! `agentic-robot skill ...` on the shipped library: check, list, every skill's fixtures, and a
+//! tampered component refused.
+
+mod common;
+
+use common::bin;
+use predicates::prelude::*;
+
+const SKILLS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../skills");
+const NAMES: [&str; 4] = ["collect-demos", "continue-training", "dagger-relabel", "evaluate-tool"];
+
+#[test]
+fn the_library_checks_and_every_skill_passes_its_fixtures() {
+    bin().args(["skill", "check", "--skills", SKILLS]).assert().success().stdout("OK 4 skill(s)\n");
+    let out = bin().args(["skill", "list", "--json", "--skills", SKILLS]).assert().success().get_output().stdout.clone();
+    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let names: Vec<&str> = v["skills"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
+    assert_eq!(names, NAMES);
+    assert!(v["skills"][0]["caller"].as_str().unwrap().starts_with("skill:collect-demos@sha256:"));
+    for name in NAMES {
+        bin().args(["skill", "test", name, "--skills", SKILLS]).assert().success().stdout(predicate::str::contains(" 0 failed"));
+    }
+}
+
+fn copy_library(to: &std::path::Path) {
+    for entry in walk(std::path::Path::new(SKILLS)) {
+        let rel = entry.strip_prefix(SKILLS).unwrap();
+        let dest = to.join(rel);
+        std::fs::create_dir_all(dest.parent().unwrap()).unwrap();
+        std::fs::copy(&entry, dest).unwrap();
+    }
+}
+
+fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() { out.extend(walk(&p)) } else { out.push(p) }
+    }
+    out
+}
+
+#[test]
+fn a_component_whose_digest_differs_from_its_manifest_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    copy_library(dir.path());
+    let wasm = dir.path().join("continue-training/skill.wasm");
+    let mut bytes = std::fs::read(&wasm).unwrap();
+    bytes.extend_from_slice(b"\0");
+    std::fs::write(&wasm, bytes).unwrap();
+    let lib = dir.path().to_str().unwrap();
+    bin().args(["skill", "check", "--skills", lib]).assert().code(1).stdout(predicate::str::contains("continue-training: metadata.sha256: component skill.wasm hashes to"));
+    bin().args(["skill", "test", "continue-training", "--skills", lib]).assert().code(1).stderr(predicate::str::contains("is not admitted"));
+    // A failing expectation fails the test command.
+    std::fs::write(
+        dir.path().join("evaluate-tool/tests/wrong.json"),
+        r#"{ "input": { "params": {} }, "tools": [ { "name": "policy", "kind": "policy", "status": "stale" } ], "expect": { "output": { "measure_tool": "other" } } }"#,
+    )
+    .unwrap();
+    bin()
+        .args(["skill", "test", "evaluate-tool", "--skills", lib])
+        .assert()
+        .code(1)
+        .stdout(predicate::str::contains("FAIL evaluate-tool").and(predicate::str::contains("output.measure_tool = \"policy\", expected \"other\"")));
+}
