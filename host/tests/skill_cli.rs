@@ -63,3 +63,30 @@ fn a_component_whose_digest_differs_from_its_manifest_is_refused() {
         .code(1)
         .stdout(predicate::str::contains("FAIL evaluate-tool").and(predicate::str::contains("output.measure_tool = \"policy\", expected \"other\"")));
 }
+
+#[test]
+fn a_skill_calls_real_tools_through_the_pipeline_recorded_under_its_digest() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 3);
+    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace("allowed_executables: [python]", "allowed_executables: [python, python3]")).unwrap();
+    let run = common::run_dir(dir.path());
+    bin().args(["run", obj.to_str().unwrap(), "--max-phases", "3"]).assert().success();
+    let run_s = run.to_str().unwrap();
+    let tools = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/tools-for-skills");
+    let input = r#"{"round": 0, "champion": "ckpt", "workdir": "scratch/round-0", "params": {"dataset": "data/demos", "steps": 7}}"#;
+    let out = bin().args(["skill", "run", "continue-training", "--skills", SKILLS, "--tools", tools, "--run", run_s, "--input", input]).assert().success().get_output().stdout.clone();
+    let report: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!(report["outcome"]["Ok"]["candidate"], "scratch/round-0/checkpoint", "{report}");
+    // An argument that escapes the run dir is refused by the pipeline, and the skill reports it.
+    let escape = r#"{"champion": "c", "workdir": "w", "params": {"dataset": "../../etc"}}"#;
+    bin().args(["skill", "run", "continue-training", "--skills", SKILLS, "--tools", tools, "--run", run_s, "--input", escape]).assert().code(1);
+    let events = bin().args(["export", run_s, "--jsonl"]).assert().success().get_output().stdout.clone();
+    let events: Vec<serde_json::Value> = String::from_utf8(events).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let called: Vec<&serde_json::Value> = events.iter().filter(|e| e["event"] == "tool_called").collect();
+    assert_eq!(called.len(), 1);
+    assert!(called[0]["caller"].as_str().unwrap().starts_with("skill:continue-training@sha256:"), "{}", called[0]);
+    let refused: Vec<&serde_json::Value> = events.iter().filter(|e| e["event"] == "tool_call_refused").collect();
+    assert_eq!(refused.len(), 1);
+    assert!(refused[0]["reason"].as_str().unwrap().contains("outside the run directory"));
+    bin().args(["replay", run_s]).assert().success();
+}

@@ -50,6 +50,21 @@ pub enum SkillCommand {
         #[arg(long, default_value = "skills-wasm")]
         sources: PathBuf,
     },
+    /// Run a skill for real: registry lookups and tool calls through the invocation pipeline,
+    /// recorded in the run's ledger (with --run) as `skill:NAME@sha256:...`.
+    Run {
+        name: String,
+        /// The round context, as JSON.
+        #[arg(long, default_value = "{}")]
+        input: String,
+        /// The tool descriptor folder.
+        #[arg(long, default_value = "tools")]
+        tools: PathBuf,
+        #[arg(long)]
+        run: Option<PathBuf>,
+        #[command(flatten)]
+        lib: LibraryArg,
+    },
     /// Run a skill against fixtures (a registry snapshot and scripted tool replies) and check the
     /// calls it made and the output it returned. Without --fixture: every skills/NAME/tests/*.json.
     Test {
@@ -113,6 +128,7 @@ pub fn run(cmd: SkillCommand) -> Result<i32> {
         SkillCommand::Check { lib } => check(&lib.skills),
         SkillCommand::Build { lib, sources } => build(&lib.skills, &sources),
         SkillCommand::Test { name, fixture, lib } => test(&lib.skills, &name, &fixture),
+        SkillCommand::Run { name, input, tools, run, lib } => run_skill(&lib.skills, &name, &input, &tools, run.as_deref()),
     }
 }
 
@@ -248,4 +264,41 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
     }
     println!("{} passed, {failed} failed", files.len() - failed);
     Ok(if failed == 0 { 0 } else { 1 })
+}
+
+fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Path>) -> Result<i32> {
+    let input: Value = serde_json::from_str(input).map_err(|e| anyhow::anyhow!("--input is not JSON: {e}"))?;
+    let l = Library::load(root)?;
+    let e = entry(&l, name)?;
+    let (ledger, objective, run_dir, scratch) = match run {
+        Some(r) => {
+            let ledger = crate::ledger::Ledger::open(r)?;
+            let objective = crate::objective::load(Path::new(&ledger.header()?.objective_path))?.objective;
+            (Some(ledger), Some(objective), r.to_path_buf(), None)
+        }
+        None => {
+            let t = crate::invoke::scratch_run_dir()?;
+            (None, None, t.path().to_path_buf(), Some(t))
+        }
+    };
+    let registry = crate::registry::Registry::load(tools, objective.as_ref().map(|o| o.allowed_executables.as_slice()))?;
+    let mut ctx = crate::invoke::CallContext::new(&e.caller(), &run_dir);
+    ctx.allowlist = objective.as_ref().map(|o| o.allowed_executables.clone());
+    if let Some(l) = &ledger {
+        ctx.generation = l.high_water(crate::ledger::Counter::Generation)?;
+        ctx.round = l.state()?.round.round;
+    }
+    let benchmark = objective.as_ref().map_or(String::new(), |o| o.suite.clone());
+    let threshold = objective.as_ref().map_or(0.5, crate::objective::Objective::quality_threshold);
+    let rt = Runtime::new(None).map_err(|err| anyhow::anyhow!("{err:#}"))?;
+    let admitted = rt.admit(&std::fs::read(&e.component_path)?)?;
+    let recorder = ledger.as_ref().map(|l| l.run_dir().to_path_buf());
+    let host = super::host::RegistryHost::new(registry, ledger, ctx.clone(), &benchmark, threshold);
+    let report = rt.run(&admitted, Box::new(host), &e.manifest.allowed_tools, &Limits::default(), &input);
+    if let Some(dir) = recorder {
+        super::host::record_runtime_refusals(&crate::ledger::Ledger::open(&dir)?, &ctx, &report.attempts)?;
+    }
+    drop(scratch);
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(if report.outcome.is_ok() { 0 } else { 1 })
 }

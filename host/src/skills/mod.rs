@@ -6,6 +6,7 @@
 
 pub mod cli;
 pub mod fixture;
+pub mod host;
 pub mod library;
 pub mod runtime;
 

@@ -1,0 +1,113 @@
+//! The real [`SkillHost`]: the registry for lookups and the invocation pipeline for calls, with
+//! every call recorded in the run's ledger under the skill's caller name
+//! (`skill:NAME@sha256:...`).
+
+use serde_json::Value;
+
+use super::runtime::{Envelope, InvokeError, Quality, SkillHost, ToolSummary};
+use crate::invoke::{self, CallContext, Refusal};
+use crate::ledger::{CallRecord, Ledger};
+use crate::registry::{Registry, Tool, reliability};
+
+pub struct RegistryHost {
+    registry: Registry,
+    ledger: Option<Ledger>,
+    ctx: CallContext,
+    benchmark: String,
+    threshold: f64,
+}
+
+impl RegistryHost {
+    /// `ctx.caller` must be the skill's caller name; `ledger`, when given, records every call.
+    pub fn new(registry: Registry, ledger: Option<Ledger>, ctx: CallContext, benchmark: &str, threshold: f64) -> Self {
+        RegistryHost { registry, ledger, ctx, benchmark: benchmark.to_string(), threshold }
+    }
+
+    fn calls_of(&self, tool: &str) -> Vec<CallRecord> {
+        self.ledger.as_ref().and_then(|l| l.calls().ok()).unwrap_or_default().into_iter().filter(|c| c.tool == tool).collect()
+    }
+
+    fn quality_of(&self, tool: &Tool, benchmark: &str) -> crate::registry::Quality {
+        let record = self.ledger.as_ref().and_then(|l| l.quality_of(tool.name(), benchmark).ok().flatten());
+        self.registry.quality(tool, benchmark, record.as_ref(), self.threshold)
+    }
+
+    fn summary(&self, tool: &Tool) -> ToolSummary {
+        let q = self.quality_of(tool, &self.benchmark);
+        let d = &tool.descriptor;
+        ToolSummary {
+            name: d.name.clone(),
+            kind: serde_json::to_value(d.kind).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
+            description: d.description.clone(),
+            when_to_use: d.when_to_use.clone(),
+            invocable: d.invocable,
+            status: q.status.as_str().to_string(),
+            benchmark: self.benchmark.clone(),
+            wilson_lower: q.wilson_lower,
+            reliability: reliability(&self.calls_of(tool.name())).map(|(_, _, lb)| lb),
+            args_schema: d.args_schema.to_string(),
+        }
+    }
+}
+
+impl SkillHost for RegistryHost {
+    fn list_tools(&mut self) -> Vec<ToolSummary> {
+        self.registry.tools().map(|t| self.summary(t)).collect()
+    }
+
+    fn describe_tool(&mut self, name: &str) -> Option<ToolSummary> {
+        self.registry.get(name).map(|t| self.summary(t))
+    }
+
+    fn tool_quality(&mut self, name: &str, benchmark: &str) -> Option<Quality> {
+        let tool = self.registry.get(name)?;
+        let q = self.quality_of(tool, benchmark);
+        let (successes, trials) = q.record.as_ref().map_or((0, 0), |r| (r.successes, r.trials));
+        Some(Quality { benchmark: q.benchmark, status: q.status.as_str().into(), successes, trials, wilson_lower: q.wilson_lower, wilson_upper: q.wilson_upper, note: q.note })
+    }
+
+    fn invoke(&mut self, name: &str, args_json: &str) -> Result<Envelope, InvokeError> {
+        let Some(tool) = self.registry.get(name) else { return Err(InvokeError::UnknownTool(name.to_string())) };
+        let args: Value = serde_json::from_str(args_json).map_err(|e| InvokeError::SchemaViolation(format!("args: not JSON: {e}")))?;
+        match invoke::call(tool, &args, &self.ctx) {
+            Ok(mut e) => {
+                if let Some(l) = &self.ledger {
+                    invoke::record(l, &mut e).map_err(|err| InvokeError::Refused(format!("the call ran but could not be recorded: {err}")))?;
+                }
+                Ok(Envelope {
+                    call_id: e.call_id,
+                    tool: e.tool,
+                    exit_code: e.exit_code,
+                    timed_out: e.timed_out,
+                    launch_error: e.launch_error,
+                    stdout_bytes: e.stdout.bytes,
+                    stdout: e.stdout.text,
+                    stderr: e.stderr.text,
+                    output_json: e.output.map(|o| o.to_string()),
+                    duration_ms: e.duration_ms,
+                })
+            }
+            Err(refusal) => {
+                if let Some(l) = &self.ledger {
+                    let _ = invoke::record_refusal(l, &self.ctx, name, &refusal);
+                }
+                Err(match refusal {
+                    Refusal::NotInvocable { reason, .. } => InvokeError::NotInvocable(reason),
+                    Refusal::InvalidArgs { .. } => InvokeError::SchemaViolation(refusal.to_string()),
+                    Refusal::UnknownTool(n) => InvokeError::UnknownTool(n),
+                    other => InvokeError::Refused(other.to_string()),
+                })
+            }
+        }
+    }
+}
+
+/// Records a refusal the runtime made before the host saw the call (not in allowed-tools,
+/// over budget), so every attempted call leaves a trace in the ledger.
+pub fn record_runtime_refusals(ledger: &Ledger, ctx: &CallContext, attempts: &[super::runtime::Attempt]) -> crate::ledger::Result<()> {
+    for a in attempts.iter().filter(|a| a.refused.as_deref().is_some_and(|r| r.starts_with("not-allowed") || r.starts_with("budget-exhausted"))) {
+        let reason = a.refused.clone().unwrap_or_default();
+        ledger.write(ctx.generation, |w| w.append(ctx.round, crate::ledger::EventKind::ToolCallRefused { tool: a.tool.clone(), caller: ctx.caller.clone(), reason: reason.clone() }).map(|_| ()))?;
+    }
+    Ok(())
+}
