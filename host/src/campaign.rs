@@ -30,7 +30,7 @@ impl Controller for Autopilot {
         let s = ctx.state;
         if s.champion.is_none() {
             return Ok(ActionSet {
-                actions: vec![action("collect-demos", "recorder"), action("train", "trainer")],
+                actions: vec![action("collect-demos", "recorder")],
                 strategy_class: "baseline".into(),
                 rationale: "no champion yet: collect demonstrations, train, and measure a baseline".into(),
             });
@@ -52,11 +52,13 @@ impl Controller for Autopilot {
         if let Some(b) = banned {
             rationale.push_str(&format!("; switched away from {b} after {} non-improving round(s)", s.stagnation));
         }
-        let actions = match class {
-            "collect-demos" => vec![action("collect-demos", "recorder"), action("train", "trainer")],
-            "dagger-relabel" => vec![action("dagger-relabel", "policy"), action("train", "trainer")],
-            _ => vec![action("continue-training", "trainer")],
+        // Each class is one library skill, named for it, with the tool it leads with.
+        let tool = match class {
+            "collect-demos" => "recorder",
+            "dagger-relabel" => "policy",
+            _ => "trainer",
         };
+        let actions = vec![action(class, tool)];
         Ok(ActionSet { actions, strategy_class: class.to_string(), rationale })
     }
 }

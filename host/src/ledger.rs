@@ -110,6 +110,8 @@ pub enum EventKind {
     ToolCalled { call: u64, tool: String, caller: String, clean: bool },
     /// A host measurement of a tool's artifact set its quality on a benchmark (REGISTRATION_COMMITTED).
     QualityRecorded { tool: String, benchmark: String, measurement: u64 },
+    /// A skill's lifecycle moved on the evidence of committed rounds (REGISTRATION_COMMITTED).
+    SkillLifecycleChanged { skill: String, from: crate::skills::library::Lifecycle, to: crate::skills::library::Lifecycle, rounds: u64, improving: u64 },
     /// A tool call was refused before anything ran.
     ToolCallRefused { tool: String, caller: String, reason: String },
 }

@@ -108,6 +108,10 @@ pub struct RunState {
     pub episodes_spent: u64,
     /// Per strategy class: rounds tried and rounds that promoted (bounded by the number of classes).
     pub strategy_stats: BTreeMap<String, ClassStats>,
+    /// Per skill: the recorded evidence and the lifecycle it supports (updated only at
+    /// REGISTRATION_COMMITTED, from committed verdicts).
+    #[serde(default)]
+    pub skills: BTreeMap<String, SkillEvidence>,
     pub last_strategy: Option<String>,
     pub exit: Option<ExitRecord>,
 }
@@ -123,6 +127,7 @@ impl RunState {
             stagnation: 0,
             episodes_spent: 0,
             strategy_stats: BTreeMap::new(),
+            skills: BTreeMap::new(),
             last_strategy: None,
             exit: None,
         }
@@ -137,6 +142,20 @@ impl RunState {
             None => Some(Phase::Bind),
             Some(p) => p.next(),
         }
+    }
+}
+
+/// A skill's evidence in this run: comparison rounds that used it, and how many promoted.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct SkillEvidence {
+    pub rounds: u64,
+    pub improving: u64,
+    pub lifecycle: crate::skills::library::Lifecycle,
+}
+
+impl Default for SkillEvidence {
+    fn default() -> Self {
+        SkillEvidence { rounds: 0, improving: 0, lifecycle: crate::skills::library::Lifecycle::Candidate }
     }
 }
 
@@ -728,11 +747,18 @@ impl<'a> Engine<'a> {
             (Some(tool), Some(m), Some(c)) => Some(crate::registry::quality_from_measurement(tool, &c.digest, m).map_err(|e| anyhow!(e))?),
             _ => None,
         };
-        let effect = json!({ "tool_quality": update.iter().collect::<Vec<_>>(), "skills": [] });
+        let skills = skill_updates(&state);
+        let effect = json!({ "tool_quality": update.iter().collect::<Vec<_>>(), "skills": skills });
         self.commit(state, Phase::RegistrationCommitted, effect, |w, s| {
             if let Some(q) = &update {
                 w.put_quality(q)?;
                 w.append(s.round.round, EventKind::QualityRecorded { tool: q.tool.clone(), benchmark: q.benchmark.clone(), measurement: q.measurement_id })?;
+            }
+            for u in &skills {
+                if u.from != u.to {
+                    w.append(s.round.round, EventKind::SkillLifecycleChanged { skill: u.skill.clone(), from: u.from, to: u.to, rounds: u.evidence.rounds, improving: u.evidence.improving })?;
+                }
+                s.skills.insert(u.skill.clone(), u.evidence.clone());
             }
             Ok(Value::Null)
         })
@@ -782,6 +808,38 @@ impl<'a> Engine<'a> {
         })?;
         Ok(())
     }
+}
+
+/// One skill's evidence update at REGISTRATION_COMMITTED.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct SkillUpdate {
+    pub skill: String,
+    pub from: crate::skills::library::Lifecycle,
+    pub to: crate::skills::library::Lifecycle,
+    pub evidence: SkillEvidence,
+}
+
+/// The lifecycle evidence a committed round adds: every distinct skill of its action set gains a
+/// round, and an improving one if the verdict was PROGRESS. The baseline (no comparison) and
+/// failed measurements (ERROR) are not evidence about a skill.
+pub fn skill_updates(state: &RunState) -> Vec<SkillUpdate> {
+    let (Some(actions), Some(score)) = (&state.round.action_set, &state.round.score) else { return Vec::new() };
+    if matches!(score.verdict, Verdict::Baseline | Verdict::Error) {
+        return Vec::new();
+    }
+    let mut names: Vec<&str> = actions.actions.iter().map(|a| a.skill.as_str()).collect();
+    names.sort_unstable();
+    names.dedup();
+    names
+        .into_iter()
+        .map(|name| {
+            let before = state.skills.get(name).cloned().unwrap_or_default();
+            let rounds = before.rounds + 1;
+            let improving = before.improving + u64::from(score.verdict == Verdict::Progress);
+            let to = crate::skills::library::next_lifecycle(before.lifecycle, rounds, improving);
+            SkillUpdate { skill: name.to_string(), from: before.lifecycle, to, evidence: SkillEvidence { rounds, improving, lifecycle: to } }
+        })
+        .collect()
 }
 
 /// The round's scratch folder; removed at CLEANUP_COMPLETE.

@@ -115,6 +115,9 @@ struct Replay<'s> {
     max_wait: u64,
     max_measurement: u64,
     max_call: u64,
+    /// Per skill: (comparison rounds, promoting rounds), recounted from the log.
+    skills: BTreeMap<String, (u64, u64)>,
+    round_actions: Vec<String>,
     round_measurement: Option<&'s MeasurementRecord>,
     round_score: Option<Score>,
     champion: Option<String>,
@@ -147,6 +150,8 @@ impl<'s> Replay<'s> {
             max_wait: 0,
             max_measurement: 0,
             max_call: 0,
+            skills: BTreeMap::new(),
+            round_actions: Vec::new(),
             round_measurement: None,
             round_score: None,
             champion: None,
@@ -245,6 +250,15 @@ impl<'s> Replay<'s> {
                 }
             }
             EventKind::ToolCallRefused { .. } => Ok(()),
+            EventKind::SkillLifecycleChanged { skill, from, to, rounds, improving } => {
+                let in_registration = self.s.events.iter().any(|x| x.txn == e.txn && matches!(&x.kind, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
+                let seen = self.skills.get(skill).copied().unwrap_or((0, 0));
+                let rule = crate::skills::library::next_lifecycle(*from, *rounds, *improving);
+                if !in_registration || rule != *to || seen != (*rounds, *improving) {
+                    return Err(v(Invariant::VerifiedTransitions, at(e), format!("skill {skill} moved {from:?} -> {to:?} on {improving}/{rounds}, but the committed verdicts give {}/{} and the rule gives {rule:?}", seen.1, seen.0)));
+                }
+                Ok(())
+            }
             EventKind::QualityRecorded { tool, measurement, .. } => {
                 let in_registration = self.s.events.iter().any(|x| x.txn == e.txn && matches!(&x.kind, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
                 if !in_registration || self.round_measurement.map(|m| m.id) != Some(*measurement) {
@@ -316,6 +330,12 @@ impl<'s> Replay<'s> {
                 if r.effect.get("objective_digest").and_then(Value::as_str) != Some(self.digest.as_str()) {
                     return Err(v(Invariant::ObjectiveImmutability, at(e), format!("BIND ran against objective {}, the run is bound to {}", r.effect["objective_digest"], self.digest)));
                 }
+            }
+            Phase::Analyze => {
+                let mut names: Vec<String> = r.effect.pointer("/action_set/actions").and_then(Value::as_array).into_iter().flatten().filter_map(|a| a.get("skill").and_then(Value::as_str).map(str::to_owned)).collect();
+                names.sort();
+                names.dedup();
+                self.round_actions = names;
             }
             Phase::Measure => self.measured(e, r)?,
             Phase::Score => self.scored(e, r)?,
@@ -413,6 +433,13 @@ impl<'s> Replay<'s> {
             return Err(v(Invariant::VerifiedTransitions, at(e), format!("stagnation set to {} where the verdict gives {stagnation}", r.effect["stagnation_after"])));
         }
         self.stagnation = stagnation;
+        if !matches!(score.verdict, Verdict::Baseline | Verdict::Error) {
+            for skill in &self.round_actions {
+                let c = self.skills.entry(skill.clone()).or_default();
+                c.0 += 1;
+                c.1 += u64::from(score.verdict == Verdict::Progress);
+            }
+        }
         if score.verdict.promotes() {
             self.champion = after;
             self.champion_value = self.round_measurement.map(|m| m.value);

@@ -251,3 +251,22 @@ fn the_log_is_dense() {
     assert_eq!(v.invariant, Invariant::AppendOnlyLog);
     assert_eq!(v.what, "sequence number 6 where 5 was expected; the log has a gap or a rewrite");
 }
+
+#[test]
+fn skill_lifecycles_move_only_on_committed_evidence() {
+    let (_d, s) = honest();
+    let seq = seq_of(&s, |e| matches!(e.kind, EventKind::SkillLifecycleChanged { .. }));
+    check(&s).unwrap();
+    let mut forged = s.clone();
+    if let EventKind::SkillLifecycleChanged { improving, .. } = &mut forged.events[seq].kind {
+        *improving = 3;
+    }
+    let v = violation(&forged);
+    assert_eq!(v.invariant, Invariant::VerifiedTransitions);
+    assert!(v.what.contains("but the committed verdicts give 2/3"), "{}", v.what);
+    let mut early = s.clone();
+    if let EventKind::SkillLifecycleChanged { to, .. } = &mut early.events[seq].kind {
+        *to = crate::skills::library::Lifecycle::Deprecated;
+    }
+    assert!(violation(&early).what.contains("the rule gives Validated"));
+}

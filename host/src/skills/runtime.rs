@@ -27,7 +27,7 @@ use crate::digest::{self, Sha256Hex};
 
 wasmtime::component::bindgen!({ path: "../wit", world: "skill" });
 
-pub use agentic_robotics::skill::types::{Envelope, InvokeError, Quality, ToolSummary};
+pub use self::agentic_robotics::skill::types::{Envelope, InvokeError, Quality, ToolSummary};
 
 /// The WIT package this host serves.
 pub const WIT_PACKAGE: &str = "agentic-robotics:skill";
@@ -167,9 +167,9 @@ impl ResourceLimiter for Limiter {
     }
 }
 
-impl agentic_robotics::skill::types::Host for State {}
+impl self::agentic_robotics::skill::types::Host for State {}
 
-impl agentic_robotics::skill::registry::Host for State {
+impl self::agentic_robotics::skill::registry::Host for State {
     fn list_tools(&mut self) -> Vec<ToolSummary> {
         self.host.list_tools()
     }
@@ -181,7 +181,7 @@ impl agentic_robotics::skill::registry::Host for State {
     }
 }
 
-impl agentic_robotics::skill::tools::Host for State {
+impl self::agentic_robotics::skill::tools::Host for State {
     fn invoke(&mut self, name: String, args_json: String) -> Result<Envelope, InvokeError> {
         let refusal = if !self.allowed.iter().any(|a| *a == name) {
             Some(InvokeError::NotAllowed(format!("{name} is not in this skill's allowed-tools ({})", self.allowed.join(", "))))
