@@ -21,3 +21,4 @@ fi
 cargo fetch --locked >/dev/null
 cargo fetch --locked --manifest-path skills-wasm/Cargo.toml >/dev/null
 scripts/build-skills.sh
+scripts/build-py-skills.sh

@@ -54,7 +54,7 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Limits { fuel: 5_000_000_000, deadline_ms: 10_000, memory_bytes: 64 << 20, instances: 32, tables: 32, memories: 32, output_bytes: 1 << 20, tool_calls: 32 }
+        Limits { fuel: 5_000_000_000, deadline_ms: 10_000, memory_bytes: 64 << 20, instances: 64, tables: 64, memories: 64, output_bytes: 1 << 20, tool_calls: 32 }
     }
 }
 
