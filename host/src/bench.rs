@@ -32,6 +32,20 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Skill sandbox: instantiate + run of a trivial skill, a skill making 100 registry lookups,
+    /// cold compile and cache load, against spawning Python for the same lookups.
+    Skills {
+        #[arg(long, default_value_t = 2000)]
+        runs: usize,
+        /// The guests' workspace (its release build holds the hostile/bench module).
+        #[arg(long, default_value = "skills-wasm")]
+        skills_wasm: std::path::PathBuf,
+        /// The skill library (for the compile and cache-load timings).
+        #[arg(long, default_value = "skills")]
+        skills: std::path::PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
     /// Registry load and lookup latency for many tools.
     Registry {
         #[arg(long, default_value_t = 1000)]
@@ -48,6 +62,7 @@ pub fn run(cmd: BenchCommand) -> Result<i32> {
         BenchCommand::Resume { rounds, samples, json } => resume(&rounds, samples, json),
         BenchCommand::Invoke { calls, json } => invoke_overhead(calls, json),
         BenchCommand::Registry { tools, lookups, json } => registry_lookup(tools, lookups, json),
+        BenchCommand::Skills { runs, skills_wasm, skills, json } => skills_bench(runs, &skills_wasm, &skills, json),
     }
 }
 
@@ -238,4 +253,77 @@ fn copy_dir(from: &Path, to: &Path) -> Result<()> {
 fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
     v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn skills_bench(runs: usize, skills_wasm: &Path, library: &Path, json: bool) -> Result<i32> {
+    use crate::skills::fixture::{Fixture, FixtureHost};
+    use crate::skills::runtime::{Limits, Runtime};
+    if runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    let err = |e: wasmtime::Error| anyhow::anyhow!("{e:#}");
+    let core = std::fs::read(skills_wasm.join("target/wasm32-unknown-unknown/release/hostile.wasm")).context("the bench module: run scripts/build-skills.sh")?;
+    let component = crate::skills::componentize(&core)?;
+    let rt = Runtime::new(None).map_err(err)?;
+    let skill = rt.admit(&component)?;
+    let fixture: Fixture = serde_json::from_value(serde_json::json!({ "tools": [ { "name": "trainer", "kind": "trainer" }, { "name": "evaluator", "kind": "evaluator", "invocable": false } ] }))?;
+    let time_runs = |input: serde_json::Value| -> Result<Vec<f64>> {
+        let mut us = Vec::with_capacity(runs);
+        for _ in 0..runs {
+            let host = Box::new(FixtureHost::new(fixture.clone()));
+            let t = Instant::now();
+            let r = rt.run(&skill, host, &[], &Limits::default(), &input);
+            us.push(t.elapsed().as_secs_f64() * 1e6);
+            if let Err(f) = r.outcome {
+                bail!("bench skill failed: {f}");
+            }
+        }
+        Ok(us)
+    };
+    let mut trivial = time_runs(serde_json::json!({ "params": { "mode": "ok" } }))?;
+    let mut lookups = time_runs(serde_json::json!({ "params": { "mode": "lookups", "n": 100 } }))?;
+    // Cold compile and cache load of a shipped skill.
+    let shipped = std::fs::read(library.join("continue-training/skill.wasm")).context("skills/continue-training/skill.wasm")?;
+    let cache = tempfile::tempdir()?;
+    let cold_rt = Runtime::new(Some(cache.path())).map_err(err)?;
+    let t = Instant::now();
+    cold_rt.admit(&shipped)?;
+    let compile_ms = t.elapsed().as_secs_f64() * 1e3;
+    let warm_rt = Runtime::new(Some(cache.path())).map_err(err)?;
+    let t = Instant::now();
+    warm_rt.admit(&shipped)?;
+    let cache_load_ms = t.elapsed().as_secs_f64() * 1e3;
+    // The same 100 lookups by a fresh Python process reading the registry from a JSON file.
+    let dir = tempfile::tempdir()?;
+    let registry_json = dir.path().join("registry.json");
+    std::fs::write(&registry_json, serde_json::to_vec(&fixture.tools)?)?;
+    let script = "import json, sys\ntools = {t['name']: t for t in json.load(open(sys.argv[1]))}\nprint(sum(1 for i in range(100) if ('trainer' if i % 2 == 0 else 'evaluator') in tools))\n";
+    let script_path = dir.path().join("lookups.py");
+    std::fs::write(&script_path, script)?;
+    let py_runs = runs.min(200);
+    let mut py = Vec::with_capacity(py_runs);
+    for _ in 0..py_runs {
+        let t = Instant::now();
+        let out = Command::new("python3").arg(&script_path).arg(&registry_json).output()?;
+        py.push(t.elapsed().as_secs_f64() * 1e6);
+        if !out.status.success() {
+            bail!("python lookup failed");
+        }
+    }
+    let (t50, l50, p50) = (quantile(&mut trivial, 0.5), quantile(&mut lookups, 0.5), quantile(&mut py, 0.5));
+    let out = serde_json::json!({
+        "runs": runs,
+        "trivial_run_us": { "p50": t50, "p90": quantile(&mut trivial, 0.9) },
+        "lookups_100_run_us": { "p50": l50, "p90": quantile(&mut lookups, 0.9) },
+        "cold_compile_ms": compile_ms,
+        "cache_load_ms": cache_load_ms,
+        "python_process_lookups_100_us": { "p50": p50 },
+        "python_over_wasm_ratio": p50 / l50,
+    });
+    if json {
+        println!("{out}");
+    } else {
+        eprintln!("trivial skill instantiate+run p50 {t50:.1} us; 100 registry lookups p50 {l50:.1} us; cold compile {compile_ms:.1} ms, cache load {cache_load_ms:.2} ms (continue-training); python process doing the same lookups p50 {p50:.0} us ({:.0}x the wasm run)", p50 / l50);
+    }
+    Ok(0)
 }

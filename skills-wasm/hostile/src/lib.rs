@@ -53,6 +53,12 @@ impl Skill for Hostile {
                 Ok(json!("done"))
             }
             "ok" => Ok(json!({ "fine": true })),
+            // Not hostile: the benchmark's "skill making N registry lookups".
+            "lookups" => {
+                let n = input.params.get("n").and_then(Value::as_u64).unwrap_or(100);
+                let found = (0..n).filter(|i| agentic_skill_sdk::describe_tool(if i % 2 == 0 { "trainer" } else { "evaluator" }).is_some()).count();
+                Ok(json!({ "found": found }))
+            }
             other => Err(format!("unknown mode {other:?}")),
         }
     }
