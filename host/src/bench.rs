@@ -300,11 +300,14 @@ fn skills_bench(runs: usize, skills_wasm: &Path, library: &Path, json: bool) -> 
     let script = "import json, sys\ntools = {t['name']: t for t in json.load(open(sys.argv[1]))}\nprint(sum(1 for i in range(100) if ('trainer' if i % 2 == 0 else 'evaluator') in tools))\n";
     let script_path = dir.path().join("lookups.py");
     std::fs::write(&script_path, script)?;
+    // Resolve the interpreter once (a pyenv shim would add its own start-up to every spawn).
+    let exe = Command::new("python3").args(["-c", "import sys; print(sys.executable)"]).output()?;
+    let python = String::from_utf8(exe.stdout)?.trim().to_string();
     let py_runs = runs.min(200);
     let mut py = Vec::with_capacity(py_runs);
     for _ in 0..py_runs {
         let t = Instant::now();
-        let out = Command::new("python3").arg(&script_path).arg(&registry_json).output()?;
+        let out = Command::new(&python).arg(&script_path).arg(&registry_json).output()?;
         py.push(t.elapsed().as_secs_f64() * 1e6);
         if !out.status.success() {
             bail!("python lookup failed");

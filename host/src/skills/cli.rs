@@ -141,7 +141,7 @@ fn entry<'a>(l: &'a Library, name: &str) -> Result<&'a Entry> {
 
 fn check(root: &Path) -> Result<i32> {
     let l = Library::load(root)?;
-    let rt = Runtime::new(None).map_err(|e| anyhow::anyhow!("{e:#}"))?;
+    let rt = Runtime::new(super::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))?;
     let mut problems: Vec<String> = l.problems.iter().map(ToString::to_string).collect();
     for e in l.entries.values() {
         let bytes = std::fs::read(&e.component_path)?;
@@ -225,7 +225,7 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
     if files.is_empty() {
         bail!("{name} has no fixtures (skills/{name}/tests/*.json) and none were given");
     }
-    let rt = Runtime::new(None).map_err(|err| anyhow::anyhow!("{err:#}"))?;
+    let rt = Runtime::new(super::runtime::user_cache_dir().as_deref()).map_err(|err| anyhow::anyhow!("{err:#}"))?;
     let admitted = rt.admit(&std::fs::read(&e.component_path)?)?;
     let mut failed = 0;
     for f in &files {
@@ -290,7 +290,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     }
     let benchmark = objective.as_ref().map_or(String::new(), |o| o.suite.clone());
     let threshold = objective.as_ref().map_or(0.5, crate::objective::Objective::quality_threshold);
-    let rt = Runtime::new(None).map_err(|err| anyhow::anyhow!("{err:#}"))?;
+    let rt = Runtime::new(super::runtime::user_cache_dir().as_deref()).map_err(|err| anyhow::anyhow!("{err:#}"))?;
     let admitted = rt.admit(&std::fs::read(&e.component_path)?)?;
     let recorder = ledger.as_ref().map(|l| l.run_dir().to_path_buf());
     let host = super::host::RegistryHost::new(registry, ledger, ctx.clone(), &benchmark, threshold);

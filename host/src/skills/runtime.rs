@@ -235,6 +235,12 @@ impl Drop for Runtime {
     }
 }
 
+/// The per-user compile cache: `$XDG_CACHE_HOME/agentic-robotics/skills` (or `~/.cache/...`).
+pub fn user_cache_dir() -> Option<PathBuf> {
+    let base = std::env::var_os("XDG_CACHE_HOME").map(PathBuf::from).or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
+    Some(base.join("agentic-robotics").join("skills"))
+}
+
 impl Runtime {
     /// Builds the engine (fuel and epoch interruption on) and a linker with only the skill
     /// world's two interfaces. `cache`, if given, is where compiled code is kept.
@@ -293,7 +299,8 @@ impl Runtime {
         }
         let component = Component::new(&self.engine, bytes).map_err(|e| AdmissionError::Invalid(format!("{e:#}")))?;
         if let (Some(path), Ok(serialized)) = (&cached, component.serialize()) {
-            let tmp = path.with_extension("tmp");
+            // A unique temporary name, so concurrent writers never rename each other's partial file.
+            let tmp = path.with_extension(format!("tmp-{}-{}", std::process::id(), crate::ledger::now_us()));
             if std::fs::write(&tmp, serialized).is_ok() {
                 let _ = std::fs::rename(&tmp, path);
             }
