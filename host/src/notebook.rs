@@ -68,21 +68,29 @@ pub fn path(run_dir: &Path) -> PathBuf {
 
 /// Reads every line as data. A missing notebook is empty.
 pub fn read(path: &Path) -> Result<Vec<NotebookRow>> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(e).with_context(|| format!("reading notebook {}", path.display())),
-    };
-    Ok(text.lines().filter(|l| !l.trim().is_empty()).map(|l| serde_json::from_str(l).unwrap_or_else(|_| NotebookRow::text(l))).collect())
+    Ok(rows(&read_bytes(path)?))
+}
+
+fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    match std::fs::read(path) {
+        Ok(b) => Ok(b),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+        Err(e) => Err(e).with_context(|| format!("reading notebook {}", path.display())),
+    }
+}
+
+/// Parses notebook bytes: a line that is not a row is kept as text.
+fn rows(bytes: &[u8]) -> Vec<NotebookRow> {
+    String::from_utf8_lossy(bytes).lines().filter(|l| !l.trim().is_empty()).map(|l| serde_json::from_str(l).unwrap_or_else(|_| NotebookRow::text(l))).collect()
 }
 
 /// Appends `row` unless a row with its commit key is already there; returns whether it wrote.
 /// The write is fsynced before returning. A torn last line (from a kill mid-write) is terminated
 /// first so it stays one line of text and never merges with the new row.
 pub fn append_once(path: &Path, row: &NotebookRow) -> Result<bool> {
-    let existing = std::fs::read(path).unwrap_or_default();
+    let existing = read_bytes(path)?;
     if let Some(key) = &row.commit_key
-        && read(path)?.iter().any(|r| r.commit_key.as_ref() == Some(key))
+        && rows(&existing).iter().any(|r| r.commit_key.as_ref() == Some(key))
     {
         return Ok(false);
     }
