@@ -89,6 +89,7 @@ fn every_hostile_behaviour_is_contained_with_its_class() {
         ("undeclared-tool", |f| matches!(f, Failure::Skill(m) if m.starts_with("not allowed"))),
         ("evaluator", |f| matches!(f, Failure::Skill(m) if m.starts_with("not invocable"))),
         ("spam-calls", |f| matches!(f, Failure::CallBudget(_))),
+        ("invalid-json", |f| matches!(f, Failure::InvalidOutput(_))),
     ];
     for (mode, expected) in cases {
         let report = rt.run(&hostile, host(), &allowed, &limits, &json!({ "params": { "mode": mode } }));

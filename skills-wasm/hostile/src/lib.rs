@@ -64,4 +64,20 @@ impl Skill for Hostile {
     }
 }
 
-agentic_skill_sdk::export_skill!(Hostile);
+/// Exported by hand (not `export_skill!`) so one mode can return bytes that are not JSON.
+struct Export;
+
+impl agentic_skill_sdk::bindings::Guest for Export {
+    fn describe() -> agentic_skill_sdk::SkillInfo {
+        agentic_skill_sdk::SkillInfo { name: Hostile::NAME.into(), version: Hostile::VERSION.into() }
+    }
+
+    fn run(input_json: String) -> Result<String, String> {
+        if input_json.contains("\"invalid-json\"") {
+            return Ok("{ this is not json".into());
+        }
+        agentic_skill_sdk::run_json::<Hostile>(&input_json)
+    }
+}
+
+agentic_skill_sdk::bindings::export_world!(Export);
