@@ -90,3 +90,18 @@ fn a_skill_calls_real_tools_through_the_pipeline_recorded_under_its_digest() {
     assert!(refused[0]["reason"].as_str().unwrap().contains("outside the run directory"));
     bin().args(["replay", run_s]).assert().success();
 }
+
+#[test]
+fn manifest_limits_bound_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    copy_library(dir.path());
+    let manifest = dir.path().join("continue-training/SKILL.md");
+    let text = std::fs::read_to_string(&manifest).unwrap().replace("  component: skill.wasm\n", "  component: skill.wasm\n  limits: { tool_calls: 0 }\n");
+    std::fs::write(&manifest, text).unwrap();
+    let fixture = dir.path().join("continue-training/tests/resumes-the-champion.json");
+    bin()
+        .args(["skill", "test", "continue-training", "--skills", dir.path().to_str().unwrap(), "--fixture", fixture.to_str().unwrap()])
+        .assert()
+        .code(1)
+        .stdout(predicate::str::contains("failed: tool-call budget exhausted"));
+}

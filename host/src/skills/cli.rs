@@ -9,7 +9,7 @@ use serde_json::{Value, json};
 
 use super::fixture::{Fixture, FixtureHost};
 use super::library::{self, Entry, LOCK_FILE, Library, Lock};
-use super::runtime::{Limits, Runtime};
+use super::runtime::Runtime;
 use crate::digest;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -230,7 +230,7 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
     let mut failed = 0;
     for f in &files {
         let case: TestCase = serde_json::from_str(&std::fs::read_to_string(f)?).with_context(|| format!("fixture {}", f.display()))?;
-        let report = rt.run(&admitted, Box::new(FixtureHost::new(case.fixture)), &e.manifest.allowed_tools, &Limits::default(), &case.input);
+        let report = rt.run(&admitted, Box::new(FixtureHost::new(case.fixture)), &e.manifest.allowed_tools, &e.limits(), &case.input);
         let mut why = Vec::new();
         if let Some(calls) = &case.expect.calls {
             let made: Vec<&str> = report.attempts.iter().map(|a| a.tool.as_str()).collect();
@@ -294,7 +294,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     let admitted = rt.admit(&std::fs::read(&e.component_path)?)?;
     let recorder = ledger.as_ref().map(|l| l.run_dir().to_path_buf());
     let host = super::host::RegistryHost::new(registry, ledger, ctx.clone(), &benchmark, threshold);
-    let report = rt.run(&admitted, Box::new(host), &e.manifest.allowed_tools, &Limits::default(), &input);
+    let report = rt.run(&admitted, Box::new(host), &e.manifest.allowed_tools, &e.limits(), &input);
     if let Some(dir) = recorder {
         super::host::record_runtime_refusals(&crate::ledger::Ledger::open(&dir)?, &ctx, &report.attempts)?;
     }

@@ -43,6 +43,9 @@ pub struct Metadata {
     pub strategy_class: String,
     pub component: String,
     pub sha256: Sha256Hex,
+    /// Overrides of the sandbox's default limits for this skill.
+    #[serde(default)]
+    pub limits: super::runtime::LimitOverrides,
 }
 
 /// The frontmatter of a SKILL.md.
@@ -80,6 +83,11 @@ pub struct Entry {
 }
 
 impl Entry {
+    /// The limits a run of this skill gets: the defaults with the manifest's overrides.
+    pub fn limits(&self) -> super::runtime::Limits {
+        super::runtime::Limits::default().with(&self.manifest.metadata.limits)
+    }
+
     /// The caller name the invocation pipeline records: `skill:NAME@sha256:...`.
     pub fn caller(&self) -> String {
         format!("skill:{}@{}", self.manifest.name, self.manifest.metadata.sha256)
@@ -214,6 +222,17 @@ mod tests {
         assert_eq!(next_lifecycle(Validated, 10, 3), Validated);
         assert_eq!(next_lifecycle(Candidate, 9, 0), Candidate, "deprecation needs 10 rounds");
         assert_eq!(next_lifecycle(Deprecated, 100, 100), Deprecated);
+    }
+
+    #[test]
+    fn manifest_limits_override_the_defaults() {
+        let front = "name: a\ndescription: d\nallowed-tools: []\nmetadata: {version: '1', lifecycle: candidate, evidence_tier: none, safety: reversible, strategy_class: c, component: skill.wasm, sha256: 'sha256:x', limits: {fuel: 7, tool_calls: 2}}\n";
+        let m: Manifest = serde_norway::from_str(front).unwrap();
+        let l = super::super::runtime::Limits::default().with(&m.metadata.limits);
+        assert_eq!((l.fuel, l.tool_calls), (7, 2));
+        assert_eq!(l.memory_bytes, super::super::runtime::Limits::default().memory_bytes);
+        let bad = front.replace("fuel: 7", "fuel: 7, gpu: 1");
+        assert!(serde_norway::from_str::<Manifest>(&bad).is_err(), "unknown limits are refused");
     }
 
     #[test]

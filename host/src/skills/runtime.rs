@@ -58,6 +58,37 @@ impl Default for Limits {
     }
 }
 
+/// Per-skill overrides of [`Limits`] (from a SKILL.md's `metadata.limits`); unset fields keep the
+/// default.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitOverrides {
+    pub fuel: Option<u64>,
+    pub deadline_ms: Option<u64>,
+    pub memory_bytes: Option<usize>,
+    pub instances: Option<usize>,
+    pub tables: Option<usize>,
+    pub memories: Option<usize>,
+    pub output_bytes: Option<usize>,
+    pub tool_calls: Option<u32>,
+}
+
+impl Limits {
+    /// These limits with `o`'s fields applied.
+    pub fn with(self, o: &LimitOverrides) -> Limits {
+        Limits {
+            fuel: o.fuel.unwrap_or(self.fuel),
+            deadline_ms: o.deadline_ms.unwrap_or(self.deadline_ms),
+            memory_bytes: o.memory_bytes.unwrap_or(self.memory_bytes),
+            instances: o.instances.unwrap_or(self.instances),
+            tables: o.tables.unwrap_or(self.tables),
+            memories: o.memories.unwrap_or(self.memories),
+            output_bytes: o.output_bytes.unwrap_or(self.output_bytes),
+            tool_calls: o.tool_calls.unwrap_or(self.tool_calls),
+        }
+    }
+}
+
 /// Why a run failed. Every limit has its own class.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, thiserror::Error)]
 #[serde(tag = "class", content = "message", rename_all = "snake_case")]
