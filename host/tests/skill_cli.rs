@@ -105,3 +105,35 @@ fn manifest_limits_bound_the_run() {
         .code(1)
         .stdout(predicate::str::contains("failed: tool-call budget exhausted"));
 }
+
+#[test]
+fn admit_checks_the_component_against_its_manifest_and_the_lock() {
+    let dir = tempfile::tempdir().unwrap();
+    copy_library(dir.path());
+    let lib = dir.path().to_str().unwrap();
+    let current = dir.path().join("continue-training/skill.wasm");
+    // Re-admitting the locked component is a no-op.
+    bin().args(["skill", "admit", "continue-training", "--skills", lib, "--component", current.to_str().unwrap()]).assert().success();
+    bin().args(["skill", "check", "--skills", lib]).assert().success();
+    // Another skill's component describes itself as that skill.
+    let other = dir.path().join("evaluate-tool/skill.wasm");
+    bin()
+        .args(["skill", "admit", "continue-training", "--skills", lib, "--component", other.to_str().unwrap()])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("describes itself as evaluate-tool 0.1.0, its SKILL.md as continue-training 0.1.0"));
+    // Changed bytes (an extra custom section) under a locked version need a version bump.
+    let mut changed = std::fs::read(&current).unwrap();
+    changed.extend_from_slice(&[0x00, 0x04, 0x03, b'x', b'y', b'z']);
+    let changed_path = dir.path().join("changed.wasm");
+    std::fs::write(&changed_path, changed).unwrap();
+    bin()
+        .args(["skill", "admit", "continue-training", "--skills", lib, "--component", changed_path.to_str().unwrap()])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("the component changed but metadata.version is still 0.1.0"));
+    // A component that imports WASI is refused at admission.
+    let wasi = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/hostile/imports-wasi.wat");
+    bin().args(["skill", "admit", "continue-training", "--skills", lib, "--component", wasi]).assert().code(1).stderr(predicate::str::contains("wasi:cli/environment"));
+    bin().args(["skill", "check", "--skills", lib]).assert().success();
+}

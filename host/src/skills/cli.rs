@@ -50,6 +50,15 @@ pub enum SkillCommand {
         #[arg(long, default_value = "skills-wasm")]
         sources: PathBuf,
     },
+    /// Admit a new component for a skill: checked at admission, its describe() must match the
+    /// SKILL.md name and version; the previous component stays addressable in skills/.archive/.
+    Admit {
+        name: String,
+        #[arg(long)]
+        component: PathBuf,
+        #[command(flatten)]
+        lib: LibraryArg,
+    },
     /// Run a skill for real: registry lookups and tool calls through the invocation pipeline,
     /// recorded in the run's ledger (with --run) as `skill:NAME@sha256:...`.
     Run {
@@ -127,6 +136,7 @@ pub fn run(cmd: SkillCommand) -> Result<i32> {
         }
         SkillCommand::Check { lib } => check(&lib.skills),
         SkillCommand::Build { lib, sources } => build(&lib.skills, &sources),
+        SkillCommand::Admit { name, component, lib } => admit(&lib.skills, &name, &component),
         SkillCommand::Test { name, fixture, lib } => test(&lib.skills, &name, &fixture),
         SkillCommand::Run { name, input, tools, run, lib } => run_skill(&lib.skills, &name, &input, &tools, run.as_deref()),
     }
@@ -179,11 +189,7 @@ fn build(root: &Path, sources: &Path) -> Result<i32> {
     if !status.success() {
         bail!("building the skills failed ({status})");
     }
-    let lock_path = root.join(LOCK_FILE);
-    let mut lock: Lock = match std::fs::read_to_string(&lock_path) {
-        Ok(t) => toml::from_str(&t).with_context(|| format!("{}", lock_path.display()))?,
-        Err(_) => Lock::new(),
-    };
+    let mut lock = read_lock(root)?;
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join(library::MANIFEST).is_file()).collect();
     dirs.sort();
     for dir in dirs {
@@ -191,25 +197,76 @@ fn build(root: &Path, sources: &Path) -> Result<i32> {
         let core = sources.join("target/wasm32-unknown-unknown/release").join(format!("{}.wasm", name.replace('-', "_")));
         let core = std::fs::read(&core).with_context(|| format!("{name}: no core module at {}", core.display()))?;
         let component = super::componentize(&core).with_context(|| format!("{name}: wrapping into a component"))?;
-        let manifest_path = dir.join(library::MANIFEST);
-        let text = std::fs::read_to_string(&manifest_path)?;
-        let (front, _) = library::split_frontmatter(&text).with_context(|| format!("{name}: SKILL.md has no frontmatter"))?;
-        let m: library::Manifest = serde_norway::from_str(front).with_context(|| format!("{name}: SKILL.md frontmatter"))?;
-        let digest = digest::sha256(&component);
-        let versions = lock.entry(name.clone()).or_default();
-        if let Some(locked) = versions.get(&m.metadata.version)
-            && *locked != digest
-        {
-            bail!("{name}: the component changed but metadata.version is still {} (locked to {locked}); bump the version", m.metadata.version);
-        }
-        versions.insert(m.metadata.version.clone(), digest.clone());
-        std::fs::write(dir.join(&m.metadata.component), &component)?;
-        std::fs::write(&manifest_path, text.replacen(&format!("sha256: \"{}\"", m.metadata.sha256), &format!("sha256: \"{digest}\""), 1))?;
-        println!("{name} {} {digest} ({} bytes)", m.metadata.version, component.len());
+        println!("{}", install(root, &dir, &component, &mut lock)?);
     }
-    let header = "# Admitted skill versions: name -> version -> component digest. Written by `agentic-robot skill build`.\n";
-    std::fs::write(&lock_path, format!("{header}{}", toml::to_string(&lock)?))?;
+    write_lock(root, &lock)?;
     Ok(0)
+}
+
+fn admit(root: &Path, name: &str, component_path: &Path) -> Result<i32> {
+    let component = std::fs::read(component_path).with_context(|| format!("--component {}", component_path.display()))?;
+    let dir = root.join(name);
+    let manifest = read_manifest(&dir)?.0;
+    let rt = Runtime::new(super::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))?;
+    let admitted = rt.admit(&component).with_context(|| format!("{name}: refused at admission"))?;
+    let info = rt.describe(&admitted, Box::new(FixtureHost::new(Fixture::default())))?;
+    if info.name != manifest.name || info.version != manifest.metadata.version {
+        bail!("{name}: the component describes itself as {} {}, its SKILL.md as {} {}", info.name, info.version, manifest.name, manifest.metadata.version);
+    }
+    let mut lock = read_lock(root)?;
+    println!("{}", install(root, &dir, &component, &mut lock)?);
+    write_lock(root, &lock)?;
+    Ok(0)
+}
+
+fn read_lock(root: &Path) -> Result<Lock> {
+    let path = root.join(LOCK_FILE);
+    match std::fs::read_to_string(&path) {
+        Ok(t) => toml::from_str(&t).with_context(|| format!("{}", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Lock::new()),
+        Err(e) => Err(e).with_context(|| format!("{}", path.display())),
+    }
+}
+
+fn write_lock(root: &Path, lock: &Lock) -> Result<()> {
+    let header = "# Admitted skill versions: name -> version -> component digest. Written by `agentic-robot skill build|admit`.\n";
+    std::fs::write(root.join(LOCK_FILE), format!("{header}{}", toml::to_string(lock)?))?;
+    Ok(())
+}
+
+fn read_manifest(dir: &Path) -> Result<(library::Manifest, String)> {
+    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let text = std::fs::read_to_string(dir.join(library::MANIFEST)).with_context(|| format!("{name}: no SKILL.md in {}", dir.display()))?;
+    let (front, _) = library::split_frontmatter(&text).with_context(|| format!("{name}: SKILL.md has no frontmatter"))?;
+    let m: library::Manifest = serde_norway::from_str(front).with_context(|| format!("{name}: SKILL.md frontmatter"))?;
+    Ok((m, text))
+}
+
+/// Makes `component` the skill's current version: refuses a changed component under an already
+/// locked version, keeps the previous component addressable by digest in `skills/.archive/`, and
+/// writes the component, its digest in SKILL.md and the lock entry.
+fn install(root: &Path, dir: &Path, component: &[u8], lock: &mut Lock) -> Result<String> {
+    let (m, text) = read_manifest(dir)?;
+    let name = m.name.clone();
+    let digest = digest::sha256(component);
+    let versions = lock.entry(name.clone()).or_default();
+    if let Some(locked) = versions.get(&m.metadata.version)
+        && *locked != digest
+    {
+        bail!("{name}: the component changed but metadata.version is still {} (locked to {locked}); bump the version", m.metadata.version);
+    }
+    let current = dir.join(&m.metadata.component);
+    if let Ok(previous) = std::fs::read(&current)
+        && digest::sha256(&previous) != digest
+    {
+        let archive = root.join(library::ARCHIVE);
+        std::fs::create_dir_all(&archive)?;
+        std::fs::write(library::archived(root, &digest::sha256(&previous)), previous)?;
+    }
+    versions.insert(m.metadata.version.clone(), digest.clone());
+    std::fs::write(&current, component)?;
+    std::fs::write(dir.join(library::MANIFEST), text.replacen(&format!("sha256: \"{}\"", m.metadata.sha256), &format!("sha256: \"{digest}\""), 1))?;
+    Ok(format!("{name} {} {digest} ({} bytes)", m.metadata.version, component.len()))
 }
 
 fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {

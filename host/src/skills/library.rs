@@ -15,6 +15,13 @@ use crate::digest::{self, Sha256Hex};
 
 pub const LOCK_FILE: &str = "LIBRARY.lock";
 pub const MANIFEST: &str = "SKILL.md";
+/// Where superseded components are kept, named by digest, so old versions stay addressable.
+pub const ARCHIVE: &str = ".archive";
+
+/// The archived path of a component digest.
+pub fn archived(root: &Path, digest: &str) -> PathBuf {
+    root.join(ARCHIVE).join(format!("{}.wasm", digest.strip_prefix(digest::PREFIX).unwrap_or(digest)))
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -146,6 +153,15 @@ impl Library {
 
     pub fn get(&self, name: &str) -> Option<&Entry> {
         self.entries.get(name)
+    }
+
+    /// The component file of any locked version of `name`, current or archived, by digest.
+    pub fn component_by_digest(&self, root: &Path, name: &str, digest: &str) -> Option<PathBuf> {
+        if !self.lock.get(name)?.values().any(|d| d == digest) {
+            return None;
+        }
+        let current = self.entries.get(name).filter(|e| e.manifest.metadata.sha256 == digest).map(|e| e.component_path.clone());
+        current.or_else(|| Some(archived(root, digest)).filter(|p| p.is_file()))
     }
 }
 
