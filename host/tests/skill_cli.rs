@@ -67,10 +67,7 @@ fn a_component_whose_digest_differs_from_its_manifest_is_refused() {
 #[test]
 fn a_skill_calls_real_tools_through_the_pipeline_recorded_under_its_digest() {
     let dir = tempfile::tempdir().unwrap();
-    let obj = common::objective(dir.path(), 3);
-    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace("allowed_executables: [python]", "allowed_executables: [python, python3]")).unwrap();
-    let run = common::run_dir(dir.path());
-    bin().args(["run", obj.to_str().unwrap(), "--max-phases", "3"]).assert().success();
+    let run = common::paused_run_allowing_python3(dir.path(), 3);
     let run_s = run.to_str().unwrap();
     let tools = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/tools-for-skills");
     let input = r#"{"round": 0, "champion": "ckpt", "workdir": "scratch/round-0", "params": {"dataset": "data/demos", "steps": 7}}"#;

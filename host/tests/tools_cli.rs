@@ -51,10 +51,7 @@ fn list_and_show_report_kind_status_and_artifact() {
 #[test]
 fn calls_into_a_run_are_recorded_and_refusals_logged() {
     let dir = tempfile::tempdir().unwrap();
-    let obj = common::objective(dir.path(), 3);
-    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace("allowed_executables: [python]", "allowed_executables: [python, python3]")).unwrap();
-    let run = common::run_dir(dir.path());
-    bin().args(["run", obj.to_str().unwrap(), "--max-phases", "4"]).assert().success();
+    let run = common::paused_run_allowing_python3(dir.path(), 4);
     let run_s = run.to_str().unwrap();
     let tools = path("tests/fixtures/tools");
     let out = bin().args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", r#"{"value": "$(whoami)"}"#]).assert().success().get_output().stdout.clone();

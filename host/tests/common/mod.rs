@@ -11,6 +11,15 @@ pub fn objective(dir: &Path, max_rounds: u64) -> PathBuf {
     path
 }
 
+/// A run of the shipped objective that also allows `python3` (the fixture tools' interpreter),
+/// stopped after `phases` phases. Returns the run folder.
+pub fn paused_run_allowing_python3(dir: &Path, phases: u64) -> PathBuf {
+    let obj = objective(dir, 3);
+    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace("allowed_executables: [python]", "allowed_executables: [python, python3]")).unwrap();
+    bin().args(["run", obj.to_str().unwrap(), "--max-phases", &phases.to_string()]).assert().success();
+    run_dir(dir)
+}
+
 /// The run folder the shipped objective names, relative to its file.
 pub fn run_dir(dir: &Path) -> PathBuf {
     dir.join("runs/quick")
