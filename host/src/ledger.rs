@@ -112,6 +112,9 @@ pub enum EventKind {
     QualityRecorded { tool: String, benchmark: String, measurement: u64 },
     /// A skill's lifecycle moved on the evidence of committed rounds (REGISTRATION_COMMITTED).
     SkillLifecycleChanged { skill: String, from: crate::skills::library::Lifecycle, to: crate::skills::library::Lifecycle, rounds: u64, improving: u64 },
+    /// A skill ran (outside a round's phases, e.g. `skill run --run`): its caller name with digest,
+    /// the outcome (`ok` or the failure class), the fuel it used, and how many calls it attempted.
+    SkillRan { caller: String, outcome: String, message: String, fuel: u64, attempts: u64 },
     /// A tool call was refused before anything ran.
     ToolCallRefused { tool: String, caller: String, reason: String },
 }

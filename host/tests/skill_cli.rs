@@ -84,6 +84,9 @@ fn a_skill_calls_real_tools_through_the_pipeline_recorded_under_its_digest() {
     assert!(called[0]["caller"].as_str().unwrap().starts_with("skill:continue-training@sha256:"), "{}", called[0]);
     let refused: Vec<&serde_json::Value> = events.iter().filter(|e| e["event"] == "tool_call_refused").collect();
     assert_eq!(refused.len(), 1);
+    let ran: Vec<&serde_json::Value> = events.iter().filter(|e| e["event"] == "skill_ran").collect();
+    assert_eq!(ran.iter().map(|e| e["outcome"].as_str().unwrap()).collect::<Vec<_>>(), ["ok", "skill"], "each run's classified outcome is recorded");
+    assert!(ran[0]["fuel"].as_u64().unwrap() > 0);
     assert!(refused[0]["reason"].as_str().unwrap().contains("outside the run directory"));
     bin().args(["replay", run_s]).assert().success();
 }

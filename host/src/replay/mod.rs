@@ -249,7 +249,7 @@ impl<'s> Replay<'s> {
                     None => Err(v(Invariant::LogBeforeAdvance, at(e), format!("call {call} is logged but not in the calls table"))),
                 }
             }
-            EventKind::ToolCallRefused { .. } => Ok(()),
+            EventKind::ToolCallRefused { .. } | EventKind::SkillRan { .. } => Ok(()),
             EventKind::SkillLifecycleChanged { skill, from, to, rounds, improving } => {
                 let in_registration = self.s.events.iter().any(|x| x.txn == e.txn && matches!(&x.kind, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
                 let seen = self.skills.get(skill).copied().unwrap_or((0, 0));

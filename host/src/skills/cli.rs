@@ -353,7 +353,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     let host = super::host::RegistryHost::new(registry, ledger, ctx.clone(), &benchmark, threshold);
     let report = rt.run(&admitted, Box::new(host), &e.manifest.allowed_tools, &e.limits(), &input);
     if let Some(dir) = recorder {
-        super::host::record_runtime_refusals(&crate::ledger::Ledger::open(&dir)?, &ctx, &report.attempts)?;
+        super::host::record_run(&crate::ledger::Ledger::open(&dir)?, &ctx, &report)?;
     }
     drop(scratch);
     println!("{}", serde_json::to_string_pretty(&report)?);

@@ -102,12 +102,20 @@ impl SkillHost for RegistryHost {
     }
 }
 
-/// Records a refusal the runtime made before the host saw the call (not in allowed-tools,
-/// over budget), so every attempted call leaves a trace in the ledger.
-pub fn record_runtime_refusals(ledger: &Ledger, ctx: &CallContext, attempts: &[super::runtime::Attempt]) -> crate::ledger::Result<()> {
-    for a in attempts.iter().filter(|a| a.refused.as_deref().is_some_and(|r| r.starts_with("not-allowed") || r.starts_with("budget-exhausted"))) {
-        let reason = a.refused.clone().unwrap_or_default();
-        ledger.write(ctx.generation, |w| w.append(ctx.round, crate::ledger::EventKind::ToolCallRefused { tool: a.tool.clone(), caller: ctx.caller.clone(), reason: reason.clone() }).map(|_| ()))?;
-    }
-    Ok(())
+/// Records a finished run in the ledger: the refusals the runtime made before the host saw a call
+/// (not in allowed-tools, over budget), then one `skill_ran` event with the outcome's class, so
+/// every attempted call and every classified failure leaves a trace.
+pub fn record_run(ledger: &Ledger, ctx: &CallContext, report: &super::runtime::RunReport) -> crate::ledger::Result<()> {
+    use crate::ledger::EventKind;
+    ledger.write(ctx.generation, |w| {
+        for a in report.attempts.iter().filter(|a| a.refused.as_deref().is_some_and(|r| r.starts_with("not-allowed") || r.starts_with("budget-exhausted"))) {
+            w.append(ctx.round, EventKind::ToolCallRefused { tool: a.tool.clone(), caller: ctx.caller.clone(), reason: a.refused.clone().unwrap_or_default() })?;
+        }
+        let (outcome, message) = match &report.outcome {
+            Ok(_) => ("ok".to_string(), String::new()),
+            Err(f) => (serde_json::to_value(f).ok().and_then(|v| v["class"].as_str().map(str::to_owned)).unwrap_or_default(), f.to_string()),
+        };
+        w.append(ctx.round, EventKind::SkillRan { caller: ctx.caller.clone(), outcome, message, fuel: report.fuel_used, attempts: report.attempts.len() as u64 })?;
+        Ok(())
+    })
 }
