@@ -151,7 +151,7 @@ fn entry<'a>(l: &'a Library, name: &str) -> Result<&'a Entry> {
 
 fn check(root: &Path) -> Result<i32> {
     let l = Library::load(root)?;
-    let rt = Runtime::new(super::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))?;
+    let rt = runtime()?;
     let mut problems: Vec<String> = l.problems.iter().map(ToString::to_string).collect();
     for e in l.entries.values() {
         let bytes = std::fs::read(&e.component_path)?;
@@ -190,9 +190,7 @@ fn build(root: &Path, sources: &Path) -> Result<i32> {
         bail!("building the skills failed ({status})");
     }
     let mut lock = read_lock(root)?;
-    let mut dirs: Vec<PathBuf> = std::fs::read_dir(root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join(library::MANIFEST).is_file()).collect();
-    dirs.sort();
-    for dir in dirs {
+    for dir in library::skill_dirs(root)? {
         let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let core = sources.join("target/wasm32-unknown-unknown/release").join(format!("{}.wasm", name.replace('-', "_")));
         let core = std::fs::read(&core).with_context(|| format!("{name}: no core module at {}", core.display()))?;
@@ -207,7 +205,7 @@ fn admit(root: &Path, name: &str, component_path: &Path) -> Result<i32> {
     let component = std::fs::read(component_path).with_context(|| format!("--component {}", component_path.display()))?;
     let dir = root.join(name);
     let manifest = read_manifest(&dir)?.0;
-    let rt = Runtime::new(super::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))?;
+    let rt = runtime()?;
     let admitted = rt.admit(&component).with_context(|| format!("{name}: refused at admission"))?;
     let info = rt.describe(&admitted, Box::new(FixtureHost::new(Fixture::default())))?;
     if info.name != manifest.name || info.version != manifest.metadata.version {
@@ -235,11 +233,13 @@ fn write_lock(root: &Path, lock: &Lock) -> Result<()> {
 }
 
 fn read_manifest(dir: &Path) -> Result<(library::Manifest, String)> {
-    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let text = std::fs::read_to_string(dir.join(library::MANIFEST)).with_context(|| format!("{name}: no SKILL.md in {}", dir.display()))?;
-    let (front, _) = library::split_frontmatter(&text).with_context(|| format!("{name}: SKILL.md has no frontmatter"))?;
-    let m: library::Manifest = serde_norway::from_str(front).with_context(|| format!("{name}: SKILL.md frontmatter"))?;
+    let (m, text, _) = library::read_manifest(dir).map_err(|p| anyhow::anyhow!("{p}"))?;
     Ok((m, text))
+}
+
+/// The sandbox with the per-user compile cache, as every skill command uses it.
+fn runtime() -> Result<Runtime> {
+    Runtime::new(super::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))
 }
 
 /// Makes `component` the skill's current version: refuses a changed component under an already
@@ -282,7 +282,7 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
     if files.is_empty() {
         bail!("{name} has no fixtures (skills/{name}/tests/*.json) and none were given");
     }
-    let rt = Runtime::new(super::runtime::user_cache_dir().as_deref()).map_err(|err| anyhow::anyhow!("{err:#}"))?;
+    let rt = runtime()?;
     let admitted = rt.admit(&std::fs::read(&e.component_path)?)?;
     let mut failed = 0;
     for f in &files {
@@ -347,7 +347,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     }
     let benchmark = objective.as_ref().map_or(String::new(), |o| o.suite.clone());
     let threshold = objective.as_ref().map_or(0.5, crate::objective::Objective::quality_threshold);
-    let rt = Runtime::new(super::runtime::user_cache_dir().as_deref()).map_err(|err| anyhow::anyhow!("{err:#}"))?;
+    let rt = runtime()?;
     let admitted = rt.admit(&std::fs::read(&e.component_path)?)?;
     let recorder = ledger.as_ref().map(|l| l.run_dir().to_path_buf());
     let host = super::host::RegistryHost::new(registry, ledger, ctx.clone(), &benchmark, threshold);

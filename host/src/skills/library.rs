@@ -138,9 +138,7 @@ impl Library {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
             Err(e) => return Err(e),
         }
-        let mut dirs: Vec<PathBuf> = std::fs::read_dir(root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join(MANIFEST).is_file()).collect();
-        dirs.sort();
-        for dir in dirs {
+        for dir in skill_dirs(root)? {
             match check_entry(&dir, &lib.lock) {
                 Ok(e) => {
                     lib.entries.insert(e.manifest.name.clone(), e);
@@ -173,12 +171,29 @@ pub fn split_frontmatter(text: &str) -> Option<(&str, &str)> {
     Some((&rest[..end], body))
 }
 
+/// The skill folders under `root` (those holding a SKILL.md), sorted.
+pub fn skill_dirs(root: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(root)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join(MANIFEST).is_file()).collect();
+    dirs.sort();
+    Ok(dirs)
+}
+
+/// Reads and parses a skill folder's SKILL.md: the manifest, the whole text and the body.
+/// A failure is a [`Problem`] naming the folder and the field.
+pub fn read_manifest(dir: &Path) -> Result<(Manifest, String, String), Problem> {
+    let folder = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let p = |field: &str, reason: String| Problem { skill: folder.clone(), field: field.into(), reason };
+    let text = std::fs::read_to_string(dir.join(MANIFEST)).map_err(|e| p(MANIFEST, format!("cannot read: {e}")))?;
+    let (front, body) = split_frontmatter(&text).ok_or_else(|| p(MANIFEST, "no YAML frontmatter between --- lines".into()))?;
+    let manifest: Manifest = serde_norway::from_str(front).map_err(|e| p("frontmatter", e.to_string()))?;
+    let body = body.to_string();
+    Ok((manifest, text, body))
+}
+
 fn check_entry(dir: &Path, lock: &Lock) -> Result<Entry, Vec<Problem>> {
     let folder = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let p = |field: &str, reason: String| Problem { skill: folder.clone(), field: field.into(), reason };
-    let text = std::fs::read_to_string(dir.join(MANIFEST)).map_err(|e| vec![p(MANIFEST, format!("cannot read: {e}"))])?;
-    let (front, body) = split_frontmatter(&text).ok_or_else(|| vec![p(MANIFEST, "no YAML frontmatter between --- lines".into())])?;
-    let manifest: Manifest = serde_norway::from_str(front).map_err(|e| vec![p("frontmatter", e.to_string())])?;
+    let (manifest, _, body) = read_manifest(dir).map_err(|e| vec![e])?;
     let mut problems = Vec::new();
     let m = &manifest;
     if m.name != folder {
@@ -208,7 +223,7 @@ fn check_entry(dir: &Path, lock: &Lock) -> Result<Entry, Vec<Problem>> {
         Some(d) => problems.push(p("metadata.version", format!("{} is locked to {d}; a changed component is a new version", m.metadata.version))),
         None => problems.push(p("metadata.version", format!("{} {} is not in {LOCK_FILE}; admit it first", m.name, m.metadata.version))),
     }
-    if problems.is_empty() { Ok(Entry { manifest, body: body.to_string(), dir: dir.to_path_buf(), component_path }) } else { Err(problems) }
+    if problems.is_empty() { Ok(Entry { manifest, body, dir: dir.to_path_buf(), component_path }) } else { Err(problems) }
 }
 
 /// The lifecycle a skill's recorded evidence supports: candidate -> validated after >= 3 rounds
