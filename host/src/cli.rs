@@ -75,6 +75,16 @@ enum Command {
     /// The promotion gate's statistics: compare, mcnemar, wilson, eprocess, study.
     #[command(subcommand)]
     Gate(crate::gate::cli::GateCommand),
+    /// Serve Python backend calls over stdio (started by the host itself; not for people).
+    #[command(hide = true)]
+    BackendWorker {
+        /// The folder holding the backend package (prepended to sys.path).
+        #[arg(long)]
+        python_path: PathBuf,
+        /// A venv whose site-packages the embedded interpreter adds.
+        #[arg(long)]
+        venv: Option<PathBuf>,
+    },
     /// Measure the host (prints numbers; see `bench --help`).
     #[command(subcommand)]
     Bench(crate::bench::BenchCommand),
@@ -142,6 +152,10 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Status { run, json } => status(&run, json),
         Command::Export { run, out, .. } => export(&run, out.as_deref()),
         Command::Replay { run, json } => replay_cmd(&run, json),
+        Command::BackendWorker { python_path, venv } => {
+            crate::backend::worker::serve(&crate::backend::Config { python_path, venv })?;
+            Ok(0)
+        }
         Command::Bench(b) => crate::bench::run(b),
         Command::Gate(g) => crate::gate::cli::run(g),
         Command::Tools(t) => crate::registry::cli::run(t),

@@ -19,6 +19,8 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use sha2::{Digest as _, Sha256};
 
+use crate::backend::CallEnd;
+use crate::backend::protocol::Outcome;
 use crate::digest::{self, Sha256Hex};
 use crate::ledger::{CallRecord, Counter, EventKind, Ledger, now_us};
 use crate::objective::{Problem, field_path, preflight};
@@ -79,12 +81,15 @@ pub struct Envelope {
     /// stdout parsed as JSON and checked against the output schema, when the tool declares one.
     pub output: Option<Value>,
     pub output_error: Option<String>,
+    /// A Python tool's exception (`Kind: message`; the traceback is in stderr) or a worker crash.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 impl Envelope {
     /// Exit 0, no timeout, no launch error, and (with an output schema) a conforming output.
     pub fn clean(&self) -> bool {
-        self.exit_code == Some(0) && !self.timed_out && self.launch_error.is_none() && self.output_error.is_none()
+        self.exit_code == Some(0) && !self.timed_out && self.launch_error.is_none() && self.output_error.is_none() && self.error.is_none()
     }
 }
 
@@ -126,10 +131,7 @@ pub fn call(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Re
     }
     let template = match &d.invoke {
         Invoke::Argv { argv } => argv.clone(),
-        Invoke::Python { python } => {
-            let started = now_us();
-            return Ok(not_launched(tool, &args, ctx, vec![format!("python:{python}")], started, "python entry points run in the backend worker, which this build does not include".into()));
-        }
+        Invoke::Python { python, .. } => return Ok(run_python(tool, &args, ctx, python, &Value::Object(values))),
     };
     values.insert(crate::registry::TOOL_DIR.to_string(), Value::String(tool.dir().to_string_lossy().into_owned()));
     let argv = render(&template, &values).map_err(|p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] })?;
@@ -207,6 +209,7 @@ fn base_envelope(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>
         stderr: empty_stream(),
         output: None,
         output_error: None,
+        error: None,
     }
 }
 
@@ -268,6 +271,65 @@ fn run(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>) -> Envel
     e.stdout = stdout;
     e.stderr = stderr;
     e
+}
+
+/// Runs a Python entry point in the backend worker. The function's return value plays the part
+/// of stdout (checked against the output schema like any tool's); an exception becomes exit
+/// code 1 with its traceback in stderr and `error`; a worker crash keeps its exit code or
+/// signal; a timeout kills the worker. Progress is drawn on stderr when it is a terminal.
+fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolved: &Value) -> Envelope {
+    let started_us = now_us();
+    let config = tool.worker_config().expect("python tools have a worker config");
+    let bar = indicatif::ProgressBar::new(0).with_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg}").expect("valid template")).with_prefix(tool.name().to_string());
+    let mut on_progress = |p: &crate::backend::protocol::Progress| {
+        bar.set_length(p.total);
+        bar.set_position(p.done);
+        bar.set_message(p.message.clone());
+    };
+    let timeout = Duration::from_secs_f64(tool.descriptor.timeout_s);
+    let finished = crate::backend::call(&config, entry, resolved, &ctx.run_dir, timeout, &mut on_progress);
+    bar.finish_and_clear();
+    let mut e = base_envelope(tool, args, ctx, vec![format!("python:{entry}")], started_us);
+    e.ended_us = now_us();
+    e.duration_ms = finished.elapsed.as_secs_f64() * 1e3;
+    let mut stderr = finished.stderr;
+    let mut stdout = Vec::new();
+    match finished.end {
+        CallEnd::Answered(Outcome::Ok(value)) => {
+            e.exit_code = Some(0);
+            stdout = serde_json::to_vec(&value).expect("values serialise");
+        }
+        CallEnd::Answered(Outcome::Exception { kind, message, traceback }) => {
+            e.exit_code = Some(1);
+            e.error = Some(format!("{kind}: {message}"));
+            stderr.extend_from_slice(traceback.as_bytes());
+        }
+        CallEnd::Answered(Outcome::BadRequest(reason)) => e.launch_error = Some(reason),
+        CallEnd::TimedOut => e.timed_out = true,
+        CallEnd::Crashed { exit_code, signal, reason } => {
+            e.exit_code = exit_code;
+            e.signal = signal;
+            e.error = Some(format!("backend worker crashed: {reason}"));
+        }
+    }
+    e.stdout = stream_of(&stdout, ctx.output_cap);
+    e.stderr = stream_of(&stderr, ctx.output_cap);
+    if let Some(v) = &tool.output_validator
+        && e.exit_code == Some(0)
+    {
+        match parse_output(&e.stdout, v) {
+            Ok(value) => e.output = Some(value),
+            Err(msg) => e.output_error = Some(msg),
+        }
+    } else if e.exit_code == Some(0) {
+        e.output = serde_json::from_slice(&stdout).ok();
+    }
+    e
+}
+
+fn stream_of(bytes: &[u8], cap: usize) -> Stream {
+    let kept = &bytes[..bytes.len().min(cap)];
+    Stream { text: String::from_utf8_lossy(kept).into_owned(), bytes: bytes.len() as u64, digest: digest::sha256(bytes), truncated: kept.len() < bytes.len() }
 }
 
 fn parse_output(stdout: &Stream, validator: &jsonschema::Validator) -> Result<Value, String> {

@@ -5,6 +5,7 @@
 //! [`replay`] validator that re-checks all of it from records. See ARCHITECTURE.md for the code map.
 
 pub mod artifacts;
+pub mod backend;
 pub mod bench;
 pub mod campaign;
 pub mod cli;

@@ -54,7 +54,16 @@ pub enum Kind {
 #[serde(untagged)]
 pub enum Invoke {
     Argv { argv: Vec<String> },
-    Python { python: String },
+    Python {
+        /// `package.module:function`; the function takes the validated arguments (run-path
+        /// arguments made absolute) and returns a JSON-serialisable value.
+        python: String,
+        /// The folder holding the package, relative to the descriptor.
+        path: String,
+        /// The venv whose packages the worker adds, relative to the descriptor.
+        #[serde(default)]
+        venv: Option<String>,
+    },
 }
 
 /// A tool descriptor as written in `tools/`.
@@ -110,6 +119,13 @@ impl Tool {
     pub fn dir(&self) -> PathBuf {
         let dir = self.file.parent().unwrap_or(Path::new("."));
         std::path::absolute(dir).unwrap_or_else(|_| dir.to_path_buf())
+    }
+
+    /// The backend worker a Python tool runs in (`None` for argv tools).
+    pub fn worker_config(&self) -> Option<crate::backend::Config> {
+        let Invoke::Python { path, venv, .. } = &self.descriptor.invoke else { return None };
+        let dir = self.dir();
+        Some(crate::backend::Config { python_path: preflight::normalize(&dir.join(path)), venv: venv.as_ref().map(|v| preflight::normalize(&dir.join(v))) })
     }
 
     /// Argument names marked `"x-run-path": true` (values must stay inside the run directory).
@@ -226,6 +242,11 @@ fn admit(file: &Path, allowlist: Option<&[String]>) -> Result<Tool, Vec<Rejectio
         },
         None => None,
     };
+    if let Invoke::Python { python, .. } = &d.invoke
+        && !python.split_once(':').is_some_and(|(m, f)| !m.is_empty() && !f.is_empty())
+    {
+        problems.push(reject("invoke.python", format!("{python:?}: expected \"package.module:function\"")));
+    }
     if let Invoke::Argv { argv } = &d.invoke {
         let mut names: Vec<&str> = properties(&d.args_schema).map(|(k, _)| k.as_str()).collect();
         names.push(TOOL_DIR);
