@@ -121,13 +121,19 @@ pub fn call(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Re
     }
     let mut values: Map<String, Value> = args.as_object().cloned().unwrap_or_default();
     for name in tool.run_path_args() {
-        if let Some(Value::String(v)) = values.get(&name) {
+        let resolve = |v: &str| {
             let resolved = preflight::normalize(&ctx.run_dir.join(v));
-            if !resolved.starts_with(preflight::normalize(&ctx.run_dir)) {
-                return Err(Refusal::PathEscape { arg: name, value: v.clone(), run_dir: ctx.run_dir.clone() });
+            match resolved.starts_with(preflight::normalize(&ctx.run_dir)) {
+                true => Ok(Value::String(resolved.to_string_lossy().into_owned())),
+                false => Err(Refusal::PathEscape { arg: name.clone(), value: v.to_string(), run_dir: ctx.run_dir.clone() }),
             }
-            values.insert(name, Value::String(resolved.to_string_lossy().into_owned()));
-        }
+        };
+        let resolved = match values.get(&name) {
+            Some(Value::String(v)) => resolve(v)?,
+            Some(Value::Array(items)) => Value::Array(items.iter().map(|i| i.as_str().map_or_else(|| Ok(i.clone()), resolve)).collect::<Result<_, _>>()?),
+            _ => continue,
+        };
+        values.insert(name, resolved);
     }
     let template = match &d.invoke {
         Invoke::Argv { argv } => argv.clone(),

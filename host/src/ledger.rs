@@ -24,6 +24,7 @@ use serde_json::Value;
 use crate::artifacts::write_atomic;
 use crate::crash;
 use crate::digest::{self, Sha256Hex};
+use crate::measure::signing::{EvaluatorProvenance, Metric, Signed};
 use crate::round::{Phase, RunState};
 
 /// Version of the table layout below; stored in `meta` and checked on open.
@@ -161,6 +162,31 @@ pub struct MeasurementRecord {
     pub value: f64,
     pub successes: u64,
     pub episodes: u64,
+    /// Canonical sha256 of the parsed per-episode outcomes, in declared order.
+    #[serde(default)]
+    pub outcomes_digest: Sha256Hex,
+    #[serde(default)]
+    pub evaluator: EvaluatorProvenance,
+    /// `hmac-sha256:...` of [`MeasurementRecord::signed`] under the installation's key.
+    #[serde(default)]
+    pub signature: String,
+}
+
+impl MeasurementRecord {
+    /// The fields the signature covers, with the run's identity (which the record itself does
+    /// not carry, so a record copied into another run cannot verify there).
+    pub fn signed<'a>(&'a self, run_id: &'a str, objective_digest: &'a str) -> Signed<'a> {
+        Signed {
+            objective_digest,
+            run_id,
+            round: self.round,
+            generation: self.generation,
+            checkpoint_digest: &self.candidate_digest,
+            evaluator: &self.evaluator,
+            outcomes_digest: &self.outcomes_digest,
+            metric: Metric { name: &self.metric, successes: self.successes, episodes: self.episodes, value: self.value },
+        }
+    }
 }
 
 /// One tool invocation (the `calls` table); filled by the invocation pipeline.

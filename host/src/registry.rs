@@ -128,9 +128,11 @@ impl Tool {
         Some(crate::backend::Config { python_path: preflight::normalize(&dir.join(path)), venv: venv.as_ref().map(|v| preflight::normalize(&dir.join(v))) })
     }
 
-    /// Argument names marked `"x-run-path": true` (values must stay inside the run directory).
+    /// Argument names marked `"x-run-path": true`, or arrays whose items are (values must stay
+    /// inside the run directory).
     pub fn run_path_args(&self) -> Vec<String> {
-        properties(&self.descriptor.args_schema).filter(|(_, p)| p.get("x-run-path") == Some(&Value::Bool(true))).map(|(k, _)| k.clone()).collect()
+        let marked = |p: &Value| p.get("x-run-path") == Some(&Value::Bool(true));
+        properties(&self.descriptor.args_schema).filter(|(_, p)| marked(p) || p.get("items").is_some_and(marked)).map(|(k, _)| k.clone()).collect()
     }
 }
 
@@ -242,11 +244,6 @@ fn admit(file: &Path, allowlist: Option<&[String]>) -> Result<Tool, Vec<Rejectio
         },
         None => None,
     };
-    if let Invoke::Python { python, .. } = &d.invoke
-        && !python.split_once(':').is_some_and(|(m, f)| !m.is_empty() && !f.is_empty())
-    {
-        problems.push(reject("invoke.python", format!("{python:?}: expected \"package.module:function\"")));
-    }
     if let Invoke::Argv { argv } = &d.invoke {
         let mut names: Vec<&str> = properties(&d.args_schema).map(|(k, _)| k.as_str()).collect();
         names.push(TOOL_DIR);

@@ -27,6 +27,7 @@ use crate::crash;
 use crate::digest::{self, Sha256Hex};
 use crate::gate::Verdict;
 use crate::ledger::{Counter, EventKind, ExitReason, Ledger, MeasurementRecord, Receipt, Result as LedgerResult, Writer, now_us};
+use crate::measure::signing::{self, EvaluatorProvenance};
 use crate::measure::{self, EpisodeId, EpisodeOutcome};
 use crate::notebook::{self, NotebookRow};
 use crate::objective::{self, Objective};
@@ -304,11 +305,17 @@ pub struct ActOutput {
     pub measures_tool: Option<String>,
 }
 
+/// An evaluator's raw per-episode lines and which evaluator (and argv) produced them.
+pub struct Evaluation {
+    pub raw: Vec<u8>,
+    pub evaluator: EvaluatorProvenance,
+}
+
 /// Executes actions and evaluations. Implementations must not decide anything the host owns:
-/// `evaluate` returns raw per-episode lines; the host parses and scores them.
+/// `evaluate` returns raw per-episode lines; the host parses, signs and scores them.
 pub trait Backend {
     fn act(&mut self, round: u64, champion: Option<&[u8]>, actions: &ActionSet, scratch: &std::path::Path) -> Result<ActOutput>;
-    fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId]) -> Result<Vec<u8>>;
+    fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId]) -> Result<Evaluation>;
 }
 
 /// Evidence of one arm handed to the scorer.
@@ -340,6 +347,8 @@ pub struct Engine<'a> {
     backend: &'a mut dyn Backend,
     scorer: &'a dyn Scorer,
     notebook: Vec<NotebookRow>,
+    /// Signs every measurement this engine records.
+    key: signing::Key,
 }
 
 /// Why the engine stopped without an exit.
@@ -374,7 +383,8 @@ impl<'a> Engine<'a> {
             w.put_state(&state)?;
             Ok(generation)
         })?;
-        Ok(Engine { ledger, store, objective, generation, controller, backend, scorer, notebook: Vec::new() })
+        let key = signing::Key::for_run(ledger.run_dir())?;
+        Ok(Engine { ledger, store, objective, generation, controller, backend, scorer, notebook: Vec::new(), key })
     }
 
     pub fn generation(&self) -> u64 {
@@ -570,7 +580,7 @@ impl<'a> Engine<'a> {
         let candidate = state.round.candidate.clone().context("MEASURE without a candidate")?;
         let bytes = self.store.get(&candidate.digest)?;
         let episodes = measure::episode_set(&o.tasks, &o.seeds.to_vec());
-        let raw = self.backend.evaluate(round, &bytes, &episodes).context("evaluator failed")?;
+        let Evaluation { raw, evaluator } = self.backend.evaluate(round, &bytes, &episodes).context("evaluator failed")?;
         let evidence_digest = self.store.put(&raw)?;
         let parsed = measure::parse_episodes(&raw, &episodes);
         let (suite, metric) = (o.suite.clone(), o.metric.clone());
@@ -580,9 +590,11 @@ impl<'a> Engine<'a> {
             Ok(outcomes) => {
                 let k = measure::successes(&outcomes);
                 let effect_base = json!({ "evidence_digest": evidence_digest, "successes": k, "episodes": n, "owner": "host" });
+                let (run_id, objective_digest) = (state.run_id.clone(), state.objective_digest.clone());
+                let key = &self.key;
                 self.complete_with(state, wait, Phase::Measure, effect_base, move |w, s| {
                     let id = w.next(Counter::Measurement)?;
-                    let record = MeasurementRecord {
+                    let mut record = MeasurementRecord {
                         id,
                         round,
                         generation,
@@ -594,7 +606,11 @@ impl<'a> Engine<'a> {
                         value: k as f64 / n as f64,
                         successes: k,
                         episodes: n,
+                        outcomes_digest: measure::outcomes_digest(&outcomes),
+                        evaluator,
+                        signature: String::new(),
                     };
+                    record.signature = key.sign(&record.signed(&run_id, &objective_digest));
                     w.put_measurement(&record)?;
                     w.append(round, EventKind::MeasurementRecorded { measurement: id, owner: "host".into(), evidence_digest: evidence_digest.clone() })?;
                     s.episodes_spent += n;

@@ -16,7 +16,8 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::measure::EpisodeId;
-use crate::round::{ActOutput, ActionSet, Backend};
+use crate::measure::signing::EvaluatorProvenance;
+use crate::round::{ActOutput, ActionSet, Backend, Evaluation};
 
 /// The strategy classes the scripted backend understands, with their first-use gain (logit).
 pub const CLASSES: &[(&str, f64)] = &[("continue-training", 0.30), ("collect-demos", 0.50), ("dagger-relabel", 0.42)];
@@ -102,7 +103,7 @@ impl Backend for ScriptedBackend {
         Ok(ActOutput { artifact: serde_json::to_vec(&ckpt)?, summary, measures_tool: None })
     }
 
-    fn evaluate(&mut self, _round: u64, candidate: &[u8], episodes: &[EpisodeId]) -> Result<Vec<u8>> {
+    fn evaluate(&mut self, _round: u64, candidate: &[u8], episodes: &[EpisodeId]) -> Result<Evaluation> {
         let ckpt: Checkpoint = serde_json::from_slice(candidate).context("candidate is not a scripted checkpoint")?;
         let cand = Sha256::digest(candidate);
         let mut out = Vec::new();
@@ -116,7 +117,16 @@ impl Backend for ScriptedBackend {
             out.extend(serde_json::to_vec(&line)?);
             out.push(b'\n');
         }
-        Ok(out)
+        Ok(Evaluation { raw: out, evaluator: evaluator_provenance(episodes.len()) })
+    }
+}
+
+/// The built-in evaluator's identity: its name and this crate's version stand in for a
+/// descriptor file, and the argv records what it was asked to do.
+pub fn evaluator_provenance(episodes: usize) -> EvaluatorProvenance {
+    EvaluatorProvenance {
+        descriptor_digest: crate::digest::sha256(format!("{}@{}", crate::objective::SCRIPTED_EVALUATOR, env!("CARGO_PKG_VERSION")).as_bytes()),
+        argv: vec![crate::objective::SCRIPTED_EVALUATOR.to_string(), "--episodes".into(), episodes.to_string()],
     }
 }
 

@@ -55,9 +55,18 @@ pub struct Objective {
     /// this benchmark; defaults to `target`.
     #[serde(default)]
     pub tool_quality_threshold: Option<f64>,
+    /// The tool descriptor folder, relative to the objective's folder (default `tools` there).
+    #[serde(default)]
+    pub tools: Option<PathBuf>,
 }
 
 impl Objective {
+    /// The descriptor folder for an objective loaded from `objective_path`.
+    pub fn tools_dir(&self, objective_path: &Path) -> PathBuf {
+        let base = objective_path.parent().unwrap_or(Path::new("."));
+        absolute_under(base, self.tools.as_deref().unwrap_or(Path::new("tools")))
+    }
+
     /// The effective/ineffective threshold for tool quality.
     pub fn quality_threshold(&self) -> f64 {
         self.tool_quality_threshold.unwrap_or(self.target)

@@ -45,6 +45,10 @@ pub enum ToolsCommand {
         /// The arguments as a JSON object.
         #[arg(long, default_value = "{}")]
         args: String,
+        /// Outside a run: the working directory that run-path arguments stay inside, kept after
+        /// the call (default: a temporary one, removed afterwards).
+        #[arg(long, conflicts_with = "run")]
+        dir: Option<PathBuf>,
         #[command(flatten)]
         scope: Scope,
     },
@@ -176,7 +180,7 @@ pub fn run(cmd: ToolsCommand) -> Result<i32> {
             }
             Ok(0)
         }
-        ToolsCommand::Call { name, args, scope } => call(&name, &args, &scope),
+        ToolsCommand::Call { name, args, dir, scope } => call(&name, &args, dir.as_deref(), &scope),
         ToolsCommand::Check { scope } => {
             let r = scope.resolve(false)?;
             for rej in &r.registry.rejected {
@@ -196,14 +200,14 @@ pub fn run(cmd: ToolsCommand) -> Result<i32> {
     }
 }
 
-fn call(name: &str, args: &str, scope: &Scope) -> Result<i32> {
+fn call(name: &str, args: &str, dir: Option<&Path>, scope: &Scope) -> Result<i32> {
     let args: Value = serde_json::from_str(args).map_err(|e| anyhow::anyhow!("--args is not JSON: {e}"))?;
     let r = scope.resolve(true)?;
     let tool = r.tool(name)?;
     let scratch;
-    let run_dir: &Path = match &r.run_dir {
-        Some(d) => d,
-        None => {
+    let run_dir: &Path = match (r.run_dir.as_deref(), dir) {
+        (Some(d), _) | (None, Some(d)) => d,
+        (None, None) => {
             scratch = invoke::scratch_run_dir()?;
             scratch.path()
         }

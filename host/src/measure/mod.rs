@@ -5,6 +5,9 @@
 //! file (malformed line, an episode missing, duplicated or outside the declared set) makes the
 //! measurement an error, never a number.
 
+pub mod signing;
+pub mod verify;
+
 use std::collections::BTreeSet;
 
 use serde::{Deserialize, Serialize};
@@ -75,6 +78,12 @@ pub fn parse_episodes(bytes: &[u8], expected: &[EpisodeId]) -> Result<Vec<Episod
         return Err(MeasureError::Missing { count: missing.len(), task: first.task.clone(), seed: first.seed });
     }
     Ok(expected.iter().map(|e| seen.remove(e).expect("checked present")).collect())
+}
+
+/// Canonical sha256 of parsed outcomes: what a signature binds, independent of line order or
+/// formatting in the evaluator's file.
+pub fn outcomes_digest(outcomes: &[EpisodeOutcome]) -> crate::digest::Sha256Hex {
+    crate::digest::canonical_sha256(outcomes)
 }
 
 /// Success count of a parsed evaluation.

@@ -1,0 +1,151 @@
+//! `agentic-robot verify RUN`: re-derive every measurement from the artifacts, check every
+//! signature.
+//!
+//! Replay checks that the log is a legal history; verify checks that each number in it is the
+//! one the evidence gives. For every record in the measurements table it (1) finds the
+//! `measurement_recorded` event that wrote it, whose round is the one the signature must
+//! cover; (2) checks the HMAC under this installation's key with this run's id and objective;
+//! (3) re-reads the evidence artifact, re-parses it against the objective's episode set and
+//! recomputes the outcomes digest, success count and metric; (4) checks that the checkpoint
+//! artifact exists, hashes to the recorded digest and is the candidate that round's ACT
+//! produced; (5) where the objective names a registry evaluator, checks that its descriptor
+//! still hashes to the digest the measurement was taken with.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::{episode_set, outcomes_digest, parse_episodes, signing::Key, successes};
+use crate::artifacts::ArtifactStore;
+use crate::ledger::{EventKind, Ledger, MeasurementRecord};
+use crate::objective::{Evaluator, Objective};
+use crate::round::Phase;
+
+/// One measurement that failed a check, and why.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Failure {
+    pub measurement: u64,
+    pub round: u64,
+    pub check: &'static str,
+    pub detail: String,
+}
+
+/// What `verify` found: how many measurements were checked, and every failure.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    pub run_id: String,
+    pub measurements: usize,
+    pub failures: Vec<Failure>,
+}
+
+impl Report {
+    pub fn ok(&self) -> bool {
+        self.failures.is_empty()
+    }
+}
+
+/// Verifies every measurement of the run at `run_dir` with `key`. `tools_dir` is where a
+/// registry evaluator's descriptor is looked up (the objective's own folder by default).
+pub fn verify(run_dir: &Path, key: &Key, tools_dir: Option<&Path>) -> anyhow::Result<Report> {
+    let ledger = Ledger::open_read_only(run_dir)?;
+    let header = ledger.header()?;
+    let store = ArtifactStore::open(run_dir.join("artifacts"))?;
+    let events = ledger.events()?;
+    let objective: Objective = events
+        .iter()
+        .find_map(|e| match &e.kind {
+            EventKind::RunCreated { objective, .. } => serde_json::from_value(objective.clone()).ok(),
+            _ => None,
+        })
+        .ok_or_else(|| anyhow::anyhow!("{}: the log has no readable run_created event", run_dir.display()))?;
+    let recorded: BTreeMap<u64, u64> = events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::MeasurementRecorded { measurement, .. } => Some((*measurement, e.round)),
+            _ => None,
+        })
+        .collect();
+    let acted: BTreeMap<u64, String> = events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::Act => receipt.effect.pointer("/candidate/digest").and_then(|d| d.as_str()).map(|d| (receipt.round, d.to_string())),
+            _ => None,
+        })
+        .collect();
+    let evaluator_digest = registry_evaluator_digest(&objective, &header.objective_path, tools_dir);
+    let episodes = episode_set(&objective.tasks, &objective.seeds.to_vec());
+    let measurements = ledger.measurements()?;
+    let mut failures = Vec::new();
+    for m in &measurements {
+        let mut fail = |check: &'static str, detail: String| failures.push(Failure { measurement: m.id, round: m.round, check, detail });
+        let Some(&round) = recorded.get(&m.id) else {
+            fail("recorded", format!("no measurement_recorded event wrote measurement {} in this run (replayed from elsewhere?)", m.id));
+            continue;
+        };
+        if m.round != round {
+            fail("round", format!("the record says round {}, the event that wrote it is in round {round}", m.round));
+        }
+        let signed_round = MeasurementRecord { round, ..m.clone() };
+        if !key.verify(&signed_round.signed(&header.run_id, &header.objective_digest), &m.signature) {
+            fail("signature", "the HMAC does not match the record under this run and round (edited, or replayed from another round or run)".into());
+        }
+        check_evidence(m, &store, &episodes, &mut fail);
+        check_checkpoint(m, &store, acted.get(&round), &mut fail);
+        if let Some(Ok(current)) = &evaluator_digest
+            && *current != m.evaluator.descriptor_digest
+        {
+            fail("evaluator", format!("the evaluator descriptor now hashes to {current}; the measurement was taken with {}", m.evaluator.descriptor_digest));
+        }
+        if let Some(Err(e)) = &evaluator_digest {
+            fail("evaluator", e.clone());
+        }
+    }
+    Ok(Report { run_id: header.run_id, measurements: measurements.len(), failures })
+}
+
+fn check_evidence(m: &MeasurementRecord, store: &ArtifactStore, episodes: &[super::EpisodeId], fail: &mut impl FnMut(&'static str, String)) {
+    let raw = match store.get(&m.evidence_digest) {
+        Ok(raw) => raw,
+        Err(e) => return fail("evidence", format!("evidence {}: {e}", m.evidence_digest)),
+    };
+    let outcomes = match parse_episodes(&raw, episodes) {
+        Ok(o) => o,
+        Err(e) => return fail("evidence", format!("evidence {} no longer parses against the objective's episodes: {e}", m.evidence_digest)),
+    };
+    let digest = outcomes_digest(&outcomes);
+    if digest != m.outcomes_digest {
+        fail("outcomes", format!("the evidence's outcomes hash to {digest}, the record says {}", m.outcomes_digest));
+    }
+    let k = successes(&outcomes);
+    let n = outcomes.len() as u64;
+    if (k, n) != (m.successes, m.episodes) || k as f64 / n as f64 != m.value {
+        fail("metric", format!("the evidence gives {k}/{n} = {}, the record says {}/{} = {}", k as f64 / n as f64, m.successes, m.episodes, m.value));
+    }
+}
+
+fn check_checkpoint(m: &MeasurementRecord, store: &ArtifactStore, acted: Option<&String>, fail: &mut impl FnMut(&'static str, String)) {
+    if let Err(e) = store.get(&m.candidate_digest) {
+        fail("checkpoint", format!("checkpoint {}: {e}", m.candidate_digest));
+    }
+    match acted {
+        Some(d) if *d == m.candidate_digest => {}
+        Some(d) => fail("checkpoint", format!("round {}'s ACT produced {d}, the measurement is of {}", m.round, m.candidate_digest)),
+        None => fail("checkpoint", format!("round {} has no ACT receipt naming a candidate", m.round)),
+    }
+}
+
+/// The current digest of the objective's registry evaluator descriptor, when it names one
+/// that lives in a descriptor file (`None` for the built-in scripted evaluator).
+fn registry_evaluator_digest(objective: &Objective, objective_path: &str, tools_dir: Option<&Path>) -> Option<Result<String, String>> {
+    let Evaluator::Tool { tool, .. } = &objective.evaluator else { return None };
+    if tool == crate::objective::SCRIPTED_EVALUATOR {
+        return None;
+    }
+    let dir = tools_dir.map(Path::to_path_buf).unwrap_or_else(|| objective.tools_dir(Path::new(objective_path)));
+    let found = match crate::registry::Registry::load(&dir, None) {
+        Ok(r) => r.get(tool).map(|t| t.descriptor_digest.clone()).ok_or_else(|| format!("evaluator {tool}: no such descriptor in {}", dir.display())),
+        Err(e) => Err(format!("evaluator {tool}: cannot read {}: {e}", dir.display())),
+    };
+    Some(found)
+}
