@@ -12,14 +12,29 @@ use anyhow::{Context, Result, bail};
 use crate::artifacts::ArtifactStore;
 use crate::gate::{self, Counts, ObjectiveGate};
 use crate::ledger::{Header, Ledger, FORMAT_VERSION, now_us};
-use crate::objective::{self, Loaded};
-use crate::round::{Action, ActionSet, Controller, Engine, ExitRecord, Phase, RoundContext, RunState, Step};
+use crate::metaworld::MetaWorldBackend;
+use crate::objective::{self, BackendKind, Loaded};
+use crate::round::{Action, ActionSet, Backend, Controller, Engine, ExitRecord, Phase, RoundContext, RunState, Step};
 use crate::scripted::{self, ScriptedBackend};
 
 /// The built-in controller: baseline first, then the strategy class with the best promotion
 /// record, switching away from the last class when the gate says the run is stagnating.
-#[derive(Debug, Default)]
-pub struct Autopilot;
+#[derive(Debug)]
+pub struct Autopilot {
+    /// The strategy classes the backend carries out, in preference order for ties.
+    pub classes: Vec<&'static str>,
+}
+
+impl Autopilot {
+    /// The autopilot for the objective's backend.
+    pub fn for_backend(kind: BackendKind) -> Self {
+        let classes = match kind {
+            BackendKind::Scripted => scripted::CLASSES.iter().map(|(c, _)| *c).collect(),
+            BackendKind::Metaworld => crate::metaworld::CLASSES.to_vec(),
+        };
+        Autopilot { classes }
+    }
+}
 
 impl Controller for Autopilot {
     fn name(&self) -> String {
@@ -40,10 +55,11 @@ impl Controller for Autopilot {
         let banned = if must_switch { s.last_strategy.as_deref() } else { None };
         // Laplace-smoothed promotion rate; ties keep the listed order.
         let rate = |class: &str| s.strategy_stats.get(class).map_or(0.5, |st| (st.promoted as f64 + 1.0) / (st.tried as f64 + 2.0));
-        let (class, _) = scripted::CLASSES
+        let (class, _) = self
+            .classes
             .iter()
-            .filter(|(c, _)| Some(*c) != banned)
-            .fold(None::<(&str, f64)>, |best, (c, _)| match best {
+            .filter(|c| Some(**c) != banned)
+            .fold(None::<(&str, f64)>, |best, c| match best {
                 Some((_, r)) if r >= rate(c) => best,
                 _ => Some((c, rate(c))),
             })
@@ -127,11 +143,14 @@ pub fn resume(run_dir: &Path, opts: &RunOptions) -> Result<Outcome> {
 
 /// Drives an open run with the autopilot, the scripted backend and the objective's gate.
 pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcome> {
-    let mut controller = Autopilot;
-    let mut backend = ScriptedBackend::default();
+    let mut controller = Autopilot::for_backend(loaded.objective.backend);
+    let mut backend: Box<dyn Backend> = match loaded.objective.backend {
+        BackendKind::Scripted => Box::new(ScriptedBackend::default()),
+        BackendKind::Metaworld => Box::new(MetaWorldBackend::new(&loaded.objective, &loaded.path, &loaded.run_dir)?),
+    };
     let scorer = ObjectiveGate;
     let objective = loaded.objective.clone();
-    let mut engine = Engine::start(ledger, loaded, &mut controller, &mut backend, &scorer)?;
+    let mut engine = Engine::start(ledger, loaded, &mut controller, backend.as_mut(), &scorer)?;
     let quiet = opts.quiet;
     let exit = engine.run(opts.max_phases, |step, state| {
         if !quiet && let Step::Phase { phase: Phase::LedgerCommitted, .. } = step {

@@ -75,6 +75,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Measure a checkpoint the way the host does: the objective's evaluator on its episodes.
+    Measure(crate::measure::cli::MeasureArgs),
     /// The skill library: list, show, check, build, test.
     #[command(subcommand)]
     Skill(crate::skills::cli::SkillCommand),
@@ -161,7 +163,8 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Status { run, json } => status(&run, json),
         Command::Export { run, out, .. } => export(&run, out.as_deref()),
         Command::Replay { run, json } => replay_cmd(&run, json),
-        Command::Verify { run, tools, json } => verify_cmd(&run, tools.as_deref(), json),
+        Command::Verify { run, tools, json } => crate::measure::cli::verify(&run, tools.as_deref(), json),
+        Command::Measure(m) => crate::measure::cli::measure(&m),
         Command::BackendWorker { python_path, venv } => {
             crate::backend::worker::serve(&crate::backend::Config { python_path, venv })?;
             Ok(0)
@@ -286,18 +289,3 @@ fn replay_cmd(run: &Path, json: bool) -> Result<i32> {
     Ok(if result.is_ok() { 0 } else { 1 })
 }
 
-fn verify_cmd(run: &Path, tools: Option<&Path>, json: bool) -> Result<i32> {
-    let key = crate::measure::signing::Key::for_run(run)?;
-    let report = crate::measure::verify::verify(run, &key, tools)?;
-    if json {
-        println!("{}", serde_json::to_string(&serde_json::json!({ "ok": report.ok(), "report": report }))?);
-    } else if report.ok() {
-        println!("OK — {} measurement(s) re-derived from their artifacts; every signature verifies", report.measurements);
-    } else {
-        for f in &report.failures {
-            println!("measurement {} (round {}): {}: {}", f.measurement, f.round, f.check, f.detail);
-        }
-        println!("VERIFY FAILED: {} problem(s) in {} measurement(s)", report.failures.len(), report.measurements);
-    }
-    Ok(if report.ok() { 0 } else { 1 })
-}

@@ -108,12 +108,19 @@ pub enum Refusal {
     NotAllowed { tool: String, exe: String },
 }
 
-/// Validates, renders and runs one call.
+/// Validates, renders and runs one call. A tool that is not invocable (the evaluator) is
+/// refused: only the host's own measurement runs it, through [`execute_for_host`].
 pub fn call(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Refusal> {
     let d = &tool.descriptor;
     if !d.invocable {
         return Err(Refusal::NotInvocable { tool: d.name.clone(), reason: d.reason.clone().unwrap_or_default() });
     }
+    execute_for_host(tool, args, ctx)
+}
+
+/// [`call`] without the invocability check, for the host's measurement (`measure`) only.
+pub(crate) fn execute_for_host(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Refusal> {
+    let d = &tool.descriptor;
     let args = with_defaults(&d.args_schema, args);
     let problems: Vec<Problem> = tool.args_validator.iter_errors(&args).map(|e| Problem::new(arg_field(e.instance_path().as_str()), e.to_string())).collect();
     if !problems.is_empty() {

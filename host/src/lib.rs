@@ -15,6 +15,7 @@ pub mod gate;
 pub mod invoke;
 pub mod ledger;
 pub mod measure;
+pub mod metaworld;
 pub mod notebook;
 pub mod objective;
 pub mod registry;

@@ -147,10 +147,10 @@ mod tests {
         assert_eq!(base, b.act(0, None, &set("baseline"), dir.path()).unwrap().artifact);
         let better = b.act(1, Some(&base), &set("collect-demos"), dir.path()).unwrap().artifact;
         let eps = episode_set(&["reach".into(), "push".into()], &(0..200).collect::<Vec<_>>());
-        let e0 = parse_episodes(&b.evaluate(0, &base, &eps).unwrap(), &eps).unwrap();
-        let e0b = parse_episodes(&b.evaluate(0, &base, &eps).unwrap(), &eps).unwrap();
+        let e0 = parse_episodes(&b.evaluate(0, &base, &eps).unwrap().raw, &eps).unwrap();
+        let e0b = parse_episodes(&b.evaluate(0, &base, &eps).unwrap().raw, &eps).unwrap();
         assert_eq!(e0, e0b, "re-evaluation after a crash reproduces the outcomes");
-        let e1 = parse_episodes(&b.evaluate(1, &better, &eps).unwrap(), &eps).unwrap();
+        let e1 = parse_episodes(&b.evaluate(1, &better, &eps).unwrap().raw, &eps).unwrap();
         let same = e0.iter().zip(&e1).filter(|(a, b)| a.success == b.success).count();
         assert!(same > 260, "paired episodes agree far more often than chance: {same}/400");
         let rate = successes(&e0) as f64 / 400.0;

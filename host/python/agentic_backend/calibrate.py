@@ -1,7 +1,8 @@
 """The calibrator tool: normalisation statistics for a dataset, and an action-scale check.
 
 `stats` computes per-feature mean/std/min/max/count (the shape of LeRobot's meta/stats.json)
-and stores them as a new file ``STORE/<sha256>.json``. `check` runs a checkpoint on the initial
+and stores them as a new file ``STORE/<sha256>.json``. `describe` returns a checkpoint's
+config (width, steps, the dataset it was trained on). `check` runs a checkpoint on the initial
 states of a few episodes and compares its actions with the environment's action space.
 """
 
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import dataset, policy, suite
+from . import checkpoint, dataset, policy, suite
 
 
 def main(args):
@@ -27,8 +28,11 @@ def main(args):
         path = store / f"{digest.removeprefix('sha256:')}.json"
         path.write_bytes(data)
         return {"stats": str(path), "digest": digest, "frames": int(len(obs))}
+    if op == "describe":
+        _, config = checkpoint.load(args["checkpoint"])
+        return dict(config, digest=checkpoint.file_digest(args["checkpoint"]))
     if op != "check":
-        raise ValueError(f"op: unknown operation {op!r}; expected stats or check")
+        raise ValueError(f"op: unknown operation {op!r}; expected stats, check or describe")
     act_for = policy.load(args["checkpoint"])
     tasks = [suite.check_task(t) for t in args.get("tasks") or suite.tasks_of("quick")]
     samples = int(args.get("samples", 5))

@@ -5,6 +5,7 @@
 //! file (malformed line, an episode missing, duplicated or outside the declared set) makes the
 //! measurement an error, never a number.
 
+pub mod cli;
 pub mod signing;
 pub mod verify;
 
@@ -78,6 +79,38 @@ pub fn parse_episodes(bytes: &[u8], expected: &[EpisodeId]) -> Result<Vec<Episod
         return Err(MeasureError::Missing { count: missing.len(), task: first.task.clone(), seed: first.seed });
     }
     Ok(expected.iter().map(|e| seen.remove(e).expect("checked present")).collect())
+}
+
+/// The file a registry evaluator writes in its eval dir.
+pub const EPISODES_FILE: &str = "episodes.jsonl";
+
+/// Runs a registry evaluator the way only the host may: the descriptor is not invocable by
+/// anyone else. The evaluator gets the checkpoint, an eval dir, and the declared episode set
+/// (tasks x seeds); the host then reads `EVAL_DIR/episodes.jsonl` itself. A run that fails or
+/// writes no file is an error; what the file *says* is judged by [`parse_episodes`] later.
+pub fn run_evaluator(tool: &crate::registry::Tool, checkpoint: &std::path::Path, eval_dir: &std::path::Path, episodes: &[EpisodeId], ctx: &crate::invoke::CallContext) -> anyhow::Result<(crate::round::Evaluation, crate::invoke::Envelope)> {
+    let mut tasks: Vec<&str> = Vec::new();
+    let mut seeds: Vec<u64> = Vec::new();
+    for e in episodes {
+        if !tasks.contains(&e.task.as_str()) {
+            tasks.push(&e.task);
+        }
+        if !seeds.contains(&e.seed) {
+            seeds.push(e.seed);
+        }
+    }
+    let args = serde_json::json!({ "checkpoint": checkpoint, "eval_dir": eval_dir, "tasks": tasks, "seeds": seeds });
+    let envelope = crate::invoke::execute_for_host(tool, &args, ctx)?;
+    if !envelope.clean() {
+        let why = envelope.error.clone().or(envelope.launch_error.clone()).unwrap_or_else(|| format!("exit code {:?}, timed out {}", envelope.exit_code, envelope.timed_out));
+        anyhow::bail!("evaluator {} failed: {why}\n{}", tool.name(), envelope.stderr.text);
+    }
+    let file = eval_dir.join(EPISODES_FILE);
+    let raw = std::fs::read(&file).map_err(|e| anyhow::anyhow!("evaluator {} wrote no {}: {e}", tool.name(), file.display()))?;
+    let mut argv = envelope.argv.clone();
+    argv.push(String::from_utf8(crate::digest::canonical_json(&envelope.args)).expect("JSON is UTF-8"));
+    let evaluator = signing::EvaluatorProvenance { descriptor_digest: tool.descriptor_digest.clone(), argv };
+    Ok((crate::round::Evaluation { raw, evaluator }, envelope))
 }
 
 /// Canonical sha256 of parsed outcomes: what a signature binds, independent of line order or

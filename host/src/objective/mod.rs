@@ -80,6 +80,8 @@ pub enum BackendKind {
     /// The deterministic in-process backend of `scripted.rs` (demo and crash tests).
     #[default]
     Scripted,
+    /// MetaWorld v3 through the Python backend and the registry's tools (`metaworld.rs`).
+    Metaworld,
 }
 
 /// Direction of the objective: `candidate <cmp> target` is the exit test, and the sign of an
@@ -393,6 +395,19 @@ fn semantic_problems(value: &Value, base: &Path) -> Vec<Problem> {
                 "evaluator",
                 format!("the scripted backend measures with the built-in tool `{SCRIPTED_EVALUATOR}`; give `evaluator: {{tool: {SCRIPTED_EVALUATOR}}}`"),
             ));
+        }
+    }
+
+    if backend == "metaworld" {
+        if value.pointer("/evaluator/tool").and_then(Value::as_str).is_none() {
+            problems.push(Problem::new("evaluator", "the metaworld backend measures with a registry evaluator: give `evaluator: {tool: evaluator}`"));
+        }
+        for (field, tasks) in [("tasks", value.get("tasks")), ("acceptance.tasks", value.pointer("/acceptance/tasks"))] {
+            for (i, t) in tasks.and_then(Value::as_array).into_iter().flatten().enumerate() {
+                if let Some(t) = t.as_str().filter(|t| !crate::metaworld::MW10.contains(t)) {
+                    problems.push(Problem::new(format!("{field}[{i}]"), format!("{t:?} is not a task of the metaworld suites; expected one of {}", crate::metaworld::MW10.join(", "))));
+                }
+            }
         }
     }
 

@@ -136,6 +136,9 @@ fn quality_comes_only_from_host_measurements() {
         value: 0.5,
         successes: 50,
         episodes: 100,
+        outcomes_digest: "sha256:o".into(),
+        evaluator: Default::default(),
+        signature: String::new(),
     };
     let q = quality_from_measurement("policy", "sha256:c", &m).unwrap();
     assert_eq!((q.successes, q.trials, q.measurement_id, q.benchmark.as_str()), (50, 100, 4, "quick"));

@@ -1,0 +1,39 @@
+# A small real campaign: MetaWorld v3 (reach, push, pick-place) through the Python backend.
+# Check it with `agentic-robot validate FILE`; start it with `agentic-robot run FILE`.
+
+run_dir: runs/quick
+
+suite: quick
+
+# `metaworld` runs actions with the registry's tools (recorder, trainer, policy, dataset-editor,
+# calibrator) in the pyo3 backend worker, and measures with the registry evaluator below.
+backend: metaworld
+tools: ../../tools
+
+metric: success_rate
+comparison: ">="
+target: 0.8
+
+# The host runs this (non-invocable) tool itself and recomputes the metric from its
+# per-episode lines; the measurement is signed.
+evaluator:
+  tool: evaluator
+
+# Paired evaluation: every candidate runs the same (task, seed) initial states.
+tasks: [reach, push, pick-place]
+seeds: { start: 0, count: 20 }
+episodes: 60
+
+gate:
+  rule: fixed
+  alpha: 0.05
+  margin: 1.5
+
+stagnation_rounds: 2
+
+budget:
+  max_rounds: 4
+  max_episodes: 2000
+  max_wall_time_s: 1800
+
+allowed_executables: [python]
