@@ -22,3 +22,4 @@ cargo fetch --locked >/dev/null
 cargo fetch --locked --manifest-path skills-wasm/Cargo.toml >/dev/null
 scripts/build-skills.sh
 scripts/build-py-skills.sh
+scripts/setup-python.sh

@@ -35,7 +35,10 @@ fn the_six_seeded_descriptors_load() {
     let evaluator = reg.get("evaluator").unwrap();
     assert!(!evaluator.descriptor.invocable);
     assert!(evaluator.descriptor.reason.as_deref().unwrap().contains("measurement"));
-    assert_eq!(reg.get("trainer").unwrap().run_path_args(), vec!["dataset", "out"]);
+    assert_eq!(reg.get("trainer").unwrap().run_path_args(), vec!["dataset", "store"]);
+    assert_eq!(reg.get("dataset-editor").unwrap().run_path_args(), vec!["inputs", "store"], "arrays of run paths count");
+    let worker = reg.get("trainer").unwrap().worker_config().unwrap();
+    assert!(worker.python_path.ends_with("host/python") && worker.venv.as_ref().unwrap().ends_with(".venv"), "{worker:?}");
 }
 
 #[test]

@@ -1,0 +1,160 @@
+//! The six tools for real on the quick suite (MetaWorld through the pyo3 worker and the venv
+//! `make setup` creates), the host's measurement with the evaluator, and a small real campaign
+//! that replays and verifies.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use serde_json::{Value, json};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn tools() -> PathBuf {
+    let venv = repo().join(".venv/bin/python");
+    assert!(venv.exists(), "{} is missing: run `make setup` (scripts/setup-python.sh) first", venv.display());
+    repo().join("tools")
+}
+
+/// `tools call NAME` in `dir`; asserts a clean envelope and returns the tool's output.
+fn call(dir: &Path, name: &str, args: Value) -> Value {
+    let out = common::bin().args(["tools", "call", name, "--tools", tools().to_str().unwrap(), "--dir", dir.to_str().unwrap(), "--args", &args.to_string()]).output().unwrap();
+    assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+    let e: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(e["exit_code"], 0, "{name} failed: {e}");
+    assert!(e["output_error"].is_null() && e["error"].is_null(), "{name}: {e}");
+    e["output"].clone()
+}
+
+fn digest_ok(v: &Value) -> bool {
+    v.as_str().is_some_and(|d| d.len() == 71 && d.starts_with("sha256:"))
+}
+
+#[test]
+fn each_of_the_six_tools_runs_for_real_on_the_quick_suite() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // recorder: expert demonstrations in the LeRobot v3.0 layout.
+    let demos = call(d, "recorder", json!({ "tasks": ["reach", "push"], "episodes": 2 }));
+    assert_eq!((demos["episodes"].as_u64(), demos["frames"].as_u64()), (Some(4), Some(600)), "{demos}");
+    assert_eq!(demos["expert_success"], json!({ "reach": 1.0, "push": 1.0 }));
+    let root = d.join(demos["dataset"].as_str().unwrap());
+    let info: Value = serde_json::from_slice(&std::fs::read(root.join("meta/info.json")).unwrap()).unwrap();
+    assert_eq!((info["codebase_version"].as_str(), info["total_episodes"].as_u64(), info["total_tasks"].as_u64()), (Some("v3.0"), Some(4), Some(2)));
+    for f in ["data/chunk-000/file-000.parquet", "meta/tasks.parquet", "meta/episodes/chunk-000/file-000.parquet", "meta/stats.json"] {
+        assert!(root.join(f).is_file(), "{f} missing from the dataset");
+    }
+    assert_eq!(root.file_name().unwrap().to_str().unwrap(), demos["digest"].as_str().unwrap().trim_start_matches("sha256:"), "content-addressed");
+    // Recording the same episodes again lands on the same dataset.
+    assert_eq!(call(d, "recorder", json!({ "tasks": ["reach", "push"], "episodes": 2 }))["digest"], demos["digest"]);
+
+    // calibrator: statistics, stored as a new file.
+    let stats = call(d, "calibrator", json!({ "op": "stats", "dataset": demos["dataset"] }));
+    assert_eq!(stats["frames"], 600);
+    let s: Value = serde_json::from_slice(&std::fs::read(d.join(stats["stats"].as_str().unwrap())).unwrap()).unwrap();
+    assert_eq!(s["action"]["mean"].as_array().unwrap().len(), 4);
+    assert_eq!(s["observation.state"]["std"].as_array().unwrap().len(), 39);
+
+    // trainer: seeded, deterministic, resumable.
+    let ckpt = call(d, "trainer", json!({ "dataset": demos["dataset"], "steps": 200, "width": 32 }));
+    assert!(digest_ok(&ckpt["digest"]) && ckpt["steps"] == 200 && ckpt["dataset_digest"] == demos["digest"], "{ckpt}");
+    assert_eq!(call(d, "trainer", json!({ "dataset": demos["dataset"], "steps": 200, "width": 32 }))["digest"], ckpt["digest"], "same seed, same bytes");
+    let resumed = call(d, "trainer", json!({ "dataset": demos["dataset"], "steps": 100, "resume": ckpt["checkpoint"] }));
+    assert_eq!(resumed["steps"], 300);
+    let described = call(d, "calibrator", json!({ "op": "describe", "checkpoint": resumed["checkpoint"] }));
+    assert_eq!((described["width"].as_u64(), described["resumed_from"].clone()), (Some(32), ckpt["digest"].clone()));
+    let check = call(d, "calibrator", json!({ "op": "check", "checkpoint": ckpt["checkpoint"], "tasks": ["reach"], "samples": 3 }));
+    assert_eq!(check["ok"], true, "a tanh policy stays inside [-1, 1]: {check}");
+
+    // policy: act once, then roll out with expert relabelling (DAgger).
+    let act = call(d, "policy", json!({ "op": "act", "checkpoint": ckpt["checkpoint"], "task": "reach", "observation": vec![0.0; 39] }));
+    assert_eq!(act["action"].as_array().unwrap().len(), 4);
+    let relabelled = call(d, "policy", json!({ "checkpoint": ckpt["checkpoint"], "tasks": ["push"], "seeds": { "start": 500, "count": 2 }, "relabel": true }));
+    assert!(digest_ok(&relabelled["digest"]) && relabelled["episodes"] == 2, "{relabelled}");
+
+    // dataset-editor: every edit is a new dataset; the inputs are untouched.
+    let before = std::fs::read(root.join("data/chunk-000/file-000.parquet")).unwrap();
+    let added = call(d, "dataset-editor", json!({ "op": "add", "inputs": [demos["dataset"], relabelled["dataset"]] }));
+    assert_eq!(added["episodes"], 6);
+    let filtered = call(d, "dataset-editor", json!({ "op": "filter", "inputs": [added["dataset"]], "tasks": ["push"] }));
+    assert_eq!(filtered["episodes"], 4);
+    let thinned = call(d, "dataset-editor", json!({ "op": "subsample", "inputs": [added["dataset"]], "every": 2 }));
+    assert_eq!(thinned["episodes"], 3);
+    let merged = call(d, "dataset-editor", json!({ "op": "merge", "inputs": [filtered["dataset"], thinned["dataset"]] }));
+    assert_eq!(merged["episodes"], 7);
+    assert_ne!(added["digest"], demos["digest"]);
+    assert_eq!(std::fs::read(root.join("data/chunk-000/file-000.parquet")).unwrap(), before, "never edited in place");
+
+    // A bad argument is refused before anything runs, naming the argument.
+    let out = common::bin().args(["tools", "call", "dataset-editor", "--tools", tools().to_str().unwrap(), "--dir", d.to_str().unwrap(), "--args", r#"{"op":"shuffle","inputs":["x"]}"#]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("args.op"), "{}", String::from_utf8_lossy(&out.stderr));
+
+    // evaluator: never through `tools call`; the host runs it in `measure` (and MEASURE).
+    let out = common::bin().args(["tools", "call", "evaluator", "--tools", tools().to_str().unwrap(), "--dir", d.to_str().unwrap(), "--args", "{}"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not invocable"));
+    let objective = objective_in(d, "[reach, push]", 3, 2);
+    let expert = d.join("expert.json");
+    std::fs::write(&expert, r#"{"policy": "expert"}"#).unwrap();
+    let out = common::bin().args(["measure", expert.to_str().unwrap(), "--objective", objective.to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let m: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!((m["successes"].as_u64(), m["episodes"].as_u64()), (Some(6), Some(6)), "the experts solve reach and push: {m}");
+}
+
+/// A metaworld objective over `tasks` with `seeds` evaluation seeds and `rounds` rounds.
+fn objective_in(dir: &Path, tasks: &str, seeds: u64, rounds: u64) -> PathBuf {
+    let n = tasks.split(',').count() as u64 * seeds;
+    let text = format!(
+        "run_dir: runs/mw\nsuite: quick\nbackend: metaworld\ntools: {}\nmetric: success_rate\ncomparison: \">=\"\ntarget: 0.99\nevaluator: {{ tool: evaluator }}\ntasks: {tasks}\nseeds: {{ start: 0, count: {seeds} }}\nepisodes: {n}\ngate: {{ rule: fixed, alpha: 0.05, margin: 1.5 }}\nstagnation_rounds: 2\nbudget: {{ max_rounds: {rounds}, max_episodes: 100000, max_wall_time_s: 3600 }}\nallowed_executables: [python]\n",
+        tools().display()
+    );
+    let path = dir.join("objective.yaml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn a_small_real_campaign_replays_and_verifies() {
+    let dir = tempfile::tempdir().unwrap();
+    let objective = objective_in(dir.path(), "[reach]", 10, 2);
+    let out = common::bin().args(["run", objective.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("BASELINE") && stdout.contains("EXIT_BUDGET_SPENT"), "{stdout}");
+    let run = dir.path().join("runs/mw");
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+    common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
+    // The evaluator's descriptor is part of what each measurement was signed with.
+    let tools_copy = dir.path().join("tools");
+    std::fs::create_dir(&tools_copy).unwrap();
+    for f in std::fs::read_dir(tools()).unwrap() {
+        let f = f.unwrap().path();
+        std::fs::copy(&f, tools_copy.join(f.file_name().unwrap())).unwrap();
+    }
+    common::bin().args(["verify", run.to_str().unwrap(), "--tools", tools_copy.to_str().unwrap()]).assert().success();
+    let edited = std::fs::read_to_string(tools_copy.join("evaluator.toml")).unwrap().replace("timeout_s = 3600", "timeout_s = 3599");
+    std::fs::write(tools_copy.join("evaluator.toml"), edited).unwrap();
+    let out = common::bin().args(["verify", run.to_str().unwrap(), "--tools", tools_copy.to_str().unwrap()]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("evaluator: the evaluator descriptor now hashes to"), "{}", String::from_utf8_lossy(&out.stdout));
+}
+
+#[test]
+fn the_host_and_the_python_package_agree_on_the_suite() {
+    // SAFETY: set before this test's worker starts; no other test in this binary reads it.
+    unsafe { std::env::set_var(agentic_robotics::backend::WORKER_BIN_ENV, env!("CARGO_BIN_EXE_agentic-robot")) };
+    let out = agentic_robotics::backend::call(
+        &agentic_robotics::backend::Config { python_path: repo().join("host/python"), venv: Some(repo().join(".venv")) },
+        "agentic_backend.suite:tasks_of",
+        &json!("mw10"),
+        &std::env::temp_dir(),
+        std::time::Duration::from_secs(60),
+        &mut |_| {},
+    );
+    let agentic_robotics::backend::CallEnd::Answered(agentic_robotics::backend::protocol::Outcome::Ok(tasks)) = out.end else { panic!("{:?}", out.end) };
+    assert_eq!(tasks, json!(agentic_robotics::metaworld::MW10));
+}
