@@ -46,6 +46,26 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The Python backend: worker start, warm call latency, and seconds per evaluation episode
+    /// through the host (worker + evaluator + the host's parse) against a plain Python loop.
+    Backend {
+        /// Episodes per task for the overhead comparison.
+        #[arg(long, default_value_t = 20)]
+        episodes: u64,
+        #[arg(long, value_delimiter = ',', default_value = "reach,push,pick-place")]
+        tasks: Vec<String>,
+        /// Warm calls timed.
+        #[arg(long, default_value_t = 500)]
+        calls: usize,
+        /// Interleaved host/plain repetitions of the overhead comparison.
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+        /// The tool descriptors (for the evaluator and the worker's paths).
+        #[arg(long, default_value = "tools")]
+        tools: std::path::PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
     /// Registry load and lookup latency for many tools.
     Registry {
         #[arg(long, default_value_t = 1000)]
@@ -62,6 +82,7 @@ pub fn run(cmd: BenchCommand) -> Result<i32> {
         BenchCommand::Resume { rounds, samples, json } => resume(&rounds, samples, json),
         BenchCommand::Invoke { calls, json } => invoke_overhead(calls, json),
         BenchCommand::Registry { tools, lookups, json } => registry_lookup(tools, lookups, json),
+        BenchCommand::Backend { episodes, tasks, calls, repeats, tools, json } => backend_bench(episodes, &tasks, calls, repeats.max(1), &tools, json),
         BenchCommand::Skills { runs, skills_wasm, skills, json } => skills_bench(runs, &skills_wasm, &skills, json),
     }
 }
@@ -115,6 +136,92 @@ fn invoke_overhead(calls: usize, json: bool) -> Result<i32> {
         println!("{out}");
     } else {
         eprintln!("{calls} calls of /bin/true: bare spawn p50 {b50:.3} ms (p90 {b90:.3}); with captured output p50 {p50:.3} ms; full pipeline p50 {c50:.3} ms (p90 {c90:.3}); added p50 {:.3} ms", c50 - b50);
+    }
+    Ok(0)
+}
+
+fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, tools: &Path, json: bool) -> Result<i32> {
+    use crate::backend::{self, CallEnd, Worker, protocol::Outcome};
+    let registry = crate::registry::Registry::load(tools, None)?;
+    let evaluator = registry.get("evaluator").context("no evaluator descriptor")?;
+    let config = evaluator.worker_config().context("the evaluator is not a Python tool")?;
+    let timeout = std::time::Duration::from_secs(600);
+    let mut starts = Vec::new();
+    for _ in 0..5 {
+        let t = Instant::now();
+        let w = Worker::start(&config, timeout).map_err(|e| anyhow::anyhow!("worker start: {e:?}"))?;
+        starts.push(t.elapsed().as_secs_f64() * 1e3);
+        drop(w);
+    }
+    let dir = tempfile::tempdir()?;
+    let answered = |f: &backend::Finished| match &f.end {
+        CallEnd::Answered(Outcome::Ok(v)) => Ok(v.clone()),
+        other => bail!("backend call failed: {other:?}: {}", String::from_utf8_lossy(&f.stderr)),
+    };
+    let nothing = &mut |_: &backend::protocol::Progress| {};
+    backend::shutdown();
+    let first = backend::call(&config, "agentic_backend.suite:reset_for_bench", &serde_json::json!({ "task": tasks[0] }), dir.path(), timeout, nothing);
+    answered(&first)?;
+    let first_ms = first.elapsed.as_secs_f64() * 1e3;
+    let mut warm = Vec::with_capacity(calls);
+    for _ in 0..calls {
+        let f = backend::call(&config, "agentic_backend.suite:tasks_of", &serde_json::json!("quick"), dir.path(), timeout, nothing);
+        answered(&f)?;
+        warm.push(f.elapsed.as_secs_f64() * 1e3);
+    }
+    // Seconds per episode: the host's measurement path against the same rollouts in plain Python.
+    let expert = dir.path().join("expert.json");
+    std::fs::write(&expert, br#"{"policy": "expert"}"#)?;
+    let seeds: Vec<u64> = (0..episodes).collect();
+    let set = crate::measure::episode_set(tasks, &seeds);
+    let ctx = crate::invoke::CallContext::new("bench", dir.path());
+    crate::measure::run_evaluator(evaluator, &expert, &dir.path().join("warmup"), &crate::measure::episode_set(tasks, &[0]), &ctx)?;
+    let venv_python = config.venv.as_ref().map(|v| v.join("bin/python")).context("the evaluator has no venv")?;
+    let script = format!(
+        "import sys, time, json\nsys.path.insert(0, {path:?})\nfrom agentic_backend import suite\nexperts = {{t: suite.expert(t) for t in {tasks:?}}}\nfor t in {tasks:?}: suite.reset(t, 0)\nstart = time.perf_counter()\nwins = 0\nfor t in {tasks:?}:\n    for s in range({episodes}):\n        wins += suite.rollout(t, s, experts[t].get_action)['success']\nprint(json.dumps({{'seconds': time.perf_counter() - start, 'wins': wins}}))\n",
+        path = config.python_path.display().to_string(),
+    );
+    // Interleaved repetitions, medians: this machine's noise is larger than the effect.
+    let (mut host, mut plain) = (Vec::new(), Vec::new());
+    for rep in 0..repeats {
+        let t = Instant::now();
+        let (evaluation, _) = crate::measure::run_evaluator(evaluator, &expert, &dir.path().join(format!("eval-{rep}")), &set, &ctx)?;
+        let outcomes = crate::measure::parse_episodes(&evaluation.raw, &set)?;
+        host.push(t.elapsed().as_secs_f64() / set.len() as f64);
+        let out = Command::new(&venv_python).arg("-c").arg(&script).env("OMP_NUM_THREADS", "1").env("OPENBLAS_NUM_THREADS", "1").env("PYTHONWARNINGS", "ignore").output()?;
+        if !out.status.success() {
+            bail!("plain Python loop failed: {}", String::from_utf8_lossy(&out.stderr));
+        }
+        let p: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+        plain.push(p["seconds"].as_f64().context("plain loop output")? / set.len() as f64);
+        if p["wins"].as_u64() != Some(crate::measure::successes(&outcomes)) {
+            bail!("the plain loop and the host disagree on successes: {} vs {}", p["wins"], crate::measure::successes(&outcomes));
+        }
+    }
+    let (host_s, plain_s) = (quantile(&mut host, 0.5), quantile(&mut plain, 0.5));
+    let result = serde_json::json!({
+        "worker_start_ms": { "p50": quantile(&mut starts, 0.5), "max": quantile(&mut starts, 1.0) },
+        "first_call_with_imports_ms": first_ms,
+        "warm_call_ms": { "p50": quantile(&mut warm, 0.5), "p99": quantile(&mut warm, 0.99) },
+        "episodes": set.len(),
+        "repeats": repeats,
+        "host_s_per_episode": host_s,
+        "plain_python_s_per_episode": plain_s,
+        "overhead_pct": 100.0 * (host_s / plain_s - 1.0),
+    });
+    if json {
+        println!("{result}");
+    } else {
+        println!(
+            "worker start p50 {:.1} ms; first call (imports MetaWorld, builds an env) {first_ms:.0} ms; warm call p50 {:.3} ms, p99 {:.3} ms\n{} episodes x {repeats} interleaved repeats, medians: host {:.4} s/episode, plain Python {:.4} s/episode, overhead {:+.1}%",
+            result["worker_start_ms"]["p50"].as_f64().unwrap_or(f64::NAN),
+            result["warm_call_ms"]["p50"].as_f64().unwrap_or(f64::NAN),
+            result["warm_call_ms"]["p99"].as_f64().unwrap_or(f64::NAN),
+            set.len(),
+            host_s,
+            plain_s,
+            result["overhead_pct"].as_f64().unwrap_or(f64::NAN)
+        );
     }
     Ok(0)
 }

@@ -60,6 +60,12 @@ def reset(task, seed):
     return env, obs
 
 
+def reset_for_bench(args):
+    """Builds and resets one task's environment (the cold cost of a first call)."""
+    reset(args["task"], 0)
+    return args["task"]
+
+
 def expert(task):
     """MetaWorld's scripted expert for `task`."""
     from metaworld.policies import ENV_POLICY_MAP

@@ -1,0 +1,39 @@
+# The full campaign: MetaWorld v3, the ten mw10 tasks, 20 paired evaluation seeds each.
+# Check it with `agentic-robot validate FILE`; start it with `agentic-robot run FILE`.
+
+run_dir: runs/mw10
+
+suite: mw10
+
+# `metaworld` runs actions with the registry's tools (recorder, trainer, policy, dataset-editor,
+# calibrator) in the pyo3 backend worker, and measures with the registry evaluator below.
+backend: metaworld
+tools: ../../tools
+
+metric: success_rate
+comparison: ">="
+target: 0.7
+
+# The host runs this (non-invocable) tool itself and recomputes the metric from its
+# per-episode lines; the measurement is signed.
+evaluator:
+  tool: evaluator
+
+# Paired evaluation: every candidate runs the same (task, seed) initial states.
+tasks: [reach, push, pick-place, peg-insert-side, assembly, pick-place-wall, push-wall, coffee-push, shelf-place, box-close]
+seeds: { start: 0, count: 20 }
+episodes: 200
+
+gate:
+  rule: fixed
+  alpha: 0.05
+  margin: 1.5
+
+stagnation_rounds: 2
+
+budget:
+  max_rounds: 12
+  max_episodes: 20000
+  max_wall_time_s: 7200
+
+allowed_executables: [python]
