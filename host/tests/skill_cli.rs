@@ -137,3 +137,52 @@ fn admit_checks_the_component_against_its_manifest_and_the_lock() {
     bin().args(["skill", "admit", "continue-training", "--skills", lib, "--component", wasi]).assert().code(1).stderr(predicate::str::contains("wasi:cli/environment"));
     bin().args(["skill", "check", "--skills", lib]).assert().success();
 }
+
+/// The authoring loop end to end: bump a skill's version in its source and SKILL.md, rebuild,
+/// and both versions stay addressable: the lock holds both, the old component moves to
+/// `.archive/`, and `skill run --digest` runs either.
+#[test]
+fn a_version_bump_archives_the_old_component_and_both_versions_run_by_digest() {
+    let dir = tempfile::tempdir().unwrap();
+    let (lib, sources) = (dir.path().join("skills"), dir.path().join("skills-wasm"));
+    std::fs::create_dir(&lib).unwrap();
+    copy_library(&lib);
+    for part in ["skills-wasm", "wit"] {
+        let status = std::process::Command::new("cp").arg("-r").arg(format!("{}/../{part}", env!("CARGO_MANIFEST_DIR"))).arg(dir.path()).status().unwrap();
+        assert!(status.success());
+    }
+    let bump = |path: std::path::PathBuf, from: &str, to: &str| {
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains(from), "{} has no {from:?}", path.display());
+        std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    };
+    bump(sources.join("continue-training/src/lib.rs"), r#"const VERSION: &'static str = "0.1.0";"#, r#"const VERSION: &'static str = "0.2.0";"#);
+    bump(lib.join("continue-training/SKILL.md"), "version: \"0.1.0\"", "version: \"0.2.0\"");
+    let lock = |lib: &std::path::Path| std::fs::read_to_string(lib.join("LIBRARY.lock")).unwrap();
+    let before = lock(&lib);
+    let old = before.lines().skip_while(|l| !l.starts_with("[continue-training]")).nth(1).and_then(|l| l.split('"').nth(3)).unwrap().to_string();
+    let (lib_s, src_s) = (lib.to_str().unwrap(), sources.to_str().unwrap());
+    bin().args(["skill", "build", "--skills", lib_s, "--sources", src_s]).assert().success();
+    let after = lock(&lib);
+    assert!(after.contains(&format!("\"0.1.0\" = \"{old}\"")), "the old version stays locked:\n{after}");
+    let new = after.lines().skip_while(|l| !l.starts_with("[continue-training]")).find(|l| l.starts_with("\"0.2.0\"")).and_then(|l| l.split('"').nth(3)).unwrap().to_string();
+    assert_ne!(new, old);
+    assert!(lib.join(".archive").join(format!("{}.wasm", old.trim_start_matches("sha256:"))).is_file(), "the old component is archived by digest");
+    for other in ["collect-demos", "dagger-relabel", "evaluate-tool"] {
+        let section = |t: &str| t.lines().skip_while(|l| !l.starts_with(&format!("[{other}]"))).take(2).collect::<Vec<_>>().join("\n");
+        assert_eq!(section(&after), section(&before), "{other} rebuilt to the same bytes (reproducible builds)");
+    }
+    bin().args(["skill", "check", "--skills", lib_s]).assert().success();
+    let tools = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/tools-for-skills");
+    let input = r#"{"round": 0, "champion": "ckpt", "workdir": "w", "params": {"dataset": "data/demos", "steps": 7}}"#;
+    for digest in [&old, &new] {
+        let out = bin().args(["skill", "run", "continue-training", "--skills", lib_s, "--tools", tools, "--digest", digest, "--input", input]).assert().success().get_output().stdout.clone();
+        let report: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        assert_eq!(report["outcome"]["Ok"]["candidate"], "w/checkpoint", "{digest}: {report}");
+    }
+    bin()
+        .args(["skill", "run", "continue-training", "--skills", lib_s, "--tools", tools, "--digest", "sha256:0000", "--input", input])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("no locked version of continue-training has that digest"));
+}

@@ -26,8 +26,13 @@ import pyarrow.parquet as pq
 
 FPS = 80  # MetaWorld steps at 12.5 ms (frame_skip 5 x 2.5 ms)
 OBS_DIM, ACT_DIM = 39, 4
+# The part of MetaWorld's observation that describes the world rather than the robot: the two
+# objects' positions and orientations (4:18) and the goal (36:39). LeRobot policies such as ACT
+# need it as `observation.environment_state` when there are no images.
+ENV_STATE = np.r_[4:18, 36:39]
 FEATURES = {
     "observation.state": {"dtype": "float32", "shape": [OBS_DIM], "names": None},
+    "observation.environment_state": {"dtype": "float32", "shape": [len(ENV_STATE)], "names": None},
     "action": {"dtype": "float32", "shape": [ACT_DIM], "names": None},
     "timestamp": {"dtype": "float32", "shape": [1], "names": None},
     "frame_index": {"dtype": "int64", "shape": [1], "names": None},
@@ -108,14 +113,18 @@ def _write_layout(root, episodes, provenance):
         for key, value in (("episode_index", i), ("tasks", [e["task"]]), ("length", n), ("seed", int(e["seed"])),
                            ("success", bool(e["success"])), ("dataset_from_index", start), ("dataset_to_index", start + n)):
             ep_rows[key].append(value)
-        for name, values in (("observation.state", e["observations"]), ("action", e["actions"])):
+        ep_obs = np.asarray(e["observations"], dtype=np.float32)
+        for name, values in (("observation.state", ep_obs), ("observation.environment_state", ep_obs[:, ENV_STATE]), ("action", e["actions"])):
             for stat, v in _stats(values).items():
                 ep_stats.setdefault(f"stats/{name}/{stat}", []).append(v)
         start += n
     (root / "data/chunk-000").mkdir(parents=True)
     (root / "meta/episodes/chunk-000").mkdir(parents=True)
+    env_state = np.asarray(obs, dtype=np.float32)[:, ENV_STATE]
     data = pa.table({
-        "observation.state": _vector(obs, OBS_DIM), "action": _vector(act, ACT_DIM),
+        "observation.state": _vector(obs, OBS_DIM),
+        "observation.environment_state": _vector(env_state, len(ENV_STATE)),
+        "action": _vector(act, ACT_DIM),
         "timestamp": pa.array(ts, pa.float32()), "frame_index": pa.array(frame, pa.int64()),
         "episode_index": pa.array(ep_idx, pa.int64()), "index": pa.array(index, pa.int64()),
         "task_index": pa.array(tidx, pa.int64()),
@@ -130,7 +139,7 @@ def _write_layout(root, episodes, provenance):
     pq.write_table(pa.table(ep_table), root / EPISODES)
     tasks = pd.DataFrame({"task_index": list(range(len(task_names)))}, index=pd.Index(task_names, name="task"))
     tasks.to_parquet(root / "meta/tasks.parquet")
-    stats = {"observation.state": _stats(obs), "action": _stats(act)}
+    stats = {"observation.state": _stats(obs), "observation.environment_state": _stats(env_state), "action": _stats(act)}
     for name in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
         stats[name] = _stats(data.column(name).to_numpy())
     _json(root / "meta/stats.json", stats)

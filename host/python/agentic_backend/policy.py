@@ -36,8 +36,41 @@ class Expert:
         return self._by_task[task].get_action
 
 
+class LeRobotPolicy:
+    """A LeRobot checkpoint folder (`.../pretrained_model`, as lerobot-train writes it), with its
+    saved pre- and post-processors (normalisation). Needs the optional LeRobot venv."""
+
+    def __init__(self, path):
+        from lerobot.configs.policies import PreTrainedConfig
+        from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+        config = PreTrainedConfig.from_pretrained(str(path))
+        config.device = "cpu"
+        self.policy = get_policy_class(config.type).from_pretrained(str(path), config=config)
+        self.policy.eval()
+        self.pre, self.post = make_pre_post_processors(config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": "cpu"}})
+
+    def reset(self):
+        self.policy.reset()
+
+    def __call__(self, obs):
+        import torch
+
+        obs = np.asarray(obs, dtype=np.float32)
+        batch = {"observation.state": torch.from_numpy(obs)[None], "observation.environment_state": torch.from_numpy(obs[dataset.ENV_STATE])[None]}
+        with torch.inference_mode():
+            action = self.post(self.policy.select_action(self.pre(batch)))
+        return action[0].cpu().numpy()
+
+
 def load(path):
-    """A function task -> (obs -> action) for the checkpoint at `path`."""
+    """A function task -> (obs -> action) for the checkpoint at `path`: our `.npz`, the expert
+    marker, or a LeRobot checkpoint folder."""
+    from pathlib import Path
+
+    if Path(path).is_dir() and (Path(path) / "config.json").is_file():
+        lerobot = LeRobotPolicy(path)
+        return lambda _task: lerobot
     arrays, config = checkpoint.load(path)
     if config.get("policy") == "expert":
         return Expert().for_task

@@ -81,6 +81,8 @@ def rollout(task, seed, act, label=None, horizon=HORIZON):
     steps and return.
     """
     env, obs = reset(task, seed)
+    if hasattr(act, "reset"):
+        act.reset()  # policies with internal state (action chunking) start each episode fresh
     observations, actions = [], []
     success, total, steps = False, 0.0, 0
     for steps in range(1, horizon + 1):

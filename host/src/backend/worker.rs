@@ -107,6 +107,11 @@ fn setup(py: Python<'_>, config: &Config) -> Result<Ready> {
     let sys = py.import("sys")?;
     if let Some(venv) = &config.venv {
         let site_packages = site_packages(venv)?;
+        // As a venv does (include-system-site-packages = false): the base interpreter's own
+        // site-packages would otherwise come first and shadow the pinned packages.
+        let path: Vec<String> = sys.getattr("path")?.extract()?;
+        let kept: Vec<String> = path.into_iter().filter(|p| !p.ends_with("site-packages") && !p.ends_with("dist-packages")).collect();
+        sys.setattr("path", kept)?;
         py.import("site")?.call_method1("addsitedir", (site_packages.to_string_lossy().as_ref(),))?;
         // A backend that spawns processes must get the venv's interpreter, not ours.
         sys.setattr("executable", venv.join("bin/python").to_string_lossy().as_ref())?;

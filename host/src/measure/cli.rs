@@ -48,7 +48,7 @@ pub fn measure(args: &MeasureArgs) -> Result<i32> {
     };
     let name = args.checkpoint.file_name().context("the checkpoint path has no file name")?;
     let checkpoint = dir.join(name);
-    std::fs::copy(&args.checkpoint, &checkpoint).with_context(|| format!("reading {}", args.checkpoint.display()))?;
+    copy_tree(&args.checkpoint, &checkpoint).with_context(|| format!("reading {}", args.checkpoint.display()))?;
     let episodes = episode_set(&o.tasks, &o.seeds.to_vec());
     let mut ctx = CallContext::new("host", dir);
     ctx.allowlist = Some(o.allowed_executables.clone());
@@ -75,6 +75,19 @@ pub fn measure(args: &MeasureArgs) -> Result<i32> {
         }
     }
     Ok(0)
+}
+
+/// Copies a checkpoint file, or a checkpoint folder (a LeRobot `pretrained_model`) recursively.
+fn copy_tree(from: &Path, to: &Path) -> std::io::Result<()> {
+    if !from.is_dir() {
+        return std::fs::copy(from, to).map(|_| ());
+    }
+    std::fs::create_dir_all(to)?;
+    for e in std::fs::read_dir(from)? {
+        let e = e?;
+        copy_tree(&e.path(), &to.join(e.file_name()))?;
+    }
+    Ok(())
 }
 
 /// Verifies a run's measurements; exit 1 listing every failure.

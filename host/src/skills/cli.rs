@@ -71,6 +71,10 @@ pub enum SkillCommand {
         tools: PathBuf,
         #[arg(long)]
         run: Option<PathBuf>,
+        /// Run the locked version with this component digest (current or archived) instead of
+        /// the current one.
+        #[arg(long)]
+        digest: Option<String>,
         #[command(flatten)]
         lib: LibraryArg,
     },
@@ -138,7 +142,7 @@ pub fn run(cmd: SkillCommand) -> Result<i32> {
         SkillCommand::Build { lib, sources } => build(&lib.skills, &sources),
         SkillCommand::Admit { name, component, lib } => admit(&lib.skills, &name, &component),
         SkillCommand::Test { name, fixture, lib } => test(&lib.skills, &name, &fixture),
-        SkillCommand::Run { name, input, tools, run, lib } => run_skill(&lib.skills, &name, &input, &tools, run.as_deref()),
+        SkillCommand::Run { name, input, tools, run, digest, lib } => run_skill(&lib.skills, &name, &input, &tools, run.as_deref(), digest.as_deref()),
     }
 }
 
@@ -323,10 +327,17 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
     Ok(if failed == 0 { 0 } else { 1 })
 }
 
-fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Path>) -> Result<i32> {
+fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Path>, digest: Option<&str>) -> Result<i32> {
     let input: Value = serde_json::from_str(input).map_err(|e| anyhow::anyhow!("--input is not JSON: {e}"))?;
     let l = Library::load(root)?;
     let e = entry(&l, name)?;
+    let (component, caller) = match digest {
+        None => (e.component_path.clone(), e.caller()),
+        Some(d) => match l.component_by_digest(root, name, d) {
+            Some(path) => (path, format!("skill:{name}@{d}")),
+            None => bail!("--digest {d}: no locked version of {name} has that digest with its component present (see {}/LIBRARY.lock)", root.display()),
+        },
+    };
     let (ledger, objective, run_dir, scratch) = match run {
         Some(r) => {
             let ledger = crate::ledger::Ledger::open(r)?;
@@ -339,7 +350,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
         }
     };
     let registry = crate::registry::Registry::load(tools, objective.as_ref().map(|o| o.allowed_executables.as_slice()))?;
-    let mut ctx = crate::invoke::CallContext::new(&e.caller(), &run_dir);
+    let mut ctx = crate::invoke::CallContext::new(&caller, &run_dir);
     ctx.allowlist = objective.as_ref().map(|o| o.allowed_executables.clone());
     if let Some(l) = &ledger {
         ctx.generation = l.high_water(crate::ledger::Counter::Generation)?;
@@ -348,7 +359,13 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     let benchmark = objective.as_ref().map_or(String::new(), |o| o.suite.clone());
     let threshold = objective.as_ref().map_or(0.5, crate::objective::Objective::quality_threshold);
     let rt = runtime()?;
-    let admitted = rt.admit(&std::fs::read(&e.component_path)?)?;
+    let bytes = std::fs::read(&component)?;
+    if let Some(d) = digest
+        && digest::sha256(&bytes) != d
+    {
+        bail!("{}: its bytes no longer hash to {d}", component.display());
+    }
+    let admitted = rt.admit(&bytes)?;
     let recorder = ledger.as_ref().map(|l| l.run_dir().to_path_buf());
     let host = super::host::RegistryHost::new(registry, ledger, ctx.clone(), &benchmark, threshold);
     let report = rt.run(&admitted, Box::new(host), &e.manifest.allowed_tools, &e.limits(), &input);
