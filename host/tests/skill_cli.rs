@@ -186,3 +186,23 @@ fn a_version_bump_archives_the_old_component_and_both_versions_run_by_digest() {
         .code(1)
         .stderr(predicate::str::contains("no locked version of continue-training has that digest"));
 }
+
+#[test]
+fn the_objectives_skill_limits_bound_skill_runs_in_its_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 3);
+    let text = std::fs::read_to_string(&obj).unwrap().replace("allowed_executables: [python]", "allowed_executables: [python, python3]\nskill_limits: { tool_calls: 0 }");
+    std::fs::write(&obj, text).unwrap();
+    bin().args(["validate", obj.to_str().unwrap()]).assert().success();
+    bin().args(["run", obj.to_str().unwrap(), "--max-phases", "3"]).assert().success();
+    let run = common::run_dir(dir.path());
+    let tools = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/tools-for-skills");
+    let input = r#"{"round": 0, "champion": "ckpt", "workdir": "scratch/round-0", "params": {"dataset": "data/demos", "steps": 7}}"#;
+    let out = bin().args(["skill", "run", "continue-training", "--skills", SKILLS, "--tools", tools, "--run", run.to_str().unwrap(), "--input", input]).assert().code(1).get_output().stdout.clone();
+    let report: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert!(report["outcome"].to_string().contains("call_budget") || report["outcome"].to_string().contains("tool-call budget"), "{report}");
+    // A limit the schema does not know is refused with its field.
+    let bad = std::fs::read_to_string(&obj).unwrap().replace("skill_limits: { tool_calls: 0 }", "skill_limits: { tool_calls: 0, gpus: 1 }");
+    std::fs::write(dir.path().join("bad.yaml"), bad).unwrap();
+    bin().args(["validate", dir.path().join("bad.yaml").to_str().unwrap()]).assert().code(1).stdout(predicate::str::contains("skill_limits"));
+}

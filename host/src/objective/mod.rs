@@ -58,6 +58,9 @@ pub struct Objective {
     /// The tool descriptor folder, relative to the objective's folder (default `tools` there).
     #[serde(default)]
     pub tools: Option<PathBuf>,
+    /// Bounds for every skill run in this campaign, applied over each SKILL.md's own limits.
+    #[serde(default)]
+    pub skill_limits: crate::skills::runtime::LimitOverrides,
 }
 
 impl Objective {

@@ -368,7 +368,9 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     let admitted = rt.admit(&bytes)?;
     let recorder = ledger.as_ref().map(|l| l.run_dir().to_path_buf());
     let host = super::host::RegistryHost::new(registry, ledger, ctx.clone(), &benchmark, threshold);
-    let report = rt.run(&admitted, Box::new(host), &e.manifest.allowed_tools, &e.limits(), &input);
+    // The objective, the run's immutable contract, has the last word on every skill's bounds.
+    let limits = objective.as_ref().map_or(e.limits(), |o| e.limits().with(&o.skill_limits));
+    let report = rt.run(&admitted, Box::new(host), &e.manifest.allowed_tools, &limits, &input);
     if let Some(dir) = recorder {
         super::host::record_run(&crate::ledger::Ledger::open(&dir)?, &ctx, &report)?;
     }
