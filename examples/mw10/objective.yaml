@@ -31,6 +31,10 @@ gate:
 
 stagnation_rounds: 2
 
+# Unattended rounds use only validated skills (>= 3 rounds, >= 50% improving), plus the candidate
+# skills listed here, which the objective allows for exploration. A deprecated skill never runs.
+explore_skills: [continue-training, collect-demos, dagger-relabel]
+
 budget:
   max_rounds: 12
   max_episodes: 20000

@@ -41,6 +41,10 @@ gate:
 # After this many non-improving rounds in a row the next action set must switch strategy class.
 stagnation_rounds: 2
 
+# Unattended rounds use only validated skills (>= 3 rounds, >= 50% improving), plus the candidate
+# skills listed here, which the objective allows for exploration. A deprecated skill never runs.
+explore_skills: [continue-training, collect-demos, dagger-relabel]
+
 # The run also ends when any budget is spent.
 budget:
   max_rounds: 12

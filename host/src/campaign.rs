@@ -16,6 +16,7 @@ use crate::metaworld::MetaWorldBackend;
 use crate::objective::{self, BackendKind, Loaded};
 use crate::round::{Action, ActionSet, Backend, Controller, Engine, ExitRecord, Phase, RoundContext, RunState, Step};
 use crate::scripted::{self, ScriptedBackend};
+use crate::skills::library::Lifecycle;
 
 /// The built-in controller: baseline first, then the strategy class with the best promotion
 /// record, switching away from the last class when the gate says the run is stagnating.
@@ -55,16 +56,27 @@ impl Controller for Autopilot {
         let banned = if must_switch { s.last_strategy.as_deref() } else { None };
         // Laplace-smoothed promotion rate; ties keep the listed order.
         let rate = |class: &str| s.strategy_stats.get(class).map_or(0.5, |st| (st.promoted as f64 + 1.0) / (st.tried as f64 + 2.0));
+        // Unattended: a validated skill, or a candidate the objective allows for exploration.
+        let standing = |class: &str| {
+            let lifecycle = s.skills.get(class).map_or(Lifecycle::Candidate, |e| e.lifecycle);
+            match lifecycle {
+                Lifecycle::Validated => Some("validated"),
+                Lifecycle::Candidate if o.explore_skills.iter().any(|e| e == class) => Some("candidate, allowed for exploration by the objective"),
+                _ => None,
+            }
+        };
         let (class, _) = self
             .classes
             .iter()
-            .filter(|c| Some(**c) != banned)
+            .filter(|c| Some(**c) != banned && standing(c).is_some())
             .fold(None::<(&str, f64)>, |best, c| match best {
                 Some((_, r)) if r >= rate(c) => best,
                 _ => Some((c, rate(c))),
             })
-            .context("no strategy class left to try")?;
-        let mut rationale = format!("{class}: best promotion record ({:.2} smoothed)", rate(class));
+            .with_context(|| {
+                format!("no strategy class may run unattended: none of {} is validated or listed in explore_skills (deprecated skills never run){}", self.classes.join(", "), banned.map_or(String::new(), |b| format!(", and {b} must be switched away from")))
+            })?;
+        let mut rationale = format!("{class} ({}): best promotion record ({:.2} smoothed)", standing(class).unwrap_or_default(), rate(class));
         if let Some(b) = banned {
             rationale.push_str(&format!("; switched away from {b} after {} non-improving round(s)", s.stagnation));
         }
@@ -178,4 +190,46 @@ pub fn round_summary(objective: &objective::Objective, state: &RunState) -> Stri
     let verdict = r.score.as_ref().map_or("-", |s| s.verdict.as_str());
     let champion = state.champion.as_ref().map_or("none".to_string(), |c| format!("round {} ({:.3})", c.round, c.value));
     format!("round {:>3}  {:<18} {:<34} {:<11} champion {champion}", r.round, class, metric, verdict)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::round::{Champion, SkillEvidence};
+
+    fn objective(explore: &str) -> objective::Objective {
+        let text = objective::EXAMPLE.replace("explore_skills: [continue-training, collect-demos, dagger-relabel]", &format!("explore_skills: [{explore}]"));
+        objective::parse(Path::new("objective.yaml"), text.as_bytes()).unwrap().objective
+    }
+
+    fn state_with(lifecycles: &[(&str, Lifecycle)]) -> RunState {
+        let mut s = RunState::new("run".into(), "sha256:o".into());
+        s.champion = Some(Champion { round: 0, candidate_digest: "sha256:c".into(), measurement_id: 1, evidence_digest: "sha256:e".into(), value: 0.3, successes: 30, episodes: 100 });
+        for (skill, lifecycle) in lifecycles {
+            s.skills.insert(skill.to_string(), SkillEvidence { rounds: 3, improving: 0, lifecycle: *lifecycle });
+        }
+        s
+    }
+
+    fn choose(o: &objective::Objective, s: &RunState) -> Result<ActionSet> {
+        Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: o, state: s, notebook: &[] })
+    }
+
+    #[test]
+    fn unattended_rounds_use_only_validated_or_explicitly_explored_skills() {
+        let s = state_with(&[("continue-training", Lifecycle::Deprecated), ("collect-demos", Lifecycle::Validated)]);
+        let chosen = choose(&objective(""), &s).unwrap();
+        assert_eq!(chosen.strategy_class, "collect-demos", "the only validated skill");
+        assert!(chosen.rationale.starts_with("collect-demos (validated)"), "{}", chosen.rationale);
+        // A candidate runs only when the objective lists it; a deprecated one never does.
+        let explored = choose(&objective("dagger-relabel, continue-training"), &state_with(&[("continue-training", Lifecycle::Deprecated)])).unwrap();
+        assert_eq!(explored.strategy_class, "dagger-relabel");
+        assert!(explored.rationale.contains("allowed for exploration by the objective"), "{}", explored.rationale);
+        let none = choose(&objective(""), &state_with(&[])).unwrap_err().to_string();
+        assert!(none.contains("none of continue-training, collect-demos, dagger-relabel is validated or listed in explore_skills"), "{none}");
+        // The baseline needs no skill standing: it is the host's round 0.
+        let mut fresh = state_with(&[]);
+        fresh.champion = None;
+        assert_eq!(choose(&objective(""), &fresh).unwrap().strategy_class, "baseline");
+    }
 }

@@ -58,6 +58,10 @@ pub struct Objective {
     /// The tool descriptor folder, relative to the objective's folder (default `tools` there).
     #[serde(default)]
     pub tools: Option<PathBuf>,
+    /// Candidate skills an unattended controller may use for exploration (validated skills need
+    /// no listing; deprecated ones never run).
+    #[serde(default)]
+    pub explore_skills: Vec<String>,
     /// Bounds for every skill run in this campaign, applied over each SKILL.md's own limits.
     #[serde(default)]
     pub skill_limits: crate::skills::runtime::LimitOverrides,
