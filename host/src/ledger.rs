@@ -273,8 +273,11 @@ pub fn now_us() -> u64 {
 }
 
 /// An open ledger (writer or read-only).
+#[derive(Clone)]
 pub struct Ledger {
-    db: Db,
+    /// Shared by clones: the engine and the skills it runs in ACT record into one open file
+    /// (redb serialises write transactions; the single-writer lock is the file's, held once).
+    db: std::sync::Arc<Db>,
     run_dir: PathBuf,
 }
 
@@ -298,7 +301,7 @@ impl Ledger {
         let _ = std::fs::remove_file(&staging); // a leftover of a crashed creation
         {
             let db = builder().create(&staging).map_err(|e| open_error(run_dir, e))?;
-            let ledger = Ledger { db: Db::Write(db), run_dir: run_dir.to_path_buf() };
+            let ledger = Ledger { db: std::sync::Arc::new(Db::Write(db)), run_dir: run_dir.to_path_buf() };
             ledger.write(0, |w| {
                 let mut meta = w.txn.open_table(META).map_err(LedgerError::storage)?;
                 meta.insert("header", serde_json::to_string(header).expect("header serializes").as_str()).map_err(LedgerError::storage)?;
@@ -325,7 +328,7 @@ impl Ledger {
     pub fn open(run_dir: &Path) -> Result<Ledger> {
         let path = existing(run_dir)?;
         let db = guarded(run_dir, || builder().open(&path))?;
-        let ledger = Ledger { db: Db::Write(db), run_dir: run_dir.to_path_buf() };
+        let ledger = Ledger { db: std::sync::Arc::new(Db::Write(db)), run_dir: run_dir.to_path_buf() };
         ledger.check()?;
         Ok(ledger)
     }
@@ -334,7 +337,7 @@ impl Ledger {
     pub fn open_read_only(run_dir: &Path) -> Result<Ledger> {
         let path = existing(run_dir)?;
         let db = guarded(run_dir, || builder().open_read_only(&path))?;
-        let ledger = Ledger { db: Db::Read(db), run_dir: run_dir.to_path_buf() };
+        let ledger = Ledger { db: std::sync::Arc::new(Db::Read(db)), run_dir: run_dir.to_path_buf() };
         ledger.check()?;
         Ok(ledger)
     }
@@ -345,7 +348,7 @@ impl Ledger {
 
     /// Runs `f` in one write transaction on behalf of `generation` and commits it.
     pub fn write<T>(&self, generation: u64, f: impl FnOnce(&mut Writer) -> Result<T>) -> Result<T> {
-        let Db::Write(db) = &self.db else {
+        let Db::Write(db) = &*self.db else {
             return Err(LedgerError::Storage("ledger is open read-only".into()));
         };
         let txn = db.begin_write().map_err(LedgerError::storage)?;
@@ -439,7 +442,7 @@ impl Ledger {
     }
 
     fn read<T>(&self, f: impl FnOnce(&redb::ReadTransaction) -> Result<T>) -> Result<T> {
-        let txn = match &self.db {
+        let txn = match &*self.db {
             Db::Write(db) => db.begin_read(),
             Db::Read(db) => db.begin_read(),
         }

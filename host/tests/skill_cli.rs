@@ -73,7 +73,8 @@ fn a_skill_calls_real_tools_through_the_pipeline_recorded_under_its_digest() {
     let input = r#"{"round": 0, "champion": "ckpt", "workdir": "scratch/round-0", "params": {"dataset": "data/demos", "steps": 7}}"#;
     let out = bin().args(["skill", "run", "continue-training", "--skills", SKILLS, "--tools", tools, "--run", run_s, "--input", input]).assert().success().get_output().stdout.clone();
     let report: serde_json::Value = serde_json::from_slice(&out).unwrap();
-    assert_eq!(report["outcome"]["Ok"]["candidate"], "scratch/round-0/checkpoint", "{report}");
+    assert_eq!(report["outcome"]["Ok"]["candidate"], "checkpoints/fake.npz", "the trainer's own output names the candidate: {report}");
+    assert!(run.join("checkpoints/fake.npz").is_file());
     // An argument that escapes the run dir is refused by the pipeline, and the skill reports it.
     let escape = r#"{"champion": "c", "workdir": "w", "params": {"dataset": "../../etc"}}"#;
     bin().args(["skill", "run", "continue-training", "--skills", SKILLS, "--tools", tools, "--run", run_s, "--input", escape]).assert().code(1);
@@ -121,7 +122,7 @@ fn admit_checks_the_component_against_its_manifest_and_the_lock() {
         .args(["skill", "admit", "continue-training", "--skills", lib, "--component", other.to_str().unwrap()])
         .assert()
         .code(1)
-        .stderr(predicate::str::contains("describes itself as evaluate-tool 0.1.0, its SKILL.md as continue-training 0.1.0"));
+        .stderr(predicate::str::contains("describes itself as evaluate-tool 0.1.0, its SKILL.md as continue-training 0.2.0"));
     // Changed bytes (an extra custom section) under a locked version need a version bump.
     let mut changed = std::fs::read(&current).unwrap();
     changed.extend_from_slice(&[0x00, 0x04, 0x03, b'x', b'y', b'z']);
@@ -131,7 +132,7 @@ fn admit_checks_the_component_against_its_manifest_and_the_lock() {
         .args(["skill", "admit", "continue-training", "--skills", lib, "--component", changed_path.to_str().unwrap()])
         .assert()
         .code(1)
-        .stderr(predicate::str::contains("the component changed but metadata.version is still 0.1.0"));
+        .stderr(predicate::str::contains("the component changed but metadata.version is still 0.2.0"));
     // A component that imports WASI is refused at admission.
     let wasi = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/hostile/imports-wasi.wat");
     bin().args(["skill", "admit", "continue-training", "--skills", lib, "--component", wasi]).assert().code(1).stderr(predicate::str::contains("wasi:cli/environment"));
@@ -156,20 +157,20 @@ fn a_version_bump_archives_the_old_component_and_both_versions_run_by_digest() {
         assert!(text.contains(from), "{} has no {from:?}", path.display());
         std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
     };
-    bump(sources.join("continue-training/src/lib.rs"), r#"const VERSION: &'static str = "0.1.0";"#, r#"const VERSION: &'static str = "0.2.0";"#);
-    bump(lib.join("continue-training/SKILL.md"), "version: \"0.1.0\"", "version: \"0.2.0\"");
+    bump(sources.join("continue-training/src/lib.rs"), r#"const VERSION: &'static str = "0.2.0";"#, r#"const VERSION: &'static str = "0.3.0";"#);
+    bump(lib.join("continue-training/SKILL.md"), "version: \"0.2.0\"", "version: \"0.3.0\"");
     let lock = |lib: &std::path::Path| std::fs::read_to_string(lib.join("LIBRARY.lock")).unwrap();
     let before = lock(&lib);
-    let old = before.lines().skip_while(|l| !l.starts_with("[continue-training]")).nth(1).and_then(|l| l.split('"').nth(3)).unwrap().to_string();
+    let old = before.lines().skip_while(|l| !l.starts_with("[continue-training]")).find(|l| l.starts_with("\"0.2.0\"")).and_then(|l| l.split('"').nth(3)).unwrap().to_string();
     let (lib_s, src_s) = (lib.to_str().unwrap(), sources.to_str().unwrap());
     bin().args(["skill", "build", "--skills", lib_s, "--sources", src_s]).assert().success();
     let after = lock(&lib);
-    assert!(after.contains(&format!("\"0.1.0\" = \"{old}\"")), "the old version stays locked:\n{after}");
-    let new = after.lines().skip_while(|l| !l.starts_with("[continue-training]")).find(|l| l.starts_with("\"0.2.0\"")).and_then(|l| l.split('"').nth(3)).unwrap().to_string();
+    assert!(after.contains(&format!("\"0.2.0\" = \"{old}\"")), "the old version stays locked:\n{after}");
+    let new = after.lines().skip_while(|l| !l.starts_with("[continue-training]")).find(|l| l.starts_with("\"0.3.0\"")).and_then(|l| l.split('"').nth(3)).unwrap().to_string();
     assert_ne!(new, old);
     assert!(lib.join(".archive").join(format!("{}.wasm", old.trim_start_matches("sha256:"))).is_file(), "the old component is archived by digest");
     for other in ["collect-demos", "dagger-relabel", "evaluate-tool"] {
-        let section = |t: &str| t.lines().skip_while(|l| !l.starts_with(&format!("[{other}]"))).take(2).collect::<Vec<_>>().join("\n");
+        let section = |t: &str| t.lines().skip_while(|l| !l.starts_with(&format!("[{other}]"))).take_while(|l| !l.is_empty()).collect::<Vec<_>>().join("\n");
         assert_eq!(section(&after), section(&before), "{other} rebuilt to the same bytes (reproducible builds)");
     }
     bin().args(["skill", "check", "--skills", lib_s]).assert().success();
@@ -178,7 +179,7 @@ fn a_version_bump_archives_the_old_component_and_both_versions_run_by_digest() {
     for digest in [&old, &new] {
         let out = bin().args(["skill", "run", "continue-training", "--skills", lib_s, "--tools", tools, "--digest", digest, "--input", input]).assert().success().get_output().stdout.clone();
         let report: serde_json::Value = serde_json::from_slice(&out).unwrap();
-        assert_eq!(report["outcome"]["Ok"]["candidate"], "w/checkpoint", "{digest}: {report}");
+        assert_eq!(report["outcome"]["Ok"]["candidate"], "checkpoints/fake.npz", "{digest}: {report}");
     }
     bin()
         .args(["skill", "run", "continue-training", "--skills", lib_s, "--tools", tools, "--digest", "sha256:0000", "--input", input])

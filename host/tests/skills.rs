@@ -45,7 +45,7 @@ fn a_rust_skill_drives_its_tools_through_the_host() {
     let input = json!({ "round": 3, "benchmark": "quick", "champion": "ckpt/r2", "workdir": "scratch/r3", "params": { "dataset": "data/demos", "steps": 500 } });
     let report = rt.run(&skill, host(), &["trainer".into()], &Limits::default(), &input);
     let out = report.outcome.unwrap();
-    assert_eq!(out["candidate"], "scratch/r3/checkpoint");
+    assert_eq!(out["candidate"], "ok", "the candidate is what the trainer reported");
     assert_eq!(report.attempts.len(), 1);
     assert_eq!(report.attempts[0].tool, "trainer");
     let args: serde_json::Value = serde_json::from_str(&report.attempts[0].args_json).unwrap();

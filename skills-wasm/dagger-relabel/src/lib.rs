@@ -1,38 +1,34 @@
 //! dagger-relabel: roll out the champion, relabel its states with the expert, merge, retrain.
 
-use agentic_skill_sdk::{Input, Skill, invoke_ok, tool_of_kind};
+use agentic_skill_sdk::{Input, Skill, invoke_output, output_str, tool_of_kind};
 use serde_json::{Value, json};
 
 struct DaggerRelabel;
 
 impl Skill for DaggerRelabel {
     const NAME: &'static str = "dagger-relabel";
-    const VERSION: &'static str = "0.1.0";
+    const VERSION: &'static str = "0.2.0";
 
     fn run(input: Input) -> Result<Value, String> {
         let p = &input.params;
         let champion = input.champion.clone().ok_or("dagger-relabel needs a champion to roll out")?;
         let dataset = p.get("dataset").and_then(Value::as_str).ok_or("params.dataset: expected the dataset to add the relabelled episodes to")?;
-        let episodes = p.get("episodes").and_then(Value::as_u64).unwrap_or(20);
-        let steps = p.get("steps").and_then(Value::as_u64).unwrap_or(3000);
-        let seed = p.get("seed").and_then(Value::as_u64).unwrap_or(input.round * 1000 + 500);
-        let work = input.workdir.trim_end_matches('/');
+        let tasks = p.get("tasks").filter(|t| t.as_array().is_some_and(|a| !a.is_empty())).ok_or("params.tasks: expected the tasks to roll out")?;
+        let rollouts = p.get("rollouts").and_then(Value::as_u64).unwrap_or(3);
+        let steps = p.get("steps").and_then(Value::as_u64).unwrap_or(2000);
+        let seed_start = p.get("seed_start").and_then(Value::as_u64).unwrap_or(200_000 + 1_000 * input.round);
         for (tool, kind) in [("policy", "policy"), ("dataset-editor", "dataset-editor"), ("trainer", "trainer")] {
             tool_of_kind(tool, kind)?;
         }
-        let rollouts = format!("{work}/rollouts");
-        let merged = format!("{work}/dataset");
-        let out = format!("{work}/checkpoint");
-        let calls = vec![
-            invoke_ok("policy", &json!({ "checkpoint": champion, "episodes": episodes, "seed": seed, "out": rollouts }))?.call_id,
-            invoke_ok("dataset-editor", &json!({ "op": "add-relabelled", "inputs": format!("{dataset},{rollouts}"), "out": merged }))?.call_id,
-            invoke_ok("trainer", &json!({ "dataset": merged, "resume": champion, "steps": steps, "seed": seed, "out": out }))?.call_id,
-        ];
+        let seeds = json!({ "start": seed_start, "count": rollouts });
+        let relabelled = invoke_output("policy", &json!({ "op": "rollout", "checkpoint": champion, "tasks": tasks, "seeds": seeds, "relabel": true }))?;
+        let merged = invoke_output("dataset-editor", &json!({ "op": "add", "inputs": [dataset, output_str("policy", &relabelled, "dataset")?] }))?;
+        let merged = output_str("dataset-editor", &merged, "dataset")?;
+        let trained = invoke_output("trainer", &json!({ "dataset": merged, "resume": champion, "steps": steps, "seed": input.round }))?;
         Ok(json!({
-            "candidate": out,
+            "candidate": output_str("trainer", &trained, "checkpoint")?,
             "dataset": merged,
-            "summary": format!("rolled out {champion} for {episodes} episodes, relabelled with the expert, retrained {steps} steps"),
-            "calls": calls,
+            "summary": format!("dagger-relabel: {rollouts} relabelled rollouts/task (rollout success {}), +{steps} steps (loss {})", relabelled["rollout_success"], trained["loss"]),
         }))
     }
 }

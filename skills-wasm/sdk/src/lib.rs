@@ -132,6 +132,19 @@ pub fn invoke_ok<A: Serialize>(name: &str, args: &A) -> Result<Envelope, String>
     Ok(e)
 }
 
+/// Invokes a tool, insists it ran cleanly, and returns its output (the JSON the host checked
+/// against the tool's output schema, or its stdout as JSON).
+pub fn invoke_output<A: Serialize>(name: &str, args: &A) -> Result<Value, String> {
+    let e = invoke_ok(name, args)?;
+    let text = e.output_json.as_deref().unwrap_or(&e.stdout);
+    serde_json::from_str(text).map_err(|err| format!("{name} returned no JSON output ({err}): {}", text.chars().take(200).collect::<String>()))
+}
+
+/// A string field of a tool's output, or an error naming the tool and the field.
+pub fn output_str<'a>(tool: &str, output: &'a Value, field: &str) -> Result<&'a str, String> {
+    output.get(field).and_then(Value::as_str).ok_or_else(|| format!("{tool} output has no string {field:?}: {output}"))
+}
+
 /// One line for a refusal.
 pub fn refusal(e: &InvokeError) -> String {
     match e {
