@@ -9,6 +9,8 @@ suite: quick
 # calibrator) in the pyo3 backend worker, and measures with the registry evaluator below.
 backend: metaworld
 tools: ../../tools
+# Each round's strategy class runs as the skill of that name from this library.
+skills: ../../skills
 
 metric: success_rate
 comparison: ">="

@@ -158,7 +158,7 @@ pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcom
     let mut controller = Autopilot::for_backend(loaded.objective.backend);
     let mut backend: Box<dyn Backend> = match loaded.objective.backend {
         BackendKind::Scripted => Box::new(ScriptedBackend::default()),
-        BackendKind::Metaworld => Box::new(MetaWorldBackend::new(&loaded.objective, &loaded.path, &loaded.run_dir)?),
+        BackendKind::Metaworld => Box::new(MetaWorldBackend::new(&loaded.objective, &loaded.path, ledger.clone())?),
     };
     let scorer = ObjectiveGate;
     let objective = loaded.objective.clone();

@@ -1,11 +1,14 @@
-//! The MetaWorld backend: strategy classes carried out with the six registry tools, and the
-//! host's own evaluation with the objective's evaluator.
+//! The MetaWorld backend: each round's strategy class is run as its library skill (a sandboxed
+//! WebAssembly component) driving the registry's tools, and candidates are evaluated with the
+//! objective's evaluator, by the host.
 //!
 //! A candidate artifact is the trainer's checkpoint (`.npz`) bytes. The dataset a checkpoint
 //! was trained on is named inside it (`config.dataset_digest`) and lives content-addressed under
-//! `RUN/datasets/`, so a later round can extend it without any state beyond the champion.
-//! Every tool call goes through `invoke::call` (schema, run-path confinement, timeout, worker)
-//! as `controller:CLASS`; the evaluator runs only through [`measure::run_evaluator`].
+//! `RUN/datasets/`, so a later round can extend it without any state beyond the champion. The
+//! round context a skill gets (champion, dataset, tasks, sizes) is prepared here; every call the
+//! skill makes goes through `invoke::call` as `skill:NAME@sha256:...` and lands in the run's call
+//! log; the skill's classified outcome is a `skill_ran` event. The evaluator runs only through
+//! [`measure::run_evaluator`].
 
 use std::path::{Path, PathBuf};
 
@@ -13,6 +16,10 @@ use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 
 use crate::invoke::{self, CallContext};
+use crate::ledger::{Counter, Ledger};
+use crate::skills::host::{RegistryHost, record_run};
+use crate::skills::library::Library;
+use crate::skills::runtime::Runtime;
 use crate::measure::{self, EpisodeId};
 use crate::objective::{Evaluator, Objective};
 use crate::registry::Registry;
@@ -43,30 +50,48 @@ impl Default for Budget {
 
 pub struct MetaWorldBackend {
     registry: Registry,
+    tools: PathBuf,
+    library: Library,
+    skills_root: PathBuf,
+    runtime: Runtime,
+    ledger: Ledger,
     run_dir: PathBuf,
-    tasks: Vec<String>,
-    evaluator: String,
-    allowlist: Vec<String>,
+    objective: Objective,
     pub budget: Budget,
 }
 
 impl MetaWorldBackend {
-    /// The backend for a run of `objective` (loaded from `objective_path`) in `run_dir`.
-    pub fn new(objective: &Objective, objective_path: &Path, run_dir: &Path) -> Result<Self> {
+    /// The backend for a run of `objective` (loaded from `objective_path`) whose ledger is
+    /// `ledger` (a clone of the engine's: the skills' calls are recorded in it).
+    pub fn new(objective: &Objective, objective_path: &Path, ledger: Ledger) -> Result<Self> {
         let tools = objective.tools_dir(objective_path);
         let registry = Registry::load(&tools, Some(&objective.allowed_executables)).with_context(|| format!("reading tool descriptors in {}", tools.display()))?;
-        let Evaluator::Tool { tool, .. } = &objective.evaluator else { bail!("objective.evaluator: the metaworld backend measures with a registry evaluator tool") };
-        Ok(MetaWorldBackend { registry, run_dir: run_dir.to_path_buf(), tasks: objective.tasks.clone(), evaluator: tool.clone(), allowlist: objective.allowed_executables.clone(), budget: Budget::default() })
+        if !matches!(&objective.evaluator, Evaluator::Tool { .. }) {
+            bail!("objective.evaluator: the metaworld backend measures with a registry evaluator tool");
+        }
+        let skills_root = objective.skills_dir(objective_path);
+        let library = Library::load(&skills_root).with_context(|| format!("reading the skill library in {}", skills_root.display()))?;
+        if let Some(p) = library.problems.first() {
+            bail!("skill library {}: {p:?} (run `agentic-robot skill check`)", skills_root.display());
+        }
+        let runtime = Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
+        let run_dir = ledger.run_dir().to_path_buf();
+        Ok(MetaWorldBackend { registry, tools, library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), budget: Budget::default() })
     }
 
-    /// Calls `tool` as `controller:CLASS`; a refusal or an unclean envelope is an error naming
-    /// the tool and its reason. Returns the tool's output.
+    /// Calls `tool` as `controller:CLASS`, recorded in the run's call log; a refusal or an
+    /// unclean envelope is an error naming the tool and its reason. Returns the tool's output.
     fn call(&self, class: &str, round: u64, tool: &str, args: Value) -> Result<Value> {
         let t = self.registry.get(tool).with_context(|| format!("no tool {tool:?} in the registry"))?;
-        let mut ctx = CallContext::new(&format!("controller:{class}"), &self.run_dir);
-        ctx.round = round;
-        ctx.allowlist = Some(self.allowlist.clone());
-        let e = invoke::call(t, &args, &ctx)?;
+        let ctx = self.context(&format!("controller:{class}"), round)?;
+        let mut e = match invoke::call(t, &args, &ctx) {
+            Ok(e) => e,
+            Err(refusal) => {
+                invoke::record_refusal(&self.ledger, &ctx, tool, &refusal)?;
+                return Err(refusal.into());
+            }
+        };
+        invoke::record(&self.ledger, &mut e)?;
         if !e.clean() {
             let why = e.error.clone().or(e.launch_error.clone()).or(e.output_error.clone()).unwrap_or_else(|| format!("exit code {:?}, timed out {}", e.exit_code, e.timed_out));
             bail!("{tool} failed: {why}\n{}", e.stderr.text);
@@ -74,18 +99,33 @@ impl MetaWorldBackend {
         e.output.with_context(|| format!("{tool} returned no output"))
     }
 
+    fn context(&self, caller: &str, round: u64) -> Result<CallContext> {
+        let mut ctx = CallContext::new(caller, &self.run_dir);
+        ctx.round = round;
+        ctx.generation = self.ledger.high_water(Counter::Generation)?;
+        ctx.allowlist = Some(self.objective.allowed_executables.clone());
+        Ok(ctx)
+    }
+
+    /// Runs library skill `name` on `input` with the real tools; records its calls and outcome.
+    fn run_skill(&self, name: &str, round: u64, input: &Value) -> Result<Value> {
+        let entry = self.library.get(name).with_context(|| format!("no skill {name:?} in {}", self.skills_root.display()))?;
+        let admitted = self.runtime.admit(&std::fs::read(&entry.component_path)?).with_context(|| format!("{name}: refused at admission"))?;
+        let ctx = self.context(&entry.caller(), round)?;
+        let registry = Registry::load(&self.tools, Some(&self.objective.allowed_executables))?;
+        let o = &self.objective;
+        let host = RegistryHost::new(registry, Some(self.ledger.clone()), ctx.clone(), &o.suite, o.quality_threshold());
+        let limits = entry.limits().with(&o.skill_limits);
+        let report = self.runtime.run(&admitted, Box::new(host), &entry.manifest.allowed_tools, &limits, input);
+        record_run(&self.ledger, &ctx, &report)?;
+        report.outcome.map_err(|f| anyhow::anyhow!("skill {} failed ({}): {f}", entry.caller(), serde_json::to_value(&f).ok().and_then(|v| v["class"].as_str().map(str::to_owned)).unwrap_or_default()))
+    }
+
     /// Writes the champion's bytes where the tools can read them; returns its run-relative path.
     fn stage(&self, scratch: &Path, name: &str, bytes: &[u8]) -> Result<String> {
         let path = scratch.join(name);
         std::fs::write(&path, bytes)?;
         Ok(path.strip_prefix(&self.run_dir).unwrap_or(&path).to_string_lossy().into_owned())
-    }
-
-    fn train(&self, class: &str, round: u64, dataset: &str, resume: &str, steps: u64) -> Result<(Vec<u8>, Value)> {
-        let out = self.call(class, round, "trainer", json!({ "dataset": dataset, "resume": resume, "steps": steps, "seed": round }))?;
-        let path = str_field(&out, "checkpoint")?;
-        let bytes = std::fs::read(self.run_dir.join(path)).with_context(|| format!("reading the trainer's checkpoint {path}"))?;
-        Ok((bytes, out))
     }
 
     /// The dataset a checkpoint was trained on, from its `config.dataset_digest`.
@@ -104,53 +144,48 @@ impl Backend for MetaWorldBackend {
     fn act(&mut self, round: u64, champion: Option<&[u8]>, actions: &ActionSet, scratch: &Path) -> Result<ActOutput> {
         let class = actions.strategy_class.as_str();
         let b = self.budget.clone();
-        let tasks = &self.tasks;
-        let (bytes, summary) = match (class, champion) {
-            ("baseline", _) => {
-                let demos = self.call(class, round, "recorder", json!({ "tasks": tasks, "episodes": b.baseline_demos }))?;
-                let (bytes, t) = self.train(class, round, str_field(&demos, "dataset")?, "", b.train_steps)?;
-                (bytes, format!("baseline: {} expert demos/task, {} steps (loss {:.4})", b.baseline_demos, b.train_steps, t["loss"].as_f64().unwrap_or(f64::NAN)))
+        let tasks = &self.objective.tasks;
+        // The baseline is collect-demos from nothing: no champion, no dataset.
+        let skill = if class == "baseline" { "collect-demos" } else { class };
+        if !CLASSES.contains(&skill) {
+            bail!("the metaworld backend has no strategy class `{class}` (known: baseline, {})", CLASSES.join(", "));
+        }
+        let (champion_path, dataset) = match champion {
+            Some(c) if class != "baseline" => {
+                let path = self.stage(scratch, "champion.npz", c)?;
+                let dataset = self.dataset_of(class, round, &path)?;
+                (Some(path), Some(dataset))
             }
-            (_, None) => bail!("{class} needs a champion to start from"),
-            ("continue-training", Some(c)) => {
-                let ckpt = self.stage(scratch, "champion.npz", c)?;
-                let dataset = self.dataset_of(class, round, &ckpt)?;
-                let (bytes, t) = self.train(class, round, &dataset, &ckpt, b.more_steps)?;
-                (bytes, format!("continue-training: +{} steps to {} (loss {:.4})", b.more_steps, t["steps"], t["loss"].as_f64().unwrap_or(f64::NAN)))
-            }
-            ("collect-demos", Some(c)) => {
-                let ckpt = self.stage(scratch, "champion.npz", c)?;
-                let dataset = self.dataset_of(class, round, &ckpt)?;
-                // Fresh seeds each round: demonstration seeds never repeat, never meet evaluation's.
-                let seed_start = 100_000 + 1_000 * round;
-                let demos = self.call(class, round, "recorder", json!({ "tasks": tasks, "episodes": b.more_demos, "seed_start": seed_start }))?;
-                let merged = self.call(class, round, "dataset-editor", json!({ "op": "merge", "inputs": [dataset, str_field(&demos, "dataset")?] }))?;
-                let (bytes, t) = self.train(class, round, str_field(&merged, "dataset")?, &ckpt, b.more_steps)?;
-                (bytes, format!("collect-demos: +{} demos/task ({} episodes), +{} steps (loss {:.4})", b.more_demos, merged["episodes"], b.more_steps, t["loss"].as_f64().unwrap_or(f64::NAN)))
-            }
-            ("dagger-relabel", Some(c)) => {
-                let ckpt = self.stage(scratch, "champion.npz", c)?;
-                let dataset = self.dataset_of(class, round, &ckpt)?;
-                let seeds = json!({ "start": 200_000 + 1_000 * round, "count": b.dagger_rollouts });
-                let relabelled = self.call(class, round, "policy", json!({ "op": "rollout", "checkpoint": ckpt, "tasks": tasks, "seeds": seeds, "relabel": true }))?;
-                let merged = self.call(class, round, "dataset-editor", json!({ "op": "add", "inputs": [dataset, str_field(&relabelled, "dataset")?] }))?;
-                let (bytes, t) = self.train(class, round, str_field(&merged, "dataset")?, &ckpt, b.more_steps)?;
-                (bytes, format!("dagger-relabel: {} relabelled rollouts/task, +{} steps (loss {:.4})", b.dagger_rollouts, b.more_steps, t["loss"].as_f64().unwrap_or(f64::NAN)))
-            }
-            (other, Some(_)) => bail!("the metaworld backend has no strategy class `{other}` (known: baseline, {})", CLASSES.join(", ")),
+            None if class != "baseline" => bail!("{class} needs a champion to start from"),
+            _ => (None, None),
         };
-        Ok(ActOutput { artifact: bytes, summary, measures_tool: None })
+        let params = match skill {
+            "continue-training" => json!({ "dataset": dataset, "steps": b.more_steps }),
+            "dagger-relabel" => json!({ "dataset": dataset, "tasks": tasks, "rollouts": b.dagger_rollouts, "steps": b.more_steps }),
+            _ if class == "baseline" => json!({ "tasks": tasks, "episodes": b.baseline_demos, "steps": b.train_steps }),
+            _ => json!({ "dataset": dataset, "tasks": tasks, "episodes": b.more_demos, "steps": b.more_steps }),
+        };
+        let workdir = scratch.strip_prefix(&self.run_dir).unwrap_or(scratch).to_string_lossy().into_owned();
+        let input = json!({ "round": round, "benchmark": self.objective.suite, "champion": champion_path, "workdir": workdir, "params": params });
+        let out = self.run_skill(skill, round, &input)?;
+        let candidate = str_field(&out, "candidate")?;
+        let path = crate::objective::preflight::normalize(&self.run_dir.join(candidate));
+        if !path.starts_with(crate::objective::preflight::normalize(&self.run_dir)) {
+            bail!("skill {skill} proposed a candidate outside the run directory: {candidate}");
+        }
+        let artifact = std::fs::read(&path).with_context(|| format!("reading the candidate {skill} proposed ({candidate})"))?;
+        let summary = out.get("summary").and_then(Value::as_str).unwrap_or(skill).to_string();
+        Ok(ActOutput { artifact, summary, measures_tool: None })
     }
 
     fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId]) -> Result<Evaluation> {
-        let tool = self.registry.get(&self.evaluator).with_context(|| format!("objective.evaluator.tool: no tool {:?} in the registry", self.evaluator))?;
+        let Evaluator::Tool { tool: name, .. } = &self.objective.evaluator else { bail!("objective.evaluator: not a registry tool") };
+        let tool = self.registry.get(name).with_context(|| format!("objective.evaluator.tool: no tool {name:?} in the registry"))?;
         let dir = crate::round::scratch_dir(&self.run_dir, round).join(format!("eval-{}", crate::ledger::now_us()));
         std::fs::create_dir_all(&dir)?;
         let checkpoint = dir.join("candidate.npz");
         std::fs::write(&checkpoint, candidate)?;
-        let mut ctx = CallContext::new("host", &self.run_dir);
-        ctx.round = round;
-        ctx.allowlist = Some(self.allowlist.clone());
+        let ctx = self.context("host", round)?;
         let (evaluation, _) = measure::run_evaluator(tool, &checkpoint, &dir.join("eval"), episodes, &ctx)?;
         Ok(evaluation)
     }

@@ -36,12 +36,46 @@ fn host() -> Box<FixtureHost> {
     Box::new(FixtureHost::new(fixture()))
 }
 
+/// A host whose tool calls take `delay` (a real trainer takes seconds to minutes).
+struct SlowHost {
+    inner: FixtureHost,
+    delay: std::time::Duration,
+}
+
+impl agentic_robotics::skills::runtime::SkillHost for SlowHost {
+    fn list_tools(&mut self) -> Vec<agentic_robotics::skills::runtime::ToolSummary> {
+        self.inner.list_tools()
+    }
+    fn describe_tool(&mut self, name: &str) -> Option<agentic_robotics::skills::runtime::ToolSummary> {
+        self.inner.describe_tool(name)
+    }
+    fn tool_quality(&mut self, name: &str, benchmark: &str) -> Option<agentic_robotics::skills::runtime::Quality> {
+        self.inner.tool_quality(name, benchmark)
+    }
+    fn invoke(&mut self, name: &str, args_json: &str) -> Result<agentic_robotics::skills::runtime::Envelope, agentic_robotics::skills::runtime::InvokeError> {
+        std::thread::sleep(self.delay);
+        self.inner.invoke(name, args_json)
+    }
+}
+
+#[test]
+fn the_deadline_counts_the_guests_time_not_its_tools() {
+    let rt = Runtime::new(None).unwrap();
+    let skill = admit(&rt, "continue_training");
+    let input = json!({ "round": 3, "champion": "c", "workdir": "w", "params": { "dataset": "d" } });
+    let limits = Limits { deadline_ms: 50, ..Limits::default() };
+    let slow = Box::new(SlowHost { inner: FixtureHost::new(fixture()), delay: std::time::Duration::from_millis(400) });
+    let report = rt.run(&skill, slow, &["trainer".into()], &limits, &input);
+    assert!(report.outcome.is_ok(), "a 400 ms tool call under a 50 ms guest deadline: {:?}", report.outcome);
+    assert!(report.wall_ms >= 400.0, "{}", report.wall_ms);
+}
+
 #[test]
 fn a_rust_skill_drives_its_tools_through_the_host() {
     let rt = Runtime::new(None).unwrap();
     let skill = admit(&rt, "continue_training");
     let info = rt.describe(&skill, host()).unwrap();
-    assert_eq!((info.name.as_str(), info.version.as_str()), ("continue-training", "0.1.0"));
+    assert_eq!((info.name.as_str(), info.version.as_str()), ("continue-training", "0.2.0"));
     let input = json!({ "round": 3, "benchmark": "quick", "champion": "ckpt/r2", "workdir": "scratch/r3", "params": { "dataset": "data/demos", "steps": 500 } });
     let report = rt.run(&skill, host(), &["trainer".into()], &Limits::default(), &input);
     let out = report.outcome.unwrap();
@@ -49,7 +83,7 @@ fn a_rust_skill_drives_its_tools_through_the_host() {
     assert_eq!(report.attempts.len(), 1);
     assert_eq!(report.attempts[0].tool, "trainer");
     let args: serde_json::Value = serde_json::from_str(&report.attempts[0].args_json).unwrap();
-    assert_eq!(args, json!({ "dataset": "data/demos", "resume": "ckpt/r2", "steps": 500, "out": "scratch/r3/checkpoint" }));
+    assert_eq!(args, json!({ "dataset": "data/demos", "resume": "ckpt/r2", "steps": 500, "seed": 3 }));
     assert!(report.fuel_used > 0);
     // Without the trainer in allowed-tools the same skill is refused, and says why.
     let report = rt.run(&skill, host(), &[], &Limits::default(), &input);

@@ -58,6 +58,9 @@ pub struct Objective {
     /// The tool descriptor folder, relative to the objective's folder (default `tools` there).
     #[serde(default)]
     pub tools: Option<PathBuf>,
+    /// The skill library folder, relative to the objective's folder (default `skills` there).
+    #[serde(default)]
+    pub skills: Option<PathBuf>,
     /// Candidate skills an unattended controller may use for exploration (validated skills need
     /// no listing; deprecated ones never run).
     #[serde(default)]
@@ -68,6 +71,12 @@ pub struct Objective {
 }
 
 impl Objective {
+    /// The skill library for an objective loaded from `objective_path`.
+    pub fn skills_dir(&self, objective_path: &Path) -> PathBuf {
+        let base = objective_path.parent().unwrap_or(Path::new("."));
+        absolute_under(base, self.skills.as_deref().unwrap_or(Path::new("skills")))
+    }
+
     /// The descriptor folder for an objective loaded from `objective_path`.
     pub fn tools_dir(&self, objective_path: &Path) -> PathBuf {
         let base = objective_path.parent().unwrap_or(Path::new("."));

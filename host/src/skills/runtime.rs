@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 use wasmtime::component::{Component, HasSelf, Linker};
-use wasmtime::{Config, Engine, ResourceLimiter, Store, Trap};
+use wasmtime::{Config, Engine, ResourceLimiter, Store, Trap, UpdateDeadline};
 
 use crate::digest::{self, Sha256Hex};
 
@@ -160,6 +160,8 @@ struct State {
     budget_hit: bool,
     attempts: Vec<Attempt>,
     limiter: Limiter,
+    /// Wall time spent inside host calls (tools), which the deadline does not count.
+    in_host: Duration,
 }
 
 /// Enforces memory and count limits and remembers that it denied a growth (wasmtime reports a
@@ -226,7 +228,9 @@ impl self::agentic_robotics::skill::tools::Host for State {
             self.attempts.push(Attempt { tool: name, args_json, refused: Some(describe_refusal(&r)) });
             return Err(r);
         }
+        let began = Instant::now();
         let result = self.host.invoke(&name, &args_json);
+        self.in_host += began.elapsed();
         self.attempts.push(Attempt { tool: name, args_json, refused: result.as_ref().err().map(describe_refusal) });
         result
     }
@@ -353,11 +357,21 @@ impl Runtime {
             budget_hit: false,
             attempts: Vec::new(),
             limiter: Limiter { memory_bytes: limits.memory_bytes, instances: limits.instances, tables: limits.tables, memories: limits.memories, denied: false },
+            in_host: Duration::ZERO,
         };
         let mut store = Store::new(&self.engine, state);
         store.limiter(|s| &mut s.limiter);
         store.set_fuel(limits.fuel).map_err(|e| Failure::Trap(e.to_string()))?;
-        store.set_epoch_deadline(limits.deadline_ms.div_ceil(TICK.as_millis() as u64).max(1));
+        let ticks = |d: Duration| (d.as_millis() as u64).div_ceil(TICK.as_millis() as u64).max(1);
+        let deadline = Duration::from_millis(limits.deadline_ms);
+        store.set_epoch_deadline(ticks(deadline));
+        // The deadline bounds the guest's own execution: when it fires, time spent in tool calls
+        // (bounded by their own timeouts) is given back, and only guest time can interrupt.
+        let started = Instant::now();
+        store.epoch_deadline_callback(move |ctx| {
+            let guest = started.elapsed().saturating_sub(ctx.data().in_host);
+            Ok(if guest >= deadline { UpdateDeadline::Interrupt } else { UpdateDeadline::Continue(ticks(deadline - guest)) })
+        });
         let instance = skill.pre.instantiate(&mut store).map_err(|e| classify(e, &store))?;
         Ok((store, instance))
     }
