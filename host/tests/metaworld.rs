@@ -109,8 +109,9 @@ fn each_of_the_six_tools_runs_for_real_on_the_quick_suite() {
 fn objective_in(dir: &Path, tasks: &str, seeds: u64, rounds: u64) -> PathBuf {
     let n = tasks.split(',').count() as u64 * seeds;
     let text = format!(
-        "run_dir: runs/mw\nsuite: quick\nbackend: metaworld\ntools: {}\nmetric: success_rate\ncomparison: \">=\"\ntarget: 0.99\nevaluator: {{ tool: evaluator }}\ntasks: {tasks}\nseeds: {{ start: 0, count: {seeds} }}\nepisodes: {n}\ngate: {{ rule: fixed, alpha: 0.05, margin: 1.5 }}\nstagnation_rounds: 2\nexplore_skills: [continue-training, collect-demos, dagger-relabel]\nbudget: {{ max_rounds: {rounds}, max_episodes: 100000, max_wall_time_s: 3600 }}\nallowed_executables: [python]\n",
-        tools().display()
+        "run_dir: runs/mw\nsuite: quick\nbackend: metaworld\ntools: {}\nskills: {}\nmetric: success_rate\ncomparison: \">=\"\ntarget: 0.99\nevaluator: {{ tool: evaluator }}\ntasks: {tasks}\nseeds: {{ start: 0, count: {seeds} }}\nepisodes: {n}\ngate: {{ rule: fixed, alpha: 0.05, margin: 1.5 }}\nstagnation_rounds: 2\nexplore_skills: [continue-training, collect-demos, dagger-relabel]\nbudget: {{ max_rounds: {rounds}, max_episodes: 100000, max_wall_time_s: 3600 }}\nallowed_executables: [python]\n",
+        tools().display(),
+        repo().join("skills").display()
     );
     let path = dir.join("objective.yaml");
     std::fs::write(&path, text).unwrap();
@@ -190,4 +191,49 @@ print("ok", ds.num_episodes, ds.num_frames, sorted(ds.meta.tasks.index))
     let out = std::process::Command::new(&python).arg("-c").arg(script).arg(&root).env("HF_HUB_OFFLINE", "1").output().unwrap();
     assert!(out.status.success(), "LeRobot could not load the dataset:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).starts_with("ok 4 600"));
+}
+
+/// (round, verdict, value, candidate digest) of every committed round, from `export --jsonl`.
+fn trajectory(run: &Path) -> Vec<(u64, String, String, String)> {
+    let out = common::bin().args(["export", run.to_str().unwrap(), "--jsonl"]).output().unwrap();
+    let events: Vec<Value> = String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let receipt = |phase: &str, round: u64| events.iter().find(|e| e["event"] == "phase_completed" && e["receipt"]["phase"] == phase && e["round"] == round).map(|e| e["receipt"]["effect"].clone());
+    (0..)
+        .map_while(|r| {
+            let score = receipt("SCORE", r)?;
+            let act = receipt("ACT", r)?;
+            Some((r, score["score"]["verdict"].to_string(), score["score"]["value"].to_string(), act["candidate"]["digest"].to_string()))
+        })
+        .collect()
+}
+
+#[test]
+fn a_real_campaign_killed_mid_round_resumes_to_the_same_final_state() {
+    let reference = tempfile::tempdir().unwrap();
+    let objective = objective_in(reference.path(), "[reach]", 5, 3);
+    common::bin().args(["run", objective.to_str().unwrap(), "--quiet"]).assert().success();
+    let expected = trajectory(&reference.path().join("runs/mw"));
+    assert_eq!(expected.len(), 3, "{expected:?}");
+
+    // The same campaign, SIGKILLed at several instants (inside training, evaluation, commits)
+    // and resumed each time until it exits.
+    let killed = tempfile::tempdir().unwrap();
+    let objective = objective_in(killed.path(), "[reach]", 5, 3);
+    let run = killed.path().join("runs/mw");
+    let mut kills = 0;
+    for (i, delay_ms) in [2500u64, 4000, 6500, 3000, 9000].into_iter().enumerate() {
+        let args: Vec<String> = if i == 0 { vec!["run".into(), objective.to_string_lossy().into()] } else { vec!["resume".into(), run.to_string_lossy().into()] };
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(&args).arg("--quiet").stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        if child.try_wait().unwrap().is_none() {
+            child.kill().unwrap();
+            kills += 1;
+        }
+        child.wait().unwrap();
+    }
+    assert!(kills >= 3, "at least three kills landed mid-run ({kills})");
+    common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).assert().success();
+    assert_eq!(trajectory(&run), expected, "the killed campaign ends where the uninterrupted one did");
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+    common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
 }
