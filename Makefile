@@ -1,11 +1,11 @@
 # The two commands a newcomer runs (see README.md):
-#   make demo   set everything up from a fresh clone and run the quick campaign end to end
+#   make demo   set everything up from a fresh clone and run the quick MetaWorld campaign end to end
 #   make test   run the whole test suite (what .ci/run runs)
 
 CARGO ?= cargo
 BIN := target/release/agentic-robot
-DEMO_OBJECTIVE := examples/quick/objective.yaml
-DEMO_RUN := examples/quick/runs/quick
+DEMO_OBJECTIVE := examples/metaworld-quick/objective.yaml
+DEMO_RUN := examples/metaworld-quick/runs/quick
 
 .PHONY: demo test setup build bench
 

@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# Runs the quick campaign end to end on the scripted backend, then shows its status and replays it.
+# The README's first command, after setup: a real campaign on MetaWorld (the quick suite), end to
+# end, then its replay, its measurement check, and its report. Pass the binary, the objective and
+# the run folder the objective names.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=$1 objective=$2 run=$3
@@ -13,3 +15,6 @@ echo
 "$bin" status "$run"
 echo
 "$bin" replay "$run"
+"$bin" verify "$run"
+echo
+"$bin" report "$run" | head -1 | sed 's/^/report: /'

@@ -75,6 +75,13 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Write RUN/report.html (self-contained, plots inline) and RUN/report.md; print their paths.
+    Report {
+        run: PathBuf,
+        /// Write them into this folder instead of the run's.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Measure a checkpoint the way the host does: the objective's evaluator on its episodes.
     Measure(crate::measure::cli::MeasureArgs),
     /// The skill library: list, show, check, build, test.
@@ -165,6 +172,11 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Replay { run, json } => replay_cmd(&run, json),
         Command::Verify { run, tools, json } => crate::measure::cli::verify(&run, tools.as_deref(), json),
         Command::Measure(m) => crate::measure::cli::measure(&m),
+        Command::Report { run, out } => {
+            let (html, md) = crate::report::write(&run, out.as_deref())?;
+            println!("{}\n{}", html.display(), md.display());
+            Ok(0)
+        }
         Command::BackendWorker { python_path, venv } => {
             crate::backend::worker::serve(&crate::backend::Config { python_path, venv })?;
             Ok(0)

@@ -20,6 +20,7 @@ pub mod notebook;
 pub mod objective;
 pub mod registry;
 pub mod replay;
+pub mod report;
 pub mod round;
 pub mod scripted;
 pub mod skills;

@@ -1,0 +1,298 @@
+//! `agentic-robot report RUN`: a self-contained HTML report (inline SVG, no network) and a
+//! Markdown summary, both derived from the ledger alone.
+//!
+//! The report is a *reading* of the run: every number in it is one the ledger recorded (the
+//! host's measurements, the gate's verdicts, the call log, the quality and lifecycle records);
+//! nothing is recomputed differently or taken from a tool's own claims.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+
+use crate::gate::{Counts, wilson};
+use crate::ledger::{EventKind, Ledger};
+use crate::round::Phase;
+
+/// One committed (or in-flight) round as the report shows it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RoundRow {
+    pub round: u64,
+    pub class: String,
+    pub rationale: String,
+    pub summary: String,
+    pub successes: Option<u64>,
+    pub episodes: Option<u64>,
+    pub verdict: String,
+    pub value: Option<f64>,
+    /// The champion's value after this round's verdict.
+    pub champion: Option<f64>,
+    pub e_value: Option<f64>,
+    pub controller_ms: f64,
+}
+
+/// Everything the report shows, gathered from one ledger.
+#[derive(Debug, Clone, Default)]
+pub struct Facts {
+    pub run_id: String,
+    pub objective_digest: String,
+    pub suite: String,
+    pub metric: String,
+    pub target: f64,
+    pub rule: String,
+    pub alpha: f64,
+    pub exit: Option<String>,
+    pub rounds: Vec<RoundRow>,
+    /// tool -> (calls, clean calls)
+    pub calls: BTreeMap<String, (u64, u64)>,
+    /// (tool, benchmark, successes, trials, round)
+    pub quality: Vec<(String, String, u64, u64, u64)>,
+    /// skill -> (rounds, improving, lifecycle)
+    pub skills: BTreeMap<String, (u64, u64, String)>,
+    /// phase -> (count, total seconds)
+    pub phase_time: BTreeMap<String, (u64, f64)>,
+}
+
+/// Reads the facts of the run at `run_dir` (read-only; a controller may be running).
+pub fn gather(run_dir: &Path) -> Result<Facts> {
+    let ledger = Ledger::open_read_only(run_dir)?;
+    let header = ledger.header()?;
+    let state = ledger.state()?;
+    let events = ledger.events()?;
+    let mut f = Facts { run_id: header.run_id, objective_digest: header.objective_digest, ..Facts::default() };
+    let mut rows: BTreeMap<u64, RoundRow> = BTreeMap::new();
+    let mut last_at: Option<u64> = None;
+    let mut champion: Option<f64> = None;
+    for e in &events {
+        match &e.kind {
+            EventKind::RunCreated { objective, .. } => {
+                f.suite = objective["suite"].as_str().unwrap_or_default().into();
+                f.metric = objective["metric"].as_str().unwrap_or_default().into();
+                f.target = objective["target"].as_f64().unwrap_or(f64::NAN);
+                f.rule = objective["gate"]["rule"].as_str().unwrap_or("fixed").into();
+                f.alpha = objective["gate"]["alpha"].as_f64().unwrap_or(0.05);
+            }
+            EventKind::PhaseCompleted { receipt } => {
+                if let Some(prev) = last_at {
+                    let t = f.phase_time.entry(receipt.phase.as_str().to_string()).or_default();
+                    t.0 += 1;
+                    t.1 += e.at_us.saturating_sub(prev) as f64 / 1e6;
+                }
+                let row = rows.entry(receipt.round).or_insert_with(|| RoundRow { round: receipt.round, ..RoundRow::default() });
+                let fx = &receipt.effect;
+                match receipt.phase {
+                    Phase::Analyze => {
+                        row.class = fx["action_set"]["strategy_class"].as_str().unwrap_or_default().into();
+                        row.rationale = fx["action_set"]["rationale"].as_str().unwrap_or_default().into();
+                        row.controller_ms = fx["cost"]["wall_us"].as_f64().unwrap_or(0.0) / 1e3;
+                    }
+                    Phase::Act => row.summary = fx["candidate"]["summary"].as_str().unwrap_or_default().into(),
+                    Phase::Measure => {
+                        row.successes = fx["successes"].as_u64();
+                        row.episodes = fx["episodes"].as_u64();
+                    }
+                    Phase::Score => {
+                        let s = &fx["score"];
+                        row.verdict = s["verdict"].as_str().unwrap_or_default().into();
+                        row.value = s["value"].as_f64();
+                        row.e_value = s["detail"]["e_value"].as_f64();
+                        if matches!(row.verdict.as_str(), "BASELINE" | "PROGRESS") {
+                            champion = row.value;
+                        }
+                        row.champion = champion;
+                    }
+                    _ => {}
+                }
+            }
+            EventKind::Exited { reason, detail } => f.exit = Some(format!("{}: {detail}", serde_json::to_value(reason).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_else(|| format!("{reason:?}")))),
+            _ => {}
+        }
+        if matches!(e.kind, EventKind::PhaseCompleted { .. } | EventKind::WaitLaunched { .. } | EventKind::ControllerStarted { .. }) {
+            last_at = Some(e.at_us);
+        }
+    }
+    f.rounds = rows.into_values().filter(|r| !r.class.is_empty()).collect();
+    for c in ledger.calls()? {
+        let clean = c.exit_code == Some(0) && !c.timed_out && c.launch_error.is_none();
+        let e = f.calls.entry(c.tool).or_default();
+        e.0 += 1;
+        e.1 += clean as u64;
+    }
+    f.quality = ledger.quality()?.into_iter().map(|q| (q.tool, q.benchmark, q.successes, q.trials, q.round)).collect();
+    f.skills = state.skills.iter().map(|(k, v)| (k.clone(), (v.rounds, v.improving, format!("{:?}", v.lifecycle).to_lowercase()))).collect();
+    Ok(f)
+}
+
+fn interval(row: &RoundRow) -> Option<(f64, f64)> {
+    let (k, n) = (row.successes?, row.episodes?);
+    Counts::new("round", k, n).and_then(|c| wilson(c, 0.95)).ok()
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+/// The metric per round with 95% Wilson intervals, the champion line and the target, as SVG.
+fn metric_svg(f: &Facts) -> String {
+    let (w, h, pad) = (720.0, 300.0, 40.0);
+    let n = f.rounds.len().max(2) as f64;
+    let x = |r: usize| pad + (w - 2.0 * pad) * r as f64 / (n - 1.0);
+    let y = |v: f64| h - pad - (h - 2.0 * pad) * v.clamp(0.0, 1.0);
+    let mut s = format!(r#"<svg viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-label="metric per round"><rect width="{w}" height="{h}" fill="white"/>"#);
+    for t in [0.0, 0.25, 0.5, 0.75, 1.0] {
+        let _ = write!(s, r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#eee"/><text x="4" y="{}" font-size="11">{t:.2}</text>"##, w - pad, y(t) + 4.0, y = y(t));
+    }
+    if f.target.is_finite() {
+        let _ = write!(s, r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#2a7" stroke-dasharray="6 4"/><text x="{}" y="{}" font-size="11" fill="#2a7">target {:.2}</text>"##, w - pad, w - pad - 70.0, y(f.target) - 4.0, f.target, y = y(f.target));
+    }
+    let champ: Vec<String> = f.rounds.iter().enumerate().filter_map(|(i, r)| r.champion.map(|c| format!("{:.1},{:.1}", x(i), y(c)))).collect();
+    if !champ.is_empty() {
+        let _ = write!(s, r##"<polyline points="{}" fill="none" stroke="#c33" stroke-width="2"/>"##, champ.join(" "));
+    }
+    for (i, r) in f.rounds.iter().enumerate() {
+        if let (Some(v), Some((lo, hi))) = (r.value, interval(r)) {
+            let colour = if matches!(r.verdict.as_str(), "BASELINE" | "PROGRESS") { "#c33" } else { "#36c" };
+            let _ = write!(s, r#"<line x1="{x}" x2="{x}" y1="{}" y2="{}" stroke="{colour}"/><circle cx="{x}" cy="{}" r="4" fill="{colour}"><title>round {}: {v:.3} [{lo:.3}, {hi:.3}] {}</title></circle>"#, y(lo), y(hi), y(v), r.round, esc(&r.verdict), x = x(i));
+        }
+        let _ = write!(s, r#"<text x="{}" y="{}" font-size="11" text-anchor="middle">{}</text>"#, x(i), h - pad + 16.0, r.round);
+    }
+    s.push_str("</svg>");
+    s
+}
+
+/// The e-value of each round's comparison on a log scale, with the 1/alpha promotion line.
+fn evalue_svg(f: &Facts) -> Option<String> {
+    let points: Vec<(usize, f64)> = f.rounds.iter().enumerate().filter_map(|(i, r)| r.e_value.map(|e| (i, e.max(1e-6)))).collect();
+    if points.is_empty() {
+        return None;
+    }
+    let (w, h, pad) = (720.0, 220.0, 40.0);
+    let n = f.rounds.len().max(2) as f64;
+    let top = points.iter().map(|p| p.1).fold(1.0 / f.alpha, f64::max).log10().ceil().max(1.0);
+    let bottom = points.iter().map(|p| p.1).fold(1.0, f64::min).log10().floor().min(-1.0);
+    let x = |i: usize| pad + (w - 2.0 * pad) * i as f64 / (n - 1.0);
+    let y = |e: f64| h - pad - (h - 2.0 * pad) * (e.log10() - bottom) / (top - bottom);
+    let mut s = format!(r#"<svg viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-label="e-values"><rect width="{w}" height="{h}" fill="white"/>"#);
+    let line = 1.0 / f.alpha;
+    let _ = write!(s, r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#2a7" stroke-dasharray="6 4"/><text x="{}" y="{}" font-size="11" fill="#2a7">1/alpha = {line:.0}</text>"##, w - pad, w - pad - 80.0, y(line) - 4.0, y = y(line));
+    let pts: Vec<String> = points.iter().map(|(i, e)| format!("{:.1},{:.1}", x(*i), y(*e))).collect();
+    let _ = write!(s, r##"<polyline points="{}" fill="none" stroke="#36c" stroke-width="2"/>"##, pts.join(" "));
+    for (i, e) in &points {
+        let _ = write!(s, r##"<circle cx="{}" cy="{}" r="3" fill="#36c"><title>round {}: e = {e:.3}</title></circle>"##, x(*i), y(*e), f.rounds[*i].round);
+    }
+    s.push_str("</svg>");
+    Some(s)
+}
+
+fn table(head: &[&str], rows: impl IntoIterator<Item = Vec<String>>) -> String {
+    let mut s = String::from("<table><tr>");
+    for h in head {
+        let _ = write!(s, "<th>{}</th>", esc(h));
+    }
+    s.push_str("</tr>");
+    for r in rows {
+        s.push_str("<tr>");
+        for c in r {
+            let _ = write!(s, "<td>{}</td>", esc(&c));
+        }
+        s.push_str("</tr>");
+    }
+    s.push_str("</table>");
+    s
+}
+
+fn fmt_opt(v: Option<f64>) -> String {
+    v.map_or("-".into(), |v| format!("{v:.3}"))
+}
+
+/// The self-contained HTML page.
+pub fn html(f: &Facts) -> String {
+    let mut s = String::from("<!doctype html><html><head><meta charset=\"utf-8\"><title>agentic-robotics report</title><style>body{font:14px system-ui,sans-serif;max-width:900px;margin:2em auto;color:#222}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:13px}th{background:#f4f4f4}code{background:#f4f4f4;padding:0 3px}</style></head><body>");
+    let _ = write!(s, "<h1>Run {}</h1><p>Suite <code>{}</code>, metric <code>{}</code>, target {:.2}, gate <code>{}</code> (alpha {}). Objective <code>{}</code>.</p><p><b>{}</b></p>", esc(&f.run_id), esc(&f.suite), esc(&f.metric), f.target, esc(&f.rule), f.alpha, esc(&f.objective_digest), esc(f.exit.as_deref().unwrap_or("not exited (resumable)")));
+    let _ = write!(s, "<h2>Metric per round</h2><p>Points: the host's measurement with its 95% Wilson interval (red: promoted). Line: the champion. Dashed: the target.</p>{}", metric_svg(f));
+    match evalue_svg(f) {
+        Some(svg) => {
+            let _ = write!(s, "<h2>E-values</h2><p>The anytime-valid evidence for each round's candidate over the champion; promotion needs 1/alpha.</p>{svg}");
+        }
+        None => s.push_str("<h2>E-values</h2><p>This run's gate is not anytime-valid (no e-values recorded).</p>"),
+    }
+    s.push_str("<h2>Rounds</h2>");
+    s.push_str(&table(
+        &["round", "class", "metric", "95% interval", "verdict", "champion", "what it did", "why"],
+        f.rounds.iter().map(|r| {
+            let iv = interval(r).map_or("-".into(), |(lo, hi)| format!("[{lo:.3}, {hi:.3}]"));
+            vec![r.round.to_string(), r.class.clone(), fmt_opt(r.value), iv, r.verdict.clone(), fmt_opt(r.champion), r.summary.clone(), r.rationale.clone()]
+        }),
+    ));
+    s.push_str("<h2>Tool quality</h2>");
+    if f.quality.is_empty() {
+        s.push_str("<p>No tool was measured directly in this run (every tool stays unvalidated here).</p>");
+    } else {
+        s.push_str(&table(&["tool", "benchmark", "successes / trials", "measured in round"], f.quality.iter().map(|(t, b, k, n, r)| vec![t.clone(), b.clone(), format!("{k}/{n}"), r.to_string()])));
+    }
+    s.push_str("<h2>Skill lifecycle</h2>");
+    s.push_str(&table(&["skill", "rounds", "improving", "lifecycle"], f.skills.iter().map(|(k, (r, i, l))| vec![k.clone(), r.to_string(), i.to_string(), l.clone()])));
+    s.push_str("<h2>Calls per tool</h2>");
+    s.push_str(&table(&["tool", "calls", "clean", "failed"], f.calls.iter().map(|(t, (n, ok))| vec![t.clone(), n.to_string(), ok.to_string(), (n - ok).to_string()])));
+    s.push_str("<h2>Time per phase</h2>");
+    s.push_str(&table(&["phase", "count", "total s", "mean s"], f.phase_time.iter().map(|(p, (n, t))| vec![p.clone(), n.to_string(), format!("{t:.2}"), format!("{:.2}", t / *n as f64)])));
+    s.push_str("</body></html>\n");
+    s
+}
+
+/// The Markdown summary (terminals, pull requests).
+pub fn markdown(f: &Facts) -> String {
+    let mut s = format!("# Run {}\n\n{} on `{}`, target {:.2}, gate `{}`. {}\n\n", f.run_id, f.metric, f.suite, f.target, f.rule, f.exit.as_deref().unwrap_or("Not exited (resumable)."));
+    s.push_str("| round | class | metric | 95% interval | verdict | champion |\n|---|---|---|---|---|---|\n");
+    for r in &f.rounds {
+        let iv = interval(r).map_or("-".into(), |(lo, hi)| format!("[{lo:.3}, {hi:.3}]"));
+        let _ = writeln!(s, "| {} | {} | {} | {iv} | {} | {} |", r.round, r.class, fmt_opt(r.value), r.verdict, fmt_opt(r.champion));
+    }
+    let promoted: Vec<&str> = f.skills.iter().filter(|(_, v)| v.2 == "validated").map(|(k, _)| k.as_str()).collect();
+    let deprecated: Vec<&str> = f.skills.iter().filter(|(_, v)| v.2 == "deprecated").map(|(k, _)| k.as_str()).collect();
+    let _ = writeln!(s, "\nSkills validated: {}. Deprecated: {}.", if promoted.is_empty() { "none".into() } else { promoted.join(", ") }, if deprecated.is_empty() { "none".into() } else { deprecated.join(", ") });
+    s
+}
+
+/// Writes `report.html` and `report.md` into `out` (default: the run folder); returns the paths.
+pub fn write(run_dir: &Path, out: Option<&Path>) -> Result<(PathBuf, PathBuf)> {
+    let f = gather(run_dir)?;
+    let dir = out.unwrap_or(run_dir);
+    std::fs::create_dir_all(dir)?;
+    let (h, m) = (dir.join("report.html"), dir.join("report.md"));
+    std::fs::write(&h, html(&f))?;
+    std::fs::write(&m, markdown(&f))?;
+    Ok((h, m))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn facts() -> Facts {
+        let row = |round, verdict: &str, k, champion| RoundRow { round, class: "c".into(), verdict: verdict.into(), successes: Some(k), episodes: Some(100), value: Some(k as f64 / 100.0), champion: Some(champion), ..RoundRow::default() };
+        Facts { run_id: "run-x".into(), suite: "quick".into(), metric: "success_rate".into(), target: 0.8, rule: "fixed".into(), alpha: 0.05, rounds: vec![row(0, "BASELINE", 30, 0.3), row(1, "PROGRESS", 45, 0.45), row(2, "NO_PROGRESS", 44, 0.45)], ..Facts::default() }
+    }
+
+    #[test]
+    fn the_markdown_lists_every_round_with_its_wilson_interval() {
+        let md = markdown(&facts());
+        // Wilson 95% for 45/100: [0.356, 0.548] (hand-checked with z = 1.959964).
+        assert!(md.contains("| 1 | c | 0.450 | [0.356, 0.548] | PROGRESS | 0.450 |"), "{md}");
+        assert_eq!(md.matches("\n| ").count(), 4, "a header and three rounds: {md}");
+    }
+
+    #[test]
+    fn the_html_is_self_contained_and_escapes_what_it_shows() {
+        let mut f = facts();
+        f.rounds[0].rationale = "<script>alert(1)</script>".into();
+        let page = html(&f);
+        assert!(!page.contains("<script>") && page.contains("&lt;script&gt;"));
+        assert!(!page.contains("http://") && !page.contains("https://") && !page.contains("src="), "no network");
+        assert_eq!(page.matches("<circle").count(), 3, "one point per round");
+        assert!(page.contains("not anytime-valid"));
+        f.rounds[1].e_value = Some(25.0);
+        assert!(html(&f).contains("1/alpha = 20"));
+    }
+}
