@@ -17,4 +17,5 @@ echo
 "$bin" replay "$run"
 "$bin" verify "$run"
 echo
-"$bin" report "$run" | head -1 | sed 's/^/report: /'
+paths=$("$bin" report "$run")
+echo "report: ${paths%%$'\n'*}"
