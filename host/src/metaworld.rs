@@ -34,7 +34,7 @@ pub const CLASSES: &[&str] = &["continue-training", "collect-demos", "dagger-rel
 
 /// Sizes of each class's work (per task where it says so).
 #[derive(Debug, Clone)]
-pub struct Budget {
+pub struct WorkSizes {
     pub baseline_demos: u64,
     pub more_demos: u64,
     pub train_steps: u64,
@@ -42,9 +42,9 @@ pub struct Budget {
     pub dagger_rollouts: u64,
 }
 
-impl Default for Budget {
+impl Default for WorkSizes {
     fn default() -> Self {
-        Budget { baseline_demos: 5, more_demos: 5, train_steps: 3000, more_steps: 2000, dagger_rollouts: 3 }
+        WorkSizes { baseline_demos: 5, more_demos: 5, train_steps: 3000, more_steps: 2000, dagger_rollouts: 3 }
     }
 }
 
@@ -57,7 +57,7 @@ pub struct MetaWorldBackend {
     ledger: Ledger,
     run_dir: PathBuf,
     objective: Objective,
-    pub budget: Budget,
+    pub sizes: WorkSizes,
 }
 
 impl MetaWorldBackend {
@@ -76,7 +76,7 @@ impl MetaWorldBackend {
         }
         let runtime = Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
         let run_dir = ledger.run_dir().to_path_buf();
-        Ok(MetaWorldBackend { registry, tools, library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), budget: Budget::default() })
+        Ok(MetaWorldBackend { registry, tools, library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::default() })
     }
 
     /// Calls `tool` as `controller:CLASS`, recorded in the run's call log; a refusal or an
@@ -143,7 +143,7 @@ fn str_field<'a>(v: &'a Value, field: &str) -> Result<&'a str> {
 impl Backend for MetaWorldBackend {
     fn act(&mut self, round: u64, champion: Option<&[u8]>, actions: &ActionSet, scratch: &Path) -> Result<ActOutput> {
         let class = actions.strategy_class.as_str();
-        let b = self.budget.clone();
+        let b = self.sizes.clone();
         let tasks = &self.objective.tasks;
         // The baseline is collect-demos from nothing: no champion, no dataset.
         let skill = if class == "baseline" { "collect-demos" } else { class };
