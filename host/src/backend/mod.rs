@@ -58,7 +58,7 @@ pub struct Worker {
     pub ready: Ready,
 }
 
-/// Bytes of worker stderr kept per call (the rest is dropped, the count is not).
+/// Bytes of worker stderr kept per call; the rest is dropped.
 const STDERR_CAP: usize = 256 * 1024;
 
 impl Worker {
