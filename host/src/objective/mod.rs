@@ -73,20 +73,23 @@ pub struct Objective {
 impl Objective {
     /// The skill library for an objective loaded from `objective_path`.
     pub fn skills_dir(&self, objective_path: &Path) -> PathBuf {
-        let base = objective_path.parent().unwrap_or(Path::new("."));
-        absolute_under(base, self.skills.as_deref().unwrap_or(Path::new("skills")))
+        beside(objective_path, self.skills.as_deref(), "skills")
     }
 
     /// The descriptor folder for an objective loaded from `objective_path`.
     pub fn tools_dir(&self, objective_path: &Path) -> PathBuf {
-        let base = objective_path.parent().unwrap_or(Path::new("."));
-        absolute_under(base, self.tools.as_deref().unwrap_or(Path::new("tools")))
+        beside(objective_path, self.tools.as_deref(), "tools")
     }
 
     /// The effective/ineffective threshold for tool quality.
     pub fn quality_threshold(&self) -> f64 {
         self.tool_quality_threshold.unwrap_or(self.target)
     }
+}
+
+/// `given` (or `default`) resolved against the objective file's folder.
+fn beside(objective_path: &Path, given: Option<&Path>, default: &str) -> PathBuf {
+    absolute_under(objective_path.parent().unwrap_or(Path::new(".")), given.unwrap_or(Path::new(default)))
 }
 
 /// Which backend executes actions and evaluations.
