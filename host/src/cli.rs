@@ -137,6 +137,24 @@ pub fn main() -> i32 {
     }
 }
 
+/// Ctrl-C (or SIGTERM) while driving a run: every committed phase is already durable, so the
+/// process only says how to continue and exits 130; the backend worker dies with it.
+fn on_interrupt_say_resume() {
+    extern "C" fn handler(_: libc::c_int) {
+        const MSG: &[u8] = b"\ninterrupted: the run stops at its last durable phase; continue it with `agentic-robot resume RUN`\n";
+        // SAFETY: write(2) and _exit(2) are async-signal-safe.
+        unsafe {
+            libc::write(2, MSG.as_ptr().cast(), MSG.len());
+            libc::_exit(130);
+        }
+    }
+    // SAFETY: installs an async-signal-safe handler for two signals of this process.
+    unsafe {
+        libc::signal(libc::SIGINT, handler as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, handler as *const () as libc::sighandler_t);
+    }
+}
+
 fn exit_code(e: &anyhow::Error) -> i32 {
     if e.downcast_ref::<crate::invoke::Refusal>().is_some() {
         return 1;
@@ -158,11 +176,13 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Validate { objective, json } => validate(&objective, json),
         Command::Init { objective } => init(&objective),
         Command::Run { objective, opts } => {
+            on_interrupt_say_resume();
             let (run_dir, outcome) = campaign::run(&objective, &opts.options())?;
             report_outcome(&run_dir, &outcome);
             Ok(0)
         }
         Command::Resume { run, opts } => {
+            on_interrupt_say_resume();
             let outcome = campaign::resume(&run, &opts.options())?;
             report_outcome(&run, &outcome);
             Ok(0)

@@ -237,3 +237,40 @@ fn a_real_campaign_killed_mid_round_resumes_to_the_same_final_state() {
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
 }
+
+/// Every child process of `pid` (all its threads'), from /proc.
+fn children(pid: u32) -> Vec<u32> {
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else { return Vec::new() };
+    tasks.flatten().flat_map(|t| std::fs::read_to_string(t.path().join("children")).unwrap_or_default().split_whitespace().filter_map(|p| p.parse().ok()).collect::<Vec<u32>>()).collect()
+}
+
+#[test]
+fn ctrl_c_says_how_to_resume_and_leaves_no_worker_running() {
+    let dir = tempfile::tempdir().unwrap();
+    let objective = objective_in(dir.path(), "[reach]", 5, 2);
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["run", objective.to_str().unwrap()]).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    // Wait until the backend worker is up (the baseline round is recording or training).
+    let began = std::time::Instant::now();
+    let worker = loop {
+        if let Some(&w) = children(child.id()).first() {
+            break w;
+        }
+        assert!(began.elapsed() < std::time::Duration::from_secs(60), "no worker started");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // SAFETY: sends SIGINT to the child we spawned.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(130));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("continue it with `agentic-robot resume RUN`"), "{}", String::from_utf8_lossy(&out.stderr));
+    let gone = (0..100).any(|_| {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        !std::path::Path::new(&format!("/proc/{worker}")).exists() || std::fs::read_to_string(format!("/proc/{worker}/stat")).is_ok_and(|s| s.contains(") Z "))
+    });
+    assert!(gone, "the worker {worker} outlived the interrupted host");
+    let run = dir.path().join("runs/mw");
+    common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).assert().success();
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+    common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
+}

@@ -58,6 +58,7 @@ pub struct Config {
 
 /// Runs the worker loop on this process's stdin/stdout until stdin closes.
 pub fn serve(config: &Config) -> Result<()> {
+    die_with_parent()?;
     let protocol = redirect_stdout()?;
     let out = Arc::new(Mutex::new(BufWriter::new(protocol)));
     Python::attach(|py| -> Result<()> {
@@ -89,6 +90,21 @@ pub fn serve(config: &Config) -> Result<()> {
         }
         Ok(())
     })
+}
+
+/// A worker outlives nothing: when the host dies (killed, Ctrl-C), the kernel kills the worker
+/// too, so no training keeps running orphaned.
+fn die_with_parent() -> Result<()> {
+    // SAFETY: prctl(PR_SET_PDEATHSIG) and getppid only affect this process.
+    unsafe {
+        if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+            bail!("backend worker: prctl(PR_SET_PDEATHSIG): {}", std::io::Error::last_os_error());
+        }
+        if libc::getppid() == 1 {
+            bail!("backend worker: the host is already gone");
+        }
+    }
+    Ok(())
 }
 
 /// Keeps the real stdout for the protocol and points fd 1 at stderr, before Python starts.
