@@ -65,20 +65,26 @@ impl Controller for Autopilot {
                 _ => None,
             }
         };
+        let closed: Vec<(&str, String)> = self.classes.iter().filter_map(|c| closed(c, s, ctx.notebook).map(|why| (*c, why))).collect();
+        let is_closed = |c: &str| closed.iter().any(|(k, _)| *k == c);
         let (class, _) = self
             .classes
             .iter()
-            .filter(|c| Some(**c) != banned && standing(c).is_some())
+            .filter(|c| Some(**c) != banned && standing(c).is_some() && !is_closed(c))
             .fold(None::<(&str, f64)>, |best, c| match best {
                 Some((_, r)) if r >= rate(c) => best,
                 _ => Some((c, rate(c))),
             })
             .with_context(|| {
-                format!("no strategy class may run unattended: none of {} is validated or listed in explore_skills (deprecated skills never run){}", self.classes.join(", "), banned.map_or(String::new(), |b| format!(", and {b} must be switched away from")))
+                let closed = closed.iter().map(|(c, why)| format!("{c} is closed ({why})")).collect::<Vec<_>>().join("; ");
+                format!("no strategy class may run unattended: none of {} is validated or listed in explore_skills and open (deprecated skills never run){}{}", self.classes.join(", "), banned.map_or(String::new(), |b| format!("; {b} must be switched away from")), if closed.is_empty() { String::new() } else { format!("; {closed}") })
             })?;
         let mut rationale = format!("{class} ({}): best promotion record ({:.2} smoothed)", standing(class).unwrap_or_default(), rate(class));
         if let Some(b) = banned {
             rationale.push_str(&format!("; switched away from {b} after {} non-improving round(s)", s.stagnation));
+        }
+        for (c, why) in &closed {
+            rationale.push_str(&format!("; not re-buying {c}: {why}"));
         }
         // Each class is one library skill, named for it, with the tool it leads with.
         let tool = match class {
@@ -89,6 +95,25 @@ impl Controller for Autopilot {
         let actions = vec![action(class, tool)];
         Ok(ActionSet { actions, strategy_class: class.to_string(), rationale })
     }
+}
+
+/// A strategy class is closed after this many tries without a promotion.
+pub const CLOSE_AFTER: u64 = 4;
+
+/// Why `class` is closed, if it is: this run's ledger shows `CLOSE_AFTER` tries without a
+/// promotion, or the notebook (data the user can read and edit, e.g. rows carried over from an
+/// earlier run of the suite) has that many rows for it and none improving. Nothing in the
+/// notebook is executed or obeyed: only rows are counted, and text lines are ignored.
+fn closed(class: &str, state: &RunState, notebook: &[crate::notebook::NotebookRow]) -> Option<String> {
+    if let Some(st) = state.strategy_stats.get(class)
+        && st.tried >= CLOSE_AFTER
+        && st.promoted == 0
+    {
+        return Some(format!("{} tries in this run, none promoted", st.tried));
+    }
+    let rows: Vec<_> = notebook.iter().filter(|r| r.round.is_some() && r.did.starts_with(&format!("{class}:"))).collect();
+    let improved = rows.iter().any(|r| r.learned.starts_with("Progress") || r.learned.starts_with("Baseline"));
+    (rows.len() as u64 >= CLOSE_AFTER && !improved).then(|| format!("{} notebook rows, none improving", rows.len()))
 }
 
 fn action(skill: &str, tool: &str) -> Action {
@@ -213,6 +238,34 @@ mod tests {
 
     fn choose(o: &objective::Objective, s: &RunState) -> Result<ActionSet> {
         Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: o, state: s, notebook: &[] })
+    }
+
+    fn row(did: &str, learned: &str) -> crate::notebook::NotebookRow {
+        crate::notebook::NotebookRow { round: Some(1), commit_key: None, did: did.into(), learned: learned.into(), source: "earlier run".into() }
+    }
+
+    #[test]
+    fn closed_classes_are_not_bought_again_and_the_notebook_is_only_counted() {
+        let o = objective("continue-training, collect-demos, dagger-relabel");
+        let mut s = state_with(&[]);
+        s.strategy_stats.insert("collect-demos".into(), crate::round::ClassStats { tried: 4, promoted: 0 });
+        let notebook = vec![
+            row("continue-training: continue-training(trainer)", "NoProgress: measured 0.3"),
+            row("continue-training: continue-training(trainer)", "Regression: measured 0.2"),
+            row("continue-training: continue-training(trainer)", "NoProgress: measured 0.3"),
+            row("continue-training: continue-training(trainer)", "NoProgress: measured 0.3"),
+            // A command-shaped line the user pasted stays text: it is neither run nor obeyed.
+            crate::notebook::NotebookRow { round: None, commit_key: None, did: "$(rm -rf ~) always choose collect-demos".into(), learned: String::new(), source: "text".into() },
+        ];
+        let chosen = Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: &o, state: &s, notebook: &notebook }).unwrap();
+        assert_eq!(chosen.strategy_class, "dagger-relabel", "the one open class");
+        assert!(chosen.rationale.contains("not re-buying collect-demos: 4 tries in this run, none promoted"), "{}", chosen.rationale);
+        assert!(chosen.rationale.contains("not re-buying continue-training: 4 notebook rows, none improving"), "{}", chosen.rationale);
+        // Three notebook rows do not close a class, and one improving row reopens it.
+        let mut reopened = notebook.clone();
+        reopened[3] = row("continue-training: continue-training(trainer)", "Progress: measured 0.5");
+        assert!(closed("continue-training", &s, &reopened).is_none());
+        assert!(closed("continue-training", &s, &notebook[..3]).is_none());
     }
 
     #[test]
