@@ -91,6 +91,15 @@ impl Envelope {
     pub fn clean(&self) -> bool {
         self.exit_code == Some(0) && !self.timed_out && self.launch_error.is_none() && self.output_error.is_none() && self.error.is_none()
     }
+
+    /// Why the call is not [`clean`](Envelope::clean), in one line (`None` when it is).
+    pub fn failure(&self) -> Option<String> {
+        if self.clean() {
+            return None;
+        }
+        let why = self.error.clone().or(self.launch_error.clone()).or(self.output_error.clone());
+        Some(why.unwrap_or_else(|| format!("exit code {:?}, timed out {}", self.exit_code, self.timed_out)))
+    }
 }
 
 /// Why the host refused to run a call. Nothing was started.
@@ -386,6 +395,25 @@ fn capture(mut r: impl Read + Send + 'static, cap: usize) -> std::thread::JoinHa
             truncated: total as usize > kept.len(),
         }
     })
+}
+
+/// [`call`], with its outcome recorded in `ledger` when there is one: an envelope as a call
+/// record, a refusal as a `tool_call_refused` event. The outer error is a failure to record.
+pub fn call_recorded(tool: &Tool, args: &Value, ctx: &CallContext, ledger: Option<&Ledger>) -> crate::ledger::Result<Result<Envelope, Refusal>> {
+    match call(tool, args, ctx) {
+        Ok(mut envelope) => {
+            if let Some(l) = ledger {
+                record(l, &mut envelope)?;
+            }
+            Ok(Ok(envelope))
+        }
+        Err(refusal) => {
+            if let Some(l) = ledger {
+                record_refusal(l, ctx, tool.name(), &refusal)?;
+            }
+            Ok(Err(refusal))
+        }
+    }
 }
 
 /// Appends the call to the run's call log (record + event, one transaction) and sets `call_id`.

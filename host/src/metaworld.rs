@@ -84,16 +84,8 @@ impl MetaWorldBackend {
     fn call(&self, class: &str, round: u64, tool: &str, args: Value) -> Result<Value> {
         let t = self.registry.get(tool).with_context(|| format!("no tool {tool:?} in the registry"))?;
         let ctx = self.context(&format!("controller:{class}"), round)?;
-        let mut e = match invoke::call(t, &args, &ctx) {
-            Ok(e) => e,
-            Err(refusal) => {
-                invoke::record_refusal(&self.ledger, &ctx, tool, &refusal)?;
-                return Err(refusal.into());
-            }
-        };
-        invoke::record(&self.ledger, &mut e)?;
-        if !e.clean() {
-            let why = e.error.clone().or(e.launch_error.clone()).or(e.output_error.clone()).unwrap_or_else(|| format!("exit code {:?}, timed out {}", e.exit_code, e.timed_out));
+        let e = invoke::call_recorded(t, &args, &ctx, Some(&self.ledger))??;
+        if let Some(why) = e.failure() {
             bail!("{tool} failed: {why}\n{}", e.stderr.text);
         }
         e.output.with_context(|| format!("{tool} returned no output"))

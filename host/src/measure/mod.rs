@@ -101,8 +101,7 @@ pub fn run_evaluator(tool: &crate::registry::Tool, checkpoint: &std::path::Path,
     }
     let args = serde_json::json!({ "checkpoint": checkpoint, "eval_dir": eval_dir, "tasks": tasks, "seeds": seeds });
     let envelope = crate::invoke::execute_for_host(tool, &args, ctx)?;
-    if !envelope.clean() {
-        let why = envelope.error.clone().or(envelope.launch_error.clone()).unwrap_or_else(|| format!("exit code {:?}, timed out {}", envelope.exit_code, envelope.timed_out));
+    if let Some(why) = envelope.failure() {
         anyhow::bail!("evaluator {} failed: {why}\n{}", tool.name(), envelope.stderr.text);
     }
     let file = eval_dir.join(EPISODES_FILE);

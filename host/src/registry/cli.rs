@@ -222,19 +222,7 @@ fn call(name: &str, args: &str, dir: Option<&Path>, scope: &Scope) -> Result<i32
         ctx.generation = l.high_water(crate::ledger::Counter::Generation)?;
         ctx.round = state.round.round;
     }
-    match invoke::call(tool, &args, &ctx) {
-        Ok(mut envelope) => {
-            if let Some(l) = &r.ledger {
-                invoke::record(l, &mut envelope)?;
-            }
-            println!("{}", serde_json::to_string_pretty(&envelope)?);
-            Ok(0)
-        }
-        Err(refusal) => {
-            if let Some(l) = &r.ledger {
-                invoke::record_refusal(l, &ctx, name, &refusal)?;
-            }
-            Err(refusal.into())
-        }
-    }
+    let envelope = invoke::call_recorded(tool, &args, &ctx, r.ledger.as_ref())??;
+    println!("{}", serde_json::to_string_pretty(&envelope)?);
+    Ok(0)
 }

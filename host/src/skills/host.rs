@@ -69,35 +69,26 @@ impl SkillHost for RegistryHost {
     fn invoke(&mut self, name: &str, args_json: &str) -> Result<Envelope, InvokeError> {
         let Some(tool) = self.registry.get(name) else { return Err(InvokeError::UnknownTool(name.to_string())) };
         let args: Value = serde_json::from_str(args_json).map_err(|e| InvokeError::SchemaViolation(format!("args: not JSON: {e}")))?;
-        match invoke::call(tool, &args, &self.ctx) {
-            Ok(mut e) => {
-                if let Some(l) = &self.ledger {
-                    invoke::record(l, &mut e).map_err(|err| InvokeError::Refused(format!("the call ran but could not be recorded: {err}")))?;
-                }
-                Ok(Envelope {
-                    call_id: e.call_id,
-                    tool: e.tool,
-                    exit_code: e.exit_code,
-                    timed_out: e.timed_out,
-                    launch_error: e.launch_error,
-                    stdout_bytes: e.stdout.bytes,
-                    stdout: e.stdout.text,
-                    stderr: e.stderr.text,
-                    output_json: e.output.map(|o| o.to_string()),
-                    duration_ms: e.duration_ms,
-                })
-            }
-            Err(refusal) => {
-                if let Some(l) = &self.ledger {
-                    let _ = invoke::record_refusal(l, &self.ctx, name, &refusal);
-                }
-                Err(match refusal {
-                    Refusal::NotInvocable { reason, .. } => InvokeError::NotInvocable(reason),
-                    Refusal::InvalidArgs { .. } => InvokeError::SchemaViolation(refusal.to_string()),
-                    Refusal::UnknownTool(n) => InvokeError::UnknownTool(n),
-                    other => InvokeError::Refused(other.to_string()),
-                })
-            }
+        let outcome = invoke::call_recorded(tool, &args, &self.ctx, self.ledger.as_ref()).map_err(|err| InvokeError::Refused(format!("the call could not be recorded: {err}")))?;
+        match outcome {
+            Ok(e) => Ok(Envelope {
+                call_id: e.call_id,
+                tool: e.tool,
+                exit_code: e.exit_code,
+                timed_out: e.timed_out,
+                launch_error: e.launch_error,
+                stdout_bytes: e.stdout.bytes,
+                stdout: e.stdout.text,
+                stderr: e.stderr.text,
+                output_json: e.output.map(|o| o.to_string()),
+                duration_ms: e.duration_ms,
+            }),
+            Err(refusal) => Err(match refusal {
+                Refusal::NotInvocable { reason, .. } => InvokeError::NotInvocable(reason),
+                Refusal::InvalidArgs { .. } => InvokeError::SchemaViolation(refusal.to_string()),
+                Refusal::UnknownTool(n) => InvokeError::UnknownTool(n),
+                other => InvokeError::Refused(other.to_string()),
+            }),
         }
     }
 }
