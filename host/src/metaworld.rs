@@ -11,6 +11,7 @@
 //! [`measure::run_evaluator`].
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
@@ -49,8 +50,7 @@ impl Default for WorkSizes {
 }
 
 pub struct MetaWorldBackend {
-    registry: Registry,
-    tools: PathBuf,
+    registry: Arc<Registry>,
     library: Library,
     skills_root: PathBuf,
     runtime: Runtime,
@@ -65,7 +65,7 @@ impl MetaWorldBackend {
     /// `ledger` (a clone of the engine's: the skills' calls are recorded in it).
     pub fn new(objective: &Objective, objective_path: &Path, ledger: Ledger) -> Result<Self> {
         let tools = objective.tools_dir(objective_path);
-        let registry = Registry::load(&tools, Some(&objective.allowed_executables)).with_context(|| format!("reading tool descriptors in {}", tools.display()))?;
+        let registry = Arc::new(Registry::load(&tools, Some(&objective.allowed_executables)).with_context(|| format!("reading tool descriptors in {}", tools.display()))?);
         if !matches!(&objective.evaluator, Evaluator::Tool { .. }) {
             bail!("objective.evaluator: the metaworld backend measures with a registry evaluator tool");
         }
@@ -76,7 +76,7 @@ impl MetaWorldBackend {
         }
         let runtime = Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
         let run_dir = ledger.run_dir().to_path_buf();
-        Ok(MetaWorldBackend { registry, tools, library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::default() })
+        Ok(MetaWorldBackend { registry, library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::default() })
     }
 
     /// Calls `tool` as `controller:CLASS`, recorded in the run's call log; a refusal or an
@@ -104,9 +104,8 @@ impl MetaWorldBackend {
         let entry = self.library.get(name).with_context(|| format!("no skill {name:?} in {}", self.skills_root.display()))?;
         let admitted = self.runtime.admit(&std::fs::read(&entry.component_path)?).with_context(|| format!("{name}: refused at admission"))?;
         let ctx = self.context(&entry.caller(), round)?;
-        let registry = Registry::load(&self.tools, Some(&self.objective.allowed_executables))?;
         let o = &self.objective;
-        let host = RegistryHost::new(registry, Some(self.ledger.clone()), ctx.clone(), &o.suite, o.quality_threshold());
+        let host = RegistryHost::new(self.registry.clone(), Some(self.ledger.clone()), ctx.clone(), &o.suite, o.quality_threshold());
         let limits = entry.limits().with(&o.skill_limits);
         let report = self.runtime.run(&admitted, Box::new(host), &entry.manifest.allowed_tools, &limits, input);
         record_run(&self.ledger, &ctx, &report)?;

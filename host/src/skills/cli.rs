@@ -367,7 +367,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     }
     let admitted = rt.admit(&bytes)?;
     let recorder = ledger.as_ref().map(|l| l.run_dir().to_path_buf());
-    let host = super::host::RegistryHost::new(registry, ledger, ctx.clone(), &benchmark, threshold);
+    let host = super::host::RegistryHost::new(std::sync::Arc::new(registry), ledger, ctx.clone(), &benchmark, threshold);
     // The objective, the run's immutable contract, has the last word on every skill's bounds.
     let limits = objective.as_ref().map_or(e.limits(), |o| e.limits().with(&o.skill_limits));
     let report = rt.run(&admitted, Box::new(host), &e.manifest.allowed_tools, &limits, &input);

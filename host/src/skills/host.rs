@@ -2,6 +2,8 @@
 //! every call recorded in the run's ledger under the skill's caller name
 //! (`skill:NAME@sha256:...`).
 
+use std::sync::Arc;
+
 use serde_json::Value;
 
 use super::runtime::{Envelope, InvokeError, Quality, SkillHost, ToolSummary};
@@ -10,7 +12,8 @@ use crate::ledger::{CallRecord, Ledger};
 use crate::registry::{Registry, Tool, reliability};
 
 pub struct RegistryHost {
-    registry: Registry,
+    /// Shared: a campaign's backend keeps one loaded registry for all its rounds.
+    registry: Arc<Registry>,
     ledger: Option<Ledger>,
     ctx: CallContext,
     benchmark: String,
@@ -19,7 +22,7 @@ pub struct RegistryHost {
 
 impl RegistryHost {
     /// `ctx.caller` must be the skill's caller name; `ledger`, when given, records every call.
-    pub fn new(registry: Registry, ledger: Option<Ledger>, ctx: CallContext, benchmark: &str, threshold: f64) -> Self {
+    pub fn new(registry: Arc<Registry>, ledger: Option<Ledger>, ctx: CallContext, benchmark: &str, threshold: f64) -> Self {
         RegistryHost { registry, ledger, ctx, benchmark: benchmark.to_string(), threshold }
     }
 
