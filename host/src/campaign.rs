@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 
 use crate::artifacts::ArtifactStore;
 use crate::gate::{self, Counts, ObjectiveGate};
@@ -148,9 +148,6 @@ pub fn run(objective_path: &Path, opts: &RunOptions) -> Result<(PathBuf, Outcome
 /// Creates a run (its ledger, bound to the objective's digest) without driving it.
 pub fn create(objective_path: &Path) -> Result<(Ledger, Loaded)> {
     let loaded = objective::load(objective_path)?;
-    if loaded.objective.acceptance.is_some() {
-        bail!("acceptance: the locked holdout phase is not available in this build; remove `acceptance` to run without it");
-    }
     let run_dir = loaded.run_dir.clone();
     let abs = std::path::absolute(objective_path).unwrap_or_else(|_| objective_path.to_path_buf());
     let nonce = format!("{}:{}:{}", loaded.digest, now_us(), std::process::id());
@@ -190,8 +187,16 @@ pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcom
     let mut engine = Engine::start(ledger, loaded, &mut controller, backend.as_mut(), &scorer)?;
     let quiet = opts.quiet;
     let exit = engine.run(opts.max_phases, |step, state| {
-        if !quiet && let Step::Phase { phase: Phase::LedgerCommitted, .. } = step {
-            println!("{}", round_summary(&objective, state));
+        if quiet {
+            return;
+        }
+        match step {
+            Step::Phase { phase: Phase::LedgerCommitted, .. } => println!("{}", round_summary(&objective, state)),
+            Step::Acceptance(a) => {
+                let verdict = if a.passed { "ACCEPTANCE_PASSED" } else { "ACCEPTANCE_FAILED (the campaign continues)" };
+                println!("acceptance of the round-{} champion on the locked holdout: {} {}: {verdict}", a.champion_round, objective.metric, a.figure());
+            }
+            _ => {}
         }
     })?;
     Ok(exit.map_or(Outcome::Paused, Outcome::Exited))

@@ -41,6 +41,8 @@ pub struct CallContext {
     /// The objective's executable allowlist, when known.
     pub allowlist: Option<Vec<String>>,
     pub output_cap: usize,
+    /// The run's acceptance holdout, when it has one: a call that would read it is refused.
+    pub holdout: Option<std::sync::Arc<crate::acceptance::Holdout>>,
 }
 
 /// One captured output stream.
@@ -115,6 +117,8 @@ pub enum Refusal {
     PathEscape { arg: String, value: String, run_dir: PathBuf },
     #[error("tool {tool}: executable `{exe}` is not in allowed_executables")]
     NotAllowed { tool: String, exe: String },
+    #[error("tool {tool}: {reason}")]
+    Holdout { tool: String, reason: String },
 }
 
 /// Validates, renders and runs one call. A tool that is not invocable (the evaluator) is
@@ -123,6 +127,9 @@ pub fn call(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Re
     let d = &tool.descriptor;
     if !d.invocable {
         return Err(Refusal::NotInvocable { tool: d.name.clone(), reason: d.reason.clone().unwrap_or_default() });
+    }
+    if let Some(reason) = ctx.holdout.as_ref().and_then(|h| h.read_by(&with_defaults(&d.args_schema, args))) {
+        return Err(Refusal::Holdout { tool: d.name.clone(), reason });
     }
     execute_for_host(tool, args, ctx)
 }
@@ -456,6 +463,13 @@ pub fn scratch_run_dir() -> std::io::Result<tempfile::TempDir> {
 impl CallContext {
     /// A context for a call from `caller` into `run_dir`, outside any controller generation.
     pub fn new(caller: &str, run_dir: &Path) -> Self {
-        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP }
+        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP, holdout: None }
+    }
+
+    /// Binds the call to a run's objective: its executable allowlist and its holdout guard.
+    pub fn under(mut self, objective: &crate::objective::Objective) -> Self {
+        self.allowlist = Some(objective.allowed_executables.clone());
+        self.holdout = crate::acceptance::Holdout::of(objective).map(std::sync::Arc::new);
+        self
     }
 }

@@ -116,6 +116,9 @@ pub enum EventKind {
     /// A skill ran (outside a round's phases, e.g. `skill run --run`): its caller name with digest,
     /// the outcome (`ok` or the failure class), the fuel it used, and how many calls it attempted.
     SkillRan { caller: String, outcome: String, message: String, fuel: u64, attempts: u64 },
+    /// The champion (which met the target) was evaluated on the locked holdout, at a round
+    /// boundary; the signed record is measurement `measurement` (with `acceptance_of` set).
+    AcceptanceMeasured { measurement: u64, champion_round: u64, evidence_digest: Sha256Hex, verdict: AcceptanceVerdict, detail: String },
     /// A tool call was refused before anything ran.
     ToolCallRefused { tool: String, caller: String, reason: String },
 }
@@ -126,6 +129,15 @@ pub enum EventKind {
 pub enum ExitReason {
     ExitTargetMet,
     ExitBudgetSpent,
+}
+
+/// How an acceptance evaluation of a champion came out (the `acceptance_measured` event).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+pub enum AcceptanceVerdict {
+    AcceptancePassed,
+    /// The run continues; the holdout is read again only for a new champion.
+    AcceptanceFailed,
 }
 
 /// Proof that a phase's effect was applied, keyed by the round's commit key (or, before the commit
@@ -170,6 +182,9 @@ pub struct MeasurementRecord {
     /// `hmac-sha256:...` of [`MeasurementRecord::signed`] under the installation's key.
     #[serde(default)]
     pub signature: String,
+    /// Set on an acceptance measurement (holdout episodes): the champion round it tested.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub acceptance_of: Option<u64>,
 }
 
 impl MeasurementRecord {
@@ -185,6 +200,7 @@ impl MeasurementRecord {
             evaluator: &self.evaluator,
             outcomes_digest: &self.outcomes_digest,
             metric: Metric { name: &self.metric, successes: self.successes, episodes: self.episodes, value: self.value },
+            acceptance_of: self.acceptance_of,
         }
     }
 }

@@ -4,6 +4,7 @@
 //! the [`round`] transaction and its recovery, [`measure`]ment, the promotion [`gate`], and the
 //! [`replay`] validator that re-checks all of it from records. See ARCHITECTURE.md for the code map.
 
+pub mod acceptance;
 pub mod artifacts;
 pub mod backend;
 pub mod bench;

@@ -66,8 +66,12 @@ impl MetaWorldBackend {
     pub fn new(objective: &Objective, objective_path: &Path, ledger: Ledger) -> Result<Self> {
         let tools = objective.tools_dir(objective_path);
         let registry = Arc::new(Registry::load(&tools, Some(&objective.allowed_executables)).with_context(|| format!("reading tool descriptors in {}", tools.display()))?);
-        if !matches!(&objective.evaluator, Evaluator::Tool { .. }) {
-            bail!("objective.evaluator: the metaworld backend measures with a registry evaluator tool");
+        for (field, evaluator) in std::iter::once(("objective.evaluator", &objective.evaluator)).chain(objective.acceptance.as_ref().map(|a| ("objective.acceptance.evaluator", &a.evaluator))) {
+            match evaluator {
+                Evaluator::Tool { tool, .. } if registry.get(tool).is_some() => {}
+                Evaluator::Tool { tool, .. } => bail!("{field}: no tool {tool:?} in {}", tools.display()),
+                Evaluator::Command { .. } => bail!("{field}: the metaworld backend measures with a registry evaluator tool"),
+            }
         }
         let skills_root = objective.skills_dir(objective_path);
         let library = Library::load(&skills_root).with_context(|| format!("reading the skill library in {}", skills_root.display()))?;
@@ -92,10 +96,9 @@ impl MetaWorldBackend {
     }
 
     fn context(&self, caller: &str, round: u64) -> Result<CallContext> {
-        let mut ctx = CallContext::new(caller, &self.run_dir);
+        let mut ctx = CallContext::new(caller, &self.run_dir).under(&self.objective);
         ctx.round = round;
         ctx.generation = self.ledger.high_water(Counter::Generation)?;
-        ctx.allowlist = Some(self.objective.allowed_executables.clone());
         Ok(ctx)
     }
 
@@ -169,8 +172,8 @@ impl Backend for MetaWorldBackend {
         Ok(ActOutput { artifact, summary, measures_tool: None })
     }
 
-    fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId]) -> Result<Evaluation> {
-        let Evaluator::Tool { tool: name, .. } = &self.objective.evaluator else { bail!("objective.evaluator: not a registry tool") };
+    fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &Evaluator) -> Result<Evaluation> {
+        let Evaluator::Tool { tool: name, .. } = evaluator else { bail!("objective.evaluator: the metaworld backend measures with a registry evaluator tool") };
         let tool = self.registry.get(name).with_context(|| format!("objective.evaluator.tool: no tool {name:?} in the registry"))?;
         let dir = crate::round::scratch_dir(&self.run_dir, round).join(format!("eval-{}", crate::ledger::now_us()));
         std::fs::create_dir_all(&dir)?;

@@ -52,6 +52,8 @@ pub struct Facts {
     pub skills: BTreeMap<String, (u64, u64, String)>,
     /// phase -> (count, total seconds)
     pub phase_time: BTreeMap<String, (u64, f64)>,
+    /// Acceptance readings of the holdout: (verdict, figure with its Wilson interval).
+    pub acceptance: Vec<(String, String)>,
 }
 
 /// Reads the facts of the run at `run_dir` (read-only; a controller may be running).
@@ -104,6 +106,9 @@ pub fn gather(run_dir: &Path) -> Result<Facts> {
                     }
                     _ => {}
                 }
+            }
+            EventKind::AcceptanceMeasured { verdict, detail, champion_round, .. } => {
+                f.acceptance.push((serde_json::to_value(verdict).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(), format!("round-{champion_round} champion: {detail}")));
             }
             EventKind::Exited { reason, detail } => f.exit = Some(format!("{}: {detail}", serde_json::to_value(reason).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_else(|| format!("{reason:?}")))),
             _ => {}
@@ -225,6 +230,10 @@ pub fn html(f: &Facts) -> String {
             vec![r.round.to_string(), r.class.clone(), fmt_opt(r.value), iv, r.verdict.clone(), fmt_opt(r.champion), r.summary.clone(), r.rationale.clone()]
         }),
     ));
+    if !f.acceptance.is_empty() {
+        s.push_str("<h2>Acceptance holdout</h2><p>Signed host readings of the locked holdout, one per champion that met the target, with 95% Wilson intervals.</p>");
+        s.push_str(&table(&["verdict", "reading"], f.acceptance.iter().map(|(v, d)| vec![v.clone(), d.clone()])));
+    }
     s.push_str("<h2>Tool quality</h2>");
     if f.quality.is_empty() {
         s.push_str("<p>No tool was measured directly in this run (every tool stays unvalidated here).</p>");
@@ -248,6 +257,9 @@ pub fn markdown(f: &Facts) -> String {
     for r in &f.rounds {
         let iv = interval(r).map_or("-".into(), |(lo, hi)| format!("[{lo:.3}, {hi:.3}]"));
         let _ = writeln!(s, "| {} | {} | {} | {iv} | {} | {} |", r.round, r.class, fmt_opt(r.value), r.verdict, fmt_opt(r.champion));
+    }
+    for (verdict, reading) in &f.acceptance {
+        let _ = writeln!(s, "\nAcceptance: {verdict}, {reading}.");
     }
     let promoted: Vec<&str> = f.skills.iter().filter(|(_, v)| v.2 == "validated").map(|(k, _)| k.as_str()).collect();
     let deprecated: Vec<&str> = f.skills.iter().filter(|(_, v)| v.2 == "deprecated").map(|(k, _)| k.as_str()).collect();

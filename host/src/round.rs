@@ -22,11 +22,12 @@ use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
+use crate::acceptance::{AcceptanceResult, Holdout};
 use crate::artifacts::ArtifactStore;
 use crate::crash;
 use crate::digest::{self, Sha256Hex};
 use crate::gate::Verdict;
-use crate::ledger::{Counter, EventKind, ExitReason, Ledger, MeasurementRecord, Receipt, Result as LedgerResult, Writer, now_us};
+use crate::ledger::{AcceptanceVerdict, Counter, EventKind, ExitReason, Ledger, MeasurementRecord, Receipt, Result as LedgerResult, Writer, now_us};
 use crate::measure::signing::{self, EvaluatorProvenance};
 use crate::measure::{self, EpisodeId, EpisodeOutcome};
 use crate::notebook::{self, NotebookRow};
@@ -114,6 +115,10 @@ pub struct RunState {
     #[serde(default)]
     pub skills: BTreeMap<String, SkillEvidence>,
     pub last_strategy: Option<String>,
+    /// The last acceptance evaluation (of the champion of its time), when the objective has a
+    /// holdout.
+    #[serde(default)]
+    pub acceptance: Option<AcceptanceResult>,
     pub exit: Option<ExitRecord>,
 }
 
@@ -130,6 +135,7 @@ impl RunState {
             strategy_stats: BTreeMap::new(),
             skills: BTreeMap::new(),
             last_strategy: None,
+            acceptance: None,
             exit: None,
         }
     }
@@ -315,7 +321,8 @@ pub struct Evaluation {
 /// `evaluate` returns raw per-episode lines; the host parses, signs and scores them.
 pub trait Backend {
     fn act(&mut self, round: u64, champion: Option<&[u8]>, actions: &ActionSet, scratch: &std::path::Path) -> Result<ActOutput>;
-    fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId]) -> Result<Evaluation>;
+    /// Runs `evaluator` (the objective's, or its acceptance holdout's) on `episodes`.
+    fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &objective::Evaluator) -> Result<Evaluation>;
 }
 
 /// Evidence of one arm handed to the scorer.
@@ -334,6 +341,8 @@ pub trait Scorer {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Step {
     Phase { round: u64, phase: Phase },
+    /// The champion met the target and was evaluated on the acceptance holdout.
+    Acceptance(AcceptanceResult),
     Exited(ExitRecord),
 }
 
@@ -425,6 +434,11 @@ impl<'a> Engine<'a> {
         }
         let phase = state.next_phase().expect("a run that has not exited has a next phase");
         if phase == Phase::Bind
+            && let Some(champion) = self.untested_champion(&state)
+        {
+            return Ok(Step::Acceptance(self.accept_champion(state, champion)?));
+        }
+        if phase == Phase::Bind
             && let Some(exit) = self.exit_condition(&state)
         {
             let round = state.round.round;
@@ -454,16 +468,25 @@ impl<'a> Engine<'a> {
         Ok(Step::Phase { round, phase })
     }
 
-    /// Exit is checked only at a round boundary: target met by the champion, or a budget spent.
+    /// Exit is checked only at a round boundary: target met by the champion (and, with a
+    /// holdout, its acceptance passed), or a budget spent.
     fn exit_condition(&self, state: &RunState) -> Option<ExitRecord> {
         let o = &self.objective.objective;
         if let Some(ch) = &state.champion
             && o.comparison.holds(ch.value, o.target)
         {
-            return Some(ExitRecord {
-                reason: ExitReason::ExitTargetMet,
-                detail: format!("champion from round {} measured {} {} {} {}", ch.round, o.metric, fmt_rate(ch.value), o.comparison, o.target),
-            });
+            let mut detail = format!("champion from round {} measured {} {} {} {}", ch.round, o.metric, fmt_rate(ch.value), o.comparison, o.target);
+            let accepted = match (&o.acceptance, &state.acceptance) {
+                (None, _) => true,
+                (Some(_), Some(a)) if a.candidate_digest == ch.candidate_digest && a.passed => {
+                    detail.push_str(&format!("; acceptance holdout {}", a.figure()));
+                    true
+                }
+                _ => false,
+            };
+            if accepted {
+                return Some(ExitRecord { reason: ExitReason::ExitTargetMet, detail });
+            }
         }
         let spent = |detail: String| Some(ExitRecord { reason: ExitReason::ExitBudgetSpent, detail });
         if let Some(max) = o.budget.max_rounds
@@ -483,6 +506,81 @@ impl<'a> Engine<'a> {
             }
         }
         None
+    }
+
+    /// The champion, when it meets the target, the objective has a holdout, and this champion
+    /// has not been through acceptance yet.
+    fn untested_champion(&self, state: &RunState) -> Option<Champion> {
+        let o = &self.objective.objective;
+        let ch = state.champion.as_ref()?;
+        let tested = state.acceptance.as_ref().is_some_and(|a| a.candidate_digest == ch.candidate_digest);
+        (o.acceptance.is_some() && !tested && o.comparison.holds(ch.value, o.target)).then(|| ch.clone())
+    }
+
+    /// The acceptance phase: evaluates the champion on the holdout (the only read of it), and
+    /// records the signed measurement, its verdict and the new state in one transaction with the
+    /// wait's completion. A kill before that leaves the wait open; the next start abandons it and
+    /// the phase runs again.
+    fn accept_champion(&mut self, _state: RunState, champion: Champion) -> Result<AcceptanceResult> {
+        let o = self.objective.objective.clone();
+        let spec = o.acceptance.as_ref().context("acceptance without a holdout")?;
+        let wait = self.launch("acceptance")?;
+        let state = self.ledger.state()?;
+        let round = state.round.round;
+        let episodes = Holdout::new(spec).episodes();
+        let bytes = self.store.get(&champion.candidate_digest)?;
+        let Evaluation { raw, evaluator } = self.backend.evaluate(round, &bytes, &episodes, &spec.evaluator).context("acceptance evaluator failed")?;
+        let evidence_digest = self.store.put(&raw)?;
+        let outcomes = measure::parse_episodes(&raw, &episodes).context("the acceptance evaluator's episode lines")?;
+        let (k, n) = (measure::successes(&outcomes), outcomes.len() as u64);
+        let (lower, upper) = crate::gate::wilson(crate::gate::Counts::new("acceptance", k, n)?, 0.95)?;
+        self.accept(&state, wait)?;
+        let (generation, key) = (self.generation, &self.key);
+        let (run_id, objective_digest) = (state.run_id.clone(), state.objective_digest.clone());
+        let result = self.ledger.write(generation, |w| {
+            let id = w.next(Counter::Measurement)?;
+            let mut record = MeasurementRecord {
+                id,
+                round,
+                generation,
+                owner: "host".into(),
+                suite: o.suite.clone(),
+                metric: o.metric.clone(),
+                candidate_digest: champion.candidate_digest.clone(),
+                evidence_digest: evidence_digest.clone(),
+                value: k as f64 / n as f64,
+                successes: k,
+                episodes: n,
+                outcomes_digest: measure::outcomes_digest(&outcomes),
+                evaluator,
+                signature: String::new(),
+                acceptance_of: Some(champion.round),
+            };
+            record.signature = key.sign(&record.signed(&run_id, &objective_digest));
+            w.put_measurement(&record)?;
+            let result = AcceptanceResult {
+                champion_round: champion.round,
+                candidate_digest: champion.candidate_digest.clone(),
+                measurement: id,
+                successes: k,
+                episodes: n,
+                value: record.value,
+                lower,
+                upper,
+                target: spec.target,
+                passed: o.comparison.holds(record.value, spec.target),
+            };
+            let verdict = if result.passed { AcceptanceVerdict::AcceptancePassed } else { AcceptanceVerdict::AcceptanceFailed };
+            let mut s = w.state()?;
+            s.round.waits.remove(&wait);
+            w.append(round, EventKind::WaitCompleted { wait, wait_generation: generation })?;
+            w.append(round, EventKind::AcceptanceMeasured { measurement: id, champion_round: champion.round, evidence_digest: evidence_digest.clone(), verdict, detail: result.figure() })?;
+            s.acceptance = Some(result.clone());
+            w.put_state(&s)?;
+            Ok(result)
+        })?;
+        crash::boundary("round.after_effect");
+        Ok(result)
     }
 
     /// Writes a phase receipt, its event and the new state in one transaction. `extra` runs in
@@ -546,7 +644,9 @@ impl<'a> Engine<'a> {
             self.notebook = notebook::read(&notebook::path(self.ledger.run_dir()))?;
         }
         let started = Instant::now();
-        let ctx = RoundContext { objective: &self.objective.objective, state: &state, notebook: &self.notebook };
+        // The controller never sees the holdout.
+        let view = crate::acceptance::redacted(&self.objective.objective);
+        let ctx = RoundContext { objective: &view, state: &state, notebook: &self.notebook };
         let action_set = self.controller.analyze(&ctx).context("controller failed to choose an action set")?;
         let cost_us = started.elapsed().as_micros() as u64;
         let effect = json!({ "controller": self.controller.name(), "action_set": action_set, "cost": { "wall_us": cost_us } });
@@ -580,7 +680,7 @@ impl<'a> Engine<'a> {
         let candidate = state.round.candidate.clone().context("MEASURE without a candidate")?;
         let bytes = self.store.get(&candidate.digest)?;
         let episodes = measure::episode_set(&o.tasks, &o.seeds.to_vec());
-        let Evaluation { raw, evaluator } = self.backend.evaluate(round, &bytes, &episodes).context("evaluator failed")?;
+        let Evaluation { raw, evaluator } = self.backend.evaluate(round, &bytes, &episodes, &o.evaluator).context("evaluator failed")?;
         let evidence_digest = self.store.put(&raw)?;
         let parsed = measure::parse_episodes(&raw, &episodes);
         let (suite, metric) = (o.suite.clone(), o.metric.clone());
@@ -609,6 +709,7 @@ impl<'a> Engine<'a> {
                         outcomes_digest: measure::outcomes_digest(&outcomes),
                         evaluator,
                         signature: String::new(),
+                        acceptance_of: None,
                     };
                     record.signature = key.sign(&record.signed(&run_id, &objective_digest));
                     w.put_measurement(&record)?;

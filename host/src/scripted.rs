@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::measure::EpisodeId;
+use crate::objective::Evaluator;
 use crate::measure::signing::EvaluatorProvenance;
 use crate::round::{ActOutput, ActionSet, Backend, Evaluation};
 
@@ -103,7 +104,10 @@ impl Backend for ScriptedBackend {
         Ok(ActOutput { artifact: serde_json::to_vec(&ckpt)?, summary, measures_tool: None })
     }
 
-    fn evaluate(&mut self, _round: u64, candidate: &[u8], episodes: &[EpisodeId]) -> Result<Evaluation> {
+    fn evaluate(&mut self, _round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &Evaluator) -> Result<Evaluation> {
+        if !matches!(evaluator, Evaluator::Tool { tool, .. } if tool == crate::objective::SCRIPTED_EVALUATOR) {
+            bail!("the scripted backend evaluates only with {}", crate::objective::SCRIPTED_EVALUATOR);
+        }
         let ckpt: Checkpoint = serde_json::from_slice(candidate).context("candidate is not a scripted checkpoint")?;
         let cand = Sha256::digest(candidate);
         let mut out = Vec::new();
@@ -135,6 +139,10 @@ mod tests {
     use super::*;
     use crate::measure::{episode_set, parse_episodes, successes};
 
+    fn ev() -> Evaluator {
+        Evaluator::Tool { tool: crate::objective::SCRIPTED_EVALUATOR.into(), args: Default::default() }
+    }
+
     fn set(class: &str) -> ActionSet {
         ActionSet { actions: vec![], strategy_class: class.into(), rationale: String::new() }
     }
@@ -147,10 +155,10 @@ mod tests {
         assert_eq!(base, b.act(0, None, &set("baseline"), dir.path()).unwrap().artifact);
         let better = b.act(1, Some(&base), &set("collect-demos"), dir.path()).unwrap().artifact;
         let eps = episode_set(&["reach".into(), "push".into()], &(0..200).collect::<Vec<_>>());
-        let e0 = parse_episodes(&b.evaluate(0, &base, &eps).unwrap().raw, &eps).unwrap();
-        let e0b = parse_episodes(&b.evaluate(0, &base, &eps).unwrap().raw, &eps).unwrap();
+        let e0 = parse_episodes(&b.evaluate(0, &base, &eps, &ev()).unwrap().raw, &eps).unwrap();
+        let e0b = parse_episodes(&b.evaluate(0, &base, &eps, &ev()).unwrap().raw, &eps).unwrap();
         assert_eq!(e0, e0b, "re-evaluation after a crash reproduces the outcomes");
-        let e1 = parse_episodes(&b.evaluate(1, &better, &eps).unwrap().raw, &eps).unwrap();
+        let e1 = parse_episodes(&b.evaluate(1, &better, &eps, &ev()).unwrap().raw, &eps).unwrap();
         let same = e0.iter().zip(&e1).filter(|(a, b)| a.success == b.success).count();
         assert!(same > 260, "paired episodes agree far more often than chance: {same}/400");
         let rate = successes(&e0) as f64 / 400.0;

@@ -42,6 +42,10 @@ pub struct Signed<'a> {
     pub evaluator: &'a EvaluatorProvenance,
     pub outcomes_digest: &'a str,
     pub metric: Metric<'a>,
+    /// For an acceptance measurement, the champion round it tested (absent otherwise, so the
+    /// byte form of selection measurements is unchanged).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub acceptance_of: Option<u64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -183,8 +187,10 @@ mod tests {
     fn every_signed_field_changes_the_signature() {
         let key = key_with(&[7u8; KEY_LEN]);
         let evaluator = EvaluatorProvenance { descriptor_digest: "sha256:d".into(), argv: vec!["python:e".into()] };
-        let base = Signed { objective_digest: "sha256:o", run_id: "r", round: 2, generation: 3, checkpoint_digest: "sha256:c", evaluator: &evaluator, outcomes_digest: "sha256:x", metric: Metric { name: "success_rate", successes: 5, episodes: 10, value: 0.5 } };
+        let base = Signed { objective_digest: "sha256:o", run_id: "r", round: 2, generation: 3, checkpoint_digest: "sha256:c", evaluator: &evaluator, outcomes_digest: "sha256:x", metric: Metric { name: "success_rate", successes: 5, episodes: 10, value: 0.5 }, acceptance_of: None };
         let sig = key.sign(&base);
+        // A selection measurement's byte form has no acceptance field, so older records still verify.
+        assert!(!String::from_utf8(crate::digest::canonical_json(&base)).unwrap().contains("acceptance_of"));
         assert!(key.verify(&base, &sig));
         let other_eval = EvaluatorProvenance { argv: vec!["python:f".into()], ..evaluator.clone() };
         let variants = [
@@ -196,6 +202,7 @@ mod tests {
             Signed { evaluator: &other_eval, ..base.clone() },
             Signed { outcomes_digest: "sha256:y", ..base.clone() },
             Signed { metric: Metric { successes: 6, value: 0.6, ..base.metric.clone() }, ..base.clone() },
+            Signed { acceptance_of: Some(2), ..base.clone() },
         ];
         for v in &variants {
             assert!(!key.verify(v, &sig), "{v:?} verified under the original signature");

@@ -62,7 +62,7 @@ pub fn verify(run_dir: &Path, key: &Key, tools_dir: Option<&Path>) -> anyhow::Re
     let recorded: BTreeMap<u64, u64> = events
         .iter()
         .filter_map(|e| match &e.kind {
-            EventKind::MeasurementRecorded { measurement, .. } => Some((*measurement, e.round)),
+            EventKind::MeasurementRecorded { measurement, .. } | EventKind::AcceptanceMeasured { measurement, .. } => Some((*measurement, e.round)),
             _ => None,
         })
         .collect();
@@ -73,8 +73,10 @@ pub fn verify(run_dir: &Path, key: &Key, tools_dir: Option<&Path>) -> anyhow::Re
             _ => None,
         })
         .collect();
-    let evaluator_digest = registry_evaluator_digest(&objective, &header.objective_path, tools_dir);
-    let episodes = episode_set(&objective.tasks, &objective.seeds.to_vec());
+    let dir = tools_dir.map(Path::to_path_buf).unwrap_or_else(|| objective.tools_dir(Path::new(&header.objective_path)));
+    let selection = (episode_set(&objective.tasks, &objective.seeds.to_vec()), registry_evaluator_digest(&objective.evaluator, &dir));
+    // Acceptance records are re-derived against the holdout's episodes and evaluator.
+    let holdout = objective.acceptance.as_ref().map(|a| (crate::acceptance::Holdout::new(a).episodes(), registry_evaluator_digest(&a.evaluator, &dir)));
     let measurements = ledger.measurements()?;
     let mut failures = Vec::new();
     for m in &measurements {
@@ -90,8 +92,17 @@ pub fn verify(run_dir: &Path, key: &Key, tools_dir: Option<&Path>) -> anyhow::Re
         if !key.verify(&signed_round.signed(&header.run_id, &header.objective_digest), &m.signature) {
             fail("signature", "the HMAC does not match the record under this run and round (edited, or replayed from another round or run)".into());
         }
-        check_evidence(m, &store, &episodes, &mut fail);
-        check_checkpoint(m, &store, acted.get(&round), &mut fail);
+        let (episodes, evaluator_digest) = match (m.acceptance_of, &holdout) {
+            (None, _) => &selection,
+            (Some(_), Some(h)) => h,
+            (Some(r), None) => {
+                fail("recorded", format!("an acceptance measurement (of round {r}) in a run whose objective has no holdout"));
+                continue;
+            }
+        };
+        check_evidence(m, &store, episodes, &mut fail);
+        let candidate_round = m.acceptance_of.unwrap_or(round);
+        check_checkpoint(m, &store, candidate_round, acted.get(&candidate_round), &mut fail);
         if let Some(Ok(current)) = &evaluator_digest
             && *current != m.evaluator.descriptor_digest
         {
@@ -124,26 +135,26 @@ fn check_evidence(m: &MeasurementRecord, store: &ArtifactStore, episodes: &[supe
     }
 }
 
-fn check_checkpoint(m: &MeasurementRecord, store: &ArtifactStore, acted: Option<&String>, fail: &mut impl FnMut(&'static str, String)) {
+/// The measured checkpoint is `round`'s ACT candidate (for an acceptance record, the champion's round).
+fn check_checkpoint(m: &MeasurementRecord, store: &ArtifactStore, round: u64, acted: Option<&String>, fail: &mut impl FnMut(&'static str, String)) {
     if let Err(e) = store.get(&m.candidate_digest) {
         fail("checkpoint", format!("checkpoint {}: {e}", m.candidate_digest));
     }
     match acted {
         Some(d) if *d == m.candidate_digest => {}
-        Some(d) => fail("checkpoint", format!("round {}'s ACT produced {d}, the measurement is of {}", m.round, m.candidate_digest)),
-        None => fail("checkpoint", format!("round {} has no ACT receipt naming a candidate", m.round)),
+        Some(d) => fail("checkpoint", format!("round {round}'s ACT produced {d}, the measurement is of {}", m.candidate_digest)),
+        None => fail("checkpoint", format!("round {round} has no ACT receipt naming a candidate")),
     }
 }
 
-/// The current digest of the objective's registry evaluator descriptor, when it names one
-/// that lives in a descriptor file (`None` for the built-in scripted evaluator).
-fn registry_evaluator_digest(objective: &Objective, objective_path: &str, tools_dir: Option<&Path>) -> Option<Result<String, String>> {
-    let Evaluator::Tool { tool, .. } = &objective.evaluator else { return None };
+/// The current digest of a registry evaluator's descriptor in `dir`, when the evaluator is one
+/// that lives in a descriptor file (`None` for the built-in scripted evaluator or a command).
+fn registry_evaluator_digest(evaluator: &Evaluator, dir: &Path) -> Option<Result<String, String>> {
+    let Evaluator::Tool { tool, .. } = evaluator else { return None };
     if tool == crate::objective::SCRIPTED_EVALUATOR {
         return None;
     }
-    let dir = tools_dir.map(Path::to_path_buf).unwrap_or_else(|| objective.tools_dir(Path::new(objective_path)));
-    let found = match crate::registry::Registry::load(&dir, None) {
+    let found = match crate::registry::Registry::load(dir, None) {
         Ok(r) => r.get(tool).map(|t| t.descriptor_digest.clone()).ok_or_else(|| format!("evaluator {tool}: no such descriptor in {}", dir.display())),
         Err(e) => Err(format!("evaluator {tool}: cannot read {}: {e}", dir.display())),
     };

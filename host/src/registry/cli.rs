@@ -213,7 +213,9 @@ fn call(name: &str, args: &str, dir: Option<&Path>, scope: &Scope) -> Result<i32
         }
     };
     let mut ctx = CallContext::new("cli", run_dir);
-    ctx.allowlist = r.objective.as_ref().map(|o| o.allowed_executables.clone());
+    if let Some(o) = &r.objective {
+        ctx = ctx.under(o);
+    }
     if let Some(l) = &r.ledger {
         let state = l.state()?;
         if let Some(exit) = state.exit {

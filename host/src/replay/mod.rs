@@ -125,6 +125,8 @@ struct Replay<'s> {
     stagnation: u32,
     episodes: u64,
     exited: Option<ExitReason>,
+    /// The champion digest the last acceptance evaluation tested, and whether it passed.
+    accepted: Option<(String, bool)>,
     rounds: u64,
     generations: u64,
     receipts_seen: BTreeSet<(String, Phase)>,
@@ -159,6 +161,7 @@ impl<'s> Replay<'s> {
             stagnation: 0,
             episodes: 0,
             exited: None,
+            accepted: None,
             rounds: 0,
             generations: 0,
             receipts_seen: BTreeSet::new(),
@@ -266,8 +269,41 @@ impl<'s> Replay<'s> {
                 }
                 Ok(())
             }
+            EventKind::AcceptanceMeasured { measurement, champion_round, evidence_digest, verdict, .. } => self.acceptance(e, *measurement, *champion_round, evidence_digest, *verdict),
             EventKind::Exited { reason, .. } => self.exit(e, *reason),
         }
+    }
+
+    /// An acceptance evaluation happens at a round boundary, of the current champion, once the
+    /// champion meets the target, as a host measurement whose verdict follows from its value.
+    fn acceptance(&mut self, e: &Event, id: u64, champion_round: u64, evidence: &str, verdict: crate::ledger::AcceptanceVerdict) -> Result<(), Violation> {
+        let fail = |why: String| Err(v(Invariant::ControllerOwnedMeasurement, at(e), why));
+        if self.completed.is_some() {
+            return fail("acceptance evaluation in the middle of a round".into());
+        }
+        let Some(spec) = self.objective.as_ref().and_then(|o| o.acceptance.as_ref().map(|a| (o, a))) else {
+            return fail("acceptance evaluation in a run whose objective has no holdout".into());
+        };
+        let (o, acc) = spec;
+        if !self.champion_value.is_some_and(|val| o.comparison.holds(val, o.target)) {
+            return fail("acceptance evaluation before the champion met the target".into());
+        }
+        if id <= self.max_measurement {
+            return fail(format!("measurement id {id} reused or decreased (previous {})", self.max_measurement));
+        }
+        self.max_measurement = id;
+        let Some(m) = self.s.measurements.iter().find(|m| m.id == id) else {
+            return fail(format!("acceptance measurement {id} is logged but not in the measurements table"));
+        };
+        if m.owner != "host" || m.evidence_digest != evidence || m.round != e.round || m.acceptance_of != Some(champion_round) || Some(&m.candidate_digest) != self.champion.as_ref() {
+            return fail(format!("acceptance measurement {id} in the table differs from its log entry or is not of the champion"));
+        }
+        let passed = o.comparison.holds(m.value, acc.target);
+        if passed != (verdict == crate::ledger::AcceptanceVerdict::AcceptancePassed) {
+            return fail(format!("acceptance measured {} against {} but the verdict says {verdict:?}", m.value, acc.target));
+        }
+        self.accepted = Some((m.candidate_digest.clone(), passed));
+        Ok(())
     }
 
     fn measurement(&mut self, e: &Event, id: u64, owner: &str, evidence: &str) -> Result<(), Violation> {
@@ -453,7 +489,10 @@ impl<'s> Replay<'s> {
         }
         if let Some(o) = &self.objective {
             let ok = match reason {
-                ExitReason::ExitTargetMet => self.champion_value.is_some_and(|val| o.comparison.holds(val, o.target)),
+                ExitReason::ExitTargetMet => {
+                    self.champion_value.is_some_and(|val| o.comparison.holds(val, o.target))
+                        && (o.acceptance.is_none() || self.accepted.as_ref().is_some_and(|(c, passed)| *passed && Some(c) == self.champion.as_ref()))
+                }
                 ExitReason::ExitBudgetSpent => {
                     o.budget.max_rounds.is_some_and(|m| self.rounds >= m)
                         || o.budget.max_episodes.is_some_and(|m| self.episodes + u64::from(o.episodes) > m)
@@ -476,7 +515,7 @@ impl<'s> Replay<'s> {
             }
         }
         for m in &self.s.measurements {
-            let logged = self.s.events.iter().any(|e| matches!(&e.kind, EventKind::MeasurementRecorded { measurement, .. } if *measurement == m.id));
+            let logged = self.s.events.iter().any(|e| matches!(&e.kind, EventKind::MeasurementRecorded { measurement, .. } | EventKind::AcceptanceMeasured { measurement, .. } if *measurement == m.id));
             if !logged || m.owner != "host" {
                 return Err(v(Invariant::ControllerOwnedMeasurement, "measurements table".into(), format!("measurement {} was not recorded by the host in the log", m.id)));
             }

@@ -351,7 +351,9 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     };
     let registry = crate::registry::Registry::load(tools, objective.as_ref().map(|o| o.allowed_executables.as_slice()))?;
     let mut ctx = crate::invoke::CallContext::new(&caller, &run_dir);
-    ctx.allowlist = objective.as_ref().map(|o| o.allowed_executables.clone());
+    if let Some(o) = &objective {
+        ctx = ctx.under(o);
+    }
     if let Some(l) = &ledger {
         ctx.generation = l.high_water(crate::ledger::Counter::Generation)?;
         ctx.round = l.state()?.round.round;
