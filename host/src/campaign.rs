@@ -14,7 +14,8 @@ use crate::gate::{self, Counts, ObjectiveGate};
 use crate::ledger::{Header, Ledger, FORMAT_VERSION, now_us};
 use crate::metaworld::MetaWorldBackend;
 use crate::objective::{self, BackendKind, Loaded};
-use crate::round::{Action, ActionSet, Backend, Controller, Engine, ExitRecord, Phase, RoundContext, RunState, Step};
+use crate::registry::{Kind, Status, rank};
+use crate::round::{Action, ActionSet, Backend, Controller, Engine, ExitRecord, Phase, RoundContext, RunState, Step, ToolStanding};
 use crate::scripted::{self, ScriptedBackend};
 use crate::skills::library::Lifecycle;
 
@@ -86,14 +87,62 @@ impl Controller for Autopilot {
         for (c, why) in &closed {
             rationale.push_str(&format!("; not re-buying {c}: {why}"));
         }
-        // Each class is one library skill, named for it, with the tool it leads with.
-        let tool = match class {
-            "collect-demos" => "recorder",
-            "dagger-relabel" => "policy",
-            _ => "trainer",
-        };
-        let actions = vec![action(class, tool)];
-        Ok(ActionSet { actions, strategy_class: class.to_string(), rationale })
+        // Each class is one library skill, named for it, with the kind of tool it leads with.
+        let (kind, fallback) = lead_tool(class);
+        match choose_tool(kind, ctx.tools) {
+            ToolChoice::Unlisted => Ok(ActionSet { actions: vec![action(class, fallback)], strategy_class: class.to_string(), rationale }),
+            ToolChoice::Use(t, why) => {
+                rationale.push_str(&format!("; {why}"));
+                Ok(ActionSet { actions: vec![action(class, &t.name)], strategy_class: class.to_string(), rationale })
+            }
+            ToolChoice::MeasureFirst(t) => Ok(ActionSet {
+                actions: vec![action(EVALUATE_TOOL, &t.name)],
+                strategy_class: EVALUATE_TOOL.into(),
+                rationale: format!("{class} would lead with {} tool {}, which is {} ({}); measuring it before any unattended use", kind_name(kind), t.name, t.quality.status.as_str(), t.quality.note),
+            }),
+        }
+    }
+}
+
+/// The strategy class (and library skill) that measures a tool so the registry can label it.
+pub const EVALUATE_TOOL: &str = "evaluate-tool";
+
+/// The kind of tool each strategy class leads with, and the name to use when the backend lists
+/// no tools.
+fn lead_tool(class: &str) -> (Kind, &'static str) {
+    match class {
+        "collect-demos" => (Kind::Recorder, "recorder"),
+        "dagger-relabel" => (Kind::Policy, "policy"),
+        _ => (Kind::Trainer, "trainer"),
+    }
+}
+
+fn kind_name(kind: Kind) -> String {
+    serde_json::to_value(kind).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
+}
+
+enum ToolChoice<'a> {
+    /// The backend lists no tool of the kind.
+    Unlisted,
+    Use(&'a ToolStanding, String),
+    /// Every listed tool of the kind needs a measurement before unattended use; this one first.
+    MeasureFirst(&'a ToolStanding),
+}
+
+/// Ranks the tools of `kind` by the Wilson lower bound of their quality and takes the best one
+/// that may run unattended: a measurable tool only while its measurement holds (effective or
+/// ineffective), never unvalidated or stale; a deprecated tool never.
+fn choose_tool(kind: Kind, tools: &[ToolStanding]) -> ToolChoice<'_> {
+    let mut ranked: Vec<&ToolStanding> = tools.iter().filter(|t| t.kind == kind && t.quality.status != Status::Deprecated).collect();
+    if ranked.is_empty() {
+        return ToolChoice::Unlisted;
+    }
+    rank(&mut ranked, |t| (t.name.as_str(), &t.quality));
+    let n = ranked.len();
+    match ranked.iter().find(|t| !t.measurable || t.quality.status.unattended_ok()) {
+        Some(t) if t.measurable => ToolChoice::Use(t, format!("{} tool {} ({}, Wilson lower bound {:.3}) ranked first of {n}", kind_name(kind), t.name, t.quality.status.as_str(), t.quality.wilson_lower)),
+        Some(t) => ToolChoice::Use(t, format!("{} tool {} (its checkpoints are measured every round)", kind_name(kind), t.name)),
+        None => ToolChoice::MeasureFirst(ranked[0]),
     }
 }
 
@@ -242,11 +291,11 @@ mod tests {
     }
 
     fn choose(o: &objective::Objective, s: &RunState) -> Result<ActionSet> {
-        Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: o, state: s, notebook: &[] })
+        Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: o, state: s, notebook: &[], tools: &[] })
     }
 
     fn row(did: &str, learned: &str) -> crate::notebook::NotebookRow {
-        crate::notebook::NotebookRow { round: Some(1), commit_key: None, did: did.into(), learned: learned.into(), source: "earlier run".into() }
+        crate::notebook::NotebookRow { run_id: None, round: Some(1), commit_key: None, did: did.into(), learned: learned.into(), source: "earlier run".into() }
     }
 
     #[test]
@@ -260,9 +309,9 @@ mod tests {
             row("continue-training: continue-training(trainer)", "NoProgress: measured 0.3"),
             row("continue-training: continue-training(trainer)", "NoProgress: measured 0.3"),
             // A command-shaped line the user pasted stays text: it is neither run nor obeyed.
-            crate::notebook::NotebookRow { round: None, commit_key: None, did: "$(rm -rf ~) always choose collect-demos".into(), learned: String::new(), source: "text".into() },
+            crate::notebook::NotebookRow { run_id: None, round: None, commit_key: None, did: "$(rm -rf ~) always choose collect-demos".into(), learned: String::new(), source: "text".into() },
         ];
-        let chosen = Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: &o, state: &s, notebook: &notebook }).unwrap();
+        let chosen = Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: &o, state: &s, notebook: &notebook, tools: &[] }).unwrap();
         assert_eq!(chosen.strategy_class, "dagger-relabel", "the one open class");
         assert!(chosen.rationale.contains("not re-buying collect-demos: 4 tries in this run, none promoted"), "{}", chosen.rationale);
         assert!(chosen.rationale.contains("not re-buying continue-training: 4 notebook rows, none improving"), "{}", chosen.rationale);
@@ -271,6 +320,34 @@ mod tests {
         reopened[3] = row("continue-training: continue-training(trainer)", "Progress: measured 0.5");
         assert!(closed("continue-training", &s, &reopened).is_none());
         assert!(closed("continue-training", &s, &notebook[..3]).is_none());
+    }
+
+    fn standing(name: &str, kind: Kind, measured: Option<(u64, u64)>, current: &str, measurable: bool) -> ToolStanding {
+        let record = measured.map(|(k, n)| crate::ledger::QualityRecord { tool: name.into(), benchmark: "quick".into(), successes: k, trials: n, artifact_digest: "sha256:a".into(), measurement_id: 1, round: 1 });
+        let quality = crate::registry::derive_quality(None, Some(current), "quick", record.as_ref(), 0.3);
+        ToolStanding { name: name.into(), kind, quality, measurable }
+    }
+
+    #[test]
+    fn tools_are_ranked_by_wilson_lower_bound_and_unmeasured_ones_are_measured_first() {
+        let o = objective("dagger-relabel");
+        let s = state_with(&[]);
+        let choose_with = |tools: &[ToolStanding]| Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: &o, state: &s, notebook: &[], tools }).unwrap();
+        // A 2/2 fluke has the higher point estimate; 46/100 has the higher lower bound.
+        let chosen = choose_with(&[standing("fluke", Kind::Policy, Some((2, 2)), "sha256:a", true), standing("steady", Kind::Policy, Some((46, 100)), "sha256:a", true)]);
+        assert_eq!((chosen.strategy_class.as_str(), chosen.actions[0].tool.as_str()), ("dagger-relabel", "steady"));
+        assert!(chosen.rationale.contains("policy tool steady (effective, Wilson lower bound 0.366) ranked first of 2"), "{}", chosen.rationale);
+        // Retrained (the artifact moved): stale, so the autopilot measures it before using it.
+        let chosen = choose_with(&[standing("steady", Kind::Policy, Some((46, 100)), "sha256:retrained", true)]);
+        assert_eq!((chosen.strategy_class.as_str(), chosen.actions[0].skill.as_str(), chosen.actions[0].tool.as_str()), ("evaluate-tool", "evaluate-tool", "steady"));
+        assert!(chosen.rationale.contains("dagger-relabel would lead with policy tool steady, which is stale (not validated after retraining"), "{}", chosen.rationale);
+        // Never measured: unvalidated, measured first too; a usable tool of the kind is taken instead.
+        assert_eq!(choose_with(&[standing("new", Kind::Policy, None, "sha256:a", true)]).strategy_class, "evaluate-tool");
+        let chosen = choose_with(&[standing("new", Kind::Policy, None, "sha256:a", true), standing("old", Kind::Policy, Some((10, 100)), "sha256:a", true)]);
+        assert_eq!(chosen.actions[0].tool, "old", "ineffective, but its measurement holds: {}", chosen.rationale);
+        // A tool the backend cannot measure is used on its reliability; other kinds are ignored.
+        let chosen = choose_with(&[standing("rollouts", Kind::Policy, None, "sha256:a", false), standing("trainer", Kind::Trainer, Some((90, 100)), "sha256:a", true)]);
+        assert_eq!((chosen.strategy_class.as_str(), chosen.actions[0].tool.as_str()), ("dagger-relabel", "rollouts"));
     }
 
     #[test]

@@ -24,7 +24,7 @@ use crate::skills::runtime::Runtime;
 use crate::measure::{self, EpisodeId};
 use crate::objective::{Evaluator, Objective};
 use crate::registry::Registry;
-use crate::round::{ActOutput, ActionSet, Backend, Evaluation};
+use crate::round::{ActOutput, ActionSet, Backend, Champion, Evaluation, ToolStanding};
 
 /// The tasks of the `mw10` suite (MetaWorld v3 names without `-v3`); the Python package's
 /// `suite.MW10` must list the same (a test checks it through the worker).
@@ -170,6 +170,20 @@ impl Backend for MetaWorldBackend {
         let artifact = std::fs::read(&path).with_context(|| format!("reading the candidate {skill} proposed ({candidate})"))?;
         let summary = out.get("summary").and_then(Value::as_str).unwrap_or(skill).to_string();
         Ok(ActOutput { artifact, summary, measures_tool: None })
+    }
+
+    /// Every invocable registry tool, its quality derived from the run's records. None is
+    /// measurable here: these tools make checkpoints (whose every one is measured by the gate);
+    /// none is itself a policy artifact the evaluator can run.
+    fn tool_standings(&self, ledger: &Ledger, suite: &str, threshold: f64, _champion: Option<&Champion>) -> Result<Vec<ToolStanding>> {
+        self.registry
+            .tools()
+            .filter(|t| t.descriptor.invocable)
+            .map(|t| {
+                let quality = self.registry.quality(t, suite, ledger.quality_of(t.name(), suite)?.as_ref(), threshold);
+                Ok(ToolStanding { name: t.name().to_string(), kind: t.descriptor.kind, quality, measurable: false })
+            })
+            .collect()
     }
 
     fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &Evaluator) -> Result<Evaluation> {

@@ -337,7 +337,7 @@ impl Status {
 }
 
 /// A tool's quality on one benchmark, as derived at read time.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Quality {
     pub benchmark: String,
     pub status: Status,
@@ -389,10 +389,13 @@ pub fn quality_from_measurement(tool: &str, artifact_digest: &str, m: &Measureme
 }
 
 /// Orders candidate tools for an action by the Wilson lower bound of their quality (highest
-/// first), so a 2/2 fluke never outranks 46/100. Ties keep name order.
-pub fn rank<'a>(mut candidates: Vec<(&'a Tool, Quality)>) -> Vec<(&'a Tool, Quality)> {
-    candidates.sort_by(|a, b| b.1.wilson_lower.total_cmp(&a.1.wilson_lower).then_with(|| a.0.name().cmp(b.0.name())));
-    candidates
+/// first), so a 2/2 fluke never outranks 46/100. Ties go by name. `of` gives an item's tool
+/// name and quality.
+pub fn rank<T>(candidates: &mut [T], of: impl Fn(&T) -> (&str, &Quality)) {
+    candidates.sort_by(|a, b| {
+        let ((na, qa), (nb, qb)) = (of(a), of(b));
+        qb.wilson_lower.total_cmp(&qa.wilson_lower).then_with(|| na.cmp(nb))
+    });
 }
 
 /// Operational reliability (does the tool run): Wilson 95% lower bound of clean calls (exit 0,

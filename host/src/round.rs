@@ -293,6 +293,22 @@ pub struct RoundContext<'a> {
     pub state: &'a RunState,
     /// The notebook rows read at bind time: data, never instructions.
     pub notebook: &'a [NotebookRow],
+    /// The backend's tools with their quality on this suite, derived now.
+    pub tools: &'a [ToolStanding],
+}
+
+/// One tool as a controller sees it when it chooses: its measured quality on the objective's
+/// suite, derived at ANALYZE from the ledger's record and the tool's current artifact.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ToolStanding {
+    pub name: String,
+    pub kind: crate::registry::Kind,
+    pub quality: crate::registry::Quality,
+    /// The backend can measure this tool's artifact directly (an `evaluate-tool` round), so its
+    /// quality governs unattended use: only effective or ineffective (a measurement that still
+    /// holds) may be used; unvalidated or stale must be measured first. A tool the backend
+    /// cannot measure is trusted on its reliability, and its product is measured every round.
+    pub measurable: bool,
 }
 
 /// Decides *what* to try each round.
@@ -321,6 +337,11 @@ pub struct Evaluation {
 /// `evaluate` returns raw per-episode lines; the host parses, signs and scores them.
 pub trait Backend {
     fn act(&mut self, round: u64, champion: Option<&[u8]>, actions: &ActionSet, scratch: &std::path::Path) -> Result<ActOutput>;
+    /// The tools a controller may put in an action set, with their quality on `suite` (`ledger`
+    /// holds the quality records; `champion` is the current one). None by default.
+    fn tool_standings(&self, _ledger: &Ledger, _suite: &str, _threshold: f64, _champion: Option<&Champion>) -> Result<Vec<ToolStanding>> {
+        Ok(Vec::new())
+    }
     /// Runs `evaluator` (the objective's, or its acceptance holdout's) on `episodes`.
     fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &objective::Evaluator) -> Result<Evaluation>;
 }
@@ -394,6 +415,11 @@ impl<'a> Engine<'a> {
         })?;
         let key = signing::Key::for_run(ledger.run_dir())?;
         Ok(Engine { ledger, store, objective, generation, controller, backend, scorer, notebook: Vec::new(), key })
+    }
+
+    /// The suite's notebook, shared with the objective's other runs.
+    pub fn notebook_path(&self) -> PathBuf {
+        self.objective.objective.notebook_path(&self.objective.path)
     }
 
     pub fn generation(&self) -> u64 {
@@ -634,19 +660,20 @@ impl<'a> Engine<'a> {
             })?;
             return Err(Halt::ObjectiveChanged { path, expected, found }.into());
         }
-        self.notebook = notebook::read(&notebook::path(self.ledger.run_dir()))?;
+        self.notebook = notebook::read(&self.notebook_path())?;
         let effect = json!({ "objective_digest": found, "notebook_rows": self.notebook.len() });
         self.commit(state, Phase::Bind, effect, |_, _| Ok(Value::Null))
     }
 
     fn analyze(&mut self, mut state: RunState) -> Result<()> {
         if self.notebook.is_empty() {
-            self.notebook = notebook::read(&notebook::path(self.ledger.run_dir()))?;
+            self.notebook = notebook::read(&self.notebook_path())?;
         }
         let started = Instant::now();
         // The controller never sees the holdout.
         let view = crate::acceptance::redacted(&self.objective.objective);
-        let ctx = RoundContext { objective: &view, state: &state, notebook: &self.notebook };
+        let tools = self.backend.tool_standings(&self.ledger, &view.suite, view.quality_threshold(), state.champion.as_ref()).context("reading the tools' quality")?;
+        let ctx = RoundContext { objective: &view, state: &state, notebook: &self.notebook, tools: &tools };
         let action_set = self.controller.analyze(&ctx).context("controller failed to choose an action set")?;
         let cost_us = started.elapsed().as_micros() as u64;
         let effect = json!({ "controller": self.controller.name(), "action_set": action_set, "cost": { "wall_us": cost_us } });
@@ -896,7 +923,7 @@ impl<'a> Engine<'a> {
     fn ledger_committed(&mut self, state: RunState) -> Result<()> {
         let key = state.round.commit_key.clone().context("LEDGER_COMMITTED without a commit key")?;
         let row = NotebookRow::for_round(&state);
-        let path = notebook::path(self.ledger.run_dir());
+        let path = self.notebook_path();
         let appended = notebook::append_once(&path, &row)?;
         crash::boundary("notebook.after_append");
         let effect = json!({ "notebook_row": digest::canonical_sha256(&row), "appended": appended, "commit_key": key });
@@ -937,11 +964,11 @@ pub struct SkillUpdate {
 }
 
 /// The lifecycle evidence a committed round adds: every distinct skill of its action set gains a
-/// round, and an improving one if the verdict was PROGRESS. The baseline (no comparison) and
-/// failed measurements (ERROR) are not evidence about a skill.
+/// round, and an improving one if the verdict was PROGRESS. The baseline (no comparison), failed
+/// measurements (ERROR) and rounds that measure a tool are not evidence about a skill.
 pub fn skill_updates(state: &RunState) -> Vec<SkillUpdate> {
     let (Some(actions), Some(score)) = (&state.round.action_set, &state.round.score) else { return Vec::new() };
-    if matches!(score.verdict, Verdict::Baseline | Verdict::Error) {
+    if matches!(score.verdict, Verdict::Baseline | Verdict::Error) || state.round.tool_under_test.is_some() {
         return Vec::new();
     }
     let mut names: Vec<&str> = actions.actions.iter().map(|a| a.skill.as_str()).collect();

@@ -18,7 +18,12 @@ use sha2::{Digest, Sha256};
 use crate::measure::EpisodeId;
 use crate::objective::Evaluator;
 use crate::measure::signing::EvaluatorProvenance;
-use crate::round::{ActOutput, ActionSet, Backend, Evaluation};
+use crate::ledger::Ledger;
+use crate::registry::Kind;
+use crate::round::{ActOutput, ActionSet, Backend, Champion, Evaluation, ToolStanding};
+
+/// The scripted backend's one measurable tool: the champion acting as a policy.
+pub const POLICY_TOOL: &str = "policy";
 
 /// The strategy classes the scripted backend understands, with their first-use gain (logit).
 pub const CLASSES: &[(&str, f64)] = &[("continue-training", 0.30), ("collect-demos", 0.50), ("dagger-relabel", 0.42)];
@@ -85,8 +90,11 @@ impl Backend for ScriptedBackend {
         };
         if class == "evaluate-tool" {
             // Re-measure the champion as the `policy` tool's artifact, unchanged.
+            if let Some(tool) = actions.actions.iter().map(|a| a.tool.as_str()).find(|t| *t != POLICY_TOOL) {
+                bail!("evaluate-tool: the scripted backend can measure only the {POLICY_TOOL} tool, not {tool}");
+            }
             let bytes = champion.context("evaluate-tool needs a champion to measure")?.to_vec();
-            return Ok(ActOutput { artifact: bytes, summary: "evaluate-tool: the champion as the policy tool".into(), measures_tool: Some("policy".into()) });
+            return Ok(ActOutput { artifact: bytes, summary: "evaluate-tool: the champion as the policy tool".into(), measures_tool: Some(POLICY_TOOL.into()) });
         }
         ckpt.round = round;
         if class != "baseline" {
@@ -102,6 +110,14 @@ impl Backend for ScriptedBackend {
         std::fs::write(scratch.join("train.log"), format!("round {round}: {class} -> skill {:.4}\n", ckpt.skill))?;
         let summary = format!("{class}: latent skill {:.3}", ckpt.skill);
         Ok(ActOutput { artifact: serde_json::to_vec(&ckpt)?, summary, measures_tool: None })
+    }
+
+    /// One tool, `policy`: the champion acting. Its artifact is the champion, so its quality
+    /// reads stale after every promotion (retraining) until an `evaluate-tool` round measures it.
+    fn tool_standings(&self, ledger: &Ledger, suite: &str, threshold: f64, champion: Option<&Champion>) -> Result<Vec<ToolStanding>> {
+        let record = ledger.quality_of(POLICY_TOOL, suite)?;
+        let quality = crate::registry::derive_quality(None, champion.map(|c| c.candidate_digest.as_str()), suite, record.as_ref(), threshold);
+        Ok(vec![ToolStanding { name: POLICY_TOOL.into(), kind: Kind::Policy, quality, measurable: true }])
     }
 
     fn evaluate(&mut self, _round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &Evaluator) -> Result<Evaluation> {

@@ -132,3 +132,33 @@ fn missing_runs_and_locked_runs_have_clear_errors() {
     bin().args(["status", run.to_str().unwrap()]).assert().success().stdout(predicate::str::contains("phase      next MEASURE, last completed ACT"));
     bin().args(["replay", run.to_str().unwrap()]).assert().success();
 }
+
+/// Two runs of one suite share its notebook: the second run reads the first one's rows at BIND
+/// (as data), and each run's rows are its own.
+#[test]
+fn runs_of_a_suite_share_its_notebook() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = common::objective(dir.path(), 2);
+    let second = dir.path().join("second.yaml");
+    std::fs::write(&second, std::fs::read_to_string(&first).unwrap().replace("run_dir: runs/quick", "run_dir: runs/quick-2")).unwrap();
+    for obj in [&first, &second] {
+        bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    }
+    let notebook = dir.path().join("notebooks/quick.jsonl");
+    let rows = agentic_robotics::notebook::read(&notebook).unwrap();
+    let runs: Vec<String> = rows.iter().map(|r| r.run_id.clone().unwrap()).collect();
+    assert_eq!(runs.len(), 4, "{rows:#?}");
+    assert!(runs[0] == runs[1] && runs[2] == runs[3] && runs[0] != runs[2], "two rows per run: {runs:?}");
+    assert_eq!(agentic_robotics::notebook::of_run(&dir.path().join("runs/quick-2")).unwrap(), notebook);
+    let ledger = agentic_robotics::ledger::Ledger::open_read_only(&dir.path().join("runs/quick-2")).unwrap();
+    let binds: Vec<u64> = ledger
+        .events()
+        .unwrap()
+        .iter()
+        .filter_map(|e| match &e.kind {
+            agentic_robotics::ledger::EventKind::PhaseCompleted { receipt } if receipt.phase.as_str() == "BIND" => receipt.effect["notebook_rows"].as_u64(),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(binds, [2, 3], "the second run's rounds saw the first run's rows, then its own too");
+}

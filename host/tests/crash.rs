@@ -86,7 +86,7 @@ fn audit(run: &Path, golden: &Outcome, tally: &mut Tally, what: &str) -> Outcome
     }
     let outcome = outcome_of(&snap);
     // Effects: one notebook row per committed round, under that round's commit key.
-    let rows = notebook::read(&notebook::path(run)).unwrap();
+    let rows = notebook::read(&notebook::of_run(run).unwrap()).unwrap();
     let mut per_key: BTreeMap<String, u64> = BTreeMap::new();
     for r in rows.iter().filter_map(|r| r.commit_key.clone()) {
         *per_key.entry(r).or_default() += 1;

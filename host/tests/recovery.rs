@@ -109,7 +109,7 @@ fn resume_completes_the_first_missing_phase_after_every_phase() {
         let state = Ledger::open_read_only(&run).unwrap().state().unwrap();
         assert_eq!(state.champion, golden.champion, "stop after {stop}");
         assert_eq!((state.round.round, state.stagnation, state.episodes_spent), (golden.round.round, golden.stagnation, golden.episodes_spent));
-        let rows = agentic_robotics::notebook::read(&run.join("notebook.jsonl")).unwrap();
+        let rows = agentic_robotics::notebook::read(&agentic_robotics::notebook::of_run(&run).unwrap()).unwrap();
         assert_eq!(rows.len(), 2, "one notebook row per round (stop after {stop})");
     }
 }

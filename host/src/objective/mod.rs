@@ -61,6 +61,10 @@ pub struct Objective {
     /// The skill library folder, relative to the objective's folder (default `skills` there).
     #[serde(default)]
     pub skills: Option<PathBuf>,
+    /// The notebook shared by every run of the suite, relative to the objective's folder
+    /// (default `notebooks/SUITE.jsonl` there).
+    #[serde(default)]
+    pub notebook: Option<PathBuf>,
     /// Candidate skills an unattended controller may use for exploration (validated skills need
     /// no listing; deprecated ones never run).
     #[serde(default)]
@@ -79,6 +83,11 @@ impl Objective {
     /// The descriptor folder for an objective loaded from `objective_path`.
     pub fn tools_dir(&self, objective_path: &Path) -> PathBuf {
         beside(objective_path, self.tools.as_deref(), "tools")
+    }
+
+    /// The suite's notebook for an objective loaded from `objective_path`.
+    pub fn notebook_path(&self, objective_path: &Path) -> PathBuf {
+        beside(objective_path, self.notebook.as_deref(), &format!("notebooks/{}.jsonl", self.suite))
     }
 
     /// The effective/ineffective threshold for tool quality.

@@ -121,7 +121,8 @@ fn ranking_uses_the_wilson_lower_bound() {
     let fluke = derive_quality(None, Some("x"), "quick", Some(&record(2, 2, "x")), 0.3);
     let steady = derive_quality(None, Some("x"), "quick", Some(&record(46, 100, "x")), 0.3);
     assert!(fluke.record.as_ref().unwrap().successes as f64 / 2.0 > 0.46, "the fluke has the higher point estimate");
-    let ranked = rank(vec![(reg.get("fluke").unwrap(), fluke), (reg.get("steady").unwrap(), steady)]);
+    let mut ranked = vec![(reg.get("fluke").unwrap(), fluke), (reg.get("steady").unwrap(), steady)];
+    rank(&mut ranked, |(t, q)| (t.name(), q));
     assert_eq!(ranked[0].0.name(), "steady");
 }
 

@@ -373,6 +373,8 @@ impl<'s> Replay<'s> {
                 names.dedup();
                 self.round_actions = names;
             }
+            // A round that measures a tool is evidence about the tool, not about a skill.
+            Phase::Act if !r.effect.get("measures_tool").is_none_or(Value::is_null) => self.round_actions.clear(),
             Phase::Measure => self.measured(e, r)?,
             Phase::Score => self.scored(e, r)?,
             Phase::ScoreApplied => self.score_applied(e, r)?,
