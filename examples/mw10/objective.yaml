@@ -43,3 +43,14 @@ budget:
   max_wall_time_s: 7200
 
 allowed_executables: [python]
+
+# The locked holdout: 10 more seeds per task that no round selects on. It is read once per
+# champion that meets the target, at exit, and the run ends only if it also passes here;
+# ACCEPTANCE_FAILED records the figure and the campaign continues. Any other read (a tool call
+# or skill naming these seeds) is refused and logged.
+acceptance:
+  evaluator: { tool: evaluator }
+  tasks: [reach, push, pick-place, peg-insert-side, assembly, pick-place-wall, push-wall, coffee-push, shelf-place, box-close]
+  seeds: { start: 5000, count: 10 }
+  episodes: 100
+  target: 0.7
