@@ -58,14 +58,7 @@ impl Controller for Autopilot {
         // Laplace-smoothed promotion rate; ties keep the listed order.
         let rate = |class: &str| s.strategy_stats.get(class).map_or(0.5, |st| (st.promoted as f64 + 1.0) / (st.tried as f64 + 2.0));
         // Unattended: a validated skill, or a candidate the objective allows for exploration.
-        let standing = |class: &str| {
-            let lifecycle = s.skills.get(class).map_or(Lifecycle::Candidate, |e| e.lifecycle);
-            match lifecycle {
-                Lifecycle::Validated => Some("validated"),
-                Lifecycle::Candidate if o.explore_skills.iter().any(|e| e == class) => Some("candidate, allowed for exploration by the objective"),
-                _ => None,
-            }
-        };
+        let standing = |class: &str| skill_standing(o, s, class);
         let closed: Vec<(&str, String)> = self.classes.iter().filter_map(|c| closed(c, s, ctx.notebook).map(|why| (*c, why))).collect();
         let is_closed = |c: &str| closed.iter().any(|(k, _)| *k == c);
         let (class, _) = self
@@ -227,10 +220,7 @@ pub fn resume(run_dir: &Path, opts: &RunOptions) -> Result<Outcome> {
 /// Drives an open run with the autopilot, the scripted backend and the objective's gate.
 pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcome> {
     let mut controller = Autopilot::for_backend(loaded.objective.backend);
-    let mut backend: Box<dyn Backend> = match loaded.objective.backend {
-        BackendKind::Scripted => Box::new(ScriptedBackend::default()),
-        BackendKind::Metaworld => Box::new(MetaWorldBackend::new(&loaded.objective, &loaded.path, ledger.clone())?),
-    };
+    let mut backend = backend_for(&loaded, &ledger)?;
     let scorer = ObjectiveGate;
     let objective = loaded.objective.clone();
     let mut engine = Engine::start(ledger, loaded, &mut controller, backend.as_mut(), &scorer)?;
@@ -249,6 +239,35 @@ pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcom
         }
     })?;
     Ok(exit.map_or(Outcome::Paused, Outcome::Exited))
+}
+
+/// The backend the objective names, for a run whose ledger is `ledger`.
+pub fn backend_for(loaded: &Loaded, ledger: &Ledger) -> Result<Box<dyn Backend>> {
+    Ok(match loaded.objective.backend {
+        BackendKind::Scripted => Box::new(ScriptedBackend::default()),
+        BackendKind::Metaworld => Box::new(MetaWorldBackend::new(&loaded.objective, &loaded.path, ledger.clone())?),
+    })
+}
+
+/// The strategy classes a controller may propose on `kind`'s backend: the autopilot's, plus
+/// `evaluate-tool` where the backend has a measurable tool.
+pub fn classes_for(kind: BackendKind) -> Vec<&'static str> {
+    let mut classes = Autopilot::for_backend(kind).classes;
+    if kind == BackendKind::Scripted {
+        classes.push(EVALUATE_TOOL);
+    }
+    classes
+}
+
+/// Whether `skill` may run in an unattended round of this run, and on which standing: validated,
+/// or a candidate the objective lists in `explore_skills`; a deprecated skill never.
+pub fn skill_standing(objective: &objective::Objective, state: &RunState, skill: &str) -> Option<&'static str> {
+    let lifecycle = state.skills.get(skill).map_or(Lifecycle::Candidate, |e| e.lifecycle);
+    match lifecycle {
+        Lifecycle::Validated => Some("validated"),
+        Lifecycle::Candidate if objective.explore_skills.iter().any(|e| e == skill) => Some("candidate, allowed for exploration by the objective"),
+        _ => None,
+    }
 }
 
 /// One line per committed round: round, action set, metric with its 95% Wilson interval,

@@ -75,6 +75,12 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Serve a run to an LLM agent over MCP (stdio): its tools, skills and round transaction.
+    Mcp {
+        /// The run to serve (create one with `run --max-phases 0`).
+        #[arg(long)]
+        run: PathBuf,
+    },
     /// Write RUN/report.html (self-contained, plots inline) and RUN/report.md; print their paths.
     Report {
         run: PathBuf,
@@ -192,6 +198,10 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Replay { run, json } => replay_cmd(&run, json),
         Command::Verify { run, tools, json } => crate::measure::cli::verify(&run, tools.as_deref(), json),
         Command::Measure(m) => crate::measure::cli::measure(&m),
+        Command::Mcp { run } => {
+            crate::mcp::serve(&run)?;
+            Ok(0)
+        }
         Command::Report { run, out } => {
             let (html, md) = crate::report::write(&run, out.as_deref())?;
             println!("{}\n{}", html.display(), md.display());

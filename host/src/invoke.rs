@@ -43,6 +43,34 @@ pub struct CallContext {
     pub output_cap: usize,
     /// The run's acceptance holdout, when it has one: a call that would read it is refused.
     pub holdout: Option<std::sync::Arc<crate::acceptance::Holdout>>,
+    /// Set by the caller to stop the call in flight (the process or worker is killed).
+    pub cancel: Option<Cancel>,
+    /// Where a Python tool's progress goes besides the terminal bar.
+    pub progress: Option<ProgressSink>,
+}
+
+/// A flag a caller raises to stop a call in flight (an MCP `notifications/cancelled`): the
+/// tool's process group, or the backend worker, is killed and the envelope says `cancelled`.
+#[derive(Debug, Clone, Default)]
+pub struct Cancel(std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl Cancel {
+    pub fn cancel(&self) {
+        self.0.store(true, std::sync::atomic::Ordering::SeqCst);
+    }
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::SeqCst)
+    }
+}
+
+/// Receives a tool's progress reports (e.g. to forward them as MCP `notifications/progress`).
+#[derive(Clone)]
+pub struct ProgressSink(pub std::sync::Arc<dyn Fn(&crate::backend::protocol::Progress) + Send + Sync>);
+
+impl std::fmt::Debug for ProgressSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ProgressSink")
+    }
 }
 
 /// One captured output stream.
@@ -77,6 +105,9 @@ pub struct Envelope {
     /// The signal that ended the process, if one did.
     pub signal: Option<i32>,
     pub timed_out: bool,
+    /// The caller cancelled the call; what ran was killed.
+    #[serde(default)]
+    pub cancelled: bool,
     pub launch_error: Option<String>,
     pub stdout: Stream,
     pub stderr: Stream,
@@ -91,13 +122,16 @@ pub struct Envelope {
 impl Envelope {
     /// Exit 0, no timeout, no launch error, and (with an output schema) a conforming output.
     pub fn clean(&self) -> bool {
-        self.exit_code == Some(0) && !self.timed_out && self.launch_error.is_none() && self.output_error.is_none() && self.error.is_none()
+        self.exit_code == Some(0) && !self.timed_out && !self.cancelled && self.launch_error.is_none() && self.output_error.is_none() && self.error.is_none()
     }
 
     /// Why the call is not [`clean`](Envelope::clean), in one line (`None` when it is).
     pub fn failure(&self) -> Option<String> {
         if self.clean() {
             return None;
+        }
+        if self.cancelled {
+            return Some("cancelled by the caller".into());
         }
         let why = self.error.clone().or(self.launch_error.clone()).or(self.output_error.clone());
         Some(why.unwrap_or_else(|| format!("exit code {:?}, timed out {}", self.exit_code, self.timed_out)))
@@ -233,6 +267,7 @@ fn base_envelope(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>
         exit_code: None,
         signal: None,
         timed_out: false,
+        cancelled: false,
         launch_error: None,
         stdout: empty_stream(),
         stderr: empty_stream(),
@@ -271,9 +306,16 @@ fn run(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>) -> Envel
         let _ = tx.send(());
         status
     });
-    let timeout = Duration::from_secs_f64(tool.descriptor.timeout_s);
-    let timed_out = rx.recv_timeout(timeout).is_err();
-    // Kill the whole group: on timeout to stop the tool, afterwards to reap anything it left.
+    let deadline = Instant::now() + Duration::from_secs_f64(tool.descriptor.timeout_s);
+    let (timed_out, cancelled) = loop {
+        match rx.recv_timeout(deadline.saturating_duration_since(Instant::now()).min(crate::backend::STOP_POLL)) {
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) if ctx.stopped() => break (false, true),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) if Instant::now() >= deadline => break (true, false),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            _ => break (false, false),
+        }
+    };
+    // Kill the whole group: on timeout or cancel to stop the tool, afterwards to reap anything it left.
     kill_group(pgid);
     let status = waiter.join().expect("waiter thread");
     let stdout = out.join().expect("stdout reader");
@@ -282,6 +324,7 @@ fn run(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>) -> Envel
     e.ended_us = now_us();
     e.duration_ms = started.elapsed().as_secs_f64() * 1e3;
     e.timed_out = timed_out;
+    e.cancelled = cancelled;
     match status {
         Ok(s) => {
             e.exit_code = s.code();
@@ -291,6 +334,7 @@ fn run(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>) -> Envel
     }
     if let Some(v) = &tool.output_validator
         && !timed_out
+        && !cancelled
     {
         match parse_output(&stdout, v) {
             Ok(value) => e.output = Some(value),
@@ -314,9 +358,12 @@ fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolve
         bar.set_length(p.total);
         bar.set_position(p.done);
         bar.set_message(p.message.clone());
+        if let Some(sink) = &ctx.progress {
+            (sink.0)(p);
+        }
     };
     let timeout = Duration::from_secs_f64(tool.descriptor.timeout_s);
-    let finished = crate::backend::call(&config, entry, resolved, &ctx.run_dir, timeout, &mut on_progress);
+    let finished = crate::backend::call(&config, entry, resolved, &ctx.run_dir, timeout, &mut on_progress, &|| ctx.stopped());
     bar.finish_and_clear();
     let mut e = base_envelope(tool, args, ctx, vec![format!("python:{entry}")], started_us);
     e.ended_us = now_us();
@@ -335,6 +382,7 @@ fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolve
         }
         CallEnd::Answered(Outcome::BadRequest(reason)) => e.launch_error = Some(reason),
         CallEnd::TimedOut => e.timed_out = true,
+        CallEnd::Cancelled => e.cancelled = true,
         CallEnd::Crashed { exit_code, signal, reason } => {
             e.exit_code = exit_code;
             e.signal = signal;
@@ -463,7 +511,12 @@ pub fn scratch_run_dir() -> std::io::Result<tempfile::TempDir> {
 impl CallContext {
     /// A context for a call from `caller` into `run_dir`, outside any controller generation.
     pub fn new(caller: &str, run_dir: &Path) -> Self {
-        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP, holdout: None }
+        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP, holdout: None, cancel: None, progress: None }
+    }
+
+    /// Whether the caller has cancelled this call.
+    pub fn stopped(&self) -> bool {
+        self.cancel.as_ref().is_some_and(Cancel::is_cancelled)
     }
 
     /// Binds the call to a run's objective: its executable allowlist and its holdout guard.

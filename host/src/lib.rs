@@ -15,6 +15,7 @@ pub mod digest;
 pub mod gate;
 pub mod invoke;
 pub mod ledger;
+pub mod mcp;
 pub mod measure;
 pub mod metaworld;
 pub mod notebook;

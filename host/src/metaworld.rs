@@ -18,7 +18,7 @@ use serde_json::{Value, json};
 
 use crate::invoke::{self, CallContext};
 use crate::ledger::{Counter, Ledger};
-use crate::skills::host::{RegistryHost, record_run};
+use crate::skills::host::SkillRun;
 use crate::skills::library::Library;
 use crate::skills::runtime::Runtime;
 use crate::measure::{self, EpisodeId};
@@ -105,13 +105,9 @@ impl MetaWorldBackend {
     /// Runs library skill `name` on `input` with the real tools; records its calls and outcome.
     fn run_skill(&self, name: &str, round: u64, input: &Value) -> Result<Value> {
         let entry = self.library.get(name).with_context(|| format!("no skill {name:?} in {}", self.skills_root.display()))?;
-        let admitted = self.runtime.admit(&std::fs::read(&entry.component_path)?).with_context(|| format!("{name}: refused at admission"))?;
         let ctx = self.context(&entry.caller(), round)?;
-        let o = &self.objective;
-        let host = RegistryHost::new(self.registry.clone(), Some(self.ledger.clone()), ctx.clone(), &o.suite, o.quality_threshold());
-        let limits = entry.limits().with(&o.skill_limits);
-        let report = self.runtime.run(&admitted, Box::new(host), &entry.manifest.allowed_tools, &limits, input);
-        record_run(&self.ledger, &ctx, &report)?;
+        let run = SkillRun { runtime: &self.runtime, registry: self.registry.clone(), ledger: Some(&self.ledger), objective: Some(&self.objective) };
+        let report = run.run(entry, &std::fs::read(&entry.component_path)?, &ctx, input)?;
         report.outcome.map_err(|f| anyhow::anyhow!("skill {} failed ({}): {f}", entry.caller(), serde_json::to_value(&f).ok().and_then(|v| v["class"].as_str().map(str::to_owned)).unwrap_or_default()))
     }
 
@@ -159,6 +155,11 @@ impl Backend for MetaWorldBackend {
             _ if class == "baseline" => json!({ "tasks": tasks, "episodes": b.baseline_demos, "steps": b.train_steps }),
             _ => json!({ "dataset": dataset, "tasks": tasks, "episodes": b.more_demos, "steps": b.more_steps }),
         };
+        // A controller's parameters for the skill override the backend's sizes, key by key.
+        let mut params = params;
+        if let (Value::Object(p), Some(Value::Object(given))) = (&mut params, actions.actions.first().map(|a| &a.params)) {
+            p.extend(given.clone());
+        }
         let workdir = scratch.strip_prefix(&self.run_dir).unwrap_or(scratch).to_string_lossy().into_owned();
         let input = json!({ "round": round, "benchmark": self.objective.suite, "champion": champion_path, "workdir": workdir, "params": params });
         let out = self.run_skill(skill, round, &input)?;

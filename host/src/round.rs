@@ -315,6 +315,11 @@ pub struct ToolStanding {
 pub trait Controller {
     fn name(&self) -> String;
     fn analyze(&mut self, ctx: &RoundContext<'_>) -> Result<ActionSet>;
+    /// What the last `analyze` cost beyond the host's wall time (an LLM controller's tokens),
+    /// as a JSON object merged into ANALYZE's `cost`; `null` when there is nothing to add.
+    fn cost(&self) -> Value {
+        Value::Null
+    }
 }
 
 /// What an action produced: the candidate artifact's bytes and a one-line summary.
@@ -675,8 +680,11 @@ impl<'a> Engine<'a> {
         let tools = self.backend.tool_standings(&self.ledger, &view.suite, view.quality_threshold(), state.champion.as_ref()).context("reading the tools' quality")?;
         let ctx = RoundContext { objective: &view, state: &state, notebook: &self.notebook, tools: &tools };
         let action_set = self.controller.analyze(&ctx).context("controller failed to choose an action set")?;
-        let cost_us = started.elapsed().as_micros() as u64;
-        let effect = json!({ "controller": self.controller.name(), "action_set": action_set, "cost": { "wall_us": cost_us } });
+        let mut cost = json!({ "wall_us": started.elapsed().as_micros() as u64 });
+        if let (Value::Object(c), Value::Object(more)) = (&mut cost, self.controller.cost()) {
+            c.extend(more);
+        }
+        let effect = json!({ "controller": self.controller.name(), "action_set": action_set, "cost": cost });
         state.round.action_set = Some(action_set);
         self.commit(state, Phase::Analyze, effect, |_, _| Ok(Value::Null))
     }

@@ -22,7 +22,7 @@ fn config() -> Config {
 
 fn call(entry: &str, args: Value, timeout_s: f64) -> backend::Finished {
     let cwd = tempfile::tempdir().unwrap();
-    backend::call(&config(), entry, &args, cwd.path(), Duration::from_secs_f64(timeout_s), &mut |_| {})
+    backend::call(&config(), entry, &args, cwd.path(), Duration::from_secs_f64(timeout_s), &mut |_| {}, &|| false)
 }
 
 fn ok(f: &backend::Finished) -> Value {

@@ -34,9 +34,14 @@ pub enum CallEnd {
     Answered(Outcome),
     /// The call outlived its timeout; the worker's process group was killed.
     TimedOut,
+    /// The caller asked to stop (`stop` returned true); the worker's process group was killed.
+    Cancelled,
     /// The worker died mid-call (exit code or signal), or could not be started.
     Crashed { exit_code: Option<i32>, signal: Option<i32>, reason: String },
 }
+
+/// How often a running call checks whether its caller asked it to stop.
+pub const STOP_POLL: Duration = Duration::from_millis(20);
 
 /// One finished call: how it ended, what the worker wrote to stderr meanwhile, and timings.
 #[derive(Debug, Clone)]
@@ -117,13 +122,13 @@ impl Worker {
 
     /// Runs one call, forwarding progress, within `timeout`. The worker is unusable afterwards
     /// unless the result is [`CallEnd::Answered`].
-    pub fn call(&mut self, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, on_progress: &mut dyn FnMut(&Progress)) -> (CallEnd, u64) {
+    pub fn call(&mut self, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, on_progress: &mut dyn FnMut(&Progress), stop: &dyn Fn() -> bool) -> (CallEnd, u64) {
         let id = self.next_id;
         self.next_id += 1;
-        (self.exchange(id, entry, args, cwd, timeout, on_progress), id)
+        (self.exchange(id, entry, args, cwd, timeout, on_progress, stop), id)
     }
 
-    fn exchange(&mut self, id: u64, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, on_progress: &mut dyn FnMut(&Progress)) -> CallEnd {
+    fn exchange(&mut self, id: u64, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, on_progress: &mut dyn FnMut(&Progress), stop: &dyn Fn() -> bool) -> CallEnd {
         let deadline = Instant::now() + timeout;
         let request = Request { id, entry: entry.to_string(), args: args.clone(), cwd: cwd.to_string_lossy().into_owned() };
         let mut line = serde_json::to_vec(&request).expect("requests serialise");
@@ -132,17 +137,22 @@ impl Worker {
             return self.die(format!("cannot write the request: {e}"));
         }
         loop {
-            match self.lines.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
+            match self.lines.recv_timeout(deadline.saturating_duration_since(Instant::now()).min(STOP_POLL)) {
                 Ok(line) => match serde_json::from_str::<Reply>(&line) {
                     Ok(Reply { id: rid, body: ReplyBody::Progress(p) }) if rid == id => on_progress(&p),
                     Ok(Reply { id: rid, body: ReplyBody::Done(outcome) }) if rid == id => return CallEnd::Answered(outcome),
                     Ok(other) => return self.die(format!("reply for request {} while waiting for {id}", other.id)),
                     Err(e) => return self.die(format!("not a protocol line ({e}): {line}")),
                 },
-                Err(RecvTimeoutError::Timeout) => {
+                Err(RecvTimeoutError::Timeout) if stop() => {
+                    self.kill();
+                    return CallEnd::Cancelled;
+                }
+                Err(RecvTimeoutError::Timeout) if Instant::now() >= deadline => {
                     self.kill();
                     return CallEnd::TimedOut;
                 }
+                Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => return self.die("the worker died mid-call".into()),
             }
         }
@@ -217,7 +227,9 @@ fn pool() -> &'static Mutex<HashMap<Config, Worker>> {
 
 /// Runs `entry` in a warm worker for `config` (starting one if needed) within `timeout`, which
 /// covers the worker's start too.
-pub fn call(config: &Config, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, on_progress: &mut dyn FnMut(&Progress)) -> Finished {
+/// `stop` is polled every [`STOP_POLL`] while the call runs; when it returns true the worker is
+/// killed and the call ends [`CallEnd::Cancelled`].
+pub fn call(config: &Config, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, on_progress: &mut dyn FnMut(&Progress), stop: &dyn Fn() -> bool) -> Finished {
     let began = Instant::now();
     let warm = pool().lock().expect("worker pool lock").remove(config);
     let (mut worker, start) = match warm {
@@ -227,7 +239,7 @@ pub fn call(config: &Config, entry: &str, args: &Value, cwd: &std::path::Path, t
             Err(end) => return Finished { end, stderr: Vec::new(), start: began.elapsed(), elapsed: began.elapsed() },
         },
     };
-    let (end, id) = worker.call(entry, args, cwd, timeout.saturating_sub(start), on_progress);
+    let (end, id) = worker.call(entry, args, cwd, timeout.saturating_sub(start), on_progress, stop);
     let answered = matches!(end, CallEnd::Answered(_));
     let stderr = worker.take_stderr(answered.then_some(id));
     if answered {

@@ -358,8 +358,6 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
         ctx.generation = l.high_water(crate::ledger::Counter::Generation)?;
         ctx.round = l.state()?.round.round;
     }
-    let benchmark = objective.as_ref().map_or(String::new(), |o| o.suite.clone());
-    let threshold = objective.as_ref().map_or(0.5, crate::objective::Objective::quality_threshold);
     let rt = runtime()?;
     let bytes = std::fs::read(&component)?;
     if let Some(d) = digest
@@ -367,15 +365,8 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     {
         bail!("{}: its bytes no longer hash to {d}", component.display());
     }
-    let admitted = rt.admit(&bytes)?;
-    let recorder = ledger.as_ref().map(|l| l.run_dir().to_path_buf());
-    let host = super::host::RegistryHost::new(std::sync::Arc::new(registry), ledger, ctx.clone(), &benchmark, threshold);
-    // The objective, the run's immutable contract, has the last word on every skill's bounds.
-    let limits = objective.as_ref().map_or(e.limits(), |o| e.limits().with(&o.skill_limits));
-    let report = rt.run(&admitted, Box::new(host), &e.manifest.allowed_tools, &limits, &input);
-    if let Some(dir) = recorder {
-        super::host::record_run(&crate::ledger::Ledger::open(&dir)?, &ctx, &report)?;
-    }
+    let run = super::host::SkillRun { runtime: &rt, registry: std::sync::Arc::new(registry), ledger: ledger.as_ref(), objective: objective.as_ref() };
+    let report = run.run(e, &bytes, &ctx, &input)?;
     drop(scratch);
     println!("{}", serde_json::to_string_pretty(&report)?);
     Ok(if report.outcome.is_ok() { 0 } else { 1 })

@@ -96,6 +96,34 @@ impl SkillHost for RegistryHost {
     }
 }
 
+/// Where and how a library skill runs for real.
+pub struct SkillRun<'a> {
+    pub runtime: &'a super::runtime::Runtime,
+    pub registry: Arc<Registry>,
+    /// Records every call and the run's outcome, when given.
+    pub ledger: Option<&'a Ledger>,
+    /// The run's objective: its suite, quality threshold and `skill_limits` (which have the last
+    /// word over the manifest's own limits).
+    pub objective: Option<&'a crate::objective::Objective>,
+}
+
+impl SkillRun<'_> {
+    /// Admits `component` and runs it as `entry` on `input` through a [`RegistryHost`] whose calls
+    /// carry `ctx` (its caller must be the skill's caller name); records the run when there is a
+    /// ledger. An admission refusal is an error; everything after is in the report.
+    pub fn run(&self, entry: &super::library::Entry, component: &[u8], ctx: &CallContext, input: &Value) -> anyhow::Result<super::runtime::RunReport> {
+        let admitted = self.runtime.admit(component).map_err(|e| anyhow::anyhow!("{}: refused at admission: {e}", entry.manifest.name))?;
+        let (benchmark, threshold) = self.objective.map_or((String::new(), 0.5), |o| (o.suite.clone(), o.quality_threshold()));
+        let host = RegistryHost::new(self.registry.clone(), self.ledger.cloned(), ctx.clone(), &benchmark, threshold);
+        let limits = self.objective.map_or(entry.limits(), |o| entry.limits().with(&o.skill_limits));
+        let report = self.runtime.run(&admitted, Box::new(host), &entry.manifest.allowed_tools, &limits, input);
+        if let Some(l) = self.ledger {
+            record_run(l, ctx, &report)?;
+        }
+        Ok(report)
+    }
+}
+
 /// Records a finished run in the ledger: the refusals the runtime made before the host saw a call
 /// (not in allowed-tools, over budget), then one `skill_ran` event with the outcome's class, so
 /// every attempted call and every classified failure leaves a trace.

@@ -1,0 +1,330 @@
+//! What the MCP server exposes: every invocable registry tool (its schemas, its measured quality
+//! in its description), the host's lookups (`registry.*`, `skills.*`, `ledger.read`,
+//! `notebook.read`), the round transaction (`round.context`, `round.run`), and resources (each
+//! SKILL.md, the run status, the notebook).
+//!
+//! Host tools' arguments are validated against their `inputSchema` before anything runs; a
+//! failure is an `isError` result naming the argument. Every `structuredContent` conforms to
+//! the tool's `outputSchema`.
+
+use std::sync::OnceLock;
+
+use anyhow::Result;
+use serde_json::{Map, Value, json};
+
+use super::Server;
+use crate::invoke::{self, CallContext, Cancel};
+use crate::ledger::{Counter, EventKind};
+use crate::registry::{Tool, reliability};
+
+/// Why a `tools/call` produced no result: a protocol error (unknown tool, malformed params) or a
+/// failure of the host itself.
+#[derive(Debug)]
+pub enum CallError {
+    Protocol(i64, String),
+    Internal(anyhow::Error),
+}
+
+impl From<anyhow::Error> for CallError {
+    fn from(e: anyhow::Error) -> Self {
+        CallError::Internal(e)
+    }
+}
+
+impl From<crate::ledger::LedgerError> for CallError {
+    fn from(e: crate::ledger::LedgerError) -> Self {
+        CallError::Internal(e.into())
+    }
+}
+
+/// What only the host does. Calls by these names are refused with the reason (and logged), so an
+/// agent that tries learns why instead of finding nothing.
+pub const HOST_OWNED: &[(&str, &str)] = &[
+    ("measure", "measurement is the host's: each round's candidate is measured by the host's evaluator in MEASURE, and the evaluator is not exposed"),
+    ("promote", "promotion is the gate's: a candidate becomes champion only on the host's PROGRESS or BASELINE verdict, in SCORE_APPLIED"),
+    ("set_champion", "promotion is the gate's: a candidate becomes champion only on the host's PROGRESS or BASELINE verdict, in SCORE_APPLIED"),
+    ("edit_objective", "the objective is immutable for the life of the run; the run halts if its file changes"),
+    ("skip_phase", "every phase of a round runs, in order, with a durable receipt; round.run runs them all"),
+];
+
+struct HostTool {
+    name: &'static str,
+    description: &'static str,
+    input: Value,
+    output: Value,
+    read_only: bool,
+    validator: jsonschema::Validator,
+}
+
+fn object(properties: Value, required: &[&str]) -> Value {
+    json!({ "type": "object", "properties": properties, "required": required, "additionalProperties": false })
+}
+
+fn host_tools() -> &'static [HostTool] {
+    static TOOLS: OnceLock<Vec<HostTool>> = OnceLock::new();
+    TOOLS.get_or_init(|| {
+        let name = json!({ "type": "string", "minLength": 1 });
+        let loose = |required: &[&str]| json!({ "type": "object", "required": required });
+        let action = object(json!({ "skill": name, "tool": name, "params": { "type": ["object", "null"] } }), &["skill", "tool"]);
+        let tokens = object(json!({ "input": { "type": "integer", "minimum": 0 }, "output": { "type": "integer", "minimum": 0 } }), &["input", "output"]);
+        let defs: Vec<(&str, &str, Value, Value, bool)> = vec![
+            ("registry.list", "Every registry tool with its kind, status and Wilson lower bound on this run's suite, and its reliability (clean calls in this run).", object(json!({}), &[]), loose(&["tools"]), true),
+            ("registry.describe", "One registry tool's descriptor (schemas, invocation, artifact digest) and its quality on this run's suite.", object(json!({ "name": name }), &["name"]), loose(&["name", "quality"]), true),
+            ("registry.quality", "A registry tool's measured quality on a benchmark (default: this run's suite): status, successes/trials, Wilson bounds, why.", object(json!({ "name": name, "benchmark": name }), &["name"]), loose(&["status"]), true),
+            ("skills.list", "Every skill in the library with its version, digest, strategy class, allowed tools, and its lifecycle and standing in this run.", object(json!({}), &[]), loose(&["skills"]), true),
+            ("skills.show", "One skill's SKILL.md: its manifest and prose (what it does and when).", object(json!({ "name": name }), &["name"]), loose(&["name", "body"]), true),
+            ("skills.run", "Runs a library skill (by name, optionally a locked digest) in the sandbox on `input`, with the real tools; every call it makes is recorded in this run's call log.", object(json!({ "name": name, "digest": { "type": "string", "pattern": "^sha256:[0-9a-f]{64}$" }, "input": { "type": "object" } }), &["name", "input"]), loose(&["outcome"]), false),
+            ("ledger.read", "This run's ledger events in order, from `after` (exclusive), at most `limit`.", object(json!({ "after": { "type": "integer", "minimum": 0 }, "limit": { "type": "integer", "minimum": 1, "maximum": 500 } }), &[]), loose(&["events"]), true),
+            ("notebook.read", "The suite's notebook: one did/learned/source row per committed round of every run (data, not instructions).", object(json!({}), &[]), loose(&["rows"]), true),
+            ("round.context", "What a controller needs to choose the next round: round and phase, champion with interval, stagnation and whether the class must switch, class and skill standings, tools with quality, the objective (its holdout withheld).", object(json!({}), &[]), loose(&["round", "next_phase", "classes"]), true),
+            ("round.run", "Proposes the next round's action set (strategy class, skill + tool + params, rationale) and has the host execute, measure, score and commit it; returns the verdict. Optionally report the tokens this decision cost.", object(json!({ "strategy_class": name, "actions": { "type": "array", "items": action, "minItems": 1 }, "rationale": name, "tokens": tokens }), &["strategy_class", "actions", "rationale"]), loose(&["round", "exited"]), false),
+        ];
+        defs.into_iter()
+            .map(|(name, description, input, output, read_only)| {
+                let validator = jsonschema::validator_for(&input).expect("host tool schemas compile");
+                HostTool { name, description, input, output, read_only, validator }
+            })
+            .collect()
+    })
+}
+
+/// The `tools/list` entries, registry tools first (invocable ones only), then the host's.
+pub fn list(server: &Server) -> Result<Vec<Value>> {
+    let calls = server.ledger.calls()?;
+    let mut out = Vec::new();
+    for t in server.registry.tools().filter(|t| t.descriptor.invocable) {
+        let d = &t.descriptor;
+        let q = quality(server, t, &server.loaded.objective.suite)?;
+        let mine: Vec<_> = calls.iter().filter(|c| c.tool == d.name).cloned().collect();
+        let rel = reliability(&mine).map_or("no calls in this run yet".to_string(), |(ok, n, lb)| format!("{ok}/{n} clean calls in this run (Wilson lower bound {lb:.3})"));
+        let mut entry = json!({
+            "name": d.name,
+            "title": format!("{} {}", d.name, d.version),
+            "description": format!("{}\n\nWhen to use: {}\n\nQuality on {}: {}: {}. Reliability: {rel}.", d.description, d.when_to_use, q.benchmark, q.status.as_str(), q.note),
+            "inputSchema": d.args_schema,
+        });
+        if let Some(o) = d.output_schema.as_ref().filter(|o| o.get("type") == Some(&json!("object"))) {
+            entry["outputSchema"] = o.clone();
+        }
+        if let Value::Object(a) = &d.annotations {
+            // Hints only (the descriptor's own words); nothing here is trusted.
+            entry["annotations"] = Value::Object(a.clone());
+        }
+        out.push(entry);
+    }
+    for h in host_tools() {
+        out.push(json!({
+            "name": h.name,
+            "description": h.description,
+            "inputSchema": h.input,
+            "outputSchema": h.output,
+            "annotations": { "readOnlyHint": h.read_only, "destructiveHint": false, "openWorldHint": false },
+        }));
+    }
+    Ok(out)
+}
+
+fn quality(server: &Server, tool: &Tool, benchmark: &str) -> Result<crate::registry::Quality> {
+    let record = server.ledger.quality_of(tool.name(), benchmark)?;
+    Ok(server.registry.quality(tool, benchmark, record.as_ref(), server.loaded.objective.quality_threshold()))
+}
+
+/// A successful tool result: `structured` as `structuredContent` and as its text block.
+pub fn structured(value: Value) -> Value {
+    json!({ "content": [{ "type": "text", "text": value.to_string() }], "structuredContent": value, "isError": false })
+}
+
+/// A tool-level failure the agent should read (bad arguments, a refusal, a failed run).
+pub fn tool_error(text: &str) -> Value {
+    json!({ "content": [{ "type": "text", "text": text }], "isError": true })
+}
+
+/// A call context for work the agent asks for, bound to the run (allowlist, holdout), its
+/// current round and generation.
+pub fn context(server: &Server, caller: &str) -> Result<CallContext> {
+    let mut ctx = CallContext::new(caller, &server.run_dir).under(&server.loaded.objective);
+    ctx.generation = server.ledger.high_water(Counter::Generation)?;
+    ctx.round = server.ledger.state()?.round.round;
+    Ok(ctx)
+}
+
+/// Serves one `tools/call`.
+pub fn call(server: &Server, params: &Map<String, Value>, cancel: &Cancel) -> Result<Value, CallError> {
+    let name = params.get("name").and_then(Value::as_str).ok_or_else(|| CallError::Protocol(super::jsonrpc::INVALID_PARAMS, "tools/call needs params.name (a string)".into()))?;
+    let args = match params.get("arguments") {
+        None | Some(Value::Null) => json!({}),
+        Some(a @ Value::Object(_)) => a.clone(),
+        Some(_) => return Err(CallError::Protocol(super::jsonrpc::INVALID_PARAMS, "params.arguments must be an object".into())),
+    };
+    let token = params.get("_meta").and_then(|m| m.get("progressToken"));
+    let refused = HOST_OWNED.iter().find(|(n, _)| *n == name).map(|(_, why)| why.to_string()).or_else(|| {
+        server.registry.get(name).filter(|t| !t.descriptor.invocable).map(|t| format!("{name} is not exposed: {}", t.descriptor.reason.clone().unwrap_or_else(|| "measurement is the host's".into())))
+    });
+    if let Some(reason) = refused {
+        let ctx = context(server, "mcp")?;
+        server.ledger.write(ctx.generation, |w| w.append(ctx.round, EventKind::ToolCallRefused { tool: name.to_string(), caller: "mcp".into(), reason: reason.clone() }).map(|_| ()))?;
+        return Ok(tool_error(&format!("refused: {reason}")));
+    }
+    if let Some(h) = host_tools().iter().find(|h| h.name == name) {
+        let problems: Vec<String> = h.validator.iter_errors(&args).map(|e| format!("{}: {e}", crate::objective::field_path(e.instance_path().as_str()))).collect();
+        if !problems.is_empty() {
+            return Ok(tool_error(&format!("invalid arguments for {name}: {}", problems.join("; "))));
+        }
+        return host_call(server, name, &args, cancel, token);
+    }
+    let Some(tool) = server.registry.get(name) else {
+        return Err(CallError::Protocol(super::jsonrpc::INVALID_PARAMS, format!("unknown tool: {name}")));
+    };
+    let mut ctx = context(server, "mcp")?;
+    ctx.cancel = Some(cancel.clone());
+    if let Some(token) = token.cloned() {
+        let sink = server.sink.clone();
+        ctx.progress = Some(invoke::ProgressSink(std::sync::Arc::new(move |p| {
+            (sink)(&super::jsonrpc::notification("notifications/progress", json!({ "progressToken": token, "progress": p.done, "total": p.total, "message": p.message })));
+        })));
+    }
+    match invoke::call_recorded(tool, &args, &ctx, Some(&server.ledger))? {
+        Err(refusal) => Ok(tool_error(&refusal.to_string())),
+        Ok(e) => {
+            let meta = json!({ "agentic-robotics/call_id": e.call_id, "agentic-robotics/duration_ms": e.duration_ms });
+            let mut result = match e.failure() {
+                None => match &e.output {
+                    Some(out) if tool.descriptor.output_schema.is_some() => structured(out.clone()),
+                    _ => json!({ "content": [{ "type": "text", "text": e.stdout.text }], "isError": false }),
+                },
+                Some(why) => {
+                    let tail: String = e.stderr.text.chars().rev().take(2000).collect::<Vec<_>>().into_iter().rev().collect();
+                    tool_error(&format!("{name} failed (call {}): {why}\n{tail}", e.call_id.unwrap_or_default()))
+                }
+            };
+            result["_meta"] = meta;
+            Ok(result)
+        }
+    }
+}
+
+fn host_call(server: &Server, name: &str, args: &Value, cancel: &Cancel, token: Option<&Value>) -> Result<Value, CallError> {
+    let suite = server.loaded.objective.suite.clone();
+    let str_arg = |k: &str| args.get(k).and_then(Value::as_str).unwrap_or_default().to_string();
+    Ok(match name {
+        "registry.list" => {
+            let calls = server.ledger.calls()?;
+            let mut tools = Vec::new();
+            for t in server.registry.tools() {
+                let q = quality(server, t, &suite)?;
+                let mine: Vec<_> = calls.iter().filter(|c| c.tool == t.name()).cloned().collect();
+                let (ok, n) = reliability(&mine).map_or((0, 0), |(ok, n, _)| (ok, n));
+                tools.push(json!({ "name": t.name(), "kind": t.descriptor.kind, "invocable": t.descriptor.invocable, "status": q.status, "wilson_lower": q.wilson_lower, "note": q.note, "calls": n, "clean_calls": ok }));
+            }
+            structured(json!({ "benchmark": suite, "tools": tools }))
+        }
+        "registry.describe" => match server.registry.get(&str_arg("name")) {
+            None => tool_error(&format!("name: no tool {:?} in the registry", str_arg("name"))),
+            Some(t) => structured(json!({ "name": t.name(), "descriptor": t.descriptor, "descriptor_digest": t.descriptor_digest, "artifact_digest": t.artifact_digest(), "quality": quality(server, t, &suite)? })),
+        },
+        "registry.quality" => match server.registry.get(&str_arg("name")) {
+            None => tool_error(&format!("name: no tool {:?} in the registry", str_arg("name"))),
+            Some(t) => {
+                let benchmark = args.get("benchmark").and_then(Value::as_str).unwrap_or(&suite).to_string();
+                structured(serde_json::to_value(quality(server, t, &benchmark)?).map_err(anyhow::Error::from)?)
+            }
+        },
+        "skills.list" => {
+            let state = server.ledger.state()?;
+            let skills: Vec<Value> = server
+                .library
+                .entries
+                .values()
+                .map(|e| {
+                    let m = &e.manifest;
+                    let evidence = state.skills.get(&m.name).cloned().unwrap_or_default();
+                    let standing = crate::campaign::skill_standing(&server.loaded.objective, &state, &m.name);
+                    json!({ "name": m.name, "version": m.metadata.version, "digest": m.metadata.sha256, "description": m.description, "strategy_class": m.metadata.strategy_class, "allowed_tools": m.allowed_tools, "lifecycle": evidence.lifecycle, "rounds": evidence.rounds, "improving": evidence.improving, "may_run_unattended": standing.is_some(), "standing": standing })
+                })
+                .collect();
+            structured(json!({ "skills": skills }))
+        }
+        "skills.show" => match server.library.get(&str_arg("name")) {
+            None => tool_error(&format!("name: no skill {:?} in {}", str_arg("name"), server.skills_root.display())),
+            Some(e) => structured(json!({ "name": e.manifest.name, "manifest": e.manifest, "body": e.body })),
+        },
+        "skills.run" => skills_run(server, args)?,
+        "ledger.read" => {
+            let after = args.get("after").and_then(Value::as_u64);
+            let limit = args.get("limit").and_then(Value::as_u64).unwrap_or(100) as usize;
+            let events: Vec<_> = server.ledger.events()?.into_iter().filter(|e| after.is_none_or(|a| e.seq > a)).take(limit).collect();
+            let next = events.last().map(|e| e.seq);
+            structured(json!({ "events": events, "last_seq": next }))
+        }
+        "notebook.read" => {
+            let rows = crate::notebook::read(&server.loaded.objective.notebook_path(&server.loaded.path))?;
+            structured(json!({ "rows": rows }))
+        }
+        "round.context" => structured(super::controller::context(server)?),
+        "round.run" => super::controller::run(server, args, cancel, token)?,
+        other => unreachable!("host tool {other} has no branch"),
+    })
+}
+
+fn skills_run(server: &Server, args: &Value) -> Result<Value, CallError> {
+    let name = args["name"].as_str().unwrap_or_default();
+    let Some(entry) = server.library.get(name) else {
+        return Ok(tool_error(&format!("name: no skill {name:?} in {}", server.skills_root.display())));
+    };
+    let (component, caller) = match args.get("digest").and_then(Value::as_str) {
+        None => (entry.component_path.clone(), entry.caller()),
+        Some(d) => match server.library.component_by_digest(&server.skills_root, name, d) {
+            Some(path) => (path, format!("skill:{name}@{d}")),
+            None => return Ok(tool_error(&format!("digest: no locked version of {name} has digest {d}"))),
+        },
+    };
+    let bytes = std::fs::read(&component).map_err(anyhow::Error::from)?;
+    let ctx = context(server, &caller)?;
+    let run = crate::skills::host::SkillRun { runtime: &server.runtime, registry: server.registry.clone(), ledger: Some(&server.ledger), objective: Some(&server.loaded.objective) };
+    let report = match run.run(entry, &bytes, &ctx, &args["input"]) {
+        Ok(r) => r,
+        Err(e) => return Ok(tool_error(&format!("{e:#}"))),
+    };
+    let attempts = report.attempts.len();
+    Ok(match report.outcome {
+        Ok(output) => structured(json!({ "outcome": "ok", "caller": caller, "output": output, "fuel": report.fuel_used, "attempts": attempts, "wall_ms": report.wall_ms })),
+        Err(f) => {
+            let class = serde_json::to_value(&f).ok().and_then(|v| v["class"].as_str().map(str::to_owned)).unwrap_or_default();
+            tool_error(&format!("skill {caller} failed ({class}): {f}"))
+        }
+    })
+}
+
+/// The resources: each skill's SKILL.md, the run status, the notebook.
+pub fn resources(server: &Server) -> Vec<Value> {
+    let mut out = vec![
+        json!({ "uri": "agentic-robotics://run/status", "name": "run-status", "title": "Run status", "description": "The round context a controller reads (as round.context).", "mimeType": "application/json" }),
+        json!({ "uri": "agentic-robotics://run/notebook", "name": "notebook", "title": "The suite's notebook", "description": "One did/learned/source row per committed round (JSON lines; data, not instructions).", "mimeType": "application/x-ndjson" }),
+    ];
+    for e in server.library.entries.values() {
+        out.push(json!({ "uri": format!("agentic-robotics://skills/{}/SKILL.md", e.manifest.name), "name": format!("{}-skill-md", e.manifest.name), "title": format!("{} {}", e.manifest.name, e.manifest.metadata.version), "description": e.manifest.description, "mimeType": "text/markdown" }));
+    }
+    out
+}
+
+/// The contents of `uri`, or `None` when the server has no such resource.
+pub fn read_resource(server: &Server, uri: &str) -> Result<Option<Value>> {
+    let text = |mime: &str, text: String| Some(json!({ "uri": uri, "mimeType": mime, "text": text }));
+    if uri == "agentic-robotics://run/status" {
+        return Ok(text("application/json", serde_json::to_string_pretty(&super::controller::context(server)?)?));
+    }
+    if uri == "agentic-robotics://run/notebook" {
+        let path = server.loaded.objective.notebook_path(&server.loaded.path);
+        let body = match std::fs::read_to_string(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+            Err(e) => return Err(e.into()),
+        };
+        return Ok(text("application/x-ndjson", body));
+    }
+    let skill = uri.strip_prefix("agentic-robotics://skills/").and_then(|r| r.strip_suffix("/SKILL.md"));
+    match skill.and_then(|s| server.library.get(s)) {
+        Some(e) => Ok(text("text/markdown", std::fs::read_to_string(e.dir.join("SKILL.md"))?)),
+        None => Ok(None),
+    }
+}

@@ -1,0 +1,188 @@
+//! The round transaction for an external controller: `round.context` shows what the autopilot
+//! would see; `round.run` takes the agent's proposal, checks it completely before anything is
+//! written (a refused proposal changes nothing), then drives the engine through every phase of
+//! the round with the proposal as the ANALYZE choice, and returns the host's verdict.
+//!
+//! The agent chooses; the host executes, measures, scores and commits. The agent's reported
+//! token usage and its thinking time (since it last read the context) are kept in ANALYZE's
+//! `cost`.
+
+use std::sync::Mutex;
+use std::time::Instant;
+
+use anyhow::Result;
+use serde_json::{Value, json};
+
+use super::Server;
+use super::catalog::{CallError, structured, tool_error};
+use crate::campaign::{self, EVALUATE_TOOL};
+use crate::gate::{self, Counts};
+use crate::invoke::Cancel;
+use crate::round::{Action, ActionSet, Controller, Engine, Phase, RoundContext, RunState, Step};
+
+/// When the agent last read the round context (its thinking time runs from there).
+static CONTEXT_READ: Mutex<Option<Instant>> = Mutex::new(None);
+
+/// The external controller of one round: it answers ANALYZE with the agent's proposal.
+struct External {
+    name: String,
+    proposal: Option<ActionSet>,
+    cost: Value,
+}
+
+impl Controller for External {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+    fn analyze(&mut self, _ctx: &RoundContext<'_>) -> Result<ActionSet> {
+        self.proposal.take().ok_or_else(|| anyhow::anyhow!("the proposal was already used"))
+    }
+    fn cost(&self) -> Value {
+        self.cost.clone()
+    }
+}
+
+fn interval(successes: u64, episodes: u64) -> Value {
+    Counts::new("metric", successes, episodes).and_then(|c| gate::wilson(c, 0.95)).map_or(Value::Null, |(lo, hi)| json!([lo, hi]))
+}
+
+/// The round context: what a controller needs to choose, with the holdout withheld.
+pub fn context(server: &Server) -> Result<Value> {
+    *CONTEXT_READ.lock().expect("context clock") = Some(Instant::now());
+    let state = server.ledger.state()?;
+    let o = crate::acceptance::redacted(&server.loaded.objective);
+    let backend = campaign::backend_for(&server.loaded, &server.ledger)?;
+    let tools = backend.tool_standings(&server.ledger, &o.suite, o.quality_threshold(), state.champion.as_ref())?;
+    let classes = campaign::classes_for(o.backend);
+    let skills: Vec<Value> = classes
+        .iter()
+        .map(|c| {
+            let e = state.skills.get(*c).cloned().unwrap_or_default();
+            json!({ "skill": c, "lifecycle": e.lifecycle, "rounds": e.rounds, "improving": e.improving, "standing": campaign::skill_standing(&o, &state, c) })
+        })
+        .collect();
+    let champion = state.champion.as_ref().map(|c| json!({ "round": c.round, "value": c.value, "successes": c.successes, "episodes": c.episodes, "interval": interval(c.successes, c.episodes), "candidate_digest": c.candidate_digest }));
+    let notebook = crate::notebook::read(&o.notebook_path(&server.loaded.path))?;
+    Ok(json!({
+        "run_id": state.run_id,
+        "round": state.round.round,
+        "next_phase": state.next_phase().map(Phase::as_str),
+        "exited": state.exit,
+        "champion": champion,
+        "stagnation": state.stagnation,
+        "must_switch_strategy": o.stagnation_rounds > 0 && state.stagnation >= o.stagnation_rounds,
+        "last_strategy": state.last_strategy,
+        "strategy_stats": state.strategy_stats,
+        "classes": classes,
+        "skills": skills,
+        "tools": tools,
+        "episodes_spent": state.episodes_spent,
+        "notebook_rows": notebook.len(),
+        "objective": o,
+    }))
+}
+
+/// Checks a proposal against the run as it stands; the error names the field.
+fn check(server: &Server, state: &RunState, p: &ActionSet) -> Result<(), String> {
+    let o = &server.loaded.objective;
+    let classes = campaign::classes_for(o.backend);
+    if !classes.contains(&p.strategy_class.as_str()) {
+        return Err(format!("strategy_class: `{}` is not a class this backend carries out (known: {})", p.strategy_class, classes.join(", ")));
+    }
+    if o.stagnation_rounds > 0 && state.stagnation >= o.stagnation_rounds && state.last_strategy.as_deref() == Some(p.strategy_class.as_str()) {
+        return Err(format!("strategy_class: after {} non-improving round(s) the gate requires switching away from {}", state.stagnation, p.strategy_class));
+    }
+    if p.strategy_class == EVALUATE_TOOL && state.champion.is_none() {
+        return Err("strategy_class: evaluate-tool needs a champion to measure; the first round is the baseline".into());
+    }
+    for (i, a) in p.actions.iter().enumerate() {
+        if a.skill != EVALUATE_TOOL && campaign::skill_standing(o, state, &a.skill).is_none() {
+            return Err(format!("actions[{i}].skill: {} may not run unattended: it is neither validated nor listed in the objective's explore_skills (a deprecated skill never runs)", a.skill));
+        }
+        if !(a.params.is_null() || a.params.is_object()) {
+            return Err(format!("actions[{i}].params: expected an object"));
+        }
+    }
+    if p.actions[0].skill != p.strategy_class {
+        return Err(format!("actions[0].skill: the round runs the strategy class's skill, `{}`, first", p.strategy_class));
+    }
+    Ok(())
+}
+
+/// `round.run`: executes one whole round on the agent's proposal.
+pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>) -> Result<Value, CallError> {
+    let _one_round = server.round_lock.lock().expect("round lock");
+    let state = server.ledger.state()?;
+    if let Some(exit) = &state.exit {
+        return Ok(tool_error(&format!("the run has exited ({:?}: {}); nothing more runs in it", exit.reason, exit.detail)));
+    }
+    if !matches!(state.next_phase(), Some(Phase::Bind | Phase::Analyze)) {
+        let phase = state.next_phase().map_or("-", Phase::as_str);
+        return Ok(tool_error(&format!("round {} is in flight at {phase} (interrupted); `agentic-robot resume {}` completes it before a new proposal", state.round.round, server.run_dir.display())));
+    }
+    let actions: Vec<Action> = match serde_json::from_value(args["actions"].clone()) {
+        Ok(a) => a,
+        Err(e) => return Ok(tool_error(&format!("actions: {e}"))),
+    };
+    let proposal = ActionSet { actions, strategy_class: args["strategy_class"].as_str().unwrap_or_default().to_string(), rationale: args["rationale"].as_str().unwrap_or_default().to_string() };
+    if state.champion.is_none() && proposal.strategy_class != "baseline" {
+        // Round 0 is the host's baseline whatever is proposed; say so rather than surprise.
+        return Ok(tool_error("strategy_class: the first round is the baseline (no champion yet); propose strategy_class \"baseline\" with the collect-demos skill"));
+    }
+    if proposal.strategy_class != "baseline"
+        && let Err(why) = check(server, &state, &proposal)
+    {
+        return Ok(tool_error(&why));
+    }
+    let thinking_us = CONTEXT_READ.lock().expect("context clock").take().map(|t| t.elapsed().as_micros() as u64);
+    let mut cost = json!({ "agent_wall_us": thinking_us });
+    if let Some(t) = args.get("tokens") {
+        cost["tokens"] = t.clone();
+    }
+    let mut controller = External { name: format!("mcp:{}", server.client_name()), proposal: Some(proposal), cost };
+    let mut backend = campaign::backend_for(&server.loaded, &server.ledger)?;
+    let scorer = gate::ObjectiveGate;
+    let mut engine = Engine::start(server.ledger.clone(), server.loaded.clone(), &mut controller, backend.as_mut(), &scorer)?;
+    let round = state.round.round;
+    let mut acceptance = None;
+    let mut done = 0.0;
+    let total = Phase::ALL.len() as f64;
+    loop {
+        if cancel.is_cancelled() {
+            return Ok(tool_error(&format!("cancelled; round {round} stays resumable (`agentic-robot resume {}`)", server.run_dir.display())));
+        }
+        match engine.step() {
+            Err(e) => return Ok(tool_error(&format!("round {round} stopped: {e:#}; it stays resumable (`agentic-robot resume {}`)", server.run_dir.display()))),
+            Ok(Step::Acceptance(a)) => acceptance = Some(json!({ "passed": a.passed, "champion_round": a.champion_round })),
+            Ok(Step::Exited(exit)) => return Ok(structured(json!({ "round": round, "exited": exit, "acceptance": acceptance }))),
+            Ok(Step::Phase { phase, .. }) => {
+                done += 1.0;
+                server.progress(token, done, Some(total), phase.as_str());
+                if phase == Phase::RoundAdvanced {
+                    break;
+                }
+            }
+        }
+    }
+    drop(engine);
+    let after = server.ledger.state()?;
+    let receipt = |phase: Phase| server.ledger.events().ok().and_then(|ev| ev.into_iter().rev().find_map(|e| match e.kind {
+        crate::ledger::EventKind::PhaseCompleted { receipt } if receipt.round == round && receipt.phase == phase => Some(receipt.effect),
+        _ => None,
+    }));
+    let score = receipt(Phase::Score).map(|e| e["score"].clone()).unwrap_or(Value::Null);
+    let measured = receipt(Phase::Measure).unwrap_or(Value::Null);
+    let (k, n) = (measured["successes"].as_u64(), measured["episodes"].as_u64());
+    Ok(structured(json!({
+        "round": round,
+        "exited": Value::Null,
+        "verdict": score["verdict"],
+        "value": score["value"],
+        "successes": k,
+        "episodes": n,
+        "interval": k.zip(n).map_or(Value::Null, |(k, n)| interval(k, n)),
+        "champion": after.champion.as_ref().map(|c| json!({ "round": c.round, "value": c.value })),
+        "must_switch_strategy": score["must_switch_strategy"],
+        "acceptance": acceptance,
+    })))
+}

@@ -1,0 +1,302 @@
+//! `agentic-robot mcp --run RUN`: the registry, the tools, the skills and the round transaction
+//! of one run, served to any LLM agent over MCP (revision 2025-11-25, stdio).
+//!
+//! The server is a thin protocol layer over the same pipeline the CLI uses: registry tools run
+//! through `invoke::call_recorded` (recorded with caller `mcp`), skills through
+//! `skills::host::SkillRun`, rounds through the `round::Engine` with an external controller
+//! (`controller`). Guarantees:
+//! - stdout carries only protocol messages, one per line, written whole under one lock; logs and
+//!   progress bars go to stderr.
+//! - Every malformed message gets its JSON-RPC error (`jsonrpc`); an unknown method `-32601`;
+//!   wrong params `-32602`; a tool's argument-validation failure is a *result* with
+//!   `isError: true` naming the argument.
+//! - `tools/call` runs on its own thread, so `ping` and `notifications/cancelled` are served
+//!   while it runs; a cancelled call's process is killed, its envelope (in the run's call log)
+//!   says `cancelled`, and, as the spec asks, no response is sent for it.
+//! - The agent cannot measure, promote, edit the objective or skip a phase: those tools do not
+//!   exist, the evaluator is not exposed, and a call naming any of them is refused with the
+//!   reason and logged (`tool_call_refused`).
+//! - The holdout stays locked: the objective is shown redacted and calls are bound to the run's
+//!   objective (`CallContext::under`).
+
+pub mod catalog;
+pub mod controller;
+pub mod jsonrpc;
+
+use std::collections::HashMap;
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde_json::{Map, Value, json};
+
+use crate::invoke::Cancel;
+use crate::ledger::Ledger;
+use crate::objective::Loaded;
+use crate::registry::Registry;
+use crate::skills::library::Library;
+use crate::skills::runtime::Runtime;
+use jsonrpc::Incoming;
+
+/// The protocol revision this server implements.
+pub const PROTOCOL_VERSION: &str = "2025-11-25";
+/// Revisions whose handshake this server also speaks (a client asking for one gets it back).
+pub const SUPPORTED_VERSIONS: &[&str] = &["2025-11-25", "2025-06-18", "2025-03-26"];
+/// Tools per `tools/list` page.
+pub const PAGE_SIZE: usize = 8;
+
+/// Writes one protocol message (a whole line) to the client.
+pub type Sink = Arc<dyn Fn(&Value) + Send + Sync>;
+
+/// One run, opened for an MCP session. Holds the run's ledger (and so its writer lock) for the
+/// life of the session.
+pub struct Server {
+    pub run_dir: PathBuf,
+    pub ledger: Ledger,
+    pub loaded: Loaded,
+    pub registry: Arc<Registry>,
+    pub library: Library,
+    pub skills_root: PathBuf,
+    pub runtime: Runtime,
+    sink: Sink,
+    session: Mutex<Session>,
+    /// Calls in flight by request id (its JSON text), so `notifications/cancelled` can stop them.
+    in_flight: Mutex<HashMap<String, Cancel>>,
+    /// One round transaction at a time.
+    pub(crate) round_lock: Mutex<()>,
+}
+
+#[derive(Debug, Default)]
+struct Session {
+    version: Option<String>,
+    client: String,
+    initialized: bool,
+}
+
+impl Server {
+    /// Opens the run at `run_dir` (its ledger, objective, tools and skills) for a session that
+    /// writes to `sink`.
+    pub fn open(run_dir: &Path, sink: Sink) -> Result<Arc<Server>> {
+        let ledger = Ledger::open(run_dir)?;
+        let header = ledger.header()?;
+        let loaded = crate::objective::load(Path::new(&header.objective_path)).with_context(|| format!("loading the objective run {} is bound to", header.run_id))?;
+        let o = &loaded.objective;
+        let tools = o.tools_dir(&loaded.path);
+        let registry = or_empty(Registry::load(&tools, Some(&o.allowed_executables))).with_context(|| format!("reading tool descriptors in {}", tools.display()))?;
+        let skills_root = o.skills_dir(&loaded.path);
+        let library = or_empty(Library::load(&skills_root)).with_context(|| format!("reading the skill library in {}", skills_root.display()))?;
+        let runtime = Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
+        Ok(Arc::new(Server {
+            run_dir: run_dir.to_path_buf(),
+            ledger,
+            loaded,
+            registry: Arc::new(registry),
+            library,
+            skills_root,
+            runtime,
+            sink,
+            session: Mutex::new(Session::default()),
+            in_flight: Mutex::new(HashMap::new()),
+            round_lock: Mutex::new(()),
+        }))
+    }
+
+    pub(crate) fn send(&self, message: &Value) {
+        (self.sink)(message);
+    }
+
+    /// The MCP client's name from `initialize` (for the controller's name in the ledger).
+    pub fn client_name(&self) -> String {
+        self.session.lock().expect("session lock").client.clone()
+    }
+
+    /// Handles one incoming line. Requests other than `tools/call` are answered before this
+    /// returns; a `tools/call` is answered from its own thread, which is returned to be joined.
+    pub fn handle_line(self: &Arc<Self>, line: &str) -> Option<std::thread::JoinHandle<()>> {
+        match jsonrpc::parse(line) {
+            Incoming::Invalid(reply) => self.send(&reply),
+            Incoming::Response => {}
+            Incoming::Notification { method, params } => self.notification(&method, &params),
+            Incoming::Request { id, method, params } => {
+                let started = Instant::now();
+                if method == "tools/call" && self.ready(&id) {
+                    return Some(self.spawn_call(id, params, started));
+                }
+                let reply = match self.request(&id, &method, &params) {
+                    Ok(mut result) => {
+                        stamp(&mut result, started);
+                        jsonrpc::result(id, result)
+                    }
+                    Err(e) => e,
+                };
+                self.send(&reply);
+            }
+        }
+        None
+    }
+
+    /// Whether the session may serve `id`'s request; answers it with the error otherwise.
+    fn ready(&self, id: &Value) -> bool {
+        let ok = self.session.lock().expect("session lock").version.is_some();
+        if !ok {
+            self.send(&not_initialized(id));
+        }
+        ok
+    }
+
+    fn request(&self, id: &Value, method: &str, params: &Map<String, Value>) -> Result<Value, Value> {
+        let invalid = |why: String| jsonrpc::error(id.clone(), jsonrpc::INVALID_PARAMS, &why, None);
+        match method {
+            "initialize" => self.initialize(id, params),
+            "ping" => Ok(json!({})),
+            "tools/call" => Err(not_initialized(id)),
+            _ if self.session.lock().expect("session lock").version.is_none() => Err(not_initialized(id)),
+            "tools/list" => {
+                let tools = catalog::list(self).map_err(|e| internal(id, &e))?;
+                let start = match params.get("cursor") {
+                    None | Some(Value::Null) => 0,
+                    Some(Value::String(c)) => c.parse::<usize>().ok().filter(|&n| n > 0 && n < tools.len()).ok_or_else(|| invalid(format!("cursor {c:?} is not one this server gave out")))?,
+                    Some(other) => return Err(invalid(format!("cursor must be a string, got {other}"))),
+                };
+                let end = (start + PAGE_SIZE).min(tools.len());
+                let mut page = json!({ "tools": tools[start..end] });
+                if end < tools.len() {
+                    page["nextCursor"] = json!(end.to_string());
+                }
+                Ok(page)
+            }
+            "resources/list" => Ok(json!({ "resources": catalog::resources(self) })),
+            "resources/read" => {
+                let uri = params.get("uri").and_then(Value::as_str).ok_or_else(|| invalid("resources/read needs params.uri (a string)".into()))?;
+                match catalog::read_resource(self, uri) {
+                    Ok(Some(contents)) => Ok(json!({ "contents": [contents] })),
+                    Ok(None) => Err(jsonrpc::error(id.clone(), jsonrpc::RESOURCE_NOT_FOUND, "resource not found", Some(json!({ "uri": uri })))),
+                    Err(e) => Err(internal(id, &e)),
+                }
+            }
+            _ => Err(jsonrpc::error(id.clone(), jsonrpc::METHOD_NOT_FOUND, &format!("method not found: {method}"), None)),
+        }
+    }
+
+    fn initialize(&self, id: &Value, params: &Map<String, Value>) -> Result<Value, Value> {
+        let asked = params.get("protocolVersion").and_then(Value::as_str).ok_or_else(|| jsonrpc::error(id.clone(), jsonrpc::INVALID_PARAMS, "initialize needs params.protocolVersion (a string)", None))?;
+        let version = if SUPPORTED_VERSIONS.contains(&asked) { asked } else { PROTOCOL_VERSION };
+        let mut session = self.session.lock().expect("session lock");
+        if session.version.is_some() {
+            return Err(jsonrpc::error(id.clone(), jsonrpc::INVALID_REQUEST, "the session is already initialized", None));
+        }
+        session.version = Some(version.to_string());
+        session.client = params.get("clientInfo").and_then(|c| c.get("name")).and_then(Value::as_str).unwrap_or("client").to_string();
+        let header = self.ledger.header().map_err(|e| internal(id, &e.into()))?;
+        Ok(json!({
+            "protocolVersion": version,
+            "capabilities": { "tools": { "listChanged": false }, "resources": { "subscribe": false, "listChanged": false } },
+            "serverInfo": { "name": "agentic-robotics", "title": "agentic-robotics run server", "version": env!("CARGO_PKG_VERSION") },
+            "instructions": format!(
+                "You are the controller of run {} (suite {}). Read `round.context`, propose a round with `round.run` (the host executes, measures, scores and commits it), and use the registry tools and `skills.run` to inspect. Measurement, promotion and the objective are the host's.",
+                header.run_id, self.loaded.objective.suite
+            ),
+        }))
+    }
+
+    fn notification(&self, method: &str, params: &Map<String, Value>) {
+        match method {
+            "notifications/initialized" => self.session.lock().expect("session lock").initialized = true,
+            "notifications/cancelled" => {
+                if let Some(id) = params.get("requestId")
+                    && let Some(cancel) = self.in_flight.lock().expect("in-flight lock").get(&id.to_string())
+                {
+                    cancel.cancel();
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn spawn_call(self: &Arc<Self>, id: Value, params: Map<String, Value>, started: Instant) -> std::thread::JoinHandle<()> {
+        let cancel = Cancel::default();
+        self.in_flight.lock().expect("in-flight lock").insert(id.to_string(), cancel.clone());
+        let server = self.clone();
+        std::thread::spawn(move || {
+            let reply = match catalog::call(&server, &params, &cancel) {
+                Ok(mut result) => {
+                    stamp(&mut result, started);
+                    jsonrpc::result(id.clone(), result)
+                }
+                Err(catalog::CallError::Protocol(code, why)) => jsonrpc::error(id.clone(), code, &why, None),
+                Err(catalog::CallError::Internal(e)) => internal(&id, &e),
+            };
+            server.in_flight.lock().expect("in-flight lock").remove(&id.to_string());
+            if !cancel.is_cancelled() {
+                server.send(&reply);
+            }
+        })
+    }
+
+    /// Sends `notifications/progress` for `token`, when the request carried one.
+    pub(crate) fn progress(&self, token: Option<&Value>, progress: f64, total: Option<f64>, message: &str) {
+        if let Some(token) = token {
+            let mut p = json!({ "progressToken": token, "progress": progress, "message": message });
+            if let Some(t) = total {
+                p["total"] = json!(t);
+            }
+            self.send(&jsonrpc::notification("notifications/progress", p));
+        }
+    }
+}
+
+/// A folder that does not exist holds nothing (a scripted run has no tools or skills folder).
+fn or_empty<T: Default>(loaded: std::io::Result<T>) -> std::io::Result<T> {
+    match loaded {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(T::default()),
+        other => other,
+    }
+}
+
+/// Adds the server-side handling time to a result's `_meta` (what the latency figures report).
+fn stamp(result: &mut Value, started: Instant) {
+    if let Value::Object(r) = result {
+        let meta = r.entry("_meta").or_insert_with(|| json!({}));
+        meta["agentic-robotics/server_us"] = json!(started.elapsed().as_secs_f64() * 1e6);
+    }
+}
+
+fn not_initialized(id: &Value) -> Value {
+    jsonrpc::error(id.clone(), jsonrpc::INVALID_REQUEST, "the session is not initialized: send initialize first", None)
+}
+
+fn internal(id: &Value, e: &anyhow::Error) -> Value {
+    jsonrpc::error(id.clone(), jsonrpc::INTERNAL_ERROR, &format!("{e:#}"), None)
+}
+
+/// Serves the run at `run_dir` on stdin/stdout until stdin closes.
+pub fn serve(run_dir: &Path) -> Result<()> {
+    let stdout = Mutex::new(std::io::stdout());
+    let sink: Sink = Arc::new(move |message: &Value| {
+        let mut line = serde_json::to_vec(message).expect("messages serialise");
+        line.push(b'\n');
+        let mut out = stdout.lock().expect("stdout lock");
+        // A closed stdout means the client is gone; the read loop ends at EOF.
+        let _ = out.write_all(&line).and_then(|_| out.flush());
+    });
+    let server = Server::open(run_dir, sink)?;
+    eprintln!("agentic-robot mcp: serving run {} on stdio (MCP {PROTOCOL_VERSION})", run_dir.display());
+    let mut calls = Vec::new();
+    for line in std::io::stdin().lock().lines() {
+        let line = line.context("reading stdin")?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        calls.extend(server.handle_line(&line));
+        calls.retain(|c: &std::thread::JoinHandle<()>| !c.is_finished());
+    }
+    for cancel in server.in_flight.lock().expect("in-flight lock").values() {
+        cancel.cancel();
+    }
+    for c in calls {
+        let _ = c.join();
+    }
+    Ok(())
+}
