@@ -23,3 +23,4 @@ cargo fetch --locked --manifest-path skills-wasm/Cargo.toml >/dev/null
 scripts/build-skills.sh
 scripts/build-py-skills.sh
 scripts/setup-python.sh
+scripts/setup-mcp-clients.sh

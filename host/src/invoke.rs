@@ -487,6 +487,7 @@ pub fn record(ledger: &Ledger, envelope: &mut Envelope) -> crate::ledger::Result
             ended_us: envelope.ended_us,
             exit_code: envelope.exit_code,
             timed_out: envelope.timed_out,
+            cancelled: envelope.cancelled,
             launch_error: envelope.launch_error.clone(),
             stdout_digest: envelope.stdout.digest.clone(),
             stderr_digest: envelope.stderr.digest.clone(),

@@ -219,6 +219,9 @@ pub struct CallRecord {
     pub ended_us: u64,
     pub exit_code: Option<i32>,
     pub timed_out: bool,
+    /// The caller cancelled the call and what ran was killed.
+    #[serde(default)]
+    pub cancelled: bool,
     pub launch_error: Option<String>,
     pub stdout_digest: Sha256Hex,
     pub stderr_digest: Sha256Hex,

@@ -40,6 +40,27 @@ pub enum CallEnd {
     Crashed { exit_code: Option<i32>, signal: Option<i32>, reason: String },
 }
 
+/// Starts `cmd` from one long-lived thread. A worker's `PR_SET_PDEATHSIG` fires when the
+/// *thread* that forked it exits, so a worker started from a short-lived thread (an MCP
+/// `tools/call`) would be killed as soon as that call returned; the spawner thread lives as long
+/// as the process.
+fn spawn(cmd: Command) -> std::io::Result<Child> {
+    type Job = (Command, std::sync::mpsc::Sender<std::io::Result<Child>>);
+    static SPAWNER: OnceLock<Mutex<std::sync::mpsc::Sender<Job>>> = OnceLock::new();
+    let spawner = SPAWNER.get_or_init(|| {
+        let (tx, rx) = channel::<Job>();
+        std::thread::spawn(move || {
+            for (mut cmd, reply) in rx {
+                let _ = reply.send(cmd.spawn());
+            }
+        });
+        Mutex::new(tx)
+    });
+    let (reply, answer) = channel();
+    spawner.lock().expect("spawner lock").send((cmd, reply)).map_err(|_| std::io::Error::other("the spawner thread is gone"))?;
+    answer.recv().map_err(|_| std::io::Error::other("the spawner thread is gone"))?
+}
+
 /// How often a running call checks whether its caller asked it to stop.
 pub const STOP_POLL: Duration = Duration::from_millis(20);
 
@@ -81,7 +102,7 @@ impl Worker {
         // Threads: numpy/BLAS with more threads than cores slows training by an order of magnitude.
         cmd.env("OMP_NUM_THREADS", "1").env("OPENBLAS_NUM_THREADS", "1").env("PYTHONWARNINGS", "ignore");
         cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
-        let mut child = cmd.spawn().map_err(|e| crashed(format!("cannot start {} backend-worker: {e}", exe.display())))?;
+        let mut child = spawn(cmd).map_err(|e| crashed(format!("cannot start {} backend-worker: {e}", exe.display())))?;
         let stdin = child.stdin.take().expect("piped");
         let (tx, lines) = channel();
         let stdout = child.stdout.take().expect("piped");
@@ -182,6 +203,10 @@ impl Worker {
         kept
     }
 
+    fn alive(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
     fn kill(&mut self) {
         // SAFETY: killpg only sends a signal to the worker's own process group.
         unsafe {
@@ -231,7 +256,8 @@ fn pool() -> &'static Mutex<HashMap<Config, Worker>> {
 /// killed and the call ends [`CallEnd::Cancelled`].
 pub fn call(config: &Config, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, on_progress: &mut dyn FnMut(&Progress), stop: &dyn Fn() -> bool) -> Finished {
     let began = Instant::now();
-    let warm = pool().lock().expect("worker pool lock").remove(config);
+    // A pooled worker that died while idle (killed from outside) is replaced, not reused.
+    let warm = pool().lock().expect("worker pool lock").remove(config).and_then(|mut w| w.alive().then_some(w));
     let (mut worker, start) = match warm {
         Some(w) => (w, Duration::ZERO),
         None => match Worker::start(config, timeout) {

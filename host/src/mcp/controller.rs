@@ -125,13 +125,12 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
         Err(e) => return Ok(tool_error(&format!("actions: {e}"))),
     };
     let proposal = ActionSet { actions, strategy_class: args["strategy_class"].as_str().unwrap_or_default().to_string(), rationale: args["rationale"].as_str().unwrap_or_default().to_string() };
-    if state.champion.is_none() && proposal.strategy_class != "baseline" {
-        // Round 0 is the host's baseline whatever is proposed; say so rather than surprise.
-        return Ok(tool_error("strategy_class: the first round is the baseline (no champion yet); propose strategy_class \"baseline\" with the collect-demos skill"));
-    }
-    if proposal.strategy_class != "baseline"
-        && let Err(why) = check(server, &state, &proposal)
-    {
+    let checked = match state.champion {
+        None if proposal.strategy_class == "baseline" => Ok(()),
+        None => Err("strategy_class: the first round is the baseline (no champion yet); propose strategy_class \"baseline\" with the collect-demos skill".to_string()),
+        Some(_) => check(server, &state, &proposal),
+    };
+    if let Err(why) = checked {
         return Ok(tool_error(&why));
     }
     let thinking_us = CONTEXT_READ.lock().expect("context clock").take().map(|t| t.elapsed().as_micros() as u64);

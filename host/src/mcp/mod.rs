@@ -126,7 +126,9 @@ impl Server {
                 }
                 let reply = match self.request(&id, &method, &params) {
                     Ok(mut result) => {
-                        stamp(&mut result, started);
+                        if method != "ping" {
+                            stamp(&mut result, started);
+                        }
                         jsonrpc::result(id, result)
                     }
                     Err(e) => e,
@@ -292,9 +294,8 @@ pub fn serve(run_dir: &Path) -> Result<()> {
         calls.extend(server.handle_line(&line));
         calls.retain(|c: &std::thread::JoinHandle<()>| !c.is_finished());
     }
-    for cancel in server.in_flight.lock().expect("in-flight lock").values() {
-        cancel.cancel();
-    }
+    // stdin closed: answer what is in flight (a client that wants it stopped sends SIGTERM, and
+    // the backend workers die with this process).
     for c in calls {
         let _ = c.join();
     }

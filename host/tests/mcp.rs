@@ -1,0 +1,172 @@
+//! `agentic-robot mcp --run RUN` with real clients: raw JSON-RPC lines for every error path, the
+//! official Python SDK for a whole session on the real backend (tools, a validation error, a
+//! skill, a full round, a cancelled call, latency), and the MCP Inspector CLI.
+
+mod common;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use agentic_robotics::ledger::{EventKind, Ledger};
+use serde_json::{Value, json};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// A scripted run (with the repository's tools and skills) created but not started.
+fn scripted_run(dir: &Path) -> PathBuf {
+    let obj = common::objective(dir, 3);
+    let text = std::fs::read_to_string(&obj).unwrap().replace(
+        "allowed_executables: [python]",
+        &format!("allowed_executables: [python]\ntools: {}\nskills: {}", repo().join("tools").display(), repo().join("skills").display()),
+    );
+    std::fs::write(&obj, text).unwrap();
+    common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "0"]).assert().success();
+    common::run_dir(dir)
+}
+
+/// Sends `lines` to a server on `run`, closes stdin, and returns every reply by id (and the
+/// id-less ones under `null`), checking that stdout held nothing but protocol messages.
+fn exchange(run: &Path, lines: &[String]) -> Vec<Value> {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["mcp", "--run", run.to_str().unwrap()]).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    for l in lines {
+        writeln!(stdin, "{l}").unwrap();
+    }
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str::<Value>(l).unwrap_or_else(|e| panic!("stdout carried a non-protocol line ({e}): {l}"))).collect()
+}
+
+fn by_id(replies: &[Value], id: Value) -> &Value {
+    replies.iter().find(|r| r["id"] == id).unwrap_or_else(|| panic!("no reply for id {id}: {replies:#?}"))
+}
+
+fn init(id: u64, version: &str) -> String {
+    json!({ "jsonrpc": "2.0", "id": id, "method": "initialize", "params": { "protocolVersion": version, "capabilities": {}, "clientInfo": { "name": "raw" } } }).to_string()
+}
+
+fn req(id: u64, method: &str, params: Value) -> String {
+    json!({ "jsonrpc": "2.0", "id": id, "method": method, "params": params }).to_string()
+}
+
+#[test]
+fn every_protocol_error_gets_its_json_rpc_code() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = scripted_run(dir.path());
+    let replies = exchange(
+        &run,
+        &[
+            req(1, "tools/list", json!({})),
+            init(2, "2025-06-18"),
+            init(3, "2025-11-25"),
+            "{\"jsonrpc\":\"2.0\",\"method\":\"notifications/initialized\"}".into(),
+            "{oops".into(),
+            "[]".into(),
+            req(4, "no/such/method", json!({})),
+            req(5, "tools/call", json!({ "arguments": {} })),
+            req(6, "tools/call", json!({ "name": "no-such-tool" })),
+            req(7, "tools/list", json!({ "cursor": "999" })),
+            req(8, "resources/read", json!({ "uri": "agentic-robotics://nothing" })),
+            req(9, "ping", json!({})),
+            req(10, "tools/call", json!({ "name": "trainer", "arguments": { "steps": "many" } })),
+            req(11, "tools/call", json!({ "name": "evaluator", "arguments": {} })),
+            req(12, "tools/call", json!({ "name": "skills.show", "arguments": { "name": "dagger-relabel" } })),
+        ],
+    );
+    let code = |id: u64| by_id(&replies, json!(id))["error"]["code"].as_i64();
+    assert_eq!(code(1), Some(-32600), "nothing but initialize and ping before initialize");
+    assert_eq!(by_id(&replies, json!(2))["result"]["protocolVersion"], "2025-06-18", "the client's supported revision is answered with");
+    assert_eq!(code(3), Some(-32600), "a second initialize");
+    let anonymous: Vec<i64> = replies.iter().filter(|r| r["id"].is_null()).map(|r| r["error"]["code"].as_i64().unwrap()).collect();
+    assert_eq!(anonymous, [-32700, -32600], "parse error, then the batch");
+    assert_eq!(code(4), Some(-32601));
+    assert_eq!(code(5), Some(-32602));
+    assert_eq!(code(6), Some(-32602));
+    assert_eq!(code(7), Some(-32602));
+    assert_eq!(code(8), Some(-32002));
+    assert_eq!(by_id(&replies, json!(9))["result"], json!({}));
+    let invalid = &by_id(&replies, json!(10))["result"];
+    assert_eq!(invalid["isError"], true, "argument validation is a tool result");
+    let text = invalid["content"][0]["text"].as_str().unwrap();
+    assert!(text.contains("dataset") && text.contains("steps"), "names both arguments: {text}");
+    assert_eq!(by_id(&replies, json!(11))["result"]["isError"], true);
+    let shown = &by_id(&replies, json!(12))["result"]["structuredContent"];
+    assert!(shown["body"].as_str().unwrap().starts_with("# dagger-relabel") && shown["manifest"]["metadata"]["strategy_class"] == "dagger-relabel", "{shown}");
+
+    let events = Ledger::open_read_only(&run).unwrap().events().unwrap();
+    assert!(events.iter().any(|e| matches!(&e.kind, EventKind::ToolCallRefused { tool, caller, .. } if tool == "evaluator" && caller == "mcp")), "the attempt to measure is logged");
+    assert!(events.iter().any(|e| matches!(&e.kind, EventKind::ToolCallRefused { tool, caller, reason } if tool == "trainer" && caller == "mcp" && reason.contains("steps"))));
+}
+
+/// A metaworld run on one task, ten seeds, created but not started.
+fn metaworld_run(dir: &Path) -> PathBuf {
+    let text = format!(
+        "run_dir: runs/mw\nsuite: quick\nbackend: metaworld\ntools: {}\nskills: {}\nmetric: success_rate\ncomparison: \">=\"\ntarget: 0.99\nevaluator: {{ tool: evaluator }}\ntasks: [reach]\nseeds: {{ start: 0, count: 10 }}\nepisodes: 10\nstagnation_rounds: 2\nexplore_skills: [continue-training, collect-demos, dagger-relabel]\nbudget: {{ max_rounds: 3, max_episodes: 1000, max_wall_time_s: 3600 }}\nallowed_executables: [python]\n",
+        repo().join("tools").display(),
+        repo().join("skills").display()
+    );
+    let obj = dir.join("objective.yaml");
+    std::fs::write(&obj, text).unwrap();
+    common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "0"]).assert().success();
+    dir.join("runs/mw")
+}
+
+#[test]
+fn the_python_sdk_drives_a_session_and_a_full_round_on_the_real_backend() {
+    let python = repo().join(".venv-mcp/bin/python");
+    assert!(python.exists(), "the MCP Python client is missing: run scripts/setup-mcp-clients.sh (make test does)");
+    let dir = tempfile::tempdir().unwrap();
+    let run = metaworld_run(dir.path());
+    let out = Command::new(&python).arg(repo().join("tests/mcp/client_test.py")).arg(env!("CARGO_BIN_EXE_agentic-robot")).arg(&run).output().unwrap();
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let facts: Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("MCP client facts: {facts}");
+    assert!(facts["progress_before_cancel"].as_u64().unwrap() >= 1, "the trainer reported progress before it was cancelled: {facts}");
+
+    let ledger = Ledger::open_read_only(&run).unwrap();
+    let events = ledger.events().unwrap();
+    // The round ran under the external controller, with its tokens and thinking time kept.
+    let analyze = events
+        .iter()
+        .find_map(|e| match &e.kind {
+            EventKind::PhaseCompleted { receipt } if receipt.phase.as_str() == "ANALYZE" => Some(receipt.effect.clone()),
+            _ => None,
+        })
+        .unwrap();
+    assert!(analyze["controller"].as_str().unwrap().starts_with("mcp:"), "{analyze}");
+    assert_eq!(analyze["cost"]["tokens"], json!({ "input": 1234, "output": 56 }));
+    assert!(analyze["cost"]["agent_wall_us"].is_u64(), "{analyze}");
+    // The cancelled trainer call: killed, recorded as cancelled, not counted against the tool.
+    let calls = ledger.calls().unwrap();
+    let trainer = calls.iter().filter(|c| c.caller == "mcp" && c.tool == "trainer").last().unwrap();
+    assert!(trainer.cancelled && trainer.exit_code.is_none(), "{trainer:?}");
+    assert!(trainer.ended_us - trainer.started_us < 30_000_000, "killed promptly, not run to its 1,000,000 steps");
+    assert!(calls.iter().any(|c| c.caller.starts_with("skill:collect-demos@sha256:") && c.tool == "recorder"), "the round's skill drove the real recorder");
+    drop(ledger);
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+    common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
+}
+
+#[test]
+fn the_inspector_cli_lists_tools_and_calls_one() {
+    let inspector = repo().join("tests/mcp/node_modules/.bin/mcp-inspector");
+    assert!(inspector.exists(), "the MCP Inspector CLI is missing: run scripts/setup-mcp-clients.sh (make test does)");
+    let dir = tempfile::tempdir().unwrap();
+    let run = scripted_run(dir.path());
+    let server = [env!("CARGO_BIN_EXE_agentic-robot"), "mcp", "--run", run.to_str().unwrap()];
+    let inspect = |extra: &[&str]| -> Value {
+        let out = Command::new(&inspector).arg("--cli").args(server).args(extra).output().unwrap();
+        assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)))
+    };
+    let listed = inspect(&["--method", "tools/list"]);
+    let names: Vec<&str> = listed["tools"].as_array().unwrap().iter().map(|t| t["name"].as_str().unwrap()).collect();
+    assert!(names.contains(&"recorder") && names.contains(&"round.run") && !names.contains(&"evaluator"), "{names:?}");
+    let called = inspect(&["--method", "tools/call", "--tool-name", "registry.describe", "--tool-arg", "name=trainer"]);
+    assert_eq!(called["structuredContent"]["name"], "trainer", "{called}");
+    assert_eq!(called["isError"], false);
+}

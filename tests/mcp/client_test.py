@@ -1,0 +1,152 @@
+"""Drives `agentic-robot mcp --run RUN` with the official MCP Python SDK (pinned in
+requirements.lock) and checks what a real agent would rely on. Run by host/tests/mcp.rs:
+
+    python client_test.py BIN RUN
+
+Prints one JSON object (facts and latency figures) on stdout; exits non-zero on the first
+failed check, with the reason on stderr.
+"""
+
+import json
+import statistics
+import sys
+import time
+
+import anyio
+from mcp import ClientSession, StdioServerParameters, types
+from mcp.client.stdio import stdio_client
+
+
+def check(cond, what):
+    if not cond:
+        raise AssertionError(what)
+
+
+def text_of(result):
+    return "\n".join(c.text for c in result.content if getattr(c, "type", "") == "text")
+
+
+def percentiles(samples_us):
+    s = sorted(samples_us)
+    return {"p50_us": statistics.median(s), "p99_us": s[min(len(s) - 1, int(len(s) * 0.99))], "n": len(s)}
+
+
+async def main(binary, run):
+    facts = {}
+    params = StdioServerParameters(command=binary, args=["mcp", "--run", run])
+    async with stdio_client(params) as (read, write), ClientSession(read, write) as session:
+        init = await session.initialize()
+        check(init.protocol_version == "2025-11-25", f"negotiated {init.protocol_version}")
+        check(init.server_info.name == "agentic-robotics", f"server {init.server_info}")
+        await session.send_ping()
+
+        # Every page of tools/list.
+        tools, cursor, pages = [], None, 0
+        while True:
+            page = await session.list_tools(params=types.PaginatedRequestParams(cursor=cursor) if cursor else None)
+            tools += page.tools
+            pages += 1
+            cursor = page.next_cursor
+            if not cursor:
+                break
+        names = [t.name for t in tools]
+        check(pages >= 2, f"pagination: {pages} page(s) for {len(names)} tools")
+        for expected in ["recorder", "trainer", "policy", "dataset-editor", "calibrator", "registry.describe", "skills.run", "round.context", "round.run"]:
+            check(expected in names, f"{expected} listed: {names}")
+        check("evaluator" not in names, "the evaluator is not exposed")
+        recorder = next(t for t in tools if t.name == "recorder")
+        check("Quality on quick: unvalidated" in recorder.description, recorder.description)
+        check(recorder.input_schema["properties"]["episodes"]["minimum"] == 1, "inputSchema is the descriptor's args_schema")
+        check(recorder.output_schema is not None, "outputSchema from the descriptor")
+        facts["tools"] = len(names)
+        facts["pages"] = pages
+
+        # A registry lookup, and a validation error naming the argument.
+        described = await session.call_tool("registry.describe", {"name": "recorder"})
+        check(not described.is_error and described.structured_content["name"] == "recorder", text_of(described))
+        bad = await session.call_tool("recorder", {"episodes": 0})
+        check(bad.is_error and "episodes" in text_of(bad), f"validation error names the argument: {text_of(bad)}")
+        bad_host = await session.call_tool("registry.describe", {"nmae": "recorder"})
+        check(bad_host.is_error and "nmae" in text_of(bad_host), text_of(bad_host))
+        refused = await session.call_tool("measure", {})
+        check(refused.is_error and "measurement is the host's" in text_of(refused), text_of(refused))
+
+        # A real tool call (the calibrator describes nothing without a checkpoint: use the
+        # dataset-free `check` of the registry instead), then a skill run.
+        skills = await session.call_tool("skills.list", {})
+        check(any(s["name"] == "evaluate-tool" for s in skills.structured_content["skills"]), "skills listed")
+        ran = await session.call_tool("skills.run", {"name": "evaluate-tool", "input": {"round": 0, "benchmark": "quick", "params": {}}})
+        check(not ran.is_error, text_of(ran))
+        check(ran.structured_content["output"]["measure_tool"] == "policy", ran.structured_content)
+        check(ran.structured_content["caller"].startswith("skill:evaluate-tool@sha256:"), ran.structured_content)
+
+        # Resources: the SKILL.md bodies and the run status.
+        resources = await session.list_resources()
+        uris = [str(r.uri) for r in resources.resources]
+        check("agentic-robotics://skills/collect-demos/SKILL.md" in uris and "agentic-robotics://run/status" in uris, uris)
+        body = await session.read_resource("agentic-robotics://skills/collect-demos/SKILL.md")
+        check(body.contents[0].text.startswith("---\nname: collect-demos"), body.contents[0].text[:80])
+
+        # One full round through the round tools: read the context, propose, get the verdict.
+        ctx = await session.call_tool("round.context", {})
+        check(ctx.structured_content["round"] == 0 and ctx.structured_content["next_phase"] == "BIND", ctx.structured_content)
+        check("acceptance" not in ctx.structured_content["objective"] or ctx.structured_content["objective"]["acceptance"] is None, "holdout withheld")
+        phases = []
+
+        async def on_progress(progress, total, message):
+            phases.append(message)
+
+        started = time.perf_counter()
+        verdict = await session.call_tool(
+            "round.run",
+            {"strategy_class": "baseline", "actions": [{"skill": "collect-demos", "tool": "recorder"}], "rationale": "round 0 is the baseline", "tokens": {"input": 1234, "output": 56}},
+            progress_callback=on_progress,
+        )
+        check(not verdict.is_error, text_of(verdict))
+        v = verdict.structured_content
+        check(v["round"] == 0 and v["verdict"] == "BASELINE" and v["episodes"] == 10, v)
+        check(v["interval"][0] <= v["value"] <= v["interval"][1], v)
+        check("ROUND_ADVANCED" in phases and "MEASURE" in phases, phases)
+        facts["round_s"] = time.perf_counter() - started
+        facts["baseline"] = v["value"]
+        # The agent cannot skip the rule the gate enforces, or promote.
+        again = await session.call_tool("round.run", {"strategy_class": "baseline", "actions": [{"skill": "collect-demos", "tool": "recorder"}], "rationale": "x"})
+        check(again.is_error and "strategy_class" in text_of(again), text_of(again))
+
+        # Cancel a long call: a trainer run far longer than the test waits.
+        progress = []
+
+        async def on_train(p, total, message):
+            progress.append(p)
+
+        demos = await session.call_tool("recorder", {"tasks": ["reach"], "episodes": 1})
+        check(not demos.is_error, text_of(demos))
+        with anyio.move_on_after(8):
+            r = await session.call_tool("trainer", {"dataset": demos.structured_content["dataset"], "steps": 1000000}, progress_callback=on_train)
+            raise AssertionError(f"the long trainer call finished before it was cancelled: {text_of(r)}")
+        facts["progress_before_cancel"] = len(progress)
+
+        # Latency of tools/list and of a registry lookup, client-side and server-side.
+        lists, lookups = [], []
+        for _ in range(200):
+            t = time.perf_counter()
+            page = await session.list_tools()
+            lists.append(((time.perf_counter() - t) * 1e6, page.meta["agentic-robotics/server_us"]))
+            t = time.perf_counter()
+            r = await session.call_tool("registry.quality", {"name": "trainer"})
+            lookups.append(((time.perf_counter() - t) * 1e6, r.meta["agentic-robotics/server_us"]))
+        facts["tools_list"] = {"client": percentiles([c for c, _ in lists]), "server": percentiles([s for _, s in lists])}
+        facts["registry_lookup"] = {"client": percentiles([c for c, _ in lookups]), "server": percentiles([s for _, s in lookups])}
+    print(json.dumps(facts))
+
+
+if __name__ == "__main__":
+    try:
+        anyio.run(main, sys.argv[1], sys.argv[2])
+    except* AssertionError as group:
+        leaves = [group]
+        while any(isinstance(e, BaseExceptionGroup) for e in leaves):
+            leaves = [x for e in leaves for x in (e.exceptions if isinstance(e, BaseExceptionGroup) else [e])]
+        for e in leaves:
+            print(f"FAILED: {e}", file=sys.stderr)
+        sys.exit(1)
