@@ -45,7 +45,7 @@ fn the_worker_survives_nothing_it_should_not_and_the_host_survives_everything() 
 
     // The call runs in the requested directory with the arguments it was given.
     let cwd = tempfile::tempdir().unwrap();
-    let echoed = backend::call(&config(), "faulty:echo", &json!({"a": [1, 2]}), cwd.path(), Duration::from_secs(30), &mut |_| {});
+    let echoed = backend::call(&config(), "faulty:echo", &json!({"a": [1, 2]}), cwd.path(), Duration::from_secs(30), &mut |_| {}, &|| false);
     let echoed = ok(&echoed);
     assert_eq!(echoed["args"], json!({"a": [1, 2]}));
     assert_eq!(PathBuf::from(echoed["cwd"].as_str().unwrap()).canonicalize().unwrap(), cwd.path().canonicalize().unwrap());
@@ -68,7 +68,7 @@ fn the_worker_survives_nothing_it_should_not_and_the_host_survives_everything() 
     // Progress reaches the host in order.
     let mut seen = Vec::new();
     let cwd = tempfile::tempdir().unwrap();
-    let reported = backend::call(&config(), "faulty:report", &json!({"n": 4}), cwd.path(), Duration::from_secs(30), &mut |p| seen.push((p.done, p.total)));
+    let reported = backend::call(&config(), "faulty:report", &json!({"n": 4}), cwd.path(), Duration::from_secs(30), &mut |p| seen.push((p.done, p.total)), &|| false);
     assert_eq!(ok(&reported), json!(4));
     assert_eq!(seen, vec![(1, 4), (2, 4), (3, 4), (4, 4)]);
 
@@ -91,6 +91,15 @@ fn the_worker_survives_nothing_it_should_not_and_the_host_survives_everything() 
     let pid_after = ok(&call("faulty:pid", json!({}), 30.0)).as_u64().unwrap();
     assert_ne!(json!(pid_after), after);
     assert!(!std::path::Path::new(&format!("/proc/{}", after.as_u64().unwrap())).exists(), "the timed-out worker is gone");
+
+    // A caller's stop kills the worker mid-call (an MCP cancel), and the next call works again.
+    let began = std::time::Instant::now();
+    let stop_at = began + Duration::from_millis(300);
+    let cancelled = backend::call(&config(), "faulty:hang", &json!({"seconds": 60}), std::env::temp_dir().as_path(), Duration::from_secs(30), &mut |_| {}, &|| std::time::Instant::now() >= stop_at);
+    assert_eq!(cancelled.end, CallEnd::Cancelled);
+    assert!(began.elapsed() < Duration::from_secs(5), "stopped promptly: {:?}", began.elapsed());
+    assert!(!std::path::Path::new(&format!("/proc/{pid_after}")).exists(), "the cancelled worker is gone");
+    assert_ne!(ok(&call("faulty:pid", json!({}), 30.0)).as_u64().unwrap(), pid_after);
 
     // Bad entry points are answered, not fatal.
     let bad = call("faulty", json!({}), 30.0);
