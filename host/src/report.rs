@@ -29,7 +29,21 @@ pub struct RoundRow {
     /// The champion's value after this round's verdict.
     pub champion: Option<f64>,
     pub e_value: Option<f64>,
+    /// Who chose the round (`autopilot`, `mcp:CLIENT`) and what the choice cost.
+    pub controller: String,
     pub controller_ms: f64,
+    /// Tokens an LLM controller reported for the round: (input, output).
+    pub tokens: Option<(u64, u64)>,
+}
+
+impl RoundRow {
+    /// `autopilot, 0.02 ms` or `mcp:claude, 1234 + 56 tokens`.
+    fn controller_cost(&self) -> String {
+        match self.tokens {
+            Some((i, o)) => format!("{}, {i} + {o} tokens", self.controller),
+            None => format!("{}, {:.2} ms", self.controller, self.controller_ms),
+        }
+    }
 }
 
 /// Everything the report shows, gathered from one ledger.
@@ -88,6 +102,8 @@ pub fn gather(run_dir: &Path) -> Result<Facts> {
                         row.class = fx["action_set"]["strategy_class"].as_str().unwrap_or_default().into();
                         row.rationale = fx["action_set"]["rationale"].as_str().unwrap_or_default().into();
                         row.controller_ms = fx["cost"]["wall_us"].as_f64().unwrap_or(0.0) / 1e3;
+                        row.controller = fx["controller"].as_str().unwrap_or_default().into();
+                        row.tokens = fx["cost"]["tokens"]["input"].as_u64().zip(fx["cost"]["tokens"]["output"].as_u64());
                     }
                     Phase::Act => row.summary = fx["candidate"]["summary"].as_str().unwrap_or_default().into(),
                     Phase::Measure => {
@@ -224,10 +240,10 @@ pub fn html(f: &Facts) -> String {
     }
     s.push_str("<h2>Rounds</h2>");
     s.push_str(&table(
-        &["round", "class", "metric", "95% interval", "verdict", "champion", "what it did", "why"],
+        &["round", "class", "metric", "95% interval", "verdict", "champion", "what it did", "why", "chosen by"],
         f.rounds.iter().map(|r| {
             let iv = interval(r).map_or("-".into(), |(lo, hi)| format!("[{lo:.3}, {hi:.3}]"));
-            vec![r.round.to_string(), r.class.clone(), fmt_opt(r.value), iv, r.verdict.clone(), fmt_opt(r.champion), r.summary.clone(), r.rationale.clone()]
+            vec![r.round.to_string(), r.class.clone(), fmt_opt(r.value), iv, r.verdict.clone(), fmt_opt(r.champion), r.summary.clone(), r.rationale.clone(), r.controller_cost()]
         }),
     ));
     if !f.acceptance.is_empty() {
@@ -253,10 +269,10 @@ pub fn html(f: &Facts) -> String {
 /// The Markdown summary (terminals, pull requests).
 pub fn markdown(f: &Facts) -> String {
     let mut s = format!("# Run {}\n\n{} on `{}`, target {:.2}, gate `{}`. {}\n\n", f.run_id, f.metric, f.suite, f.target, f.rule, f.exit.as_deref().unwrap_or("Not exited (resumable)."));
-    s.push_str("| round | class | metric | 95% interval | verdict | champion |\n|---|---|---|---|---|---|\n");
+    s.push_str("| round | class | metric | 95% interval | verdict | champion | chosen by |\n|---|---|---|---|---|---|---|\n");
     for r in &f.rounds {
         let iv = interval(r).map_or("-".into(), |(lo, hi)| format!("[{lo:.3}, {hi:.3}]"));
-        let _ = writeln!(s, "| {} | {} | {} | {iv} | {} | {} |", r.round, r.class, fmt_opt(r.value), r.verdict, fmt_opt(r.champion));
+        let _ = writeln!(s, "| {} | {} | {} | {iv} | {} | {} | {} |", r.round, r.class, fmt_opt(r.value), r.verdict, fmt_opt(r.champion), r.controller_cost());
     }
     for (verdict, reading) in &f.acceptance {
         let _ = writeln!(s, "\nAcceptance: {verdict}, {reading}.");
@@ -283,7 +299,7 @@ mod tests {
     use super::*;
 
     fn facts() -> Facts {
-        let row = |round, verdict: &str, k, champion| RoundRow { round, class: "c".into(), verdict: verdict.into(), successes: Some(k), episodes: Some(100), value: Some(k as f64 / 100.0), champion: Some(champion), ..RoundRow::default() };
+        let row = |round, verdict: &str, k, champion| RoundRow { round, class: "c".into(), verdict: verdict.into(), successes: Some(k), episodes: Some(100), value: Some(k as f64 / 100.0), champion: Some(champion), controller: "autopilot".into(), ..RoundRow::default() };
         Facts { run_id: "run-x".into(), suite: "quick".into(), metric: "success_rate".into(), target: 0.8, rule: "fixed".into(), alpha: 0.05, rounds: vec![row(0, "BASELINE", 30, 0.3), row(1, "PROGRESS", 45, 0.45), row(2, "NO_PROGRESS", 44, 0.45)], ..Facts::default() }
     }
 
@@ -291,7 +307,11 @@ mod tests {
     fn the_markdown_lists_every_round_with_its_wilson_interval() {
         let md = markdown(&facts());
         // Wilson 95% for 45/100: [0.356, 0.548] (hand-checked with z = 1.959964).
-        assert!(md.contains("| 1 | c | 0.450 | [0.356, 0.548] | PROGRESS | 0.450 |"), "{md}");
+        assert!(md.contains("| 1 | c | 0.450 | [0.356, 0.548] | PROGRESS | 0.450 | autopilot, 0.00 ms |"), "{md}");
+        let mut f = facts();
+        f.rounds[2].controller = "mcp:claude".into();
+        f.rounds[2].tokens = Some((1234, 56));
+        assert!(markdown(&f).contains("| 2 | c | 0.440 | [0.347, 0.538] | NO_PROGRESS | 0.450 | mcp:claude, 1234 + 56 tokens |"), "{}", markdown(&f));
         assert_eq!(md.matches("\n| ").count(), 4, "a header and three rounds: {md}");
     }
 

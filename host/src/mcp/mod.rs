@@ -18,6 +18,12 @@
 //!   reason and logged (`tool_call_refused`).
 //! - The holdout stays locked: the objective is shown redacted and calls are bound to the run's
 //!   objective (`CallContext::under`).
+//!
+//! Why not `rmcp` (the official Rust SDK, 3.13 here, which resolves and speaks 2025-11-25): its
+//! stdio transport skips an unparsable line instead of answering `-32700`, which this server
+//! must do, and it brings an async runtime (tokio) to a host whose pipeline, ledger and sandbox
+//! are all synchronous; the protocol surface needed here is a few hundred lines, tested against
+//! the official Python SDK and the Inspector (`host/tests/mcp.rs`).
 
 pub mod catalog;
 pub mod controller;
