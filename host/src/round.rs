@@ -569,26 +569,9 @@ impl<'a> Engine<'a> {
         let (generation, key) = (self.generation, &self.key);
         let (run_id, objective_digest) = (state.run_id.clone(), state.objective_digest.clone());
         let result = self.ledger.write(generation, |w| {
-            let id = w.next(Counter::Measurement)?;
-            let mut record = MeasurementRecord {
-                id,
-                round,
-                generation,
-                owner: "host".into(),
-                suite: o.suite.clone(),
-                metric: o.metric.clone(),
-                candidate_digest: champion.candidate_digest.clone(),
-                evidence_digest: evidence_digest.clone(),
-                value: k as f64 / n as f64,
-                successes: k,
-                episodes: n,
-                outcomes_digest: measure::outcomes_digest(&outcomes),
-                evaluator,
-                signature: String::new(),
-                acceptance_of: Some(champion.round),
-            };
-            record.signature = key.sign(&record.signed(&run_id, &objective_digest));
-            w.put_measurement(&record)?;
+            let reading = Reading { round, generation, candidate_digest: &champion.candidate_digest, evidence_digest: &evidence_digest, outcomes: &outcomes, evaluator, acceptance_of: Some(champion.round) };
+            let record = reading.put_signed(w, key, &o, &run_id, &objective_digest)?;
+            let id = record.id;
             let result = AcceptanceResult {
                 champion_round: champion.round,
                 candidate_digest: champion.candidate_digest.clone(),
@@ -718,7 +701,6 @@ impl<'a> Engine<'a> {
         let Evaluation { raw, evaluator } = self.backend.evaluate(round, &bytes, &episodes, &o.evaluator).context("evaluator failed")?;
         let evidence_digest = self.store.put(&raw)?;
         let parsed = measure::parse_episodes(&raw, &episodes);
-        let (suite, metric) = (o.suite.clone(), o.metric.clone());
         let n = episodes.len() as u64;
         let generation = self.generation;
         match parsed {
@@ -727,27 +709,11 @@ impl<'a> Engine<'a> {
                 let effect_base = json!({ "evidence_digest": evidence_digest, "successes": k, "episodes": n, "owner": "host" });
                 let (run_id, objective_digest) = (state.run_id.clone(), state.objective_digest.clone());
                 let key = &self.key;
+                let o = o.clone();
                 self.complete_with(state, wait, Phase::Measure, effect_base, move |w, s| {
-                    let id = w.next(Counter::Measurement)?;
-                    let mut record = MeasurementRecord {
-                        id,
-                        round,
-                        generation,
-                        owner: "host".into(),
-                        suite,
-                        metric,
-                        candidate_digest: candidate.digest.clone(),
-                        evidence_digest: evidence_digest.clone(),
-                        value: k as f64 / n as f64,
-                        successes: k,
-                        episodes: n,
-                        outcomes_digest: measure::outcomes_digest(&outcomes),
-                        evaluator,
-                        signature: String::new(),
-                        acceptance_of: None,
-                    };
-                    record.signature = key.sign(&record.signed(&run_id, &objective_digest));
-                    w.put_measurement(&record)?;
+                    let reading = Reading { round, generation, candidate_digest: &candidate.digest, evidence_digest: &evidence_digest, outcomes: &outcomes, evaluator, acceptance_of: None };
+                    let record = reading.put_signed(w, key, &o, &run_id, &objective_digest)?;
+                    let id = record.id;
                     w.append(round, EventKind::MeasurementRecorded { measurement: id, owner: "host".into(), evidence_digest: evidence_digest.clone() })?;
                     s.episodes_spent += n;
                     s.round.measurement = Some(record);
@@ -959,6 +925,45 @@ impl<'a> Engine<'a> {
             w.put_state(&fresh)
         })?;
         Ok(())
+    }
+}
+
+/// What the host measured, before the ledger numbers and signs it.
+struct Reading<'a> {
+    round: u64,
+    generation: u64,
+    candidate_digest: &'a str,
+    evidence_digest: &'a str,
+    outcomes: &'a [EpisodeOutcome],
+    evaluator: EvaluatorProvenance,
+    acceptance_of: Option<u64>,
+}
+
+impl Reading<'_> {
+    /// Numbers the measurement, signs it under this run's identity and stores it, in `w`'s
+    /// transaction. The metric is recomputed here from the outcomes.
+    fn put_signed(self, w: &mut Writer, key: &signing::Key, o: &Objective, run_id: &str, objective_digest: &str) -> LedgerResult<MeasurementRecord> {
+        let (k, n) = (measure::successes(self.outcomes), self.outcomes.len() as u64);
+        let mut record = MeasurementRecord {
+            id: w.next(Counter::Measurement)?,
+            round: self.round,
+            generation: self.generation,
+            owner: "host".into(),
+            suite: o.suite.clone(),
+            metric: o.metric.clone(),
+            candidate_digest: self.candidate_digest.to_string(),
+            evidence_digest: self.evidence_digest.to_string(),
+            value: k as f64 / n as f64,
+            successes: k,
+            episodes: n,
+            outcomes_digest: measure::outcomes_digest(self.outcomes),
+            evaluator: self.evaluator,
+            signature: String::new(),
+            acceptance_of: self.acceptance_of,
+        };
+        record.signature = key.sign(&record.signed(run_id, objective_digest));
+        w.put_measurement(&record)?;
+        Ok(record)
     }
 }
 
