@@ -170,3 +170,67 @@ fn the_inspector_cli_lists_tools_and_calls_one() {
     assert_eq!(called["structuredContent"]["name"], "trainer", "{called}");
     assert_eq!(called["isError"], false);
 }
+
+/// One `tools/call` in a fresh session; returns its result.
+fn call_once(run: &Path, name: &str, arguments: Value) -> Value {
+    let replies = exchange(run, &[init(1, "2025-11-25"), req(2, "tools/call", json!({ "name": name, "arguments": arguments }))]);
+    by_id(&replies, json!(2))["result"].clone()
+}
+
+fn proposal(class: &str, tool: &str) -> Value {
+    json!({ "strategy_class": class, "actions": [{ "skill": class, "tool": tool }], "rationale": format!("try {class}") })
+}
+
+/// The external controller's proposals are checked whole before anything is written, and the
+/// rules the autopilot obeys bind it too: baseline first, measured tools, the forced switch.
+#[test]
+fn round_run_refuses_what_the_host_owns_and_runs_what_it_may() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = scripted_run(dir.path());
+    let error = |r: &Value| -> String {
+        assert_eq!(r["isError"], true, "{r}");
+        r["content"][0]["text"].as_str().unwrap().to_string()
+    };
+    assert!(error(&call_once(&run, "round.run", proposal("continue-training", "trainer"))).starts_with("strategy_class: the first round is the baseline"));
+    let events_before = Ledger::open_read_only(&run).unwrap().events().unwrap().len();
+    let baseline = call_once(&run, "round.run", json!({ "strategy_class": "baseline", "actions": [{ "skill": "collect-demos", "tool": "recorder" }], "rationale": "baseline" }));
+    assert_eq!(baseline["structuredContent"]["verdict"], "BASELINE", "{baseline}");
+    assert!(Ledger::open_read_only(&run).unwrap().events().unwrap().len() > events_before);
+
+    let refused = [
+        (proposal("yoga", "trainer"), "strategy_class: `yoga` is not a class this backend carries out"),
+        (proposal("dagger-relabel", "policy"), "actions[0].tool: policy is unvalidated"),
+        (json!({ "strategy_class": "continue-training", "actions": [{ "skill": "continue-training", "tool": "trainer", "params": 3 }], "rationale": "x" }), "invalid arguments for round.run: actions[0].params: 3 is not of types"),
+        (json!({ "strategy_class": "collect-demos", "actions": [{ "skill": "dagger-relabel", "tool": "policy" }], "rationale": "x" }), "actions[0].skill: the round runs the strategy class's skill, `collect-demos`, first"),
+    ];
+    let ledger_len = || Ledger::open_read_only(&run).unwrap().events().unwrap().len();
+    let before = ledger_len();
+    for (p, why) in refused {
+        let text = error(&call_once(&run, "round.run", p));
+        assert!(text.starts_with(why), "{text}");
+    }
+    assert_eq!(ledger_len(), before, "a refused proposal writes nothing");
+
+    // Measure the policy tool first, then the class that leads with it may run.
+    let measured = call_once(&run, "round.run", proposal("evaluate-tool", "policy"));
+    assert_eq!(measured["structuredContent"]["round"], 1, "{measured}");
+    let dagger = call_once(&run, "round.run", proposal("dagger-relabel", "policy"));
+    assert_eq!(dagger["structuredContent"]["round"], 2, "{dagger}");
+    let ledger = Ledger::open_read_only(&run).unwrap();
+    assert!(ledger.quality_of("policy", "quick").unwrap().is_some(), "the evaluate-tool round set the policy's quality");
+    let controllers: Vec<String> = ledger
+        .events()
+        .unwrap()
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::PhaseCompleted { receipt } if receipt.phase.as_str() == "ANALYZE" => Some(receipt.effect["controller"].as_str().unwrap().to_string()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(controllers, ["mcp:raw"; 3]);
+    drop(ledger);
+    // The run's budget is 3 rounds: the next proposal finds the run exited.
+    let exited = call_once(&run, "round.run", proposal("continue-training", "trainer"));
+    assert_eq!(exited["structuredContent"]["exited"]["reason"], "EXIT_BUDGET_SPENT", "{exited}");
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+}

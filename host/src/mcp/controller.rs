@@ -7,9 +7,6 @@
 //! token usage and its thinking time (since it last read the context) are kept in ANALYZE's
 //! `cost`.
 
-use std::sync::Mutex;
-use std::time::Instant;
-
 use anyhow::Result;
 use serde_json::{Value, json};
 
@@ -18,10 +15,8 @@ use super::catalog::{CallError, structured, tool_error};
 use crate::campaign::{self, EVALUATE_TOOL};
 use crate::gate::{self, Counts};
 use crate::invoke::Cancel;
-use crate::round::{Action, ActionSet, Controller, Engine, Phase, RoundContext, RunState, Step};
-
-/// When the agent last read the round context (its thinking time runs from there).
-static CONTEXT_READ: Mutex<Option<Instant>> = Mutex::new(None);
+use crate::registry::Status;
+use crate::round::{Action, ActionSet, Controller, Engine, Phase, RoundContext, RunState, Step, ToolStanding};
 
 /// The external controller of one round: it answers ANALYZE with the agent's proposal.
 struct External {
@@ -48,7 +43,7 @@ fn interval(successes: u64, episodes: u64) -> Value {
 
 /// The round context: what a controller needs to choose, with the holdout withheld.
 pub fn context(server: &Server) -> Result<Value> {
-    *CONTEXT_READ.lock().expect("context clock") = Some(Instant::now());
+    *server.context_read.lock().expect("context clock") = Some(std::time::Instant::now());
     let state = server.ledger.state()?;
     let o = crate::acceptance::redacted(&server.loaded.objective);
     let backend = campaign::backend_for(&server.loaded, &server.ledger)?;
@@ -82,8 +77,9 @@ pub fn context(server: &Server) -> Result<Value> {
     }))
 }
 
-/// Checks a proposal against the run as it stands; the error names the field.
-fn check(server: &Server, state: &RunState, p: &ActionSet) -> Result<(), String> {
+/// Checks a proposal against the run as it stands and the backend's tools; the error names the
+/// field.
+fn check(server: &Server, state: &RunState, tools: &[ToolStanding], p: &ActionSet) -> Result<(), String> {
     let o = &server.loaded.objective;
     let classes = campaign::classes_for(o.backend);
     if !classes.contains(&p.strategy_class.as_str()) {
@@ -95,16 +91,22 @@ fn check(server: &Server, state: &RunState, p: &ActionSet) -> Result<(), String>
     if p.strategy_class == EVALUATE_TOOL && state.champion.is_none() {
         return Err("strategy_class: evaluate-tool needs a champion to measure; the first round is the baseline".into());
     }
+    if p.actions[0].skill != p.strategy_class {
+        return Err(format!("actions[0].skill: the round runs the strategy class's skill, `{}`, first", p.strategy_class));
+    }
     for (i, a) in p.actions.iter().enumerate() {
         if a.skill != EVALUATE_TOOL && campaign::skill_standing(o, state, &a.skill).is_none() {
             return Err(format!("actions[{i}].skill: {} may not run unattended: it is neither validated nor listed in the objective's explore_skills (a deprecated skill never runs)", a.skill));
         }
-        if !(a.params.is_null() || a.params.is_object()) {
-            return Err(format!("actions[{i}].params: expected an object"));
+        // A tool the backend does not list is the skill's business; a listed one must be usable.
+        match tools.iter().find(|t| t.name == a.tool) {
+            None => {}
+            Some(t) if t.quality.status == Status::Deprecated => return Err(format!("actions[{i}].tool: {} is deprecated ({})", t.name, t.quality.note)),
+            Some(t) if t.measurable && !t.quality.status.unattended_ok() && p.strategy_class != EVALUATE_TOOL => {
+                return Err(format!("actions[{i}].tool: {} is {} ({}); measure it first (strategy_class evaluate-tool)", t.name, t.quality.status.as_str(), t.quality.note));
+            }
+            Some(_) => {}
         }
-    }
-    if p.actions[0].skill != p.strategy_class {
-        return Err(format!("actions[0].skill: the round runs the strategy class's skill, `{}`, first", p.strategy_class));
     }
     Ok(())
 }
@@ -125,21 +127,23 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
         Err(e) => return Ok(tool_error(&format!("actions: {e}"))),
     };
     let proposal = ActionSet { actions, strategy_class: args["strategy_class"].as_str().unwrap_or_default().to_string(), rationale: args["rationale"].as_str().unwrap_or_default().to_string() };
+    let mut backend = campaign::backend_for(&server.loaded, &server.ledger)?;
+    let o = &server.loaded.objective;
+    let tools = backend.tool_standings(&server.ledger, &o.suite, o.quality_threshold(), state.champion.as_ref())?;
     let checked = match state.champion {
         None if proposal.strategy_class == "baseline" => Ok(()),
         None => Err("strategy_class: the first round is the baseline (no champion yet); propose strategy_class \"baseline\" with the collect-demos skill".to_string()),
-        Some(_) => check(server, &state, &proposal),
+        Some(_) => check(server, &state, &tools, &proposal),
     };
     if let Err(why) = checked {
         return Ok(tool_error(&why));
     }
-    let thinking_us = CONTEXT_READ.lock().expect("context clock").take().map(|t| t.elapsed().as_micros() as u64);
+    let thinking_us = server.context_read.lock().expect("context clock").take().map(|t| t.elapsed().as_micros() as u64);
     let mut cost = json!({ "agent_wall_us": thinking_us });
     if let Some(t) = args.get("tokens") {
         cost["tokens"] = t.clone();
     }
     let mut controller = External { name: format!("mcp:{}", server.client_name()), proposal: Some(proposal), cost };
-    let mut backend = campaign::backend_for(&server.loaded, &server.ledger)?;
     let scorer = gate::ObjectiveGate;
     let mut engine = Engine::start(server.ledger.clone(), server.loaded.clone(), &mut controller, backend.as_mut(), &scorer)?;
     let round = state.round.round;

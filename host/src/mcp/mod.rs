@@ -72,6 +72,9 @@ pub struct Server {
     in_flight: Mutex<HashMap<String, Cancel>>,
     /// One round transaction at a time.
     pub(crate) round_lock: Mutex<()>,
+    /// When the agent last read the round context: its thinking time for the next round runs
+    /// from there.
+    pub(crate) context_read: Mutex<Option<Instant>>,
 }
 
 #[derive(Debug, Default)]
@@ -106,6 +109,7 @@ impl Server {
             session: Mutex::new(Session::default()),
             in_flight: Mutex::new(HashMap::new()),
             round_lock: Mutex::new(()),
+            context_read: Mutex::new(None),
         }))
     }
 
