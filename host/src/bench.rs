@@ -160,12 +160,12 @@ fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, 
     };
     let nothing = &mut |_: &backend::protocol::Progress| {};
     backend::shutdown();
-    let first = backend::call(&config, "agentic_backend.suite:reset_for_bench", &serde_json::json!({ "task": tasks[0] }), dir.path(), timeout, nothing, &|| false);
+    let first = backend::call(&config, "agentic_backend.suite:reset_for_bench", &serde_json::json!({ "task": tasks[0] }), dir.path(), timeout, &mut backend::Hooks { on_progress: nothing, stop: &|| false });
     answered(&first)?;
     let first_ms = first.elapsed.as_secs_f64() * 1e3;
     let mut warm = Vec::with_capacity(calls);
     for _ in 0..calls {
-        let f = backend::call(&config, "agentic_backend.suite:tasks_of", &serde_json::json!("quick"), dir.path(), timeout, nothing, &|| false);
+        let f = backend::call(&config, "agentic_backend.suite:tasks_of", &serde_json::json!("quick"), dir.path(), timeout, &mut backend::Hooks { on_progress: nothing, stop: &|| false });
         answered(&f)?;
         warm.push(f.elapsed.as_secs_f64() * 1e3);
     }

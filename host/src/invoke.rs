@@ -363,7 +363,7 @@ fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolve
         }
     };
     let timeout = Duration::from_secs_f64(tool.descriptor.timeout_s);
-    let finished = crate::backend::call(&config, entry, resolved, &ctx.run_dir, timeout, &mut on_progress, &|| ctx.stopped());
+    let finished = crate::backend::call(&config, entry, resolved, &ctx.run_dir, timeout, &mut crate::backend::Hooks { on_progress: &mut on_progress, stop: &|| ctx.stopped() });
     bar.finish_and_clear();
     let mut e = base_envelope(tool, args, ctx, vec![format!("python:{entry}")], started_us);
     e.ended_us = now_us();

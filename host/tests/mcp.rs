@@ -142,7 +142,7 @@ fn the_python_sdk_drives_a_session_and_a_full_round_on_the_real_backend() {
     assert!(analyze["cost"]["agent_wall_us"].is_u64(), "{analyze}");
     // The cancelled trainer call: killed, recorded as cancelled, not counted against the tool.
     let calls = ledger.calls().unwrap();
-    let trainer = calls.iter().filter(|c| c.caller == "mcp" && c.tool == "trainer").last().unwrap();
+    let trainer = calls.iter().rfind(|c| c.caller == "mcp" && c.tool == "trainer").unwrap();
     assert!(trainer.cancelled && trainer.exit_code.is_none(), "{trainer:?}");
     assert!(trainer.ended_us - trainer.started_us < 30_000_000, "killed promptly, not run to its 1,000,000 steps");
     assert!(calls.iter().any(|c| c.caller.starts_with("skill:collect-demos@sha256:") && c.tool == "recorder"), "the round's skill drove the real recorder");

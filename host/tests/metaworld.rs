@@ -179,8 +179,7 @@ fn the_host_and_the_python_package_agree_on_the_suite() {
         &json!("mw10"),
         &std::env::temp_dir(),
         std::time::Duration::from_secs(60),
-        &mut |_| {},
-        &|| false,
+        &mut agentic_robotics::backend::Hooks { on_progress: &mut |_| {}, stop: &|| false },
     );
     let agentic_robotics::backend::CallEnd::Answered(agentic_robotics::backend::protocol::Outcome::Ok(tasks)) = out.end else { panic!("{:?}", out.end) };
     assert_eq!(tasks, json!(agentic_robotics::metaworld::MW10));

@@ -143,13 +143,13 @@ impl Worker {
 
     /// Runs one call, forwarding progress, within `timeout`. The worker is unusable afterwards
     /// unless the result is [`CallEnd::Answered`].
-    pub fn call(&mut self, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, on_progress: &mut dyn FnMut(&Progress), stop: &dyn Fn() -> bool) -> (CallEnd, u64) {
+    pub fn call(&mut self, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, hooks: &mut Hooks<'_>) -> (CallEnd, u64) {
         let id = self.next_id;
         self.next_id += 1;
-        (self.exchange(id, entry, args, cwd, timeout, on_progress, stop), id)
+        (self.exchange(id, entry, args, cwd, timeout, hooks), id)
     }
 
-    fn exchange(&mut self, id: u64, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, on_progress: &mut dyn FnMut(&Progress), stop: &dyn Fn() -> bool) -> CallEnd {
+    fn exchange(&mut self, id: u64, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, hooks: &mut Hooks<'_>) -> CallEnd {
         let deadline = Instant::now() + timeout;
         let request = Request { id, entry: entry.to_string(), args: args.clone(), cwd: cwd.to_string_lossy().into_owned() };
         let mut line = serde_json::to_vec(&request).expect("requests serialise");
@@ -160,12 +160,12 @@ impl Worker {
         loop {
             match self.lines.recv_timeout(deadline.saturating_duration_since(Instant::now()).min(STOP_POLL)) {
                 Ok(line) => match serde_json::from_str::<Reply>(&line) {
-                    Ok(Reply { id: rid, body: ReplyBody::Progress(p) }) if rid == id => on_progress(&p),
+                    Ok(Reply { id: rid, body: ReplyBody::Progress(p) }) if rid == id => (hooks.on_progress)(&p),
                     Ok(Reply { id: rid, body: ReplyBody::Done(outcome) }) if rid == id => return CallEnd::Answered(outcome),
                     Ok(other) => return self.die(format!("reply for request {} while waiting for {id}", other.id)),
                     Err(e) => return self.die(format!("not a protocol line ({e}): {line}")),
                 },
-                Err(RecvTimeoutError::Timeout) if stop() => {
+                Err(RecvTimeoutError::Timeout) if (hooks.stop)() => {
                     self.kill();
                     return CallEnd::Cancelled;
                 }
@@ -252,9 +252,15 @@ fn pool() -> &'static Mutex<HashMap<Config, Worker>> {
 
 /// Runs `entry` in a warm worker for `config` (starting one if needed) within `timeout`, which
 /// covers the worker's start too.
-/// `stop` is polled every [`STOP_POLL`] while the call runs; when it returns true the worker is
-/// killed and the call ends [`CallEnd::Cancelled`].
-pub fn call(config: &Config, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, on_progress: &mut dyn FnMut(&Progress), stop: &dyn Fn() -> bool) -> Finished {
+/// How a caller watches a call: the progress the worker reports, and whether to stop it.
+pub struct Hooks<'a> {
+    pub on_progress: &'a mut dyn FnMut(&Progress),
+    /// Polled every [`STOP_POLL`] while the call runs; when it returns true the worker is killed
+    /// and the call ends [`CallEnd::Cancelled`].
+    pub stop: &'a dyn Fn() -> bool,
+}
+
+pub fn call(config: &Config, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, hooks: &mut Hooks<'_>) -> Finished {
     let began = Instant::now();
     // A pooled worker that died while idle (killed from outside) is replaced, not reused.
     let warm = pool().lock().expect("worker pool lock").remove(config).and_then(|mut w| w.alive().then_some(w));
@@ -265,7 +271,7 @@ pub fn call(config: &Config, entry: &str, args: &Value, cwd: &std::path::Path, t
             Err(end) => return Finished { end, stderr: Vec::new(), start: began.elapsed(), elapsed: began.elapsed() },
         },
     };
-    let (end, id) = worker.call(entry, args, cwd, timeout.saturating_sub(start), on_progress, stop);
+    let (end, id) = worker.call(entry, args, cwd, timeout.saturating_sub(start), hooks);
     let answered = matches!(end, CallEnd::Answered(_));
     let stderr = worker.take_stderr(answered.then_some(id));
     if answered {

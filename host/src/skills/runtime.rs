@@ -216,7 +216,7 @@ impl self::agentic_robotics::skill::registry::Host for State {
 
 impl self::agentic_robotics::skill::tools::Host for State {
     fn invoke(&mut self, name: String, args_json: String) -> Result<Envelope, InvokeError> {
-        let refusal = if !self.allowed.iter().any(|a| *a == name) {
+        let refusal = if !self.allowed.contains(&name) {
             Some(InvokeError::NotAllowed(format!("{name} is not in this skill's allowed-tools ({})", self.allowed.join(", "))))
         } else if self.attempts.iter().filter(|a| a.refused.is_none()).count() as u32 >= self.budget {
             self.budget_hit = true;
