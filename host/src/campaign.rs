@@ -61,18 +61,32 @@ impl Controller for Autopilot {
         let standing = |class: &str| skill_standing(o, s, class);
         let closed: Vec<(&str, String)> = self.classes.iter().filter_map(|c| closed(c, s, ctx.notebook).map(|why| (*c, why))).collect();
         let is_closed = |c: &str| closed.iter().any(|(k, _)| *k == c);
-        let (class, _) = self
-            .classes
-            .iter()
-            .filter(|c| Some(**c) != banned && standing(c).is_some() && !is_closed(c))
-            .fold(None::<(&str, f64)>, |best, c| match best {
-                Some((_, r)) if r >= rate(c) => best,
-                _ => Some((c, rate(c))),
-            })
-            .with_context(|| {
-                let closed = closed.iter().map(|(c, why)| format!("{c} is closed ({why})")).collect::<Vec<_>>().join("; ");
-                format!("no strategy class may run unattended: none of {} is validated or listed in explore_skills and open (deprecated skills never run){}{}", self.classes.join(", "), banned.map_or(String::new(), |b| format!("; {b} must be switched away from")), if closed.is_empty() { String::new() } else { format!("; {closed}") })
-            })?;
+        let mut open: Vec<&str> = self.classes.iter().copied().filter(|c| Some(*c) != banned && standing(c).is_some() && !is_closed(c)).collect();
+        // Best promotion record first; the sort is stable, so ties keep the listed order.
+        open.sort_by(|a, b| rate(b).total_cmp(&rate(a)));
+        // A class whose lead tool is inconclusive on its current artifact is passed over:
+        // measuring it again would give the same episodes.
+        let mut blocked = Vec::new();
+        let chosen = open.into_iter().find_map(|c| {
+            let (kind, _) = lead_tool(c);
+            match choose_tool(kind, ctx.tools) {
+                ToolChoice::Blocked(t) => {
+                    blocked.push(format!("passing over {c}: its {} tool {} is {}", kind_name(kind), t.name, t.quality.note));
+                    None
+                }
+                choice => Some((c, choice)),
+            }
+        });
+        let (class, choice) = chosen.with_context(|| {
+            let closed = closed.iter().map(|(c, why)| format!("{c} is closed ({why})")).collect::<Vec<_>>().join("; ");
+            format!(
+                "no strategy class may run unattended: none of {} is validated or listed in explore_skills, open, and served by a usable tool (deprecated skills never run){}{}{}",
+                self.classes.join(", "),
+                banned.map_or(String::new(), |b| format!("; {b} must be switched away from")),
+                if closed.is_empty() { String::new() } else { format!("; {closed}") },
+                blocked.iter().map(|b| format!("; {b}")).collect::<String>()
+            )
+        })?;
         let mut rationale = format!("{class} ({}): best promotion record ({:.2} smoothed)", standing(class).unwrap_or_default(), rate(class));
         if let Some(b) = banned {
             rationale.push_str(&format!("; switched away from {b} after {} non-improving round(s)", s.stagnation));
@@ -80,9 +94,13 @@ impl Controller for Autopilot {
         for (c, why) in &closed {
             rationale.push_str(&format!("; not re-buying {c}: {why}"));
         }
+        for b in &blocked {
+            rationale.push_str(&format!("; {b}"));
+        }
         // Each class is one library skill, named for it, with the kind of tool it leads with.
         let (kind, fallback) = lead_tool(class);
-        match choose_tool(kind, ctx.tools) {
+        match choice {
+            ToolChoice::Blocked(_) => unreachable!("blocked classes are passed over"),
             ToolChoice::Unlisted => Ok(ActionSet { actions: vec![action(class, fallback)], strategy_class: class.to_string(), rationale }),
             ToolChoice::Use(t, why) => {
                 rationale.push_str(&format!("; {why}"));
@@ -120,6 +138,9 @@ enum ToolChoice<'a> {
     Use(&'a ToolStanding, String),
     /// Every listed tool of the kind needs a measurement before unattended use; this one first.
     MeasureFirst(&'a ToolStanding),
+    /// The best tool of the kind was measured on its current artifact and is inconclusive (its
+    /// interval straddles the threshold): unusable unattended, and re-measuring repeats it.
+    Blocked(&'a ToolStanding),
 }
 
 /// Ranks the tools of `kind` by the Wilson lower bound of their quality and takes the best one
@@ -135,6 +156,7 @@ fn choose_tool(kind: Kind, tools: &[ToolStanding]) -> ToolChoice<'_> {
     match ranked.iter().find(|t| !t.measurable || t.quality.status.unattended_ok()) {
         Some(t) if t.measurable => ToolChoice::Use(t, format!("{} tool {} ({}, Wilson lower bound {:.3}) ranked first of {n}", kind_name(kind), t.name, t.quality.status.as_str(), t.quality.wilson_lower)),
         Some(t) => ToolChoice::Use(t, format!("{} tool {} (its checkpoints are measured every round)", kind_name(kind), t.name)),
+        None if ranked[0].quality.status == Status::Unvalidated && ranked[0].quality.record.is_some() => ToolChoice::Blocked(ranked[0]),
         None => ToolChoice::MeasureFirst(ranked[0]),
     }
 }
@@ -217,7 +239,7 @@ pub fn resume(run_dir: &Path, opts: &RunOptions) -> Result<Outcome> {
     drive(ledger, loaded, opts)
 }
 
-/// Drives an open run with the autopilot, the scripted backend and the objective's gate.
+/// Drives an open run with the autopilot, the objective's backend and its gate.
 pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcome> {
     let mut controller = Autopilot::for_backend(loaded.objective.backend);
     let mut backend = backend_for(&loaded, &ledger)?;
@@ -367,6 +389,18 @@ mod tests {
         // A tool the backend cannot measure is used on its reliability; other kinds are ignored.
         let chosen = choose_with(&[standing("rollouts", Kind::Policy, None, "sha256:a", false), standing("trainer", Kind::Trainer, Some((90, 100)), "sha256:a", true)]);
         assert_eq!((chosen.strategy_class.as_str(), chosen.actions[0].tool.as_str()), ("dagger-relabel", "rollouts"));
+        // Measured on its current artifact and inconclusive (30/100 straddles 0.3): measuring again
+        // would repeat the same episodes, so the class is passed over for the next one.
+        let o = objective("dagger-relabel, collect-demos");
+        let mut s = s.clone();
+        s.strategy_stats.insert("dagger-relabel".into(), crate::round::ClassStats { tried: 1, promoted: 1 });
+        let inconclusive = [standing("policy", Kind::Policy, Some((30, 100)), "sha256:a", true)];
+        let chosen = Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: &o, state: &s, notebook: &[], tools: &inconclusive }).unwrap();
+        assert_eq!(chosen.strategy_class, "collect-demos", "{}", chosen.rationale);
+        assert!(chosen.rationale.contains("passing over dagger-relabel: its policy tool policy is 0.300 (30/100) is inconclusive against 0.3"), "{}", chosen.rationale);
+        let only_dagger = objective("dagger-relabel");
+        let err = Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: &only_dagger, state: &s, notebook: &[], tools: &inconclusive }).unwrap_err().to_string();
+        assert!(err.contains("served by a usable tool") && err.contains("passing over dagger-relabel"), "{err}");
     }
 
     #[test]
