@@ -71,14 +71,18 @@ async def main(binary, run):
         refused = await session.call_tool("measure", {})
         check(refused.is_error and "measurement is the host's" in text_of(refused), text_of(refused))
 
-        # A real tool call (the calibrator describes nothing without a checkpoint: use the
-        # dataset-free `check` of the registry instead), then a skill run.
+        # A skill run, by name and by a locked digest.
         skills = await session.call_tool("skills.list", {})
         check(any(s["name"] == "evaluate-tool" for s in skills.structured_content["skills"]), "skills listed")
         ran = await session.call_tool("skills.run", {"name": "evaluate-tool", "input": {"round": 0, "benchmark": "quick", "params": {}}})
         check(not ran.is_error, text_of(ran))
         check(ran.structured_content["output"]["measure_tool"] == "policy", ran.structured_content)
         check(ran.structured_content["caller"].startswith("skill:evaluate-tool@sha256:"), ran.structured_content)
+        digest = next(x["digest"] for x in skills.structured_content["skills"] if x["name"] == "evaluate-tool")
+        pinned = await session.call_tool("skills.run", {"name": "evaluate-tool", "digest": digest, "input": {"round": 0, "benchmark": "quick", "params": {}}})
+        check(not pinned.is_error and pinned.structured_content["caller"] == f"skill:evaluate-tool@{digest}", text_of(pinned))
+        unknown = await session.call_tool("skills.run", {"name": "evaluate-tool", "digest": "sha256:" + "0" * 64, "input": {}})
+        check(unknown.is_error and "digest" in text_of(unknown), text_of(unknown))
 
         # Resources: the SKILL.md bodies and the run status.
         resources = await session.list_resources()
