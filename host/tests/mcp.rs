@@ -61,6 +61,7 @@ fn every_protocol_error_gets_its_json_rpc_code() {
         &run,
         &[
             req(1, "tools/list", json!({})),
+            req(13, "tools/call", json!({ "name": "registry.list" })),
             init(2, "2025-06-18"),
             init(3, "2025-11-25"),
             "{\"jsonrpc\":\"2.0\",\"method\":\"notifications/initialized\"}".into(),
@@ -79,6 +80,8 @@ fn every_protocol_error_gets_its_json_rpc_code() {
     );
     let code = |id: u64| by_id(&replies, json!(id))["error"]["code"].as_i64();
     assert_eq!(code(1), Some(-32600), "nothing but initialize and ping before initialize");
+    assert_eq!(code(13), Some(-32600));
+    assert_eq!(replies.iter().filter(|r| r["id"] == json!(13)).count(), 1, "answered once");
     assert_eq!(by_id(&replies, json!(2))["result"]["protocolVersion"], "2025-06-18", "the client's supported revision is answered with");
     assert_eq!(code(3), Some(-32600), "a second initialize");
     let anonymous: Vec<i64> = replies.iter().filter(|r| r["id"].is_null()).map(|r| r["error"]["code"].as_i64().unwrap()).collect();

@@ -81,7 +81,6 @@ pub struct Server {
 struct Session {
     version: Option<String>,
     client: String,
-    initialized: bool,
 }
 
 impl Server {
@@ -131,7 +130,7 @@ impl Server {
             Incoming::Notification { method, params } => self.notification(&method, &params),
             Incoming::Request { id, method, params } => {
                 let started = Instant::now();
-                if method == "tools/call" && self.ready(&id) {
+                if method == "tools/call" && self.initialized() {
                     return Some(self.spawn_call(id, params, started));
                 }
                 let reply = match self.request(&id, &method, &params) {
@@ -149,13 +148,9 @@ impl Server {
         None
     }
 
-    /// Whether the session may serve `id`'s request; answers it with the error otherwise.
-    fn ready(&self, id: &Value) -> bool {
-        let ok = self.session.lock().expect("session lock").version.is_some();
-        if !ok {
-            self.send(&not_initialized(id));
-        }
-        ok
+    /// Whether `initialize` has been answered (before it, only `initialize` and `ping` are served).
+    fn initialized(&self) -> bool {
+        self.session.lock().expect("session lock").version.is_some()
     }
 
     fn request(&self, id: &Value, method: &str, params: &Map<String, Value>) -> Result<Value, Value> {
@@ -163,8 +158,7 @@ impl Server {
         match method {
             "initialize" => self.initialize(id, params),
             "ping" => Ok(json!({})),
-            "tools/call" => Err(not_initialized(id)),
-            _ if self.session.lock().expect("session lock").version.is_none() => Err(not_initialized(id)),
+            _ if !self.initialized() => Err(not_initialized(id)),
             "tools/list" => {
                 let tools = catalog::list(self).map_err(|e| internal(id, &e))?;
                 let start = match params.get("cursor") {
@@ -215,7 +209,8 @@ impl Server {
 
     fn notification(&self, method: &str, params: &Map<String, Value>) {
         match method {
-            "notifications/initialized" => self.session.lock().expect("session lock").initialized = true,
+            // The session is served from the answered `initialize` on; the notification adds nothing.
+            "notifications/initialized" => {}
             "notifications/cancelled" => {
                 if let Some(id) = params.get("requestId")
                     && let Some(cancel) = self.in_flight.lock().expect("in-flight lock").get(&id.to_string())
