@@ -467,7 +467,7 @@ impl<'a> Engine<'a> {
         if phase == Phase::Bind
             && let Some(champion) = self.untested_champion(&state)
         {
-            return Ok(Step::Acceptance(self.accept_champion(state, champion)?));
+            return Ok(Step::Acceptance(self.accept_champion(champion)?));
         }
         if phase == Phase::Bind
             && let Some(exit) = self.exit_condition(&state)
@@ -552,7 +552,7 @@ impl<'a> Engine<'a> {
     /// records the signed measurement, its verdict and the new state in one transaction with the
     /// wait's completion. A kill before that leaves the wait open; the next start abandons it and
     /// the phase runs again.
-    fn accept_champion(&mut self, _state: RunState, champion: Champion) -> Result<AcceptanceResult> {
+    fn accept_champion(&mut self, champion: Champion) -> Result<AcceptanceResult> {
         let o = self.objective.objective.clone();
         let spec = o.acceptance.as_ref().context("acceptance without a holdout")?;
         let wait = self.launch("acceptance")?;
