@@ -264,7 +264,7 @@ pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcom
 }
 
 /// The backend the objective names, for a run whose ledger is `ledger`.
-pub fn backend_for(loaded: &Loaded, ledger: &Ledger) -> Result<Box<dyn Backend>> {
+pub fn backend_for(loaded: &Loaded, ledger: &Ledger) -> Result<Box<dyn Backend + Send>> {
     Ok(match loaded.objective.backend {
         BackendKind::Scripted => Box::new(ScriptedBackend::default()),
         BackendKind::Metaworld => Box::new(MetaWorldBackend::new(&loaded.objective, &loaded.path, ledger.clone())?),

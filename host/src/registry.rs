@@ -401,8 +401,8 @@ pub fn rank<T>(candidates: &mut [T], of: impl Fn(&T) -> (&str, &Quality)) {
 /// Operational reliability (does the tool run): Wilson 95% lower bound of clean calls (exit 0,
 /// no timeout, no launch error) over all recorded calls but the cancelled ones (the caller
 /// stopped those, not the tool). `None` without calls.
-pub fn reliability(calls: &[crate::ledger::CallRecord]) -> Option<(u64, u64, f64)> {
-    let counted: Vec<_> = calls.iter().filter(|c| !c.cancelled).collect();
+pub fn reliability<'a>(calls: impl IntoIterator<Item = &'a crate::ledger::CallRecord>) -> Option<(u64, u64, f64)> {
+    let counted: Vec<_> = calls.into_iter().filter(|c| !c.cancelled).collect();
     let n = counted.len() as u64;
     let ok = counted.iter().filter(|c| c.exit_code == Some(0) && !c.timed_out && c.launch_error.is_none()).count() as u64;
     let c = Counts::new("calls", ok, n).ok()?;

@@ -95,8 +95,7 @@ pub fn list(server: &Server) -> Result<Vec<Value>> {
     for t in server.registry.tools().filter(|t| t.descriptor.invocable) {
         let d = &t.descriptor;
         let q = quality(server, t, &server.loaded.objective.suite)?;
-        let mine: Vec<_> = calls.iter().filter(|c| c.tool == d.name).cloned().collect();
-        let rel = reliability(&mine).map_or("no calls in this run yet".to_string(), |(ok, n, lb)| format!("{ok}/{n} clean calls in this run (Wilson lower bound {lb:.3})"));
+        let rel = reliability(calls.iter().filter(|c| c.tool == d.name)).map_or("no calls in this run yet".to_string(), |(ok, n, lb)| format!("{ok}/{n} clean calls in this run (Wilson lower bound {lb:.3})"));
         let mut entry = json!({
             "name": d.name,
             "title": format!("{} {}", d.name, d.version),
@@ -212,8 +211,7 @@ fn host_call(server: &Server, name: &str, args: &Value, cancel: &Cancel, token: 
             let mut tools = Vec::new();
             for t in server.registry.tools() {
                 let q = quality(server, t, &suite)?;
-                let mine: Vec<_> = calls.iter().filter(|c| c.tool == t.name()).cloned().collect();
-                let (ok, n) = reliability(&mine).map_or((0, 0), |(ok, n, _)| (ok, n));
+                let (ok, n) = reliability(calls.iter().filter(|c| c.tool == t.name())).map_or((0, 0), |(ok, n, _)| (ok, n));
                 tools.push(json!({ "name": t.name(), "kind": t.descriptor.kind, "invocable": t.descriptor.invocable, "status": q.status, "wilson_lower": q.wilson_lower, "note": q.note, "calls": n, "clean_calls": ok }));
             }
             structured(json!({ "benchmark": suite, "tools": tools }))

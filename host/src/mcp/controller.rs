@@ -46,8 +46,12 @@ pub fn context(server: &Server) -> Result<Value> {
     *server.context_read.lock().expect("context clock") = Some(std::time::Instant::now());
     let state = server.ledger.state()?;
     let o = crate::acceptance::redacted(&server.loaded.objective);
-    let backend = campaign::backend_for(&server.loaded, &server.ledger)?;
-    let tools = backend.tool_standings(&server.ledger, &o.suite, o.quality_threshold(), state.champion.as_ref())?;
+    let standings = |b: &dyn crate::round::Backend| b.tool_standings(&server.ledger, &o.suite, o.quality_threshold(), state.champion.as_ref());
+    let tools = match server.backend.try_lock() {
+        Ok(b) => standings(b.as_ref())?,
+        // A round in flight holds the session's backend: read from a fresh one rather than wait.
+        Err(_) => standings(campaign::backend_for(&server.loaded, &server.ledger)?.as_ref())?,
+    };
     let classes = campaign::classes_for(o.backend);
     let skills: Vec<Value> = classes
         .iter()
@@ -113,7 +117,7 @@ fn check(server: &Server, state: &RunState, tools: &[ToolStanding], p: &ActionSe
 
 /// `round.run`: executes one whole round on the agent's proposal.
 pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>) -> Result<Value, CallError> {
-    let _one_round = server.round_lock.lock().expect("round lock");
+    let mut backend = server.backend.lock().expect("backend lock");
     let state = server.ledger.state()?;
     if let Some(exit) = &state.exit {
         return Ok(tool_error(&format!("the run has exited ({:?}: {}); nothing more runs in it", exit.reason, exit.detail)));
@@ -127,7 +131,6 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
         Err(e) => return Ok(tool_error(&format!("actions: {e}"))),
     };
     let proposal = ActionSet { actions, strategy_class: args["strategy_class"].as_str().unwrap_or_default().to_string(), rationale: args["rationale"].as_str().unwrap_or_default().to_string() };
-    let mut backend = campaign::backend_for(&server.loaded, &server.ledger)?;
     let o = &server.loaded.objective;
     let tools = backend.tool_standings(&server.ledger, &o.suite, o.quality_threshold(), state.champion.as_ref())?;
     let checked = match state.champion {
@@ -148,6 +151,8 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
     let mut engine = Engine::start(server.ledger.clone(), server.loaded.clone(), &mut controller, backend.as_mut(), &scorer)?;
     let round = state.round.round;
     let mut acceptance = None;
+    // The committed round, read once its last effect is in (the next step clears it).
+    let mut committed = None;
     let mut done = 0.0;
     let total = Phase::ALL.len() as f64;
     loop {
@@ -161,31 +166,29 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
             Ok(Step::Phase { phase, .. }) => {
                 done += 1.0;
                 server.progress(token, done, Some(total), phase.as_str());
-                if phase == Phase::RoundAdvanced {
-                    break;
+                match phase {
+                    Phase::LedgerCommitted => committed = Some(server.ledger.state()?.round),
+                    Phase::RoundAdvanced => break,
+                    _ => {}
                 }
             }
         }
     }
     drop(engine);
     let after = server.ledger.state()?;
-    let receipt = |phase: Phase| server.ledger.events().ok().and_then(|ev| ev.into_iter().rev().find_map(|e| match e.kind {
-        crate::ledger::EventKind::PhaseCompleted { receipt } if receipt.round == round && receipt.phase == phase => Some(receipt.effect),
-        _ => None,
-    }));
-    let score = receipt(Phase::Score).map(|e| e["score"].clone()).unwrap_or(Value::Null);
-    let measured = receipt(Phase::Measure).unwrap_or(Value::Null);
-    let (k, n) = (measured["successes"].as_u64(), measured["episodes"].as_u64());
+    let r = committed.ok_or_else(|| anyhow::anyhow!("round {round} advanced without LEDGER_COMMITTED"))?;
+    let score = r.score.as_ref();
+    let m = r.measurement.as_ref();
     Ok(structured(json!({
         "round": round,
         "exited": Value::Null,
-        "verdict": score["verdict"],
-        "value": score["value"],
-        "successes": k,
-        "episodes": n,
-        "interval": k.zip(n).map_or(Value::Null, |(k, n)| interval(k, n)),
+        "verdict": score.map(|s| s.verdict),
+        "value": score.and_then(|s| s.value),
+        "successes": m.map(|m| m.successes),
+        "episodes": m.map(|m| m.episodes),
+        "interval": m.map_or(Value::Null, |m| interval(m.successes, m.episodes)),
         "champion": after.champion.as_ref().map(|c| json!({ "round": c.round, "value": c.value })),
-        "must_switch_strategy": score["must_switch_strategy"],
+        "must_switch_strategy": score.map(|s| s.must_switch_strategy),
         "acceptance": acceptance,
     })))
 }

@@ -70,8 +70,9 @@ pub struct Server {
     session: Mutex<Session>,
     /// Calls in flight by request id (its JSON text), so `notifications/cancelled` can stop them.
     in_flight: Mutex<HashMap<String, Cancel>>,
-    /// One round transaction at a time.
-    pub(crate) round_lock: Mutex<()>,
+    /// The objective's backend, built once per session; its lock also makes round transactions
+    /// one at a time.
+    pub(crate) backend: Mutex<Box<dyn crate::round::Backend + Send>>,
     /// When the agent last read the round context: its thinking time for the next round runs
     /// from there.
     pub(crate) context_read: Mutex<Option<Instant>>,
@@ -96,6 +97,7 @@ impl Server {
         let skills_root = o.skills_dir(&loaded.path);
         let library = or_empty(Library::load(&skills_root)).with_context(|| format!("reading the skill library in {}", skills_root.display()))?;
         let runtime = Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
+        let backend = crate::campaign::backend_for(&loaded, &ledger)?;
         Ok(Arc::new(Server {
             run_dir: run_dir.to_path_buf(),
             ledger,
@@ -107,7 +109,7 @@ impl Server {
             sink,
             session: Mutex::new(Session::default()),
             in_flight: Mutex::new(HashMap::new()),
-            round_lock: Mutex::new(()),
+            backend: Mutex::new(backend),
             context_read: Mutex::new(None),
         }))
     }
