@@ -135,7 +135,10 @@ fn invoke_overhead(calls: usize, json: bool) -> Result<i32> {
     if json {
         println!("{out}");
     } else {
-        eprintln!("{calls} calls of /bin/true: bare spawn p50 {b50:.3} ms (p90 {b90:.3}); with captured output p50 {p50:.3} ms; full pipeline p50 {c50:.3} ms (p90 {c90:.3}); added p50 {:.3} ms", c50 - b50);
+        eprintln!(
+            "{calls} calls of /bin/true: bare spawn p50 {b50:.3} ms (p90 {b90:.3}); with captured output p50 {p50:.3} ms; full pipeline p50 {c50:.3} ms (p90 {c90:.3}); added p50 {:.3} ms",
+            c50 - b50
+        );
     }
     Ok(0)
 }
@@ -160,7 +163,8 @@ fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, 
     };
     let nothing = &mut |_: &backend::protocol::Progress| {};
     backend::shutdown();
-    let first = backend::call(&config, "agentic_backend.suite:reset_for_bench", &serde_json::json!({ "task": tasks[0] }), dir.path(), timeout, &mut backend::Hooks { on_progress: nothing, stop: &|| false });
+    let first =
+        backend::call(&config, "agentic_backend.suite:reset_for_bench", &serde_json::json!({ "task": tasks[0] }), dir.path(), timeout, &mut backend::Hooks { on_progress: nothing, stop: &|| false });
     answered(&first)?;
     let first_ms = first.elapsed.as_secs_f64() * 1e3;
     let mut warm = Vec::with_capacity(calls);
@@ -304,9 +308,13 @@ fn resume(sizes: &[u64], samples: usize, json: bool) -> Result<i32> {
             local_ms.push(t.elapsed().as_secs_f64() * 1e3);
             std::fs::remove_dir_all(&copy)?;
         }
-        let row = ResumeRow { rounds: n, events, ledger_bytes, samples, median_ms: quantile(&mut spawn_ms, 0.5), p90_ms: quantile(&mut spawn_ms, 0.9), in_process_median_ms: quantile(&mut local_ms, 0.5) };
+        let row =
+            ResumeRow { rounds: n, events, ledger_bytes, samples, median_ms: quantile(&mut spawn_ms, 0.5), p90_ms: quantile(&mut spawn_ms, 0.9), in_process_median_ms: quantile(&mut local_ms, 0.5) };
         if !json {
-            eprintln!("{n:>6} rounds  {events:>7} events  {:>9} bytes  resume median {:.2} ms  p90 {:.2} ms  (in-process open+generation {:.2} ms)", ledger_bytes, row.median_ms, row.p90_ms, row.in_process_median_ms);
+            eprintln!(
+                "{n:>6} rounds  {events:>7} events  {:>9} bytes  resume median {:.2} ms  p90 {:.2} ms  (in-process open+generation {:.2} ms)",
+                ledger_bytes, row.median_ms, row.p90_ms, row.in_process_median_ms
+            );
         }
         rows.push(row);
     }
@@ -433,7 +441,10 @@ fn skills_bench(runs: usize, skills_wasm: &Path, library: &Path, json: bool) -> 
     if json {
         println!("{out}");
     } else {
-        eprintln!("trivial skill instantiate+run p50 {t50:.1} us; 100 registry lookups p50 {l50:.1} us; cold compile {compile_ms:.1} ms, cache load {cache_load_ms:.2} ms (continue-training); python process doing the same lookups p50 {p50:.0} us ({:.0}x the wasm run)", p50 / l50);
+        eprintln!(
+            "trivial skill instantiate+run p50 {t50:.1} us; 100 registry lookups p50 {l50:.1} us; cold compile {compile_ms:.1} ms, cache load {cache_load_ms:.2} ms (continue-training); python process doing the same lookups p50 {p50:.0} us ({:.0}x the wasm run)",
+            p50 / l50
+        );
     }
     Ok(0)
 }

@@ -11,7 +11,7 @@ use anyhow::{Context, Result};
 
 use crate::artifacts::ArtifactStore;
 use crate::gate::{self, Counts, ObjectiveGate};
-use crate::ledger::{Header, Ledger, FORMAT_VERSION, now_us};
+use crate::ledger::{FORMAT_VERSION, Header, Ledger, now_us};
 use crate::metaworld::MetaWorldBackend;
 use crate::objective::{self, BackendKind, Loaded};
 use crate::registry::{Kind, Status, rank};
@@ -154,7 +154,9 @@ fn choose_tool(kind: Kind, tools: &[ToolStanding]) -> ToolChoice<'_> {
     rank(&mut ranked, |t| (t.name.as_str(), &t.quality));
     let n = ranked.len();
     match ranked.iter().find(|t| !t.measurable || t.quality.status.unattended_ok()) {
-        Some(t) if t.measurable => ToolChoice::Use(t, format!("{} tool {} ({}, Wilson lower bound {:.3}) ranked first of {n}", kind_name(kind), t.name, t.quality.status.as_str(), t.quality.wilson_lower)),
+        Some(t) if t.measurable => {
+            ToolChoice::Use(t, format!("{} tool {} ({}, Wilson lower bound {:.3}) ranked first of {n}", kind_name(kind), t.name, t.quality.status.as_str(), t.quality.wilson_lower))
+        }
         Some(t) => ToolChoice::Use(t, format!("{} tool {} (its checkpoints are measured every round)", kind_name(kind), t.name)),
         None if ranked[0].quality.status == Status::Unvalidated && ranked[0].quality.record.is_some() => ToolChoice::Blocked(ranked[0]),
         None => ToolChoice::MeasureFirst(ranked[0]),
@@ -364,7 +366,15 @@ mod tests {
     }
 
     fn standing(name: &str, kind: Kind, measured: Option<(u64, u64)>, current: &str, measurable: bool) -> ToolStanding {
-        let record = measured.map(|(k, n)| crate::ledger::QualityRecord { tool: name.into(), benchmark: "quick".into(), successes: k, trials: n, artifact_digest: "sha256:a".into(), measurement_id: 1, round: 1 });
+        let record = measured.map(|(k, n)| crate::ledger::QualityRecord {
+            tool: name.into(),
+            benchmark: "quick".into(),
+            successes: k,
+            trials: n,
+            artifact_digest: "sha256:a".into(),
+            measurement_id: 1,
+            round: 1,
+        });
         let quality = crate::registry::derive_quality(None, Some(current), "quick", record.as_ref(), 0.3);
         ToolStanding { name: name.into(), kind, quality, measurable }
     }

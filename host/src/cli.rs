@@ -318,10 +318,13 @@ fn replay_cmd(run: &Path, json: bool) -> Result<i32> {
     let snapshot = replay::Snapshot::read(&ledger)?;
     let result = replay::check(&snapshot);
     if json {
-        println!("{}", match &result {
-            Ok(r) => serde_json::json!({ "ok": true, "report": r }),
-            Err(v) => serde_json::json!({ "ok": false, "violation": v }),
-        });
+        println!(
+            "{}",
+            match &result {
+                Ok(r) => serde_json::json!({ "ok": true, "report": r }),
+                Err(v) => serde_json::json!({ "ok": false, "violation": v }),
+            }
+        );
     } else {
         match &result {
             Ok(r) => println!("OK — {} rounds replay consistently ({} events, {} generations, {} measurements)", r.rounds, r.events, r.generations, r.measurements),
@@ -330,4 +333,3 @@ fn replay_cmd(run: &Path, json: bool) -> Result<i32> {
     }
     Ok(if result.is_ok() { 0 } else { 1 })
 }
-

@@ -35,8 +35,7 @@ pub fn canonical_sha256<T: Serialize + ?Sized>(value: &T) -> Sha256Hex {
 
 /// Whether a string is a well-formed `sha256:<hex>` digest.
 pub fn is_sha256(s: &str) -> bool {
-    s.strip_prefix(PREFIX)
-        .is_some_and(|h| h.len() == 64 && h.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')))
+    s.strip_prefix(PREFIX).is_some_and(|h| h.len() == 64 && h.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')))
 }
 
 #[cfg(test)]
@@ -47,19 +46,13 @@ mod tests {
     #[test]
     fn sha256_of_known_bytes() {
         // FIPS 180-2 test vector.
-        assert_eq!(
-            sha256(b"abc"),
-            "sha256:ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
-        );
+        assert_eq!(sha256(b"abc"), "sha256:ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
     }
 
     #[test]
     fn canonical_form_sorts_keys_and_drops_whitespace() {
         let v = json!({"b": 1, "a": {"z": [1, 2.5, "x"], "y": null}, "c": 0.1});
-        assert_eq!(
-            String::from_utf8(canonical_json(&v)).unwrap(),
-            r#"{"a":{"y":null,"z":[1,2.5,"x"]},"b":1,"c":0.1}"#
-        );
+        assert_eq!(String::from_utf8(canonical_json(&v)).unwrap(), r#"{"a":{"y":null,"z":[1,2.5,"x"]},"b":1,"c":0.1}"#);
     }
 
     #[test]

@@ -235,11 +235,14 @@ fn render(template: &[String], values: &Map<String, Value>) -> Result<Vec<String
             let mut pairs = Vec::new();
             for n in &names {
                 let v = values.get(n).ok_or_else(|| Problem::new(format!("args.{n}"), format!("required by the command template ({t:?}); give it or declare a default")))?;
-                pairs.push((n.as_str(), match v {
-                    Value::String(s) => s.clone(),
-                    Value::Null => String::new(),
-                    other => other.to_string(),
-                }));
+                pairs.push((
+                    n.as_str(),
+                    match v {
+                        Value::String(s) => s.clone(),
+                        Value::Null => String::new(),
+                        other => other.to_string(),
+                    },
+                ));
             }
             let refs: Vec<(&str, &str)> = pairs.iter().map(|(n, v)| (*n, v.as_str())).collect();
             preflight::render(t, &refs).map_err(|m| Problem::new(format!("invoke.argv[{i}]"), m))
@@ -443,12 +446,7 @@ fn capture(mut r: impl Read + Send + 'static, cap: usize) -> std::thread::JoinHa
                 }
             }
         }
-        Stream {
-            text: String::from_utf8_lossy(&kept).into_owned(),
-            bytes: total,
-            digest: format!("{}{}", digest::PREFIX, hex::encode(hasher.finalize())),
-            truncated: total as usize > kept.len(),
-        }
+        Stream { text: String::from_utf8_lossy(&kept).into_owned(), bytes: total, digest: format!("{}{}", digest::PREFIX, hex::encode(hasher.finalize())), truncated: total as usize > kept.len() }
     })
 }
 

@@ -93,34 +93,97 @@ pub struct Event {
 pub enum EventKind {
     /// The run exists; `objective` is the parsed objective the digest was taken over, so replay
     /// can check exit conditions without the file.
-    RunCreated { run_id: String, objective_digest: Sha256Hex, objective_path: String, objective: Value },
-    ControllerStarted { controller: String },
+    RunCreated {
+        run_id: String,
+        objective_digest: Sha256Hex,
+        objective_path: String,
+        objective: Value,
+    },
+    ControllerStarted {
+        controller: String,
+    },
     /// A phase finished; its receipt is stored under the same `(key, phase)` in the same transaction.
-    PhaseCompleted { receipt: Receipt },
-    WaitLaunched { wait: u64, purpose: String },
-    WaitCompleted { wait: u64, wait_generation: u64 },
+    PhaseCompleted {
+        receipt: Receipt,
+    },
+    WaitLaunched {
+        wait: u64,
+        purpose: String,
+    },
+    WaitCompleted {
+        wait: u64,
+        wait_generation: u64,
+    },
     /// A wait left open by an older generation, closed by a newer one at its start.
-    WaitAbandoned { wait: u64, wait_generation: u64 },
+    WaitAbandoned {
+        wait: u64,
+        wait_generation: u64,
+    },
     /// A completion arrived for a wait of another generation (or an unknown wait) and was refused.
-    StaleCompletionRefused { wait: u64, wait_generation: u64, reason: String },
-    MeasurementRecorded { measurement: u64, owner: String, evidence_digest: Sha256Hex },
+    StaleCompletionRefused {
+        wait: u64,
+        wait_generation: u64,
+        reason: String,
+    },
+    MeasurementRecorded {
+        measurement: u64,
+        owner: String,
+        evidence_digest: Sha256Hex,
+    },
     /// The objective file no longer matches the bound digest; the controller halted.
-    ObjectiveChanged { expected: Sha256Hex, found: String },
-    Exited { reason: ExitReason, detail: String },
+    ObjectiveChanged {
+        expected: Sha256Hex,
+        found: String,
+    },
+    Exited {
+        reason: ExitReason,
+        detail: String,
+    },
     /// A tool call ran (its record is in the `calls` table under the same id).
-    ToolCalled { call: u64, tool: String, caller: String, clean: bool },
+    ToolCalled {
+        call: u64,
+        tool: String,
+        caller: String,
+        clean: bool,
+    },
     /// A host measurement of a tool's artifact set its quality on a benchmark (REGISTRATION_COMMITTED).
-    QualityRecorded { tool: String, benchmark: String, measurement: u64 },
+    QualityRecorded {
+        tool: String,
+        benchmark: String,
+        measurement: u64,
+    },
     /// A skill's lifecycle moved on the evidence of committed rounds (REGISTRATION_COMMITTED).
-    SkillLifecycleChanged { skill: String, from: crate::skills::library::Lifecycle, to: crate::skills::library::Lifecycle, rounds: u64, improving: u64 },
+    SkillLifecycleChanged {
+        skill: String,
+        from: crate::skills::library::Lifecycle,
+        to: crate::skills::library::Lifecycle,
+        rounds: u64,
+        improving: u64,
+    },
     /// A skill ran (outside a round's phases, e.g. `skill run --run`): its caller name with digest,
     /// the outcome (`ok` or the failure class), the fuel it used, and how many calls it attempted.
-    SkillRan { caller: String, outcome: String, message: String, fuel: u64, attempts: u64 },
+    SkillRan {
+        caller: String,
+        outcome: String,
+        message: String,
+        fuel: u64,
+        attempts: u64,
+    },
     /// The champion (which met the target) was evaluated on the locked holdout, at a round
     /// boundary; the signed record is measurement `measurement` (with `acceptance_of` set).
-    AcceptanceMeasured { measurement: u64, champion_round: u64, evidence_digest: Sha256Hex, verdict: AcceptanceVerdict, detail: String },
+    AcceptanceMeasured {
+        measurement: u64,
+        champion_round: u64,
+        evidence_digest: Sha256Hex,
+        verdict: AcceptanceVerdict,
+        detail: String,
+    },
     /// A tool call was refused before anything ran.
-    ToolCallRefused { tool: String, caller: String, reason: String },
+    ToolCallRefused {
+        tool: String,
+        caller: String,
+        reason: String,
+    },
 }
 
 /// Why a run ended. Interruption is never an exit.
@@ -329,12 +392,15 @@ impl Ledger {
                     w.txn.open_table(t).map_err(LedgerError::storage)?;
                 }
                 w.txn.open_table(TOOL_QUALITY).map_err(LedgerError::storage)?;
-                w.append(0, EventKind::RunCreated {
-                    run_id: header.run_id.clone(),
-                    objective_digest: header.objective_digest.clone(),
-                    objective_path: header.objective_path.clone(),
-                    objective: objective.clone(),
-                })?;
+                w.append(
+                    0,
+                    EventKind::RunCreated {
+                        run_id: header.run_id.clone(),
+                        objective_digest: header.objective_digest.clone(),
+                        objective_path: header.objective_path.clone(),
+                        objective: objective.clone(),
+                    },
+                )?;
                 w.put_state(initial)
             })?;
         }
@@ -483,14 +549,8 @@ impl Ledger {
             Ok(t.get(tip.seq).map_err(LedgerError::storage)?.map(|v| v.value().to_vec()))
         })?;
         match event {
-            None => Err(LedgerError::LostCommits {
-                path,
-                tip_seq: tip.seq,
-                found: format!("the ledger holds only {} event(s)", self.event_count()?),
-            }),
-            Some(bytes) if digest::sha256(&bytes) != tip.event_digest => {
-                Err(LedgerError::LostCommits { path, tip_seq: tip.seq, found: "that event's bytes differ from the witnessed digest".into() })
-            }
+            None => Err(LedgerError::LostCommits { path, tip_seq: tip.seq, found: format!("the ledger holds only {} event(s)", self.event_count()?) }),
+            Some(bytes) if digest::sha256(&bytes) != tip.event_digest => Err(LedgerError::LostCommits { path, tip_seq: tip.seq, found: "that event's bytes differ from the witnessed digest".into() }),
             Some(_) => Ok(()),
         }
     }
@@ -510,10 +570,7 @@ impl Writer {
     /// Appends an event and returns its sequence number.
     pub fn append(&mut self, round: u64, kind: EventKind) -> Result<u64> {
         let seq = self.next_seq;
-        let witnessed = matches!(
-            &kind,
-            EventKind::RunCreated { .. } | EventKind::Exited { .. } | EventKind::PhaseCompleted { receipt: Receipt { phase: Phase::RoundAdvanced, .. } }
-        );
+        let witnessed = matches!(&kind, EventKind::RunCreated { .. } | EventKind::Exited { .. } | EventKind::PhaseCompleted { receipt: Receipt { phase: Phase::RoundAdvanced, .. } });
         let event = Event { seq, txn: self.first_seq, at_us: now_us(), generation: self.generation, round, kind };
         let bytes = serde_json::to_vec(&event).expect("events serialize");
         self.txn.open_table(EVENTS).map_err(LedgerError::storage)?.insert(seq, bytes.as_slice()).map_err(LedgerError::storage)?;

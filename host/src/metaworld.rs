@@ -18,13 +18,13 @@ use serde_json::{Value, json};
 
 use crate::invoke::{self, CallContext};
 use crate::ledger::{Counter, Ledger};
-use crate::skills::host::SkillRun;
-use crate::skills::library::Library;
-use crate::skills::runtime::Runtime;
 use crate::measure::{self, EpisodeId};
 use crate::objective::{Evaluator, Objective};
 use crate::registry::Registry;
 use crate::round::{ActOutput, ActionSet, Backend, Champion, Evaluation, ToolStanding};
+use crate::skills::host::SkillRun;
+use crate::skills::library::Library;
+use crate::skills::runtime::Runtime;
 
 /// The tasks of the `mw10` suite (MetaWorld v3 names without `-v3`); the Python package's
 /// `suite.MW10` must list the same (a test checks it through the worker).

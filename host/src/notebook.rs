@@ -34,19 +34,14 @@ impl NotebookRow {
     /// The row a round commits: what it tried, what the gate concluded, and where that is recorded.
     pub fn for_round(state: &RunState) -> Self {
         let r = &state.round;
-        let did = r.action_set.as_ref().map_or_else(
-            || "nothing".to_string(),
-            |a| format!("{}: {}", a.strategy_class, a.actions.iter().map(|x| format!("{}({})", x.skill, x.tool)).collect::<Vec<_>>().join(" + ")),
-        );
+        let did = r
+            .action_set
+            .as_ref()
+            .map_or_else(|| "nothing".to_string(), |a| format!("{}: {}", a.strategy_class, a.actions.iter().map(|x| format!("{}({})", x.skill, x.tool)).collect::<Vec<_>>().join(" + ")));
         let learned = match (&r.score, &r.measurement) {
-            (Some(s), Some(m)) => format!(
-                "{:?}: measured {:.3} ({}/{}) against champion {}",
-                s.verdict,
-                m.value,
-                m.successes,
-                m.episodes,
-                s.champion_value.map_or("none".to_string(), |v| format!("{v:.3}"))
-            ),
+            (Some(s), Some(m)) => {
+                format!("{:?}: measured {:.3} ({}/{}) against champion {}", s.verdict, m.value, m.successes, m.episodes, s.champion_value.map_or("none".to_string(), |v| format!("{v:.3}")))
+            }
             (Some(s), None) => format!("{:?}: measurement failed", s.verdict),
             _ => "no verdict".into(),
         };

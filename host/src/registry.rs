@@ -53,7 +53,9 @@ pub enum Kind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Invoke {
-    Argv { argv: Vec<String> },
+    Argv {
+        argv: Vec<String>,
+    },
     Python {
         /// `package.module:function`; the function takes the validated arguments (run-path
         /// arguments made absolute) and returns a JSON-serialisable value.
@@ -165,10 +167,7 @@ impl Registry {
     /// Loads every `*.toml` and `*.json` descriptor in `dir`, in file-name order. `allowlist`, when
     /// known (from an objective), bounds `argv[0]`.
     pub fn load(dir: &Path, allowlist: Option<&[String]>) -> std::io::Result<Registry> {
-        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|e| e == "toml" || e == "json"))
-            .collect();
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "toml" || e == "json")).collect();
         files.sort();
         let mut reg = Registry::default();
         for file in files {

@@ -126,7 +126,9 @@ pub fn gather(run_dir: &Path) -> Result<Facts> {
             EventKind::AcceptanceMeasured { verdict, detail, champion_round, .. } => {
                 f.acceptance.push((serde_json::to_value(verdict).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(), format!("round-{champion_round} champion: {detail}")));
             }
-            EventKind::Exited { reason, detail } => f.exit = Some(format!("{}: {detail}", serde_json::to_value(reason).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_else(|| format!("{reason:?}")))),
+            EventKind::Exited { reason, detail } => {
+                f.exit = Some(format!("{}: {detail}", serde_json::to_value(reason).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_else(|| format!("{reason:?}"))))
+            }
             _ => {}
         }
         if matches!(e.kind, EventKind::PhaseCompleted { .. } | EventKind::WaitLaunched { .. } | EventKind::ControllerStarted { .. }) {
@@ -165,7 +167,15 @@ fn metric_svg(f: &Facts) -> String {
         let _ = write!(s, r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#eee"/><text x="4" y="{}" font-size="11">{t:.2}</text>"##, w - pad, y(t) + 4.0, y = y(t));
     }
     if f.target.is_finite() {
-        let _ = write!(s, r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#2a7" stroke-dasharray="6 4"/><text x="{}" y="{}" font-size="11" fill="#2a7">target {:.2}</text>"##, w - pad, w - pad - 70.0, y(f.target) - 4.0, f.target, y = y(f.target));
+        let _ = write!(
+            s,
+            r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#2a7" stroke-dasharray="6 4"/><text x="{}" y="{}" font-size="11" fill="#2a7">target {:.2}</text>"##,
+            w - pad,
+            w - pad - 70.0,
+            y(f.target) - 4.0,
+            f.target,
+            y = y(f.target)
+        );
     }
     let champ: Vec<String> = f.rounds.iter().enumerate().filter_map(|(i, r)| r.champion.map(|c| format!("{:.1},{:.1}", x(i), y(c)))).collect();
     if !champ.is_empty() {
@@ -174,7 +184,16 @@ fn metric_svg(f: &Facts) -> String {
     for (i, r) in f.rounds.iter().enumerate() {
         if let (Some(v), Some((lo, hi))) = (r.value, interval(r)) {
             let colour = if matches!(r.verdict.as_str(), "BASELINE" | "PROGRESS") { "#c33" } else { "#36c" };
-            let _ = write!(s, r#"<line x1="{x}" x2="{x}" y1="{}" y2="{}" stroke="{colour}"/><circle cx="{x}" cy="{}" r="4" fill="{colour}"><title>round {}: {v:.3} [{lo:.3}, {hi:.3}] {}</title></circle>"#, y(lo), y(hi), y(v), r.round, esc(&r.verdict), x = x(i));
+            let _ = write!(
+                s,
+                r#"<line x1="{x}" x2="{x}" y1="{}" y2="{}" stroke="{colour}"/><circle cx="{x}" cy="{}" r="4" fill="{colour}"><title>round {}: {v:.3} [{lo:.3}, {hi:.3}] {}</title></circle>"#,
+                y(lo),
+                y(hi),
+                y(v),
+                r.round,
+                esc(&r.verdict),
+                x = x(i)
+            );
         }
         let _ = write!(s, r#"<text x="{}" y="{}" font-size="11" text-anchor="middle">{}</text>"#, x(i), h - pad + 16.0, r.round);
     }
@@ -196,7 +215,14 @@ fn evalue_svg(f: &Facts) -> Option<String> {
     let y = |e: f64| h - pad - (h - 2.0 * pad) * (e.log10() - bottom) / (top - bottom);
     let mut s = format!(r#"<svg viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-label="e-values"><rect width="{w}" height="{h}" fill="white"/>"#);
     let line = 1.0 / f.alpha;
-    let _ = write!(s, r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#2a7" stroke-dasharray="6 4"/><text x="{}" y="{}" font-size="11" fill="#2a7">1/alpha = {line:.0}</text>"##, w - pad, w - pad - 80.0, y(line) - 4.0, y = y(line));
+    let _ = write!(
+        s,
+        r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#2a7" stroke-dasharray="6 4"/><text x="{}" y="{}" font-size="11" fill="#2a7">1/alpha = {line:.0}</text>"##,
+        w - pad,
+        w - pad - 80.0,
+        y(line) - 4.0,
+        y = y(line)
+    );
     let pts: Vec<String> = points.iter().map(|(i, e)| format!("{:.1},{:.1}", x(*i), y(*e))).collect();
     let _ = write!(s, r##"<polyline points="{}" fill="none" stroke="#36c" stroke-width="2"/>"##, pts.join(" "));
     for (i, e) in &points {
@@ -229,8 +255,21 @@ fn fmt_opt(v: Option<f64>) -> String {
 
 /// The self-contained HTML page.
 pub fn html(f: &Facts) -> String {
-    let mut s = String::from("<!doctype html><html><head><meta charset=\"utf-8\"><title>agentic-robotics report</title><style>body{font:14px system-ui,sans-serif;max-width:900px;margin:2em auto;color:#222}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:13px}th{background:#f4f4f4}code{background:#f4f4f4;padding:0 3px}</style></head><body>");
-    let _ = write!(s, "<h1>Run {}</h1><p>Suite <code>{}</code>, metric <code>{}</code>, target {:.2}, gate <code>{}</code> (alpha {}). Objective <code>{}</code>.</p><p><b>{}</b></p>", esc(&f.run_id), esc(&f.suite), esc(&f.metric), f.target, esc(&f.rule), f.alpha, esc(&f.objective_digest), esc(f.exit.as_deref().unwrap_or("not exited (resumable)")));
+    let mut s = String::from(
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>agentic-robotics report</title><style>body{font:14px system-ui,sans-serif;max-width:900px;margin:2em auto;color:#222}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:13px}th{background:#f4f4f4}code{background:#f4f4f4;padding:0 3px}</style></head><body>",
+    );
+    let _ = write!(
+        s,
+        "<h1>Run {}</h1><p>Suite <code>{}</code>, metric <code>{}</code>, target {:.2}, gate <code>{}</code> (alpha {}). Objective <code>{}</code>.</p><p><b>{}</b></p>",
+        esc(&f.run_id),
+        esc(&f.suite),
+        esc(&f.metric),
+        f.target,
+        esc(&f.rule),
+        f.alpha,
+        esc(&f.objective_digest),
+        esc(f.exit.as_deref().unwrap_or("not exited (resumable)"))
+    );
     let _ = write!(s, "<h2>Metric per round</h2><p>Points: the host's measurement with its 95% Wilson interval (red: promoted). Line: the champion. Dashed: the target.</p>{}", metric_svg(f));
     match evalue_svg(f) {
         Some(svg) => {
@@ -279,7 +318,12 @@ pub fn markdown(f: &Facts) -> String {
     }
     let promoted: Vec<&str> = f.skills.iter().filter(|(_, v)| v.2 == "validated").map(|(k, _)| k.as_str()).collect();
     let deprecated: Vec<&str> = f.skills.iter().filter(|(_, v)| v.2 == "deprecated").map(|(k, _)| k.as_str()).collect();
-    let _ = writeln!(s, "\nSkills validated: {}. Deprecated: {}.", if promoted.is_empty() { "none".into() } else { promoted.join(", ") }, if deprecated.is_empty() { "none".into() } else { deprecated.join(", ") });
+    let _ = writeln!(
+        s,
+        "\nSkills validated: {}. Deprecated: {}.",
+        if promoted.is_empty() { "none".into() } else { promoted.join(", ") },
+        if deprecated.is_empty() { "none".into() } else { deprecated.join(", ") }
+    );
     s
 }
 
@@ -299,8 +343,27 @@ mod tests {
     use super::*;
 
     fn facts() -> Facts {
-        let row = |round, verdict: &str, k, champion| RoundRow { round, class: "c".into(), verdict: verdict.into(), successes: Some(k), episodes: Some(100), value: Some(k as f64 / 100.0), champion: Some(champion), controller: "autopilot".into(), ..RoundRow::default() };
-        Facts { run_id: "run-x".into(), suite: "quick".into(), metric: "success_rate".into(), target: 0.8, rule: "fixed".into(), alpha: 0.05, rounds: vec![row(0, "BASELINE", 30, 0.3), row(1, "PROGRESS", 45, 0.45), row(2, "NO_PROGRESS", 44, 0.45)], ..Facts::default() }
+        let row = |round, verdict: &str, k, champion| RoundRow {
+            round,
+            class: "c".into(),
+            verdict: verdict.into(),
+            successes: Some(k),
+            episodes: Some(100),
+            value: Some(k as f64 / 100.0),
+            champion: Some(champion),
+            controller: "autopilot".into(),
+            ..RoundRow::default()
+        };
+        Facts {
+            run_id: "run-x".into(),
+            suite: "quick".into(),
+            metric: "success_rate".into(),
+            target: 0.8,
+            rule: "fixed".into(),
+            alpha: 0.05,
+            rounds: vec![row(0, "BASELINE", 30, 0.3), row(1, "PROGRESS", 45, 0.45), row(2, "NO_PROGRESS", 44, 0.45)],
+            ..Facts::default()
+        }
     }
 
     #[test]

@@ -199,18 +199,7 @@ pub struct RoundRecord {
 
 impl RoundRecord {
     pub fn new(round: u64) -> Self {
-        RoundRecord {
-            round,
-            completed: None,
-            action_set: None,
-            candidate: None,
-            measurement: None,
-            measure_error: None,
-            score: None,
-            commit_key: None,
-            tool_under_test: None,
-            waits: BTreeMap::new(),
-        }
+        RoundRecord { round, completed: None, action_set: None, candidate: None, measurement: None, measure_error: None, score: None, commit_key: None, tool_under_test: None, waits: BTreeMap::new() }
     }
 }
 
@@ -366,7 +355,10 @@ pub trait Scorer {
 /// How a `step` ended.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Step {
-    Phase { round: u64, phase: Phase },
+    Phase {
+        round: u64,
+        phase: Phase,
+    },
     /// The champion met the target and was evaluated on the acceptance holdout.
     Acceptance(AcceptanceResult),
     Exited(ExitRecord),
@@ -396,13 +388,7 @@ pub enum Halt {
 impl<'a> Engine<'a> {
     /// Starts a controller generation on an open ledger: takes the next generation from the
     /// durable high-water mark and abandons waits older generations left open, in one transaction.
-    pub fn start(
-        ledger: Ledger,
-        objective: objective::Loaded,
-        controller: &'a mut dyn Controller,
-        backend: &'a mut dyn Backend,
-        scorer: &'a dyn Scorer,
-    ) -> Result<Self> {
+    pub fn start(ledger: Ledger, objective: objective::Loaded, controller: &'a mut dyn Controller, backend: &'a mut dyn Backend, scorer: &'a dyn Scorer) -> Result<Self> {
         let store = ArtifactStore::open(ledger.run_dir().join("artifacts"))?;
         let name = controller.name();
         let generation = ledger.write(0, |w| {
@@ -569,7 +555,8 @@ impl<'a> Engine<'a> {
         let (generation, key) = (self.generation, &self.key);
         let (run_id, objective_digest) = (state.run_id.clone(), state.objective_digest.clone());
         let result = self.ledger.write(generation, |w| {
-            let reading = Reading { round, generation, candidate_digest: &champion.candidate_digest, evidence_digest: &evidence_digest, outcomes: &outcomes, evaluator, acceptance_of: Some(champion.round) };
+            let reading =
+                Reading { round, generation, candidate_digest: &champion.candidate_digest, evidence_digest: &evidence_digest, outcomes: &outcomes, evaluator, acceptance_of: Some(champion.round) };
             let record = reading.put_signed(w, key, &o, &run_id, &objective_digest)?;
             let id = record.id;
             let result = AcceptanceResult {
@@ -601,11 +588,7 @@ impl<'a> Engine<'a> {
     /// the same transaction and may add fields to the effect.
     fn commit(&self, mut state: RunState, phase: Phase, mut effect: Value, extra: impl FnOnce(&mut Writer, &mut RunState) -> LedgerResult<Value>) -> Result<()> {
         let round = state.round.round;
-        let key = if phase.is_commit() {
-            state.round.commit_key.clone().ok_or_else(|| anyhow!("round {round}: {} has no commit key", phase.as_str()))?
-        } else {
-            round_key(round)
-        };
+        let key = if phase.is_commit() { state.round.commit_key.clone().ok_or_else(|| anyhow!("round {round}: {} has no commit key", phase.as_str()))? } else { round_key(round) };
         state.round.completed = Some(phase);
         let generation = self.generation;
         self.ledger.write(generation, |w| {
@@ -643,9 +626,7 @@ impl<'a> Engine<'a> {
         if found != state.objective_digest {
             let round = state.round.round;
             let expected = state.objective_digest.clone();
-            self.ledger.write(self.generation, |w| {
-                w.append(round, EventKind::ObjectiveChanged { expected: expected.clone(), found: found.clone() })
-            })?;
+            self.ledger.write(self.generation, |w| w.append(round, EventKind::ObjectiveChanged { expected: expected.clone(), found: found.clone() }))?;
             return Err(Halt::ObjectiveChanged { path, expected, found }.into());
         }
         self.notebook = notebook::read(&self.notebook_path())?;

@@ -15,10 +15,10 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::measure::EpisodeId;
-use crate::objective::Evaluator;
-use crate::measure::signing::EvaluatorProvenance;
 use crate::ledger::Ledger;
+use crate::measure::EpisodeId;
+use crate::measure::signing::EvaluatorProvenance;
+use crate::objective::Evaluator;
 use crate::registry::Kind;
 use crate::round::{ActOutput, ActionSet, Backend, Champion, Evaluation, ToolStanding};
 

@@ -68,7 +68,8 @@ fn the_worker_survives_nothing_it_should_not_and_the_host_survives_everything() 
     // Progress reaches the host in order.
     let mut seen = Vec::new();
     let cwd = tempfile::tempdir().unwrap();
-    let reported = backend::call(&config(), "faulty:report", &json!({"n": 4}), cwd.path(), Duration::from_secs(30), &mut backend::Hooks { on_progress: &mut |p| seen.push((p.done, p.total)), stop: &|| false });
+    let reported =
+        backend::call(&config(), "faulty:report", &json!({"n": 4}), cwd.path(), Duration::from_secs(30), &mut backend::Hooks { on_progress: &mut |p| seen.push((p.done, p.total)), stop: &|| false });
     assert_eq!(ok(&reported), json!(4));
     assert_eq!(seen, vec![(1, 4), (2, 4), (3, 4), (4, 4)]);
 
@@ -95,7 +96,14 @@ fn the_worker_survives_nothing_it_should_not_and_the_host_survives_everything() 
     // A caller's stop kills the worker mid-call (an MCP cancel), and the next call works again.
     let began = std::time::Instant::now();
     let stop_at = began + Duration::from_millis(300);
-    let cancelled = backend::call(&config(), "faulty:hang", &json!({"seconds": 60}), std::env::temp_dir().as_path(), Duration::from_secs(30), &mut backend::Hooks { on_progress: &mut |_| {}, stop: &|| std::time::Instant::now() >= stop_at });
+    let cancelled = backend::call(
+        &config(),
+        "faulty:hang",
+        &json!({"seconds": 60}),
+        std::env::temp_dir().as_path(),
+        Duration::from_secs(30),
+        &mut backend::Hooks { on_progress: &mut |_| {}, stop: &|| std::time::Instant::now() >= stop_at },
+    );
     assert_eq!(cancelled.end, CallEnd::Cancelled);
     assert!(began.elapsed() < Duration::from_secs(5), "stopped promptly: {:?}", began.elapsed());
     assert!(!std::path::Path::new(&format!("/proc/{pid_after}")).exists(), "the cancelled worker is gone");

@@ -30,11 +30,7 @@ fn validate_lists_every_problem_with_its_field_and_exits_1() {
 
 #[test]
 fn validate_exits_2_with_line_and_column_for_unparseable_files() {
-    bin()
-        .args(["validate", &format!("{FIXTURES}/unparseable.toml")])
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("at line 3, column"));
+    bin().args(["validate", &format!("{FIXTURES}/unparseable.toml")]).assert().code(2).stderr(predicate::str::contains("at line 3, column"));
     bin().args(["validate", "/no/such/objective.yaml"]).assert().code(2).stderr(predicate::str::contains("cannot read objective"));
 }
 
@@ -112,11 +108,7 @@ fn tampering_with_the_ledger_file_is_reported_by_replay() {
         }
         txn.commit().unwrap();
     }
-    bin()
-        .args(["replay", run.to_str().unwrap()])
-        .assert()
-        .code(1)
-        .stdout(predicate::str::starts_with("REPLAY VIOLATION: controller-owned-measurement at event"));
+    bin().args(["replay", run.to_str().unwrap()]).assert().code(1).stdout(predicate::str::starts_with("REPLAY VIOLATION: controller-owned-measurement at event"));
 }
 
 #[test]

@@ -70,11 +70,7 @@ fn eprocess_reads_paired_outcome_files() {
     assert_eq!(same["path"][3]["e_value"], 1.0);
     // Unpaired files are an error naming the file and the episode.
     let short = episodes(dir.path(), "short.jsonl", |_| true, 399);
-    bin()
-        .args(["gate", "eprocess", "--outcomes", &format!("{champ},{short}")])
-        .assert()
-        .code(1)
-        .stderr(predicate::str::contains("short.jsonl").and(predicate::str::contains("(reach, 399)")));
+    bin().args(["gate", "eprocess", "--outcomes", &format!("{champ},{short}")]).assert().code(1).stderr(predicate::str::contains("short.jsonl").and(predicate::str::contains("(reach, 399)")));
 }
 
 #[test]

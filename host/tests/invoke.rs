@@ -56,9 +56,7 @@ fn run_path_arguments_cannot_escape_the_run_dir() {
 fn invalid_arguments_are_refused_naming_the_argument() {
     let reg = registry();
     let dir = tempfile::tempdir().unwrap();
-    let Err(Refusal::InvalidArgs { problems, .. }) = invoke::call(reg.get("echo").unwrap(), &json!({ "value": 5, "count": -1, "extra": 1 }), &ctx(dir.path())) else {
-        panic!("expected InvalidArgs")
-    };
+    let Err(Refusal::InvalidArgs { problems, .. }) = invoke::call(reg.get("echo").unwrap(), &json!({ "value": 5, "count": -1, "extra": 1 }), &ctx(dir.path())) else { panic!("expected InvalidArgs") };
     let fields: Vec<&str> = problems.iter().map(|p| p.field.as_str()).collect();
     assert!(fields.contains(&"args.value") && fields.contains(&"args.count") && fields.contains(&"args"), "{problems:?}");
     let Err(Refusal::InvalidArgs { problems, .. }) = invoke::call(reg.get("echo").unwrap(), &json!({}), &ctx(dir.path())) else { panic!() };

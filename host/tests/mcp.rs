@@ -18,10 +18,9 @@ fn repo() -> PathBuf {
 /// A scripted run (with the repository's tools and skills) created but not started.
 fn scripted_run(dir: &Path) -> PathBuf {
     let obj = common::objective(dir, 3);
-    let text = std::fs::read_to_string(&obj).unwrap().replace(
-        "allowed_executables: [python]",
-        &format!("allowed_executables: [python]\ntools: {}\nskills: {}", repo().join("tools").display(), repo().join("skills").display()),
-    );
+    let text = std::fs::read_to_string(&obj)
+        .unwrap()
+        .replace("allowed_executables: [python]", &format!("allowed_executables: [python]\ntools: {}\nskills: {}", repo().join("tools").display(), repo().join("skills").display()));
     std::fs::write(&obj, text).unwrap();
     common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "0"]).assert().success();
     common::run_dir(dir)
@@ -30,7 +29,8 @@ fn scripted_run(dir: &Path) -> PathBuf {
 /// Sends `lines` to a server on `run`, closes stdin, and returns every reply by id (and the
 /// id-less ones under `null`), checking that stdout held nothing but protocol messages.
 fn exchange(run: &Path, lines: &[String]) -> Vec<Value> {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["mcp", "--run", run.to_str().unwrap()]).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child =
+        Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["mcp", "--run", run.to_str().unwrap()]).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
     let mut stdin = child.stdin.take().unwrap();
     for l in lines {
         writeln!(stdin, "{l}").unwrap();
@@ -203,8 +203,14 @@ fn round_run_refuses_what_the_host_owns_and_runs_what_it_may() {
     let refused = [
         (proposal("yoga", "trainer"), "strategy_class: `yoga` is not a class this backend carries out"),
         (proposal("dagger-relabel", "policy"), "actions[0].tool: policy is unvalidated"),
-        (json!({ "strategy_class": "continue-training", "actions": [{ "skill": "continue-training", "tool": "trainer", "params": 3 }], "rationale": "x" }), "invalid arguments for round.run: actions[0].params: 3 is not of types"),
-        (json!({ "strategy_class": "collect-demos", "actions": [{ "skill": "dagger-relabel", "tool": "policy" }], "rationale": "x" }), "actions[0].skill: the round runs the strategy class's skill, `collect-demos`, first"),
+        (
+            json!({ "strategy_class": "continue-training", "actions": [{ "skill": "continue-training", "tool": "trainer", "params": 3 }], "rationale": "x" }),
+            "invalid arguments for round.run: actions[0].params: 3 is not of types",
+        ),
+        (
+            json!({ "strategy_class": "collect-demos", "actions": [{ "skill": "dagger-relabel", "tool": "policy" }], "rationale": "x" }),
+            "actions[0].skill: the round runs the strategy class's skill, `collect-demos`, first",
+        ),
     ];
     let ledger_len = || Ledger::open_read_only(&run).unwrap().events().unwrap().len();
     let before = ledger_len();

@@ -88,7 +88,8 @@ fn each_of_the_six_tools_runs_for_real_on_the_quick_suite() {
     assert_eq!(std::fs::read(root.join("data/chunk-000/file-000.parquet")).unwrap(), before, "never edited in place");
 
     // A bad argument is refused before anything runs, naming the argument.
-    let out = common::bin().args(["tools", "call", "dataset-editor", "--tools", tools().to_str().unwrap(), "--dir", d.to_str().unwrap(), "--args", r#"{"op":"shuffle","inputs":["x"]}"#]).output().unwrap();
+    let out =
+        common::bin().args(["tools", "call", "dataset-editor", "--tools", tools().to_str().unwrap(), "--dir", d.to_str().unwrap(), "--args", r#"{"op":"shuffle","inputs":["x"]}"#]).output().unwrap();
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("args.op"), "{}", String::from_utf8_lossy(&out.stderr));
 
@@ -248,7 +249,8 @@ fn a_real_campaign_killed_mid_round_resumes_to_the_same_final_state() {
     let mut kills = 0;
     for (i, delay_ms) in [2500u64, 4000, 6500, 3000, 9000].into_iter().enumerate() {
         let args: Vec<String> = if i == 0 { vec!["run".into(), objective.to_string_lossy().into()] } else { vec!["resume".into(), run.to_string_lossy().into()] };
-        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(&args).arg("--quiet").stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+        let mut child =
+            std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(&args).arg("--quiet").stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
         std::thread::sleep(std::time::Duration::from_millis(delay_ms));
         if child.try_wait().unwrap().is_none() {
             child.kill().unwrap();
@@ -273,7 +275,12 @@ fn children(pid: u32) -> Vec<u32> {
 fn ctrl_c_says_how_to_resume_and_leaves_no_worker_running() {
     let dir = tempfile::tempdir().unwrap();
     let objective = objective_in(dir.path(), "[reach]", 5, 2);
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["run", objective.to_str().unwrap()]).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot"))
+        .args(["run", objective.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
     // Wait until the backend worker is up (the baseline round is recording or training).
     let began = std::time::Instant::now();
     let worker = loop {

@@ -2,6 +2,7 @@
 
 mod common;
 
+use agentic_robotics::campaign::Autopilot;
 use agentic_robotics::campaign::{self, Outcome, RunOptions};
 use agentic_robotics::gate::ObjectiveGate;
 use agentic_robotics::ledger::{EventKind, Ledger, LedgerError};
@@ -9,7 +10,6 @@ use agentic_robotics::objective::{self, BackendKind};
 use agentic_robotics::replay::{self, Snapshot};
 use agentic_robotics::round::{Engine, Phase, Wait};
 use agentic_robotics::scripted::ScriptedBackend;
-use agentic_robotics::campaign::Autopilot;
 
 fn paused(n: u64) -> RunOptions {
     RunOptions { max_phases: Some(n), quiet: true }

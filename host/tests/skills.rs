@@ -4,9 +4,9 @@
 
 use std::path::PathBuf;
 
+use agentic_robotics::skills::componentize;
 use agentic_robotics::skills::fixture::{Fixture, FixtureHost, FixtureTool, Reply};
 use agentic_robotics::skills::runtime::{AdmissionError, Admitted, Failure, Limits, Runtime};
-use agentic_robotics::skills::componentize;
 use serde_json::json;
 
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");

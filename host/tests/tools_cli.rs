@@ -14,18 +14,8 @@ fn path(rel: &str) -> String {
 
 #[test]
 fn check_accepts_the_seeded_tools_and_lists_every_broken_one() {
-    bin()
-        .args(["tools", "check", "--tools", &path("tools"), "--objective", &path("examples/quick/objective.yaml")])
-        .assert()
-        .success()
-        .stdout("OK 6 tool(s)\n");
-    let out = bin()
-        .args(["tools", "check", "--tools", &path("tests/fixtures/tools-broken"), "--objective", &path("examples/quick/objective.yaml")])
-        .assert()
-        .code(1)
-        .get_output()
-        .stdout
-        .clone();
+    bin().args(["tools", "check", "--tools", &path("tools"), "--objective", &path("examples/quick/objective.yaml")]).assert().success().stdout("OK 6 tool(s)\n");
+    let out = bin().args(["tools", "check", "--tools", &path("tests/fixtures/tools-broken"), "--objective", &path("examples/quick/objective.yaml")]).assert().code(1).get_output().stdout.clone();
     let out = String::from_utf8(out).unwrap();
     assert!(out.lines().any(|l| l.contains("bad-name.toml: name:")), "{out}");
     assert!(out.lines().any(|l| l.contains("no-timeout.toml: (root):") && l.contains("timeout_s")), "{out}");
@@ -78,9 +68,5 @@ fn calls_into_a_run_are_recorded_and_refusals_logged() {
     bin().args(["resume", run_s, "--quiet"]).assert().success();
     bin().args(["replay", run_s]).assert().success();
     bin().args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", r#"{"value": "x"}"#]).assert().code(1).stderr(predicate::str::contains("its ledger is sealed"));
-    bin()
-        .args(["tools", "quality", "echo", "--tools", &tools, "--run", run_s])
-        .assert()
-        .success()
-        .stdout(predicate::str::contains("echo: unvalidated on quick — never measured on quick"));
+    bin().args(["tools", "quality", "echo", "--tools", &tools, "--run", run_s]).assert().success().stdout(predicate::str::contains("echo: unvalidated on quick — never measured on quick"));
 }

@@ -205,11 +205,6 @@ fn another_installations_key_verifies_nothing() {
 fn a_key_inside_the_run_directory_is_refused() {
     let f = Fixture::new();
     let inside = f.run.join("measurement.key");
-    common::bin()
-        .env("AGENTIC_ROBOTICS_KEY", &inside)
-        .args(["verify", f.run.to_str().unwrap()])
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("is inside the run directory"));
+    common::bin().env("AGENTIC_ROBOTICS_KEY", &inside).args(["verify", f.run.to_str().unwrap()]).assert().code(1).stderr(predicates::str::contains("is inside the run directory"));
     assert!(!inside.exists());
 }

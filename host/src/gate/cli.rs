@@ -133,9 +133,7 @@ pub fn run(cmd: GateCommand) -> Result<i32> {
             let a = Counts::new("--champion", champion.0, champion.1)?;
             let b = Counts::new("--challenger", challenger.0, challenger.1)?;
             let d = compare(a, b, comparison, margin, min_delta)?;
-            print(json, serde_json::to_value(&d)?, || {
-                format!("half_width {:.6}  delta {:+.6}  threshold {:.6}  verdict {}", d.half_width, d.delta, d.threshold, d.verdict.as_str())
-            });
+            print(json, serde_json::to_value(&d)?, || format!("half_width {:.6}  delta {:+.6}  threshold {:.6}  verdict {}", d.half_width, d.delta, d.threshold, d.verdict.as_str()));
         }
         GateCommand::Mcnemar { b, c, json } => {
             let m = mcnemar(b, c);
@@ -158,11 +156,7 @@ fn read_outcomes(path: &PathBuf, expected: Option<&[EpisodeId]>) -> Result<Vec<E
     let bytes = std::fs::read(path).with_context(|| format!("--outcomes: cannot read {}", path.display()))?;
     let ids: Vec<EpisodeId> = match expected {
         Some(ids) => ids.to_vec(),
-        None => bytes
-            .split(|&b| b == b'\n')
-            .filter(|l| !l.iter().all(u8::is_ascii_whitespace))
-            .filter_map(|l| serde_json::from_slice::<EpisodeOutcome>(l).ok().map(|o| o.id()))
-            .collect(),
+        None => bytes.split(|&b| b == b'\n').filter(|l| !l.iter().all(u8::is_ascii_whitespace)).filter_map(|l| serde_json::from_slice::<EpisodeOutcome>(l).ok().map(|o| o.id())).collect(),
     };
     measure::parse_episodes(&bytes, &ids).with_context(|| format!("--outcomes: {}", path.display()))
 }
@@ -234,9 +228,7 @@ fn study_cmd(args: StudyArgs) -> Result<()> {
         )];
         out.push(format!("{:<18} {:>16} {:>16} {:>10}   {}", "rule", "Type-I (±se)", "power (±se)", "episodes", "paper (Type-I / power / episodes)"));
         for x in &r.rules {
-            let p = x.paper.map_or("-".to_string(), |p| {
-                format!("{} / {} / {}", p.type1, p.power.map_or("-".into(), |v| v.to_string()), p.episodes.map_or("-".into(), |v| v.to_string()))
-            });
+            let p = x.paper.map_or("-".to_string(), |p| format!("{} / {} / {}", p.type1, p.power.map_or("-".into(), |v| v.to_string()), p.episodes.map_or("-".into(), |v| v.to_string())));
             out.push(format!("{:<18} {:>8.4} ±{:.4} {:>8.4} ±{:.4} {:>10.0}   {p}", x.rule, x.type1, x.type1_se, x.power, x.power_se, x.mean_episodes));
         }
         out.join("\n")

@@ -365,12 +365,7 @@ mod tests {
 pub struct ObjectiveGate;
 
 impl crate::round::Scorer for ObjectiveGate {
-    fn score(
-        &self,
-        objective: &crate::objective::Objective,
-        champion: Option<crate::round::Arm<'_>>,
-        candidate: crate::round::Arm<'_>,
-    ) -> anyhow::Result<(Verdict, serde_json::Value)> {
+    fn score(&self, objective: &crate::objective::Objective, champion: Option<crate::round::Arm<'_>>, candidate: crate::round::Arm<'_>) -> anyhow::Result<(Verdict, serde_json::Value)> {
         use crate::objective::GateRule;
         use sequential::{Rule, State};
         let g = &objective.gate;

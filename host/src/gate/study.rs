@@ -328,14 +328,17 @@ pub fn selection(k: u32, replicates: u64, seed: u64) -> Result<SelectionReport, 
             }
             acc
         })
-        .reduce(|| [[0f64; 3]; RULES], |mut a, b| {
-            for (x, y) in a.iter_mut().zip(b) {
-                for (u, v) in x.iter_mut().zip(y) {
-                    *u += v;
+        .reduce(
+            || [[0f64; 3]; RULES],
+            |mut a, b| {
+                for (x, y) in a.iter_mut().zip(b) {
+                    for (u, v) in x.iter_mut().zip(y) {
+                        *u += v;
+                    }
                 }
-            }
-            a
-        });
+                a
+            },
+        );
     let m = replicates as f64;
     let names = [format!("best-of-{k}"), "margin-8pt".into(), "margin-12pt".into(), "margin-ac-1.5".into()];
     let paper = [(k == 27).then_some(0.098), None, (k == 27).then_some(0.052), None];

@@ -95,7 +95,8 @@ pub fn list(server: &Server) -> Result<Vec<Value>> {
     for t in server.registry.tools().filter(|t| t.descriptor.invocable) {
         let d = &t.descriptor;
         let q = quality(server, t, &server.loaded.objective.suite)?;
-        let rel = reliability(calls.iter().filter(|c| c.tool == d.name)).map_or("no calls in this run yet".to_string(), |(ok, n, lb)| format!("{ok}/{n} clean calls in this run (Wilson lower bound {lb:.3})"));
+        let rel = reliability(calls.iter().filter(|c| c.tool == d.name))
+            .map_or("no calls in this run yet".to_string(), |(ok, n, lb)| format!("{ok}/{n} clean calls in this run (Wilson lower bound {lb:.3})"));
         let mut entry = json!({
             "name": d.name,
             "title": format!("{} {}", d.name, d.version),
@@ -218,7 +219,9 @@ fn host_call(server: &Server, name: &str, args: &Value, cancel: &Cancel, token: 
         }
         "registry.describe" => match server.registry.get(&str_arg("name")) {
             None => tool_error(&format!("name: no tool {:?} in the registry", str_arg("name"))),
-            Some(t) => structured(json!({ "name": t.name(), "descriptor": t.descriptor, "descriptor_digest": t.descriptor_digest, "artifact_digest": t.artifact_digest(), "quality": quality(server, t, &suite)? })),
+            Some(t) => structured(
+                json!({ "name": t.name(), "descriptor": t.descriptor, "descriptor_digest": t.descriptor_digest, "artifact_digest": t.artifact_digest(), "quality": quality(server, t, &suite)? }),
+            ),
         },
         "registry.quality" => match server.registry.get(&str_arg("name")) {
             None => tool_error(&format!("name: no tool {:?} in the registry", str_arg("name"))),

@@ -60,7 +60,9 @@ pub fn context(server: &Server) -> Result<Value> {
             json!({ "skill": c, "lifecycle": e.lifecycle, "rounds": e.rounds, "improving": e.improving, "standing": campaign::skill_standing(&o, &state, c) })
         })
         .collect();
-    let champion = state.champion.as_ref().map(|c| json!({ "round": c.round, "value": c.value, "successes": c.successes, "episodes": c.episodes, "interval": interval(c.successes, c.episodes), "candidate_digest": c.candidate_digest }));
+    let champion = state.champion.as_ref().map(
+        |c| json!({ "round": c.round, "value": c.value, "successes": c.successes, "episodes": c.episodes, "interval": interval(c.successes, c.episodes), "candidate_digest": c.candidate_digest }),
+    );
     let notebook = crate::notebook::read(&o.notebook_path(&server.loaded.path))?;
     Ok(json!({
         "run_id": state.run_id,

@@ -17,8 +17,15 @@ pub const RESOURCE_NOT_FOUND: i64 = -32002;
 /// One incoming line, classified.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Incoming {
-    Request { id: Value, method: String, params: Map<String, Value> },
-    Notification { method: String, params: Map<String, Value> },
+    Request {
+        id: Value,
+        method: String,
+        params: Map<String, Value>,
+    },
+    Notification {
+        method: String,
+        params: Map<String, Value>,
+    },
     /// A reply to a request of ours (this server sends none, so replies are ignored).
     Response,
     /// Not a valid message: answer with this error.

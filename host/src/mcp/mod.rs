@@ -189,7 +189,8 @@ impl Server {
     }
 
     fn initialize(&self, id: &Value, params: &Map<String, Value>) -> Result<Value, Value> {
-        let asked = params.get("protocolVersion").and_then(Value::as_str).ok_or_else(|| jsonrpc::error(id.clone(), jsonrpc::INVALID_PARAMS, "initialize needs params.protocolVersion (a string)", None))?;
+        let asked =
+            params.get("protocolVersion").and_then(Value::as_str).ok_or_else(|| jsonrpc::error(id.clone(), jsonrpc::INVALID_PARAMS, "initialize needs params.protocolVersion (a string)", None))?;
         let version = if SUPPORTED_VERSIONS.contains(&asked) { asked } else { PROTOCOL_VERSION };
         let mut session = self.session.lock().expect("session lock");
         if session.version.is_some() {

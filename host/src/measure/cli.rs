@@ -67,7 +67,10 @@ pub fn measure(args: &MeasureArgs) -> Result<i32> {
         .collect();
     let seconds = envelope.duration_ms / 1e3;
     if args.json {
-        println!("{}", json!({ "successes": k, "episodes": n, "value": k as f64 / n as f64, "wilson95": [lo, hi], "per_task": per_task.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(), "seconds": seconds, "seconds_per_episode": seconds / n as f64, "outcomes_digest": super::outcomes_digest(&outcomes) }));
+        println!(
+            "{}",
+            json!({ "successes": k, "episodes": n, "value": k as f64 / n as f64, "wilson95": [lo, hi], "per_task": per_task.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(), "seconds": seconds, "seconds_per_episode": seconds / n as f64, "outcomes_digest": super::outcomes_digest(&outcomes) })
+        );
     } else {
         println!("{}: {k}/{n} = {:.3} [{lo:.3}, {hi:.3}] (Wilson 95%), {seconds:.1} s ({:.3} s/episode)", o.metric, k as f64 / n as f64, seconds / n as f64);
         for (t, r) in &per_task {

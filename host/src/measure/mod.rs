@@ -88,7 +88,13 @@ pub const EPISODES_FILE: &str = "episodes.jsonl";
 /// anyone else. The evaluator gets the checkpoint, an eval dir, and the declared episode set
 /// (tasks x seeds); the host then reads `EVAL_DIR/episodes.jsonl` itself. A run that fails or
 /// writes no file is an error; what the file *says* is judged by [`parse_episodes`] later.
-pub fn run_evaluator(tool: &crate::registry::Tool, checkpoint: &std::path::Path, eval_dir: &std::path::Path, episodes: &[EpisodeId], ctx: &crate::invoke::CallContext) -> anyhow::Result<(crate::round::Evaluation, crate::invoke::Envelope)> {
+pub fn run_evaluator(
+    tool: &crate::registry::Tool,
+    checkpoint: &std::path::Path,
+    eval_dir: &std::path::Path,
+    episodes: &[EpisodeId],
+    ctx: &crate::invoke::CallContext,
+) -> anyhow::Result<(crate::round::Evaluation, crate::invoke::Envelope)> {
     let mut tasks: Vec<&str> = Vec::new();
     let mut seeds: Vec<u64> = Vec::new();
     for e in episodes {

@@ -187,7 +187,17 @@ mod tests {
     fn every_signed_field_changes_the_signature() {
         let key = key_with(&[7u8; KEY_LEN]);
         let evaluator = EvaluatorProvenance { descriptor_digest: "sha256:d".into(), argv: vec!["python:e".into()] };
-        let base = Signed { objective_digest: "sha256:o", run_id: "r", round: 2, generation: 3, checkpoint_digest: "sha256:c", evaluator: &evaluator, outcomes_digest: "sha256:x", metric: Metric { name: "success_rate", successes: 5, episodes: 10, value: 0.5 }, acceptance_of: None };
+        let base = Signed {
+            objective_digest: "sha256:o",
+            run_id: "r",
+            round: 2,
+            generation: 3,
+            checkpoint_digest: "sha256:c",
+            evaluator: &evaluator,
+            outcomes_digest: "sha256:x",
+            metric: Metric { name: "success_rate", successes: 5, episodes: 10, value: 0.5 },
+            acceptance_of: None,
+        };
         let sig = key.sign(&base);
         // A selection measurement's byte form has no acceptance field, so older records still verify.
         assert!(!String::from_utf8(crate::digest::canonical_json(&base)).unwrap().contains("acceptance_of"));

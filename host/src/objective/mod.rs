@@ -325,21 +325,13 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Loaded, ObjectiveError> {
     if !problems.is_empty() {
         return Err(ObjectiveError::Invalid { path: path.to_path_buf(), problems });
     }
-    let objective: Objective = serde_json::from_value(value).map_err(|e| ObjectiveError::Invalid {
-        path: path.to_path_buf(),
-        problems: vec![Problem::new("(root)", e.to_string())],
-    })?;
+    let objective: Objective = serde_json::from_value(value).map_err(|e| ObjectiveError::Invalid { path: path.to_path_buf(), problems: vec![Problem::new("(root)", e.to_string())] })?;
     let run_dir = absolute_under(&base, &objective.run_dir);
     Ok(Loaded { objective, digest: digest::sha256(bytes), path: path.to_path_buf(), run_dir })
 }
 
 fn parse_document(path: &Path, bytes: &[u8]) -> Result<Value, ObjectiveError> {
-    let parse_error = |line: usize, column: usize, message: String| ObjectiveError::Parse {
-        path: path.to_path_buf(),
-        line,
-        column,
-        message,
-    };
+    let parse_error = |line: usize, column: usize, message: String| ObjectiveError::Parse { path: path.to_path_buf(), line, column, message };
     let text = std::str::from_utf8(bytes).map_err(|e| {
         let (line, column) = line_column(bytes, e.valid_up_to());
         parse_error(line, column, "file is not UTF-8".into())
@@ -375,10 +367,7 @@ fn validator() -> &'static jsonschema::Validator {
 }
 
 fn schema_problems(value: &Value) -> Vec<Problem> {
-    validator()
-        .iter_errors(value)
-        .map(|e| Problem::new(field_path(e.instance_path().as_str()), e.to_string()))
-        .collect()
+    validator().iter_errors(value).map(|e| Problem::new(field_path(e.instance_path().as_str()), e.to_string())).collect()
 }
 
 /// Turns a JSON pointer (`/evaluator/command/2`) into a field path (`evaluator.command[2]`).
@@ -419,10 +408,7 @@ fn semantic_problems(value: &Value, base: &Path) -> Vec<Problem> {
     if backend == "scripted" {
         let tool = value.pointer("/evaluator/tool").and_then(Value::as_str);
         if tool != Some(SCRIPTED_EVALUATOR) {
-            problems.push(Problem::new(
-                "evaluator",
-                format!("the scripted backend measures with the built-in tool `{SCRIPTED_EVALUATOR}`; give `evaluator: {{tool: {SCRIPTED_EVALUATOR}}}`"),
-            ));
+            problems.push(Problem::new("evaluator", format!("the scripted backend measures with the built-in tool `{SCRIPTED_EVALUATOR}`; give `evaluator: {{tool: {SCRIPTED_EVALUATOR}}}`")));
         }
     }
 
@@ -444,15 +430,10 @@ fn semantic_problems(value: &Value, base: &Path) -> Vec<Problem> {
     check_success_rate_targets(value, &mut problems);
     check_holdout_disjoint(value, &mut problems);
 
-    if let (Some(max), Some(per_eval)) = (
-        value.pointer("/budget/max_episodes").and_then(Value::as_u64),
-        value.get("episodes").and_then(Value::as_u64),
-    ) && max < per_eval
+    if let (Some(max), Some(per_eval)) = (value.pointer("/budget/max_episodes").and_then(Value::as_u64), value.get("episodes").and_then(Value::as_u64))
+        && max < per_eval
     {
-        problems.push(Problem::new(
-            "budget.max_episodes",
-            format!("{max} is fewer than one evaluation ({per_eval} episodes); the baseline could not be measured"),
-        ));
+        problems.push(Problem::new("budget.max_episodes", format!("{max} is fewer than one evaluation ({per_eval} episodes); the baseline could not be measured")));
     }
     problems
 }
@@ -481,10 +462,7 @@ fn check_episodes(root: &Value, section: &str, problems: &mut Vec<Problem>) {
     let pairs = tasks * seeds.len() as u64;
     if episodes != pairs {
         let prefix = if section.is_empty() { String::new() } else { format!("{}.", &section[1..]) };
-        problems.push(Problem::new(
-            format!("{prefix}episodes"),
-            format!("{episodes} does not match {tasks} task(s) x {} seed(s) = {pairs}; each episode is one (task, seed) pair", seeds.len()),
-        ));
+        problems.push(Problem::new(format!("{prefix}episodes"), format!("{episodes} does not match {tasks} task(s) x {} seed(s) = {pairs}; each episode is one (task, seed) pair", seeds.len())));
     }
 }
 
@@ -514,10 +492,7 @@ fn check_holdout_disjoint(root: &Value, problems: &mut Vec<Problem>) {
     let sel: BTreeSet<u64> = sel.into_iter().collect();
     let shared: Vec<String> = hold.iter().filter(|s| sel.contains(s)).map(u64::to_string).collect();
     if !shared.is_empty() {
-        problems.push(Problem::new(
-            "acceptance.seeds",
-            format!("seed(s) {} are also evaluation seeds on a shared task; a holdout must not overlap the selection episodes", shared.join(", ")),
-        ));
+        problems.push(Problem::new("acceptance.seeds", format!("seed(s) {} are also evaluation seeds on a shared task; a holdout must not overlap the selection episodes", shared.join(", "))));
     }
 }
 

@@ -27,10 +27,7 @@ pub fn check(field: &str, argv: &[String], placeholders: &[&str], allowed: &[Str
         return problems;
     };
     if !allowed.iter().any(|a| a == exe) {
-        problems.push(Problem::new(
-            format!("{field}[0]"),
-            format!("executable `{exe}` is not in allowed_executables ({})", if allowed.is_empty() { "empty".into() } else { allowed.join(", ") }),
-        ));
+        problems.push(Problem::new(format!("{field}[0]"), format!("executable `{exe}` is not in allowed_executables ({})", if allowed.is_empty() { "empty".into() } else { allowed.join(", ") })));
     }
     let mut i = 0;
     while i < argv.len() {
@@ -50,7 +47,9 @@ pub fn check(field: &str, argv: &[String], placeholders: &[&str], allowed: &[Str
             }
             Err(msg) => problems.push(Problem::new(&at, msg)),
         }
-        if i > 0 && let Some((op, rest)) = redirection(arg) {
+        if i > 0
+            && let Some((op, rest)) = redirection(arg)
+        {
             let (target, target_at) = if rest.is_empty() {
                 i += 1;
                 (argv.get(i).map(String::as_str), format!("{field}[{i}]"))

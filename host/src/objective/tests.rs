@@ -73,9 +73,7 @@ max_rounds = 3
 
 #[test]
 fn every_problem_is_reported_at_once_with_its_field() {
-    let text = MINIMAL
-        .replace("comparison: \">=\"", "comparison: \"=>\"")
-        .replace("episodes: 3", "episodes: 4\ngate: {alpha: 1.5}\nstagnation_rounds: -1");
+    let text = MINIMAL.replace("comparison: \">=\"", "comparison: \"=>\"").replace("episodes: 3", "episodes: 4\ngate: {alpha: 1.5}\nstagnation_rounds: -1");
     let p = problems(&text);
     let fields: Vec<&str> = p.iter().map(|p| p.field.as_str()).collect();
     for f in ["comparison", "gate.alpha", "stagnation_rounds", "episodes"] {
@@ -87,10 +85,8 @@ fn every_problem_is_reported_at_once_with_its_field() {
 
 #[test]
 fn evaluator_commands_are_preflighted() {
-    let text = MINIMAL.replace("backend: scripted\n", "").replace(
-        "evaluator: {tool: scripted.evaluate}",
-        r#"evaluator: {command: ["python", "-m", "ev;rm", "{checkpoint}", "{steps}", ">", "/tmp/out"]}"#,
-    );
+    let text =
+        MINIMAL.replace("backend: scripted\n", "").replace("evaluator: {tool: scripted.evaluate}", r#"evaluator: {command: ["python", "-m", "ev;rm", "{checkpoint}", "{steps}", ">", "/tmp/out"]}"#);
     let p = problems(&text);
     let get = |f: &str| p.iter().filter(|p| p.field == f).map(|p| p.message.clone()).collect::<Vec<_>>();
     assert!(get("evaluator.command[2]")[0].contains("shell metacharacter \";\""));
@@ -112,9 +108,7 @@ fn acceptance_needs_its_evaluator_and_a_disjoint_holdout() {
     assert_eq!(p[0].field, "acceptance.seeds");
     assert!(p[0].message.contains("seed(s) 2 "), "{}", p[0].message);
 
-    let disjoint_tasks = format!(
-        "{MINIMAL}acceptance: {{evaluator: {{tool: scripted.evaluate}}, tasks: [other], seeds: [2], episodes: 1, target: 0.7}}\n"
-    );
+    let disjoint_tasks = format!("{MINIMAL}acceptance: {{evaluator: {{tool: scripted.evaluate}}, tasks: [other], seeds: [2], episodes: 1, target: 0.7}}\n");
     assert!(yaml(&disjoint_tasks).is_ok());
 }
 

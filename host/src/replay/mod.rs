@@ -207,11 +207,9 @@ impl<'s> Replay<'s> {
                 self.generations += 1;
                 Ok(())
             }
-            _ if e.generation != self.generation => Err(v(
-                Invariant::GenerationScopedWakeups,
-                at(e),
-                format!("written by generation {} while generation {} is current", e.generation, self.generation),
-            )),
+            _ if e.generation != self.generation => {
+                Err(v(Invariant::GenerationScopedWakeups, at(e), format!("written by generation {} while generation {} is current", e.generation, self.generation)))
+            }
             EventKind::WaitLaunched { wait, .. } => {
                 if *wait <= self.max_wait {
                     return Err(v(Invariant::GenerationScopedWakeups, at(e), format!("wait id {wait} reused (high-water {})", self.max_wait)));
@@ -258,7 +256,11 @@ impl<'s> Replay<'s> {
                 let seen = self.skills.get(skill).copied().unwrap_or((0, 0));
                 let rule = crate::skills::library::next_lifecycle(*from, *rounds, *improving);
                 if !in_registration || rule != *to || seen != (*rounds, *improving) {
-                    return Err(v(Invariant::VerifiedTransitions, at(e), format!("skill {skill} moved {from:?} -> {to:?} on {improving}/{rounds}, but the committed verdicts give {}/{} and the rule gives {rule:?}", seen.1, seen.0)));
+                    return Err(v(
+                        Invariant::VerifiedTransitions,
+                        at(e),
+                        format!("skill {skill} moved {from:?} -> {to:?} on {improving}/{rounds}, but the committed verdicts give {}/{} and the rule gives {rule:?}", seen.1, seen.0),
+                    ));
                 }
                 Ok(())
             }
@@ -368,7 +370,8 @@ impl<'s> Replay<'s> {
                 }
             }
             Phase::Analyze => {
-                let mut names: Vec<String> = r.effect.pointer("/action_set/actions").and_then(Value::as_array).into_iter().flatten().filter_map(|a| a.get("skill").and_then(Value::as_str).map(str::to_owned)).collect();
+                let mut names: Vec<String> =
+                    r.effect.pointer("/action_set/actions").and_then(Value::as_array).into_iter().flatten().filter_map(|a| a.get("skill").and_then(Value::as_str).map(str::to_owned)).collect();
                 names.sort();
                 names.dedup();
                 self.round_actions = names;
@@ -496,9 +499,7 @@ impl<'s> Replay<'s> {
                         && (o.acceptance.is_none() || self.accepted.as_ref().is_some_and(|(c, passed)| *passed && Some(c) == self.champion.as_ref()))
                 }
                 ExitReason::ExitBudgetSpent => {
-                    o.budget.max_rounds.is_some_and(|m| self.rounds >= m)
-                        || o.budget.max_episodes.is_some_and(|m| self.episodes + u64::from(o.episodes) > m)
-                        || o.budget.max_wall_time_s.is_some()
+                    o.budget.max_rounds.is_some_and(|m| self.rounds >= m) || o.budget.max_episodes.is_some_and(|m| self.episodes + u64::from(o.episodes) > m) || o.budget.max_wall_time_s.is_some()
                 }
             };
             if !ok {
@@ -517,14 +518,19 @@ impl<'s> Replay<'s> {
             }
         }
         for m in &self.s.measurements {
-            let logged = self.s.events.iter().any(|e| matches!(&e.kind, EventKind::MeasurementRecorded { measurement, .. } | EventKind::AcceptanceMeasured { measurement, .. } if *measurement == m.id));
+            let logged =
+                self.s.events.iter().any(|e| matches!(&e.kind, EventKind::MeasurementRecorded { measurement, .. } | EventKind::AcceptanceMeasured { measurement, .. } if *measurement == m.id));
             if !logged || m.owner != "host" {
                 return Err(v(Invariant::ControllerOwnedMeasurement, "measurements table".into(), format!("measurement {} was not recorded by the host in the log", m.id)));
             }
         }
         for q in &self.s.quality {
             if !self.s.measurements.iter().any(|m| m.id == q.measurement_id) {
-                return Err(v(Invariant::MeasuredQuality, "tool_quality table".into(), format!("quality of {} on {} cites measurement {}, which the host never recorded", q.tool, q.benchmark, q.measurement_id)));
+                return Err(v(
+                    Invariant::MeasuredQuality,
+                    "tool_quality table".into(),
+                    format!("quality of {} on {} cites measurement {}, which the host never recorded", q.tool, q.benchmark, q.measurement_id),
+                ));
             }
         }
         for c in &self.s.calls {

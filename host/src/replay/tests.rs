@@ -229,15 +229,7 @@ fn the_state_table_never_runs_ahead_of_the_log() {
 #[test]
 fn quality_must_cite_a_host_measurement() {
     let (_d, mut s) = honest();
-    s.quality.push(QualityRecord {
-        tool: "trainer".into(),
-        benchmark: "quick".into(),
-        successes: 9,
-        trials: 10,
-        artifact_digest: "sha256:x".into(),
-        measurement_id: 77,
-        round: 1,
-    });
+    s.quality.push(QualityRecord { tool: "trainer".into(), benchmark: "quick".into(), successes: 9, trials: 10, artifact_digest: "sha256:x".into(), measurement_id: 77, round: 1 });
     let v = violation(&s);
     assert_eq!(v.invariant, Invariant::MeasuredQuality);
     assert_eq!(v.what, "quality of trainer on quick cites measurement 77, which the host never recorded");

@@ -277,7 +277,8 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
     let l = Library::load(root)?;
     let e = entry(&l, name)?;
     let files: Vec<PathBuf> = if fixtures.is_empty() {
-        let mut f: Vec<PathBuf> = std::fs::read_dir(e.dir.join("tests")).map(|d| d.filter_map(|x| x.ok().map(|x| x.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect()).unwrap_or_default();
+        let mut f: Vec<PathBuf> =
+            std::fs::read_dir(e.dir.join("tests")).map(|d| d.filter_map(|x| x.ok().map(|x| x.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect()).unwrap_or_default();
         f.sort();
         f
     } else {

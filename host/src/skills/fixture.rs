@@ -117,15 +117,7 @@ impl SkillHost for FixtureHost {
 
     fn tool_quality(&mut self, name: &str, benchmark: &str) -> Option<Quality> {
         let t = self.fixture.tools.iter().find(|t| t.name == name && (t.benchmark == benchmark || t.benchmark.is_empty()))?;
-        Some(Quality {
-            benchmark: benchmark.to_string(),
-            status: t.status.clone(),
-            successes: t.successes,
-            trials: t.trials,
-            wilson_lower: t.wilson_lower,
-            wilson_upper: 1.0,
-            note: "fixture".into(),
-        })
+        Some(Quality { benchmark: benchmark.to_string(), status: t.status.clone(), successes: t.successes, trials: t.trials, wilson_lower: t.wilson_lower, wilson_upper: 1.0, note: "fixture".into() })
     }
 
     fn invoke(&mut self, name: &str, _args_json: &str) -> Result<Envelope, InvokeError> {
