@@ -24,19 +24,31 @@ target: 0.8
 evaluator:
   tool: scripted.evaluate
 
-# Every evaluation runs the same (task, seed) episodes, so candidates are compared pairwise.
-# episodes must equal len(tasks) x len(seeds).
+# One look: every (task, seed) pair, read by the candidate and the champion alike (paired).
+# episodes must equal len(tasks) x len(seeds). These seeds are evaluation block 0; every later
+# look and exit read takes a fresh block, these seeds shifted by whole spans, from the evaluation
+# pool. Demonstrations and rollouts come from the training pool, which never meets it.
 tasks: [reach, push]
 seeds: { start: 0, count: 50 }
 episodes: 100
+seed_pools:
+  evaluation: { start: 0, count: 100000 }
+  training: { start: 100000, count: 900000 }
 
-# The promotion gate: `fixed` (Agresti-Caffo margin, McNemar confirmation), `e-process` or `msprt`
-# (anytime-valid). alpha bounds false promotions; margin multiplies the half-width; min_delta, if
-# given, replaces margin x half-width as the outright-promotion threshold.
+# The promotion gate: `e-process` (default) or `msprt` continue one anytime-valid test across
+# fresh looks until it decides or the challenger's cap (max_looks, max_episodes) is reached;
+# `fixed` screens with the Agresti-Caffo margin and confirms on one fresh look with McNemar.
+# alpha bounds the probability of ANY false promotion over the whole campaign: the i-th
+# comparison spends alpha * 6 / (pi^2 i^2).
 gate:
-  rule: fixed
+  rule: e-process
   alpha: 0.05
-  margin: 1.5
+  max_looks: 12
+
+# The read that decides EXIT_TARGET_MET is the champion's exit read on a fresh block (or the
+# acceptance holdout): `lower-bound` (its one-sided Wilson bound at the read's share of alpha
+# must clear the target) or `point`.
+exit_criterion: lower-bound
 
 # After this many non-improving rounds in a row the next action set must switch strategy class.
 stagnation_rounds: 2
@@ -48,7 +60,7 @@ explore_skills: [continue-training, collect-demos, dagger-relabel]
 # The run also ends when any budget is spent.
 budget:
   max_rounds: 12
-  max_episodes: 5000
+  max_episodes: 40000
   max_wall_time_s: 3600
 
 # Executables a command in this objective (or a tool descriptor) may start. No shell is ever used.
@@ -58,6 +70,6 @@ allowed_executables: [python]
 # acceptance:
 #   evaluator: { tool: scripted.evaluate }
 #   tasks: [reach, push]
-#   seeds: { start: 1000, count: 25 }
+#   seeds: { start: 2000000, count: 25 }   # outside both pools
 #   episodes: 50
 #   target: 0.75

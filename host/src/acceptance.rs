@@ -20,8 +20,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::digest::Sha256Hex;
+use crate::gate::{Counts, GateError, wilson};
 use crate::measure::EpisodeId;
-use crate::objective::{Acceptance, Objective};
+use crate::objective::{Acceptance, Comparison, ExitCriterion, Objective};
 
 /// The holdout's (task, seed) episodes.
 #[derive(Debug, Clone, PartialEq)]
@@ -79,30 +80,85 @@ pub fn redacted(objective: &Objective) -> Objective {
     Objective { acceptance: None, ..objective.clone() }
 }
 
-/// The outcome of one acceptance evaluation, kept in the run state.
+/// The outcome of one exit read (the holdout, or a fresh evaluation block), kept in the run state.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct AcceptanceResult {
     /// The champion it tested: its round and candidate digest.
     pub champion_round: u64,
     pub candidate_digest: Sha256Hex,
-    /// The signed host measurement on the holdout episodes.
+    /// The signed host measurement of the read.
     pub measurement: u64,
+    /// Where its episodes came from: `the acceptance holdout` or `fresh block N`.
+    #[serde(default)]
+    pub source: String,
+    /// Which exit read of the campaign this is (1-based; it sets the read's share of alpha).
+    #[serde(default)]
+    pub read: u64,
     pub successes: u64,
     pub episodes: u64,
     pub value: f64,
-    /// Wilson 95% interval of `value`.
+    /// Wilson 95% interval of `value` (for people; the criterion uses `bound`).
     pub lower: f64,
     pub upper: f64,
     pub target: f64,
-    /// `value <comparison> target`.
+    #[serde(default)]
+    pub criterion: ExitCriterion,
+    /// The share of alpha this read spends on the criterion, and the figure the criterion tested:
+    /// the one-sided Wilson bound at level `1 - alpha` (`lower-bound`) or the point estimate.
+    #[serde(default)]
+    pub alpha: f64,
+    #[serde(default)]
+    pub bound: f64,
+    /// `bound <comparison> target`.
     pub passed: bool,
 }
 
 impl AcceptanceResult {
-    /// `0.540 (27/50) [0.404, 0.670] against 0.75`.
+    /// `0.540 (27/50) [0.404, 0.670]; lower-bound 0.421 at alpha 0.0304 against 0.75: failed`.
     pub fn figure(&self) -> String {
-        format!("{:.3} ({}/{}) [{:.3}, {:.3}] against {}", self.value, self.successes, self.episodes, self.lower, self.upper, self.target)
+        let criterion = match self.criterion {
+            ExitCriterion::LowerBound => format!("one-sided Wilson bound {:.3} at alpha {:.4}", self.bound, self.alpha),
+            ExitCriterion::Point => format!("point {:.3}", self.bound),
+        };
+        let outcome = if self.passed { "passed" } else { "failed" };
+        format!("{:.3} ({}/{}) [{:.3}, {:.3}]; {criterion} against {}: {outcome}", self.value, self.successes, self.episodes, self.lower, self.upper, self.target)
     }
+}
+
+/// Judges an exit read of `k` successes in `n` under `criterion`, spending `alpha` (this read's
+/// share): `point` compares `k/n` with the target; `lower-bound` compares the one-sided Wilson
+/// bound at level `1 - alpha` in the objective's direction (lower for `>=`/`>`, upper for
+/// `<=`/`<`). The reads of a campaign spend `alpha * 6 / (pi^2 j^2)` each, so the chance that
+/// any read passes a champion whose true rate misses the target is at most alpha (to the
+/// accuracy of Wilson's interval). Identity fields are left for the caller to fill.
+pub fn judge(criterion: ExitCriterion, comparison: Comparison, k: u64, n: u64, target: f64, alpha: f64) -> Result<AcceptanceResult, GateError> {
+    let counts = Counts::new("exit read", k, n)?;
+    let (lower, upper) = wilson(counts, 0.95)?;
+    let value = counts.rate();
+    let bound = match criterion {
+        ExitCriterion::Point => value,
+        ExitCriterion::LowerBound => {
+            let (lo, hi) = wilson(counts, 1.0 - 2.0 * alpha)?;
+            if comparison.sign() > 0.0 { lo } else { hi }
+        }
+    };
+    Ok(AcceptanceResult {
+        champion_round: 0,
+        candidate_digest: String::new(),
+        measurement: 0,
+        source: String::new(),
+        read: 0,
+        successes: k,
+        episodes: n,
+        value,
+        lower,
+        upper,
+        target,
+        criterion,
+        alpha,
+        bound,
+        passed: comparison.holds(bound, target),
+    })
 }
 
 #[cfg(test)]
@@ -139,6 +195,27 @@ mod tests {
         for args in allowed {
             assert_eq!(h.read_by(&args), None, "{args}");
         }
+    }
+
+    #[test]
+    fn exit_reads_are_judged_by_their_criterion() {
+        // 90/100 at alpha 0.0304: z = 1.875, Wilson lower bound 0.8283 (by hand: (0.9 + z^2/200
+        // - z sqrt(0.0009 + z^2/40000)) / (1 + z^2/100)).
+        let z: f64 = 1.8753;
+        let by_hand = (0.9 + z * z / 200.0 - z * (0.0009f64 + z * z / 40000.0).sqrt()) / (1.0 + z * z / 100.0);
+        let r = judge(ExitCriterion::LowerBound, Comparison::Ge, 90, 100, 0.8, 0.030_396_355_092_702_2).unwrap();
+        assert!((r.bound - by_hand).abs() < 2e-4, "{} vs {by_hand}", r.bound);
+        assert!(r.passed);
+        // 84/100 meets 0.8 as a point but not as a bound.
+        assert!(judge(ExitCriterion::Point, Comparison::Ge, 84, 100, 0.8, 0.03).unwrap().passed);
+        assert!(!judge(ExitCriterion::LowerBound, Comparison::Ge, 84, 100, 0.8, 0.03).unwrap().passed);
+        // Minimising uses the upper bound: 5/100 failures against a ceiling of 0.15.
+        let r = judge(ExitCriterion::LowerBound, Comparison::Le, 5, 100, 0.15, 0.03).unwrap();
+        assert!(r.bound > 0.05 && r.bound < 0.15 && r.passed, "{r:?}");
+        // A later read spends less alpha, so the same figure gives a more cautious bound.
+        let later = judge(ExitCriterion::LowerBound, Comparison::Ge, 90, 100, 0.8, crate::gate::procedure::spending(0.05, 4)).unwrap();
+        assert!(later.bound < by_hand);
+        assert!(judge(ExitCriterion::Point, Comparison::Ge, 5, 4, 0.8, 0.03).is_err());
     }
 
     #[test]

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 
 use crate::artifacts::ArtifactStore;
-use crate::gate::{self, Counts, ObjectiveGate};
+use crate::gate::{self, Counts};
 use crate::ledger::{FORMAT_VERSION, Header, Ledger, now_us};
 use crate::metaworld::MetaWorldBackend;
 use crate::objective::{self, BackendKind, Loaded};
@@ -245,9 +245,8 @@ pub fn resume(run_dir: &Path, opts: &RunOptions) -> Result<Outcome> {
 pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcome> {
     let mut controller = Autopilot::for_backend(loaded.objective.backend);
     let mut backend = backend_for(&loaded, &ledger)?;
-    let scorer = ObjectiveGate;
     let objective = loaded.objective.clone();
-    let mut engine = Engine::start(ledger, loaded, &mut controller, backend.as_mut(), &scorer)?;
+    let mut engine = Engine::start(ledger, loaded, &mut controller, backend.as_mut())?;
     let quiet = opts.quiet;
     let exit = engine.run(opts.max_phases, |step, state| {
         if quiet {
@@ -294,24 +293,29 @@ pub fn skill_standing(objective: &objective::Objective, state: &RunState, skill:
     }
 }
 
-/// One line per committed round: round, action set, metric with its 95% Wilson interval,
-/// verdict, champion.
+/// One line per committed round: round, action set, the candidate's reads pooled over the
+/// round's looks with their 95% Wilson interval, looks, e-value (sequential rules), verdict,
+/// champion.
 pub fn round_summary(objective: &objective::Objective, state: &RunState) -> String {
     let r = &state.round;
     let class = r.action_set.as_ref().map_or("-", |a| a.strategy_class.as_str());
-    let metric = match &r.measurement {
-        Some(m) => {
-            let interval = Counts::new("candidate", m.successes, m.episodes).and_then(|c| gate::wilson(c, 0.95));
-            match interval {
-                Ok((lo, hi)) => format!("{} {:.3} [{lo:.3}, {hi:.3}]", objective.metric, m.value),
-                Err(_) => format!("{} {:.3}", objective.metric, m.value),
+    let metric = match crate::round::pooled(r.looks.iter().map(|l| &l.candidate)).filter(|_| r.measure_error.is_none()) {
+        Some((k, n)) => {
+            let value = k as f64 / n as f64;
+            match Counts::new("candidate", k, n).and_then(|c| gate::wilson(c, 0.95)) {
+                Ok((lo, hi)) => format!("{} {value:.3} [{lo:.3}, {hi:.3}]", objective.metric),
+                Err(_) => format!("{} {value:.3}", objective.metric),
             }
         }
         None => format!("{} error", objective.metric),
     };
+    let looks = match r.progress.as_ref().filter(|p| p.better.is_some()) {
+        Some(p) => format!("{} look(s) e {:<8.3}", r.looks.len(), p.e_value()),
+        None => format!("{} look(s)", r.looks.len()),
+    };
     let verdict = r.score.as_ref().map_or("-", |s| s.verdict.as_str());
     let champion = state.champion.as_ref().map_or("none".to_string(), |c| format!("round {} ({:.3})", c.round, c.value));
-    format!("round {:>3}  {:<18} {:<34} {:<11} champion {champion}", r.round, class, metric, verdict)
+    format!("round {:>3}  {:<18} {:<34} {:<20} {:<11} champion {champion}", r.round, class, metric, looks, verdict)
 }
 
 #[cfg(test)]

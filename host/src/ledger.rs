@@ -178,6 +178,17 @@ pub enum EventKind {
         verdict: AcceptanceVerdict,
         detail: String,
     },
+    /// One look of MEASURE: the block, the host's readings of the candidate and the champion on
+    /// it (written in the same transaction), the pairs folded in committed order (one digit per
+    /// episode, `2 * champion + challenger`), and the comparison after them.
+    LookRecorded {
+        look: u32,
+        block: u64,
+        candidate: u64,
+        champion: Option<u64>,
+        pairs: String,
+        progress: Option<crate::gate::procedure::Progress>,
+    },
     /// A tool call was refused before anything ran.
     ToolCallRefused {
         tool: String,
@@ -248,6 +259,10 @@ pub struct MeasurementRecord {
     /// Set on an acceptance measurement (holdout episodes): the champion round it tested.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub acceptance_of: Option<u64>,
+    /// The evaluation block its episodes are (`Objective::block_seeds`), in the block's
+    /// committed order; absent for a holdout read.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub block: Option<u64>,
 }
 
 impl MeasurementRecord {
@@ -264,6 +279,7 @@ impl MeasurementRecord {
             outcomes_digest: &self.outcomes_digest,
             metric: Metric { name: &self.metric, successes: self.successes, episodes: self.episodes, value: self.value },
             acceptance_of: self.acceptance_of,
+            block: self.block,
         }
     }
 }
@@ -542,7 +558,9 @@ impl Ledger {
             return Err(LedgerError::Format { found: header.format_version.to_string() });
         }
         let path = self.run_dir.join(LEDGER_FILE);
-        let Ok(bytes) = std::fs::read(self.run_dir.join(TIP_FILE)) else { return Ok(()) };
+        let Ok(bytes) = std::fs::read(self.run_dir.join(TIP_FILE)) else {
+            return Ok(());
+        };
         let tip: Tip = serde_json::from_slice(&bytes).map_err(|e| LedgerError::Damaged { path: path.clone(), reason: format!("unreadable tip witness: {e}") })?;
         let event = self.read(|r| {
             let t = r.open_table(EVENTS).map_err(LedgerError::storage)?;

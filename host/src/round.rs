@@ -27,6 +27,7 @@ use crate::artifacts::ArtifactStore;
 use crate::crash;
 use crate::digest::{self, Sha256Hex};
 use crate::gate::Verdict;
+use crate::gate::procedure::{Procedure, Progress, spending};
 use crate::ledger::{AcceptanceVerdict, Counter, EventKind, ExitReason, Ledger, MeasurementRecord, Receipt, Result as LedgerResult, Writer, now_us};
 use crate::measure::signing::{self, EvaluatorProvenance};
 use crate::measure::{self, EpisodeId, EpisodeOutcome};
@@ -115,11 +116,24 @@ pub struct RunState {
     #[serde(default)]
     pub skills: BTreeMap<String, SkillEvidence>,
     pub last_strategy: Option<String>,
-    /// The last acceptance evaluation (of the champion of its time), when the objective has a
-    /// holdout.
+    /// The last exit read (the holdout, or a fresh evaluation block) of the champion of its time.
     #[serde(default)]
     pub acceptance: Option<AcceptanceResult>,
     pub exit: Option<ExitRecord>,
+    /// The next evaluation block the host hands out (`Objective::block_seeds`); every look and
+    /// every exit read takes a fresh one, so no two measurements share an episode.
+    #[serde(default)]
+    pub blocks_used: u64,
+    /// Comparisons that could have promoted (a decided procedure against a champion); the next
+    /// one is the campaign's `comparisons + 1`-th and spends `gate::procedure::spending` of alpha.
+    #[serde(default)]
+    pub comparisons: u64,
+    /// The alpha those comparisons spent, summed (never more than the objective's alpha).
+    #[serde(default)]
+    pub alpha_spent: f64,
+    /// Exit reads taken (each spends its own share of alpha on the exit criterion).
+    #[serde(default)]
+    pub exit_reads: u64,
 }
 
 impl RunState {
@@ -137,6 +151,10 @@ impl RunState {
             last_strategy: None,
             acceptance: None,
             exit: None,
+            blocks_used: 0,
+            comparisons: 0,
+            alpha_spent: 0.0,
+            exit_reads: 0,
         }
     }
 
@@ -195,11 +213,74 @@ pub struct RoundRecord {
     pub tool_under_test: Option<String>,
     /// Open waits (launched, not completed) by id.
     pub waits: BTreeMap<u64, Wait>,
+    /// MEASURE's looks so far, each a fresh block read by both arms.
+    #[serde(default)]
+    pub looks: Vec<Look>,
+    /// The comparison after those looks (absent at the baseline and when the candidate is the
+    /// champion's own artifact); read back by the next look, never rebuilt.
+    #[serde(default)]
+    pub progress: Option<Progress>,
+}
+
+/// One look: an evaluation block, the host's readings of both arms on it, and the pairs the gate
+/// folded, in the block's committed order.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Look {
+    pub block: u64,
+    pub candidate: Reading,
+    /// Absent when nothing is compared (the baseline, or the champion measured as itself).
+    pub champion: Option<Reading>,
+    /// One digit per episode in committed order: `2 * champion + challenger` success (`0`-`3`).
+    pub pairs: String,
+}
+
+/// A measurement as a look refers to it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Reading {
+    pub measurement: u64,
+    pub successes: u64,
+    pub episodes: u64,
+    pub evidence_digest: Sha256Hex,
+}
+
+impl Reading {
+    pub fn of(m: &MeasurementRecord) -> Reading {
+        Reading { measurement: m.id, successes: m.successes, episodes: m.episodes, evidence_digest: m.evidence_digest.clone() }
+    }
+}
+
+/// Paired outcomes as `Look::pairs` writes them.
+pub fn encode_pairs(champion: &[bool], challenger: &[bool]) -> String {
+    champion.iter().zip(challenger).map(|(&a, &b)| char::from(b'0' + 2 * u8::from(a) + u8::from(b))).collect()
+}
+
+/// The arms of `Look::pairs` (champion, challenger); `None` on any other character.
+pub fn decode_pairs(pairs: &str) -> Option<(Vec<bool>, Vec<bool>)> {
+    pairs.bytes().map(|c| (b'0'..=b'3').contains(&c).then(|| ((c - b'0') >= 2, (c - b'0') % 2 == 1))).collect::<Option<Vec<_>>>().map(|v| v.into_iter().unzip())
+}
+
+/// Successes and episodes of one arm pooled over a round's looks.
+pub fn pooled<'a>(readings: impl IntoIterator<Item = &'a Reading>) -> Option<(u64, u64)> {
+    let (k, n) = readings.into_iter().fold((0, 0), |(k, n), r| (k + r.successes, n + r.episodes));
+    (n > 0).then_some((k, n))
 }
 
 impl RoundRecord {
     pub fn new(round: u64) -> Self {
-        RoundRecord { round, completed: None, action_set: None, candidate: None, measurement: None, measure_error: None, score: None, commit_key: None, tool_under_test: None, waits: BTreeMap::new() }
+        RoundRecord {
+            round,
+            completed: None,
+            action_set: None,
+            candidate: None,
+            measurement: None,
+            measure_error: None,
+            score: None,
+            commit_key: None,
+            tool_under_test: None,
+            waits: BTreeMap::new(),
+            looks: Vec::new(),
+            progress: None,
+        }
     }
 }
 
@@ -232,10 +313,14 @@ pub struct Candidate {
     pub summary: String,
 }
 
+/// The current champion. Its figures are its selection reads (pooled over the looks of the
+/// round that promoted it): they trigger the exit read, never decide the exit, and are never
+/// paired against a later challenger (every look re-reads the champion on a fresh block).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Champion {
     pub round: u64,
     pub candidate_digest: Sha256Hex,
+    /// Its reading in the last look of its round.
     pub measurement_id: u64,
     pub evidence_digest: Sha256Hex,
     pub value: f64,
@@ -340,24 +425,17 @@ pub trait Backend {
     fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &objective::Evaluator) -> Result<Evaluation>;
 }
 
-/// Evidence of one arm handed to the scorer.
-pub struct Arm<'a> {
-    pub successes: u64,
-    pub episodes: u64,
-    pub outcomes: &'a [EpisodeOutcome],
-}
-
-/// Turns measurements into a verdict.
-pub trait Scorer {
-    fn score(&self, objective: &Objective, champion: Option<Arm<'_>>, candidate: Arm<'_>) -> Result<(Verdict, Value)>;
-}
-
 /// How a `step` ended.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Step {
     Phase {
         round: u64,
         phase: Phase,
+    },
+    /// A look of MEASURE that left the comparison undecided: the next step looks again.
+    Look {
+        round: u64,
+        look: u32,
     },
     /// The champion met the target and was evaluated on the acceptance holdout.
     Acceptance(AcceptanceResult),
@@ -372,7 +450,6 @@ pub struct Engine<'a> {
     generation: u64,
     controller: &'a mut dyn Controller,
     backend: &'a mut dyn Backend,
-    scorer: &'a dyn Scorer,
     notebook: Vec<NotebookRow>,
     /// Signs every measurement this engine records.
     key: signing::Key,
@@ -388,7 +465,7 @@ pub enum Halt {
 impl<'a> Engine<'a> {
     /// Starts a controller generation on an open ledger: takes the next generation from the
     /// durable high-water mark and abandons waits older generations left open, in one transaction.
-    pub fn start(ledger: Ledger, objective: objective::Loaded, controller: &'a mut dyn Controller, backend: &'a mut dyn Backend, scorer: &'a dyn Scorer) -> Result<Self> {
+    pub fn start(ledger: Ledger, objective: objective::Loaded, controller: &'a mut dyn Controller, backend: &'a mut dyn Backend) -> Result<Self> {
         let store = ArtifactStore::open(ledger.run_dir().join("artifacts"))?;
         let name = controller.name();
         let generation = ledger.write(0, |w| {
@@ -405,7 +482,7 @@ impl<'a> Engine<'a> {
             Ok(generation)
         })?;
         let key = signing::Key::for_run(ledger.run_dir())?;
-        Ok(Engine { ledger, store, objective, generation, controller, backend, scorer, notebook: Vec::new(), key })
+        Ok(Engine { ledger, store, objective, generation, controller, backend, notebook: Vec::new(), key })
     }
 
     /// The suite's notebook, shared with the objective's other runs.
@@ -473,7 +550,11 @@ impl<'a> Engine<'a> {
             Phase::Bind => self.bind(state)?,
             Phase::Analyze => self.analyze(state)?,
             Phase::Act => self.act(state)?,
-            Phase::Measure => self.measure(state)?,
+            Phase::Measure => {
+                if let Some(look) = self.measure(state)? {
+                    return Ok(Step::Look { round, look });
+                }
+            }
             Phase::Score => self.score(state)?,
             Phase::ReadyToScore => self.ready_to_score(state)?,
             Phase::ScoreApplied => self.score_applied(state)?,
@@ -485,25 +566,16 @@ impl<'a> Engine<'a> {
         Ok(Step::Phase { round, phase })
     }
 
-    /// Exit is checked only at a round boundary: target met by the champion (and, with a
-    /// holdout, its acceptance passed), or a budget spent.
+    /// Exit is checked only at a round boundary: the champion's exit read (a read the selection
+    /// did not choose on) passed the exit criterion, or a budget or the evaluation pool is spent.
     fn exit_condition(&self, state: &RunState) -> Option<ExitRecord> {
         let o = &self.objective.objective;
-        if let Some(ch) = &state.champion
-            && o.comparison.holds(ch.value, o.target)
+        if let (Some(ch), Some(a)) = (&state.champion, &state.acceptance)
+            && a.candidate_digest == ch.candidate_digest
+            && a.passed
         {
-            let mut detail = format!("champion from round {} measured {} {} {} {}", ch.round, o.metric, fmt_rate(ch.value), o.comparison, o.target);
-            let accepted = match (&o.acceptance, &state.acceptance) {
-                (None, _) => true,
-                (Some(_), Some(a)) if a.candidate_digest == ch.candidate_digest && a.passed => {
-                    detail.push_str(&format!("; acceptance holdout {}", a.figure()));
-                    true
-                }
-                _ => false,
-            };
-            if accepted {
-                return Some(ExitRecord { reason: ExitReason::ExitTargetMet, detail });
-            }
+            let detail = format!("champion from round {} selected at {} {}; its exit read on {} gives {}", ch.round, o.metric, fmt_rate(ch.value), a.source, a.figure());
+            return Some(ExitRecord { reason: ExitReason::ExitTargetMet, detail });
         }
         let spent = |detail: String| Some(ExitRecord { reason: ExitReason::ExitBudgetSpent, detail });
         if let Some(max) = o.budget.max_rounds
@@ -511,10 +583,14 @@ impl<'a> Engine<'a> {
         {
             return spent(format!("{max} round(s) committed (budget.max_rounds)"));
         }
+        let look = look_cost(o, state.champion.is_some());
         if let Some(max) = o.budget.max_episodes
-            && state.episodes_spent + u64::from(o.episodes) > max
+            && state.episodes_spent + look > max
         {
-            return spent(format!("{} episode(s) spent; another evaluation of {} would exceed budget.max_episodes = {max}", state.episodes_spent, o.episodes));
+            return spent(format!("{} episode(s) spent; another look of {look} would exceed budget.max_episodes = {max}", state.episodes_spent));
+        }
+        if o.block_seeds(state.blocks_used).is_none() {
+            return spent(format!("{} evaluation block(s) used; seed_pools.evaluation has no fresh block left", state.blocks_used));
         }
         if let Some(max) = o.budget.max_wall_time_s {
             let elapsed = now_us().saturating_sub(state.created_at_us) as f64 / 1e6;
@@ -525,58 +601,68 @@ impl<'a> Engine<'a> {
         None
     }
 
-    /// The champion, when it meets the target, the objective has a holdout, and this champion
-    /// has not been through acceptance yet.
+    /// The champion, when its selection reads meet the target and it has had no exit read yet,
+    /// and the read fits the budget (a fresh block also needs one left in the pool).
     fn untested_champion(&self, state: &RunState) -> Option<Champion> {
         let o = &self.objective.objective;
         let ch = state.champion.as_ref()?;
         let tested = state.acceptance.as_ref().is_some_and(|a| a.candidate_digest == ch.candidate_digest);
-        (o.acceptance.is_some() && !tested && o.comparison.holds(ch.value, o.target)).then(|| ch.clone())
+        let episodes = o.acceptance.as_ref().map_or(o.episodes, |a| a.episodes);
+        let fits = o.budget.max_episodes.is_none_or(|max| state.episodes_spent + u64::from(episodes) <= max);
+        let block = o.acceptance.is_some() || o.block_seeds(state.blocks_used).is_some();
+        (!tested && fits && block && o.comparison.holds(ch.value, o.target)).then(|| ch.clone())
     }
 
-    /// The acceptance phase: evaluates the champion on the holdout (the only read of it), and
-    /// records the signed measurement, its verdict and the new state in one transaction with the
-    /// wait's completion. A kill before that leaves the wait open; the next start abandons it and
-    /// the phase runs again.
+    /// The exit read: evaluates the champion on the holdout (its only read) or, without one, on a
+    /// fresh evaluation block no selection used, and records the signed measurement, its verdict
+    /// under the exit criterion and the new state in one transaction with the wait's completion.
+    /// A kill before that leaves the wait open; the next start abandons it and the read runs again.
     fn accept_champion(&mut self, champion: Champion) -> Result<AcceptanceResult> {
         let o = self.objective.objective.clone();
-        let spec = o.acceptance.as_ref().context("acceptance without a holdout")?;
         let wait = self.launch("acceptance")?;
         let state = self.ledger.state()?;
         let round = state.round.round;
-        let episodes = Holdout::new(spec).episodes();
+        let block = state.blocks_used;
+        let (episodes, evaluator, target, source) = match &o.acceptance {
+            Some(spec) => (Holdout::new(spec).episodes(), &spec.evaluator, spec.target, "the acceptance holdout".to_string()),
+            None => (measure::block_episodes(&o, block).context("no fresh evaluation block for the exit read")?, &o.evaluator, o.target, format!("fresh block {block}")),
+        };
         let bytes = self.store.get(&champion.candidate_digest)?;
-        let Evaluation { raw, evaluator } = self.backend.evaluate(round, &bytes, &episodes, &spec.evaluator).context("acceptance evaluator failed")?;
+        let Evaluation { raw, evaluator } = self.backend.evaluate(round, &bytes, &episodes, evaluator).context("exit-read evaluator failed")?;
         let evidence_digest = self.store.put(&raw)?;
-        let outcomes = measure::parse_episodes(&raw, &episodes).context("the acceptance evaluator's episode lines")?;
+        let outcomes = measure::parse_episodes(&raw, &episodes).context("the exit read's episode lines")?;
         let (k, n) = (measure::successes(&outcomes), outcomes.len() as u64);
-        let (lower, upper) = crate::gate::wilson(crate::gate::Counts::new("acceptance", k, n)?, 0.95)?;
+        let index = state.exit_reads + 1;
+        let judged = crate::acceptance::judge(o.exit_criterion, o.comparison, k, n, target, spending(o.gate.alpha, index))?;
         self.accept(&state, wait)?;
         let (generation, key) = (self.generation, &self.key);
         let (run_id, objective_digest) = (state.run_id.clone(), state.objective_digest.clone());
+        let fresh = o.acceptance.is_none();
         let result = self.ledger.write(generation, |w| {
-            let reading =
-                Reading { round, generation, candidate_digest: &champion.candidate_digest, evidence_digest: &evidence_digest, outcomes: &outcomes, evaluator, acceptance_of: Some(champion.round) };
+            let reading = Observation {
+                round,
+                generation,
+                candidate_digest: &champion.candidate_digest,
+                evidence_digest: &evidence_digest,
+                outcomes: &outcomes,
+                evaluator,
+                acceptance_of: Some(champion.round),
+                block: fresh.then_some(block),
+            };
             let record = reading.put_signed(w, key, &o, &run_id, &objective_digest)?;
             let id = record.id;
-            let result = AcceptanceResult {
-                champion_round: champion.round,
-                candidate_digest: champion.candidate_digest.clone(),
-                measurement: id,
-                successes: k,
-                episodes: n,
-                value: record.value,
-                lower,
-                upper,
-                target: spec.target,
-                passed: o.comparison.holds(record.value, spec.target),
-            };
+            let result = AcceptanceResult { champion_round: champion.round, candidate_digest: champion.candidate_digest.clone(), measurement: id, source, read: index, ..judged };
             let verdict = if result.passed { AcceptanceVerdict::AcceptancePassed } else { AcceptanceVerdict::AcceptanceFailed };
             let mut s = w.state()?;
             s.round.waits.remove(&wait);
             w.append(round, EventKind::WaitCompleted { wait, wait_generation: generation })?;
             w.append(round, EventKind::AcceptanceMeasured { measurement: id, champion_round: champion.round, evidence_digest: evidence_digest.clone(), verdict, detail: result.figure() })?;
             s.acceptance = Some(result.clone());
+            s.exit_reads = index;
+            s.episodes_spent += n;
+            if fresh {
+                s.blocks_used = block + 1;
+            }
             w.put_state(&s)?;
             Ok(result)
         })?;
@@ -671,44 +757,127 @@ impl<'a> Engine<'a> {
         })
     }
 
-    fn measure(&mut self, _state: RunState) -> Result<()> {
-        let wait = self.launch("measure")?;
-        let state = self.ledger.state()?;
+    /// The champion the round's candidate is compared with: none at the baseline, and none when
+    /// the candidate is the champion's own artifact (an `evaluate-tool` round measuring it).
+    fn rival(state: &RunState) -> Option<&Champion> {
+        let candidate = state.round.candidate.as_ref()?;
+        state.champion.as_ref().filter(|c| c.candidate_digest != candidate.digest)
+    }
+
+    /// One look of MEASURE. The host takes the next evaluation block, evaluates the candidate and
+    /// (when there is a rival) the champion on it, signs both readings and folds the pairs, in
+    /// the block's committed order, into the comparison read back from the state, all in one
+    /// transaction with the wait's completion; MEASURE's receipt joins that transaction once the
+    /// comparison is decided. Returns the look's number while the comparison goes on. A kill
+    /// before the transaction leaves the wait open: the next generation abandons it and takes
+    /// the same block again (nothing of it was recorded), so a look is never lost or repeated.
+    fn measure(&mut self, state: RunState) -> Result<Option<u32>> {
+        let o = self.objective.objective.clone();
         let round = state.round.round;
-        let o = &self.objective.objective;
         let candidate = state.round.candidate.clone().context("MEASURE without a candidate")?;
-        let bytes = self.store.get(&candidate.digest)?;
-        let episodes = measure::episode_set(&o.tasks, &o.seeds.to_vec());
-        let Evaluation { raw, evaluator } = self.backend.evaluate(round, &bytes, &episodes, &o.evaluator).context("evaluator failed")?;
-        let evidence_digest = self.store.put(&raw)?;
-        let parsed = measure::parse_episodes(&raw, &episodes);
-        let n = episodes.len() as u64;
-        let generation = self.generation;
-        match parsed {
-            Ok(outcomes) => {
-                let k = measure::successes(&outcomes);
-                let effect_base = json!({ "evidence_digest": evidence_digest, "successes": k, "episodes": n, "owner": "host" });
-                let (run_id, objective_digest) = (state.run_id.clone(), state.objective_digest.clone());
-                let key = &self.key;
-                let o = o.clone();
-                self.complete_with(state, wait, Phase::Measure, effect_base, move |w, s| {
-                    let reading = Reading { round, generation, candidate_digest: &candidate.digest, evidence_digest: &evidence_digest, outcomes: &outcomes, evaluator, acceptance_of: None };
-                    let record = reading.put_signed(w, key, &o, &run_id, &objective_digest)?;
-                    let id = record.id;
-                    w.append(round, EventKind::MeasurementRecorded { measurement: id, owner: "host".into(), evidence_digest: evidence_digest.clone() })?;
-                    s.episodes_spent += n;
-                    s.round.measurement = Some(record);
-                    Ok(json!({ "measurement": id }))
-                })
-            }
-            Err(e) => {
-                let effect = json!({ "evidence_digest": evidence_digest, "error": e.to_string(), "owner": "host" });
-                self.complete(state, wait, Phase::Measure, effect, |s| {
-                    s.episodes_spent += n;
-                    s.round.measure_error = Some(e.to_string());
-                })
+        let rival = Self::rival(&state).cloned();
+        let procedure = rival.as_ref().map(|_| Procedure::new(&o.gate, o.comparison, state.comparisons + 1)).transpose()?;
+        let progress = state.round.progress.clone().or_else(|| procedure.as_ref().map(Procedure::start));
+        let cost = look_cost(&o, rival.is_some());
+        let block = state.blocks_used;
+        let episodes = measure::block_episodes(&o, block);
+        if let (Some(procedure), Some(progress)) = (&procedure, &progress)
+            && progress.looks > 0
+        {
+            let why = match (o.budget.max_episodes.filter(|max| state.episodes_spent + cost > *max), &episodes) {
+                (Some(max), _) => Some(format!("another look of {cost} would pass budget.max_episodes = {max}")),
+                (None, None) => Some("seed_pools.evaluation has no fresh block left".to_string()),
+                _ => None,
+            };
+            if let Some(why) = why {
+                let stopped = procedure.stop(progress, why);
+                let effect = json!({ "looks": stopped.looks, "measurement": state.round.measurement.as_ref().map(|m| m.id), "progress": stopped, "owner": "host" });
+                let mut state = state;
+                state.round.progress = Some(stopped);
+                self.commit(state, Phase::Measure, effect, |_, _| Ok(Value::Null))?;
+                return Ok(None);
             }
         }
+        let episodes = episodes.context("no fresh evaluation block (seed_pools.evaluation is spent)")?;
+        let look = state.round.looks.len() as u32 + 1;
+        let wait = self.launch(&format!("measure look {look}"))?;
+        let state = self.ledger.state()?;
+        let cand = self.read(round, &candidate.digest, &episodes)?;
+        let champ = rival.as_ref().map(|c| self.read(round, &c.candidate_digest, &episodes)).transpose()?;
+        let parse = |e: &(Evaluation, Sha256Hex)| measure::parse_episodes(&e.0.raw, &episodes);
+        let parsed = parse(&cand).and_then(|c| champ.as_ref().map(parse).transpose().map(|h| (c, h)));
+        let (cand_outcomes, champ_outcomes) = match parsed {
+            Ok(p) => p,
+            Err(e) => {
+                let effect = json!({ "evidence_digest": cand.1, "error": e.to_string(), "owner": "host", "looks": state.round.looks.len() });
+                self.complete(state, wait, Phase::Measure, effect, |s| {
+                    s.episodes_spent += cost;
+                    s.blocks_used = block + 1;
+                    s.round.measure_error = Some(e.to_string());
+                })?;
+                return Ok(None);
+            }
+        };
+        let order = measure::look_order(&state.run_id, block, episodes.len());
+        let ordered = |outcomes: &[EpisodeOutcome]| order.iter().map(|&i| outcomes[i].success).collect::<Vec<bool>>();
+        let challenger = ordered(&cand_outcomes);
+        let champion = champ_outcomes.as_deref().map(ordered);
+        let next = match (&procedure, &progress, &champion) {
+            (Some(p), Some(progress), Some(champion)) => Some(p.look(progress, champion, &challenger)?),
+            _ => None,
+        };
+        let decided = next.as_ref().is_none_or(|p| p.decision.is_some());
+        let pairs = encode_pairs(champion.as_deref().unwrap_or(&vec![false; challenger.len()]), &challenger);
+        self.accept(&state, wait)?;
+        let (generation, key) = (self.generation, &self.key);
+        let (run_id, objective_digest) = (state.run_id.clone(), state.objective_digest.clone());
+        self.ledger.write(generation, |w| {
+            let mut s = w.state()?;
+            s.round.waits.remove(&wait);
+            w.append(round, EventKind::WaitCompleted { wait, wait_generation: generation })?;
+            let put = |w: &mut Writer, digest: &str, evaluation: &(Evaluation, Sha256Hex), outcomes: &[EpisodeOutcome]| -> LedgerResult<MeasurementRecord> {
+                let observation = Observation {
+                    round,
+                    generation,
+                    candidate_digest: digest,
+                    evidence_digest: &evaluation.1,
+                    outcomes,
+                    evaluator: evaluation.0.evaluator.clone(),
+                    acceptance_of: None,
+                    block: Some(block),
+                };
+                let record = observation.put_signed(w, key, &o, &run_id, &objective_digest)?;
+                w.append(round, EventKind::MeasurementRecorded { measurement: record.id, owner: "host".into(), evidence_digest: evaluation.1.clone() })?;
+                Ok(record)
+            };
+            let cand_record = put(w, &candidate.digest, &cand, &cand_outcomes)?;
+            let champ_record = match (&rival, &champ, &champ_outcomes) {
+                (Some(c), Some(e), Some(out)) => Some(put(w, &c.candidate_digest, e, out)?),
+                _ => None,
+            };
+            w.append(round, EventKind::LookRecorded { look, block, candidate: cand_record.id, champion: champ_record.as_ref().map(|m| m.id), pairs: pairs.clone(), progress: next.clone() })?;
+            s.round.looks.push(Look { block, candidate: Reading::of(&cand_record), champion: champ_record.as_ref().map(Reading::of), pairs: pairs.clone() });
+            s.blocks_used = block + 1;
+            s.episodes_spent += cost;
+            s.round.progress = next.clone();
+            s.round.measurement = Some(cand_record.clone());
+            if decided {
+                let effect = json!({ "looks": look, "measurement": cand_record.id, "episodes": cand_record.episodes, "owner": "host", "progress": next });
+                s.round.completed = Some(Phase::Measure);
+                w.complete_phase(Receipt { key: round_key(round), round, phase: Phase::Measure, generation, effect })?;
+            }
+            w.put_state(&s)
+        })?;
+        crash::boundary("round.after_effect");
+        Ok((!decided).then_some(look))
+    }
+
+    /// Evaluates the artifact `digest` on `episodes` and stores the raw lines as evidence.
+    fn read(&mut self, round: u64, digest: &str, episodes: &[EpisodeId]) -> Result<(Evaluation, Sha256Hex)> {
+        let bytes = self.store.get(digest)?;
+        let evaluation = self.backend.evaluate(round, &bytes, episodes, &self.objective.objective.evaluator).context("evaluator failed")?;
+        let evidence = self.store.put(&evaluation.raw)?;
+        Ok((evaluation, evidence))
     }
 
     fn complete(&self, state: RunState, wait: u64, phase: Phase, effect: Value, apply: impl FnOnce(&mut RunState)) -> Result<()> {
@@ -747,34 +916,42 @@ impl<'a> Engine<'a> {
         bail!("completion refused: {reason}")
     }
 
+    /// SCORE reads the verdict the looks decided; it measures and compares nothing itself.
     fn score(&mut self, mut state: RunState) -> Result<()> {
         let o = &self.objective.objective;
-        let (verdict, detail, value) = match (&state.round.measurement, &state.round.measure_error) {
-            (Some(m), _) => {
-                let cand_outcomes = self.outcomes(&m.evidence_digest)?;
-                let champ_outcomes = state.champion.as_ref().map(|c| self.outcomes(&c.evidence_digest)).transpose()?;
-                let champion = state.champion.as_ref().zip(champ_outcomes.as_deref()).map(|(c, out)| Arm { successes: c.successes, episodes: c.episodes, outcomes: out });
-                let candidate = Arm { successes: m.successes, episodes: m.episodes, outcomes: &cand_outcomes };
-                match self.scorer.score(o, champion, candidate) {
-                    Ok((v, d)) => (v, d, Some(m.value)),
-                    Err(e) => (Verdict::Error, json!({ "error": e.to_string() }), Some(m.value)),
-                }
+        let r = &state.round;
+        let (verdict, detail) = match (&r.measure_error, &r.progress, &state.champion) {
+            (Some(err), progress, _) => (Verdict::Error, json!({ "error": err, "progress": progress })),
+            (None, Some(p), Some(_)) => {
+                let verdict = p.decision.context("SCORE before the comparison decided")?;
+                let index = state.comparisons + 1;
+                let detail = json!({
+                    "rule": o.gate.rule,
+                    "comparison_index": index,
+                    "alpha": spending(o.gate.alpha, index),
+                    "campaign_alpha": o.gate.alpha,
+                    "alpha_spent_before": state.alpha_spent,
+                    "looks": p.looks,
+                    "episodes": p.episodes,
+                    "e_value": p.e_value(),
+                    "progress": p,
+                });
+                (verdict, detail)
             }
-            (None, Some(err)) => (Verdict::Error, json!({ "error": err }), None),
-            (None, None) => bail!("SCORE without a measurement"),
+            (None, None, Some(_)) if !r.looks.is_empty() => {
+                (Verdict::NoProgress, json!({ "rule": "same-artifact", "why": "the candidate is the champion's own artifact; there is nothing to compare" }))
+            }
+            (None, None, None) if !r.looks.is_empty() => (Verdict::Baseline, json!({ "rule": "baseline" })),
+            _ => bail!("SCORE without a measurement"),
         };
+        let value = pooled(r.looks.iter().map(|l| &l.candidate)).map(|(k, n)| k as f64 / n as f64);
+        let champion_value = pooled(r.looks.iter().filter_map(|l| l.champion.as_ref())).map(|(k, n)| k as f64 / n as f64).or(state.champion.as_ref().map(|c| c.value));
         let after = verdict.next_stagnation(state.stagnation);
         let must_switch = o.stagnation_rounds > 0 && after >= o.stagnation_rounds;
-        let score = Score { verdict, value, champion_value: state.champion.as_ref().map(|c| c.value), detail, must_switch_strategy: must_switch };
+        let score = Score { verdict, value, champion_value, detail, must_switch_strategy: must_switch };
         let effect = json!({ "score": score });
         state.round.score = Some(score);
         self.commit(state, Phase::Score, effect, |_, _| Ok(Value::Null))
-    }
-
-    fn outcomes(&self, evidence: &str) -> Result<Vec<EpisodeOutcome>> {
-        let o = &self.objective.objective;
-        let episodes = measure::episode_set(&o.tasks, &o.seeds.to_vec());
-        Ok(measure::parse_episodes(&self.store.get(evidence)?, &episodes)?)
     }
 
     fn ready_to_score(&mut self, mut state: RunState) -> Result<()> {
@@ -790,8 +967,8 @@ impl<'a> Engine<'a> {
         let r = &state.round;
         let candidate = r.candidate.as_ref().context("commit without a candidate")?;
         let (generation, evidence) = match (&r.measurement, &r.measure_error) {
-            (Some(m), _) => (m.id, m.evidence_digest.clone()),
-            (None, Some(e)) => (0, digest::sha256(e.as_bytes())),
+            (Some(m), None) => (m.id, looks_evidence(&r.looks)),
+            (_, Some(e)) => (0, digest::sha256(e.as_bytes())),
             (None, None) => bail!("commit without a measurement"),
         };
         Ok(CommitKeyMaterial {
@@ -810,16 +987,22 @@ impl<'a> Engine<'a> {
         let score = state.round.score.clone().context("SCORE_APPLIED without a score")?;
         let before = state.champion.clone();
         let stagnation_before = state.stagnation;
+        let alpha_before = state.alpha_spent;
+        if state.round.progress.is_some() && score.verdict != Verdict::Error {
+            state.comparisons += 1;
+            state.alpha_spent += spending(self.objective.objective.gate.alpha, state.comparisons);
+        }
         if score.verdict.promotes() {
             let m = state.round.measurement.clone().context("promotion without a measurement")?;
+            let (successes, episodes) = pooled(state.round.looks.iter().map(|l| &l.candidate)).context("promotion without a look")?;
             state.champion = Some(Champion {
                 round: state.round.round,
                 candidate_digest: m.candidate_digest,
                 measurement_id: m.id,
                 evidence_digest: m.evidence_digest,
-                value: m.value,
-                successes: m.successes,
-                episodes: m.episodes,
+                value: successes as f64 / episodes as f64,
+                successes,
+                episodes,
             });
         }
         state.stagnation = score.verdict.next_stagnation(state.stagnation);
@@ -835,6 +1018,9 @@ impl<'a> Engine<'a> {
             "champion_after": state.champion.as_ref().map(|c| c.candidate_digest.clone()),
             "stagnation_before": stagnation_before,
             "stagnation_after": state.stagnation,
+            "comparisons": state.comparisons,
+            "alpha_spent_before": alpha_before,
+            "alpha_spent_after": state.alpha_spent,
         });
         self.commit(state, Phase::ScoreApplied, effect, |_, _| Ok(Value::Null))
     }
@@ -909,8 +1095,20 @@ impl<'a> Engine<'a> {
     }
 }
 
+/// Episodes one look costs: the candidate's block, and the champion's re-read when compared.
+pub fn look_cost(o: &Objective, compared: bool) -> u64 {
+    u64::from(o.episodes) * (1 + u64::from(compared))
+}
+
+/// The evidence a round's verdict rests on, for its commit key: the canonical sha256 of every
+/// look's (block, candidate evidence, champion evidence).
+pub fn looks_evidence(looks: &[Look]) -> Sha256Hex {
+    let rows: Vec<(u64, &str, Option<&str>)> = looks.iter().map(|l| (l.block, l.candidate.evidence_digest.as_str(), l.champion.as_ref().map(|c| c.evidence_digest.as_str()))).collect();
+    digest::canonical_sha256(&rows)
+}
+
 /// What the host measured, before the ledger numbers and signs it.
-struct Reading<'a> {
+struct Observation<'a> {
     round: u64,
     generation: u64,
     candidate_digest: &'a str,
@@ -918,9 +1116,10 @@ struct Reading<'a> {
     outcomes: &'a [EpisodeOutcome],
     evaluator: EvaluatorProvenance,
     acceptance_of: Option<u64>,
+    block: Option<u64>,
 }
 
-impl Reading<'_> {
+impl Observation<'_> {
     /// Numbers the measurement, signs it under this run's identity and stores it, in `w`'s
     /// transaction. The metric is recomputed here from the outcomes.
     fn put_signed(self, w: &mut Writer, key: &signing::Key, o: &Objective, run_id: &str, objective_digest: &str) -> LedgerResult<MeasurementRecord> {
@@ -941,6 +1140,7 @@ impl Reading<'_> {
             evaluator: self.evaluator,
             signature: String::new(),
             acceptance_of: self.acceptance_of,
+            block: self.block,
         };
         record.signature = key.sign(&record.signed(run_id, objective_digest));
         w.put_measurement(&record)?;
@@ -961,7 +1161,9 @@ pub struct SkillUpdate {
 /// round, and an improving one if the verdict was PROGRESS. The baseline (no comparison), failed
 /// measurements (ERROR) and rounds that measure a tool are not evidence about a skill.
 pub fn skill_updates(state: &RunState) -> Vec<SkillUpdate> {
-    let (Some(actions), Some(score)) = (&state.round.action_set, &state.round.score) else { return Vec::new() };
+    let (Some(actions), Some(score)) = (&state.round.action_set, &state.round.score) else {
+        return Vec::new();
+    };
     if matches!(score.verdict, Verdict::Baseline | Verdict::Error) || state.round.tool_under_test.is_some() {
         return Vec::new();
     }

@@ -194,8 +194,8 @@ fn the_controller_never_sees_the_holdout() {
     unsafe { std::env::set_var("AGENTIC_ROBOTICS_KEY", r.dir.path().join("config/measurement.key")) };
     let (ledger, loaded) = agentic_robotics::campaign::create(&obj).unwrap();
     assert!(loaded.objective.acceptance.is_some());
-    let (mut spy, mut backend, scorer) = (Spy(Vec::new()), agentic_robotics::scripted::ScriptedBackend::default(), agentic_robotics::gate::ObjectiveGate);
-    let mut engine = Engine::start(ledger, loaded, &mut spy, &mut backend, &scorer).unwrap();
+    let (mut spy, mut backend) = (Spy(Vec::new()), agentic_robotics::scripted::ScriptedBackend::default());
+    let mut engine = Engine::start(ledger, loaded, &mut spy, &mut backend).unwrap();
     engine.run(None, |_, _| {}).unwrap();
     drop(engine);
     assert_eq!(spy.0, vec![false; 3], "three rounds analysed, none saw the holdout");

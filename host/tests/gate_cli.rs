@@ -47,6 +47,19 @@ fn bad_gate_inputs_name_the_argument() {
     bin().args(["gate", "compare", "--champion", "5/0", "--challenger", "3/4"]).assert().code(2).stderr(predicate::str::contains("N > 0"));
     bin().args(["gate", "wilson", "3/4", "--confidence", "1.2"]).assert().code(1).stderr(predicate::str::contains("confidence = 1.2"));
     bin().args(["gate", "compare", "--champion", "1/2", "--challenger", "1/2", "--margin=-1"]).assert().code(1).stderr(predicate::str::contains("margin = -1"));
+    // A u64 sum of these wrapped around to 4 and read "inconclusive".
+    let huge = json(&["gate", "mcnemar", "--b", "18446744073709551612", "--c", "10"]);
+    assert_eq!(huge["method"], "chi2");
+    assert!(huge["p_value"].as_f64().unwrap() < 1e-300, "{huge}");
+}
+
+#[test]
+fn eprocess_on_empty_files_is_an_error_not_a_verdict() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("empty.jsonl");
+    std::fs::write(&empty, "").unwrap();
+    let e = empty.to_str().unwrap();
+    bin().args(["gate", "eprocess", "--outcomes", &format!("{e},{e}")]).assert().code(1).stderr(predicate::str::contains("empty.jsonl has no episode lines"));
 }
 
 fn episodes(dir: &std::path::Path, name: &str, successes: impl Fn(u64) -> bool, n: u64) -> String {

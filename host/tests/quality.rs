@@ -4,7 +4,6 @@
 mod common;
 
 use agentic_robotics::campaign;
-use agentic_robotics::gate::ObjectiveGate;
 use agentic_robotics::ledger::{EventKind, Ledger};
 use agentic_robotics::registry::{Status, derive_quality};
 use agentic_robotics::replay::{self, Snapshot};
@@ -30,8 +29,8 @@ fn a_direct_measurement_sets_quality_in_registration_committed() {
     let obj = common::objective(dir.path(), 2);
     let (ledger, loaded) = campaign::create(&obj).unwrap();
     let run = loaded.run_dir.clone();
-    let (mut c, mut b, s) = (EvaluateTool, ScriptedBackend::default(), ObjectiveGate);
-    let mut engine = Engine::start(ledger, loaded, &mut c, &mut b, &s).unwrap();
+    let (mut c, mut b) = (EvaluateTool, ScriptedBackend::default());
+    let mut engine = Engine::start(ledger, loaded, &mut c, &mut b).unwrap();
     engine.run(None, |_, _| {}).unwrap();
     let ledger = engine.into_ledger();
 

@@ -4,7 +4,6 @@ mod common;
 
 use agentic_robotics::campaign::Autopilot;
 use agentic_robotics::campaign::{self, Outcome, RunOptions};
-use agentic_robotics::gate::ObjectiveGate;
 use agentic_robotics::ledger::{EventKind, Ledger, LedgerError};
 use agentic_robotics::objective::{self, BackendKind};
 use agentic_robotics::replay::{self, Snapshot};
@@ -26,15 +25,15 @@ fn a_late_completion_from_an_older_generation_is_refused_and_logged() {
     let loaded = objective::load(&obj).unwrap();
 
     // Generation 2 launches ACT's wait and dies before completing it.
-    let (mut c, mut b, s) = (Autopilot::for_backend(BackendKind::Scripted), ScriptedBackend::default(), ObjectiveGate);
-    let engine = Engine::start(Ledger::open(&run).unwrap(), loaded.clone(), &mut c, &mut b, &s).unwrap();
+    let (mut c, mut b) = (Autopilot::for_backend(BackendKind::Scripted), ScriptedBackend::default());
+    let engine = Engine::start(Ledger::open(&run).unwrap(), loaded.clone(), &mut c, &mut b).unwrap();
     assert_eq!(engine.generation(), 2);
     let wait = engine.launch("act").unwrap();
     drop(engine);
 
     // Generation 3 abandons it at start; its completion, arriving late, is refused.
     let (mut c, mut b) = (Autopilot::for_backend(BackendKind::Scripted), ScriptedBackend::default());
-    let engine = Engine::start(Ledger::open(&run).unwrap(), loaded.clone(), &mut c, &mut b, &s).unwrap();
+    let engine = Engine::start(Ledger::open(&run).unwrap(), loaded.clone(), &mut c, &mut b).unwrap();
     let mut state = engine.ledger().state().unwrap();
     assert!(state.round.waits.is_empty(), "stale waits are closed at controller start");
     let err = engine.accept(&state, wait).unwrap_err().to_string();

@@ -92,6 +92,29 @@ pub struct StudyArgs {
 
 #[derive(clap::Subcommand, Debug)]
 enum StudyKind {
+    /// The engine's own procedure over a campaign: false promotions with equal candidates,
+    /// power and episodes by effect and comparison index, optimism, the task trade-off null.
+    Campaign {
+        #[arg(long, default_value_t = 20_000)]
+        replicates: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long, value_enum, default_value = "arm-specific")]
+        noise: Noise,
+        #[arg(long, default_value_t = 0.05)]
+        alpha: f64,
+        /// Equal challengers per campaign in the false-promotion count.
+        #[arg(long, default_value_t = 27)]
+        candidates: u32,
+        /// Paired episodes per look.
+        #[arg(long, default_value_t = 100)]
+        look: u32,
+        /// Looks a sequential rule may take per challenger (the objective's gate.max_looks).
+        #[arg(long)]
+        max_looks: Option<u32>,
+        #[arg(long)]
+        json: bool,
+    },
     /// The winner's curse: optimism of best-of-k reads and of margin rules at equal true rates.
     Selection {
         #[arg(long, default_value_t = 27)]
@@ -175,6 +198,9 @@ fn eprocess(paths: &[PathBuf], alpha: f64, rule: &str, look: usize, comparison: 
         bail!("--outcomes takes two files, champion.jsonl,challenger.jsonl; got {}", paths.len());
     }
     let champion = read_outcomes(&paths[0], None)?;
+    if champion.is_empty() {
+        bail!("--outcomes: {} has no episode lines; an e-value needs at least one paired episode", paths[0].display());
+    }
     let ids: Vec<EpisodeId> = champion.iter().map(EpisodeOutcome::id).collect();
     let challenger = read_outcomes(&paths[1], Some(&ids))?;
     let a: Vec<bool> = champion.iter().map(|o| o.success).collect();
@@ -200,6 +226,12 @@ fn eprocess(paths: &[PathBuf], alpha: f64, rule: &str, look: usize, comparison: 
 }
 
 fn study_cmd(args: StudyArgs) -> Result<()> {
+    if let Some(StudyKind::Campaign { replicates, seed, noise, alpha, candidates, look, max_looks, json }) = args.kind {
+        let c = study::campaign::Config { replicates, seed, noise, alpha, candidates, look, max_looks, ..study::campaign::Config::default() };
+        let r = study::campaign::run(&c)?;
+        print(json, serde_json::to_value(&r)?, || campaign_table(&r));
+        return Ok(());
+    }
     if let Some(StudyKind::Selection { k, replicates, seed, json }) = args.kind {
         let r = study::selection(k, replicates, seed)?;
         print(json, serde_json::to_value(&r)?, || {
@@ -234,4 +266,38 @@ fn study_cmd(args: StudyArgs) -> Result<()> {
         out.join("\n")
     });
     Ok(())
+}
+
+fn campaign_table(r: &study::campaign::Report) -> String {
+    let c = &r.config;
+    let mut out = vec![format!(
+        "campaign study (the engine's Procedure): p0 {:.3}, looks of {} paired episodes, campaign alpha {}, noise {:?}, {} replicates ({:.1} s)",
+        c.p0, c.look, c.alpha, c.noise, c.replicates, r.seconds
+    )];
+    out.push(format!("{:<10} {:>22} {:>10} {:>22} {:>14} {:>22}", "rule", format!("false promotions/{}", c.candidates), "any", "optimism sel / exit", "episodes (null)", "trade-off Type-I (±se)"));
+    for x in &r.rules {
+        out.push(format!(
+            "{:<10} {:>14.4} ±{:.4} {:>10.4} {:>+10.2} / {:>+8.2} {:>14.0} {:>14.4} ±{:.4}",
+            serde_json::to_value(x.rule).unwrap().as_str().unwrap_or("?"),
+            x.false_promotions,
+            x.false_promotions_se,
+            x.any_false_promotion,
+            x.optimism_selection * 100.0,
+            x.optimism_exit * 100.0,
+            x.mean_episodes_null,
+            x.trade_off_type1,
+            x.trade_off_type1_se
+        ));
+    }
+    out.push(String::new());
+    out.push("power (mean paired episodes) by effect and comparison index:".into());
+    let indices: Vec<String> = study::campaign::INDICES.iter().map(|i| format!("{:>16}", format!("i={i}"))).collect();
+    out.push(format!("{:<10} {:>7} {}", "rule", "effect", indices.join("")));
+    for x in &r.rules {
+        for effect in study::campaign::EFFECTS {
+            let cells: Vec<String> = x.power.iter().filter(|p| p.effect == effect).map(|p| format!("{:>16}", format!("{:.3} ({:.0})", p.power, p.mean_episodes))).collect();
+            out.push(format!("{:<10} {:>+7.2} {}", serde_json::to_value(x.rule).unwrap().as_str().unwrap_or("?"), effect, cells.join("")));
+        }
+    }
+    out.join("\n")
 }

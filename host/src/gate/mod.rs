@@ -6,6 +6,7 @@
 
 pub mod bootstrap;
 pub mod cli;
+pub mod procedure;
 pub mod sequential;
 pub mod study;
 
@@ -79,6 +80,10 @@ pub enum GateError {
     Unpaired { champion: usize, challenger: usize },
     #[error("resamples = {0}; the paired bootstrap needs at least {min}", min = bootstrap::MIN_RESAMPLES)]
     Resamples(usize),
+    #[error("the comparison is already decided; a decided challenger takes no further look")]
+    Decided,
+    #[error("a look needs at least one paired episode")]
+    EmptyLook,
 }
 
 /// Successes out of trials for one arm.
@@ -176,15 +181,16 @@ pub struct McNemar {
 
 /// McNemar's test on discordant counts: `b` = champion-only successes, `c` = challenger-only.
 pub fn mcnemar(b: u64, c: u64) -> McNemar {
-    let n = b + c;
+    // u128: `b + c` of two u64 counts cannot overflow (a u64 sum silently wrapped to a tiny n).
+    let n = u128::from(b) + u128::from(c);
     if n < 6 {
         return McNemar { method: McNemarMethod::Inconclusive, statistic: None, p_value: None };
     }
     if n < 25 {
-        let tail = binomial_half_cdf(b.min(c), n);
+        let tail = binomial_half_cdf(b.min(c), n as u64);
         return McNemar { method: McNemarMethod::Exact, statistic: Some(b.min(c) as f64), p_value: Some((2.0 * tail).min(1.0)) };
     }
-    let diff = (b as f64 - c as f64).abs() - 1.0;
+    let diff = b.abs_diff(c) as f64 - 1.0;
     let stat = diff.max(0.0).powi(2) / n as f64;
     let chi = ChiSquared::new(1.0).expect("1 degree of freedom");
     McNemar { method: McNemarMethod::Chi2, statistic: Some(stat), p_value: Some(chi.sf(stat)) }
@@ -213,7 +219,9 @@ pub fn discordant(champion: &[bool], challenger: &[bool]) -> Result<(u64, u64), 
 /// improving direction; without paired outcomes it is NO_PROGRESS, never PROGRESS.
 pub fn confirm(champion: Option<&[bool]>, challenger: Option<&[bool]>, comparison: Comparison, alpha: f64) -> Result<(Verdict, Option<McNemar>), GateError> {
     check_alpha(alpha)?;
-    let (Some(champ), Some(chall)) = (champion, challenger) else { return Ok((Verdict::NoProgress, None)) };
+    let (Some(champ), Some(chall)) = (champion, challenger) else {
+        return Ok((Verdict::NoProgress, None));
+    };
     let (b, c) = discordant(champ, chall)?;
     // For a minimising objective "success" is the bad outcome, so the improving side swaps.
     let (worse, better) = if comparison.sign() > 0.0 { (b, c) } else { (c, b) };
@@ -302,6 +310,17 @@ mod tests {
         assert_eq!(mcnemar(12, 12).p_value, Some(1.0));
     }
 
+    /// `b + c` used to wrap around in u64: 2^64 - 4 and 10 summed to 5 and read "inconclusive"
+    /// or p = 1.0. The chi-square on these counts is astronomically significant.
+    #[test]
+    fn mcnemar_does_not_overflow_on_huge_counts() {
+        let m = mcnemar(u64::MAX - 3, 10);
+        assert_eq!(m.method, McNemarMethod::Chi2);
+        assert!(m.p_value.unwrap() < 1e-300, "{m:?}");
+        let m = mcnemar(u64::MAX, u64::MAX);
+        assert_eq!(m.p_value, Some(1.0));
+    }
+
     #[test]
     fn wilson_matches_known_values() {
         close(wilson(c(2, 2), 0.95).unwrap().0, 0.3424, 5e-5);
@@ -351,55 +370,5 @@ mod tests {
         assert_eq!(Verdict::NoProgress.next_stagnation(1), 2);
         assert_eq!(Verdict::Progress.next_stagnation(5), 0);
         assert_eq!(Verdict::Error.next_stagnation(3), 3);
-    }
-}
-
-/// The gate an objective configures, as the round engine's scorer.
-///
-/// `fixed`: the margin rule, with a CONFIRM resolved by McNemar on the round's paired episodes.
-/// `e-process` / `msprt`: the sequential rule of `sequential.rs` over the paired episodes; the
-/// state (wealth, looks, episodes, discordant counts) goes into the SCORE receipt next to the
-/// measurement, so a later confirmation look continues the same process. A sequential verdict is
-/// PROGRESS when the e-value for "better" reaches 1/alpha, REGRESSION when the mirror-image
-/// process for "worse" does, NO_PROGRESS otherwise.
-pub struct ObjectiveGate;
-
-impl crate::round::Scorer for ObjectiveGate {
-    fn score(&self, objective: &crate::objective::Objective, champion: Option<crate::round::Arm<'_>>, candidate: crate::round::Arm<'_>) -> anyhow::Result<(Verdict, serde_json::Value)> {
-        use crate::objective::GateRule;
-        use sequential::{Rule, State};
-        let g = &objective.gate;
-        let Some(champion) = champion else {
-            return Ok((Verdict::Baseline, serde_json::json!({ "rule": "baseline" })));
-        };
-        let a: Vec<bool> = champion.outcomes.iter().map(|o| o.success).collect();
-        let b: Vec<bool> = candidate.outcomes.iter().map(|o| o.success).collect();
-        let rule = match g.rule {
-            GateRule::Fixed => {
-                let champ = Counts::new("champion", champion.successes, champion.episodes)?;
-                let chall = Counts::new("challenger", candidate.successes, candidate.episodes)?;
-                let decision = compare(champ, chall, objective.comparison, g.margin, g.min_delta)?;
-                if decision.verdict != Verdict::Confirm {
-                    return Ok((decision.verdict, serde_json::json!({ "rule": "fixed", "margin": decision })));
-                }
-                let (verdict, test) = confirm(Some(&a), Some(&b), objective.comparison, g.alpha)?;
-                return Ok((verdict, serde_json::json!({ "rule": "fixed", "margin": decision, "confirmation": test })));
-            }
-            GateRule::EProcess => Rule::E_PROCESS,
-            GateRule::Msprt => Rule::MSPRT,
-        };
-        let sign = objective.comparison.sign();
-        let mut better = State::new(rule);
-        better.push_look(&a, &b, sign)?;
-        let mut worse = State::new(rule);
-        worse.push_look(&a, &b, -sign)?;
-        let verdict = if better.rejects(g.alpha)? {
-            Verdict::Progress
-        } else if worse.rejects(g.alpha)? {
-            Verdict::Regression
-        } else {
-            Verdict::NoProgress
-        };
-        Ok((verdict, serde_json::json!({ "rule": g.rule, "alpha": g.alpha, "state": better, "e_value": better.e_value(), "reverse_e_value": worse.e_value() })))
     }
 }

@@ -16,11 +16,14 @@
 //!   bet is the Kelly fraction `2 q_hat - 1` of a running estimate of `q` (the limit of aGRAPA's
 //!   `mu / (sigma^2 + mu^2)` on `d in {-1, 0, 1}`), shrunk toward a design prior: `q_hat =
 //!   (n_plus + a) / (n + a + b)`. With `a = b = 0` this is plain aGRAPA. The default design prior
-//!   (`a = 12, b = 8`: `q = 0.6`, the share of discordant pairs a +8-point improvement at 56.5%
-//!   wins, with the weight of 20 pairs) starts the bet near the Kelly fraction for the effect the
-//!   gate is tuned to detect instead of at zero; the data overrule it within a few dozen pairs.
-//!   The prior changes only power, never validity: any predictable bet in `[0, LAMBDA_MAX]` keeps
-//!   the wealth a test supermartingale.
+//!   (`a = 58.3, b = 41.7`: `q = 0.583`, the share of discordant pairs a +8-point improvement
+//!   over 56.5% wins with independent arms, `0.645 * 0.435 / (0.645 * 0.435 + 0.565 * 0.355)`;
+//!   it is 0.654 when both arms share 55% of their episodes' noise) carries the weight of 100
+//!   pairs, so the bet stays near the Kelly fraction for the effect the gate is tuned to detect
+//!   for the first few looks and follows the data after. The weight was chosen with
+//!   `gate study campaign` (power at +8 in a campaign's first comparison: weight 20, 0.847 at
+//!   703 episodes; 50, 0.860 at 693; 100, 0.887 at 657). The prior changes only power, never
+//!   validity: any predictable bet in `[0, LAMBDA_MAX]` keeps the wealth a test supermartingale.
 //! - **msprt** (mixture SPRT): the likelihood ratio of `q` against `q = 1/2`, mixed over a
 //!   `Beta(a, b)` prior restricted to `q in [1/2, 1]`: `E_n = 2^n B_[1/2,1](a + n_plus, b + n_minus)
 //!   / B_[1/2,1](a, b)`. Each component `prod (2q)^{s+} (2(1-q))^{s-}` has expectation `<= 1`
@@ -30,7 +33,7 @@
 //! continues the same process from it instead of restarting.
 
 use serde::{Deserialize, Serialize};
-use statrs::function::beta::{beta_reg, ln_beta};
+use statrs::function::beta::ln_beta;
 
 use super::{GateError, check_alpha};
 
@@ -49,7 +52,7 @@ pub enum Rule {
 
 impl Rule {
     /// The betting e-process with the design prior (the gate's default sequential rule).
-    pub const E_PROCESS: Rule = Rule::EProcess { a: 12.0, b: 8.0 };
+    pub const E_PROCESS: Rule = Rule::EProcess { a: 58.3, b: 41.7 };
     /// Plain aGRAPA-style betting, no prior (for comparison in the study).
     pub const AGRAPA: Rule = Rule::EProcess { a: 0.0, b: 0.0 };
     /// The mixture SPRT with a uniform prior over improvements.
@@ -146,7 +149,51 @@ impl State {
 /// ln of `B_[1/2,1](x, y) = integral over q in [1/2, 1] of q^(x-1) (1-q)^(y-1)`, computed as
 /// `B(x, y) * I_{1/2}(y, x)` (the symmetry `1 - I_{1/2}(x, y) = I_{1/2}(y, x)` avoids cancellation).
 fn ln_upper_half_beta(x: f64, y: f64) -> f64 {
-    ln_beta(x, y) + beta_reg(y, x, 0.5).max(f64::MIN_POSITIVE).ln()
+    ln_beta(x, y) + ln_beta_reg(y, x, 0.5)
+}
+
+/// ln of the regularized incomplete beta `I_x(a, b)`, in log space throughout: `I` itself
+/// underflows f64 long before its logarithm does (0 of 1,100 discordant pairs gives
+/// `I = 2^-1101`), and clamping it to the smallest positive f64 once turned that into an
+/// e-value of 5.5e20. Continued fraction (modified Lentz) where it converges fast, else the
+/// symmetry `I_x(a, b) = 1 - I_{1-x}(b, a)`.
+fn ln_beta_reg(a: f64, b: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return f64::NEG_INFINITY;
+    }
+    if x >= 1.0 {
+        return 0.0;
+    }
+    let ln_direct = |a: f64, b: f64, x: f64| a * x.ln() + b * (1.0 - x).ln() - ln_beta(a, b) + beta_continued_fraction(a, b, x).ln() - a.ln();
+    if x < (a + 1.0) / (a + b + 2.0) { ln_direct(a, b, x) } else { (-ln_direct(b, a, 1.0 - x).exp()).ln_1p() }
+}
+
+/// The continued fraction of `I_x(a, b)` (Numerical Recipes' `betacf`), for `x < (a+1)/(a+b+2)`.
+fn beta_continued_fraction(a: f64, b: f64, x: f64) -> f64 {
+    const TINY: f64 = 1e-300;
+    const EPS: f64 = 1e-15;
+    let nonzero = |v: f64| if v.abs() < TINY { TINY } else { v };
+    let (qab, qap, qam) = (a + b, a + 1.0, a - 1.0);
+    let mut c = 1.0;
+    let mut d = 1.0 / nonzero(1.0 - qab * x / qap);
+    let mut h = d;
+    for m in 1..100_000 {
+        let m = f64::from(m);
+        let m2 = 2.0 * m;
+        let even = m * (b - m) * x / ((qam + m2) * (a + m2));
+        d = 1.0 / nonzero(1.0 + even * d);
+        c = nonzero(1.0 + even / c);
+        h *= d * c;
+        let odd = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2));
+        d = 1.0 / nonzero(1.0 + odd * d);
+        c = nonzero(1.0 + odd / c);
+        let step = d * c;
+        h *= step;
+        if (step - 1.0).abs() < EPS {
+            break;
+        }
+    }
+    h
 }
 
 /// Bonferroni split for several challengers against one champion in a round: each is tested at
@@ -182,13 +229,18 @@ mod tests {
     #[test]
     fn betting_wealth_by_hand() {
         // Prior a=12, b=8: first bet 2*0.6-1 = 0.2. Win -> W = 1.2; next q = 13/21, bet 5/21.
-        let mut s = State::new(Rule::E_PROCESS);
+        let mut s = State::new(Rule::EProcess { a: 12.0, b: 8.0 });
         assert!((s.bet() - 0.2).abs() < 1e-12);
         s.push_discordant(true);
         assert!((s.e_value() - 1.2).abs() < 1e-12);
         assert!((s.bet() - 5.0 / 21.0).abs() < 1e-12);
         s.push_discordant(false);
         assert!((s.e_value() - 1.2 * (1.0 - 5.0 / 21.0)).abs() < 1e-12);
+        // The default prior: first bet 2 * 0.583 - 1 = 0.166; after a win q = 59.3/101.
+        let mut d = State::new(Rule::E_PROCESS);
+        assert!((d.bet() - 0.166).abs() < 1e-12);
+        d.push_discordant(true);
+        assert!((d.bet() - (2.0 * 59.3 / 101.0 - 1.0)).abs() < 1e-12);
         // aGRAPA with no data does not bet.
         let mut g = State::new(Rule::AGRAPA);
         g.push_discordant(true);
@@ -207,6 +259,35 @@ mod tests {
         let expected = 16.0 * 0.040625 / 0.5;
         assert!((s.e_value() - expected).abs() < 1e-9, "{} vs {expected}", s.e_value());
         assert_eq!(State::new(Rule::MSPRT).e_value(), 1.0);
+    }
+
+    /// 0 of 1,100 discordant pairs won: `E = 2^1100 * B_[1/2,1](1, 1101) / B_[1/2,1](1, 1)
+    /// = 2^1100 * (2^-1101 / 1101) / (1/2) = 1/1101`. The clamped version said 5.5e20 (PROGRESS).
+    #[test]
+    fn msprt_stays_exact_where_the_incomplete_beta_underflows() {
+        let mut s = State::new(Rule::MSPRT);
+        s.n_minus = 1100;
+        assert!((s.log_e_value() + 1101f64.ln()).abs() < 1e-9, "{}", s.log_e_value());
+        assert!(!s.rejects(0.05).unwrap());
+        // And the mirror: 1,100 of 1,100 won, E = 2^1100 * (1 - 2^-1101) / 1101 * 2.
+        let mut s = State::new(Rule::MSPRT);
+        s.n_plus = 1100;
+        let expected = 1101.0 * std::f64::consts::LN_2 - 1101f64.ln();
+        assert!((s.log_e_value() - expected).abs() < 1e-9, "{} vs {expected}", s.log_e_value());
+    }
+
+    #[test]
+    fn log_incomplete_beta_matches_known_values() {
+        // I_x(a, 1) = x^a and I_x(1, b) = 1 - (1-x)^b.
+        assert!((ln_beta_reg(3.0, 1.0, 0.5) - 3.0 * 0.5f64.ln()).abs() < 1e-12);
+        assert!((ln_beta_reg(1.0, 4.0, 0.5) - (1.0 - 0.0625f64).ln()).abs() < 1e-12);
+        // I_{1/2}(a, a) = 1/2 by symmetry.
+        assert!((ln_beta_reg(7.5, 7.5, 0.5) - 0.5f64.ln()).abs() < 1e-12);
+        // Against statrs where it does not underflow.
+        for (a, b, x) in [(2.0, 5.0, 0.3), (13.0, 9.0, 0.5), (40.0, 60.0, 0.5), (0.5, 0.5, 0.2)] {
+            let reference = statrs::function::beta::beta_reg(a, b, x).ln();
+            assert!((ln_beta_reg(a, b, x) - reference).abs() < 1e-10, "I_{x}({a}, {b}): {} vs {reference}", ln_beta_reg(a, b, x));
+        }
     }
 
     #[test]

@@ -107,7 +107,9 @@ fn check(server: &Server, state: &RunState, tools: &[ToolStanding], p: &ActionSe
         // A tool the backend does not list is the skill's business; a listed one must be usable.
         match tools.iter().find(|t| t.name == a.tool) {
             None => {}
-            Some(t) if t.quality.status == Status::Deprecated => return Err(format!("actions[{i}].tool: {} is deprecated ({})", t.name, t.quality.note)),
+            Some(t) if t.quality.status == Status::Deprecated => {
+                return Err(format!("actions[{i}].tool: {} is deprecated ({})", t.name, t.quality.note));
+            }
             Some(t) if t.measurable && !t.quality.status.unattended_ok() && p.strategy_class != EVALUATE_TOOL => {
                 return Err(format!("actions[{i}].tool: {} is {} ({}); measure it first (strategy_class evaluate-tool)", t.name, t.quality.status.as_str(), t.quality.note));
             }
@@ -149,8 +151,7 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
         cost["tokens"] = t.clone();
     }
     let mut controller = External { name: format!("mcp:{}", server.client_name()), proposal: Some(proposal), cost };
-    let scorer = gate::ObjectiveGate;
-    let mut engine = Engine::start(server.ledger.clone(), server.loaded.clone(), &mut controller, backend.as_mut(), &scorer)?;
+    let mut engine = Engine::start(server.ledger.clone(), server.loaded.clone(), &mut controller, backend.as_mut())?;
     let round = state.round.round;
     let mut acceptance = None;
     // The committed round, read once its last effect is in (the next step clears it).
@@ -162,9 +163,14 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
             return Ok(tool_error(&format!("cancelled; round {round} stays resumable (`agentic-robot resume {}`)", server.run_dir.display())));
         }
         match engine.step() {
-            Err(e) => return Ok(tool_error(&format!("round {round} stopped: {e:#}; it stays resumable (`agentic-robot resume {}`)", server.run_dir.display()))),
+            Err(e) => {
+                return Ok(tool_error(&format!("round {round} stopped: {e:#}; it stays resumable (`agentic-robot resume {}`)", server.run_dir.display())));
+            }
             Ok(Step::Acceptance(a)) => acceptance = Some(json!({ "passed": a.passed, "champion_round": a.champion_round })),
-            Ok(Step::Exited(exit)) => return Ok(structured(json!({ "round": round, "exited": exit, "acceptance": acceptance }))),
+            Ok(Step::Exited(exit)) => {
+                return Ok(structured(json!({ "round": round, "exited": exit, "acceptance": acceptance })));
+            }
+            Ok(Step::Look { look, .. }) => server.progress(token, done, Some(total), &format!("MEASURE look {look}")),
             Ok(Step::Phase { phase, .. }) => {
                 done += 1.0;
                 server.progress(token, done, Some(total), phase.as_str());
@@ -180,15 +186,17 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
     let after = server.ledger.state()?;
     let r = committed.ok_or_else(|| anyhow::anyhow!("round {round} advanced without LEDGER_COMMITTED"))?;
     let score = r.score.as_ref();
-    let m = r.measurement.as_ref();
+    // The candidate's reads pooled over the round's looks (each a fresh block).
+    let m = crate::round::pooled(r.looks.iter().map(|l| &l.candidate));
     Ok(structured(json!({
         "round": round,
         "exited": Value::Null,
         "verdict": score.map(|s| s.verdict),
         "value": score.and_then(|s| s.value),
-        "successes": m.map(|m| m.successes),
-        "episodes": m.map(|m| m.episodes),
-        "interval": m.map_or(Value::Null, |m| interval(m.successes, m.episodes)),
+        "looks": r.looks.len(),
+        "successes": m.map(|m| m.0),
+        "episodes": m.map(|m| m.1),
+        "interval": m.map_or(Value::Null, |m| interval(m.0, m.1)),
         "champion": after.champion.as_ref().map(|c| json!({ "round": c.round, "value": c.value })),
         "must_switch_strategy": score.map(|s| s.must_switch_strategy),
         "acceptance": acceptance,

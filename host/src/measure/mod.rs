@@ -43,6 +43,33 @@ pub fn episode_set(tasks: &[String], seeds: &[u64]) -> Vec<EpisodeId> {
     tasks.iter().flat_map(|t| seeds.iter().map(move |&s| EpisodeId { task: t.clone(), seed: s })).collect()
 }
 
+/// The episodes of evaluation block `block` (tasks x the block's seeds), in declared order;
+/// `None` once the evaluation pool has no such block.
+pub fn block_episodes(objective: &crate::objective::Objective, block: u64) -> Option<Vec<EpisodeId>> {
+    Some(episode_set(&objective.tasks, &objective.block_seeds(block)?))
+}
+
+/// The committed order the gate folds a block's `n` paired episodes in: a Fisher–Yates
+/// permutation of `0..n` drawn from sha256(run id, block, draw), so it is fixed before any
+/// outcome exists, reproducible from the ledger, and different in every block. A block holds
+/// every task with the same seeds, so each look is task-balanced and its order random.
+pub fn look_order(run_id: &str, block: u64, n: usize) -> Vec<usize> {
+    use sha2::{Digest, Sha256};
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        let mut h = Sha256::new();
+        h.update(b"agentic-robotics look order v1\0");
+        h.update(run_id.as_bytes());
+        h.update(block.to_le_bytes());
+        h.update((i as u64).to_le_bytes());
+        let d = h.finalize();
+        let x = u64::from_le_bytes(d[..8].try_into().expect("8 bytes"));
+        // Rejection-free: the modulo bias of a 64-bit draw over n <= 2^32 is below 2^-32.
+        order.swap(i, (x % (i as u64 + 1)) as usize);
+    }
+    order
+}
+
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum MeasureError {
     #[error("line {line}: not an episode record: {reason}")]

@@ -46,6 +46,9 @@ pub struct Signed<'a> {
     /// byte form of selection measurements is unchanged).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub acceptance_of: Option<u64>,
+    /// The evaluation block the episodes came from (absent for the holdout).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub block: Option<u64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -134,7 +137,9 @@ impl Key {
 
     /// Whether `signature` is this key's signature of `what` (constant-time comparison).
     pub fn verify(&self, what: &Signed<'_>, signature: &str) -> bool {
-        let Some(bytes) = signature.strip_prefix(SIGNATURE_PREFIX).and_then(|h| hex::decode(h).ok()) else { return false };
+        let Some(bytes) = signature.strip_prefix(SIGNATURE_PREFIX).and_then(|h| hex::decode(h).ok()) else {
+            return false;
+        };
         let mut mac = self.mac();
         mac.update(&digest::canonical_json(what));
         mac.verify_slice(&bytes).is_ok()
@@ -197,6 +202,7 @@ mod tests {
             outcomes_digest: "sha256:x",
             metric: Metric { name: "success_rate", successes: 5, episodes: 10, value: 0.5 },
             acceptance_of: None,
+            block: None,
         };
         let sig = key.sign(&base);
         // A selection measurement's byte form has no acceptance field, so older records still verify.
@@ -213,6 +219,7 @@ mod tests {
             Signed { outcomes_digest: "sha256:y", ..base.clone() },
             Signed { metric: Metric { successes: 6, value: 0.6, ..base.metric.clone() }, ..base.clone() },
             Signed { acceptance_of: Some(2), ..base.clone() },
+            Signed { block: Some(3), ..base.clone() },
         ];
         for v in &variants {
             assert!(!key.verify(v, &sig), "{v:?} verified under the original signature");

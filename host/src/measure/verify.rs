@@ -5,18 +5,21 @@
 //! one the evidence gives. For every record in the measurements table it (1) finds the
 //! `measurement_recorded` event that wrote it, whose round is the one the signature must
 //! cover; (2) checks the HMAC under this installation's key with this run's id and objective;
-//! (3) re-reads the evidence artifact, re-parses it against the objective's episode set and
-//! recomputes the outcomes digest, success count and metric; (4) checks that the checkpoint
-//! artifact exists, hashes to the recorded digest and is the candidate that round's ACT
-//! produced; (5) where the objective names a registry evaluator, checks that its descriptor
-//! still hashes to the digest the measurement was taken with.
+//! (3) re-reads the evidence artifact, re-parses it against the episodes of the block it names
+//! (or the holdout's) and recomputes the outcomes digest, success count and metric; (4) checks
+//! that the checkpoint artifact exists, hashes to the recorded digest and is an ACT candidate of
+//! that round or an earlier one (a look re-reads the champion); (5) where the objective names a
+//! registry evaluator, checks that its descriptor still hashes to the digest the measurement was
+//! taken with. Then, for every `look_recorded` event, it re-derives the look's pairs from the two
+//! readings' evidence in the block's committed order (`measure::look_order`), so the pairs replay
+//! re-ran the gate on are the ones the signed evidence gives.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::Serialize;
 
-use super::{episode_set, outcomes_digest, parse_episodes, signing::Key, successes};
+use super::{block_episodes, look_order, outcomes_digest, parse_episodes, signing::Key, successes};
 use crate::artifacts::ArtifactStore;
 use crate::ledger::{EventKind, Ledger, MeasurementRecord};
 use crate::objective::{Evaluator, Objective};
@@ -74,7 +77,7 @@ pub fn verify(run_dir: &Path, key: &Key, tools_dir: Option<&Path>) -> anyhow::Re
         })
         .collect();
     let dir = tools_dir.map(Path::to_path_buf).unwrap_or_else(|| objective.tools_dir(Path::new(&header.objective_path)));
-    let selection = (episode_set(&objective.tasks, &objective.seeds.to_vec()), registry_evaluator_digest(&objective.evaluator, &dir));
+    let selection_evaluator = registry_evaluator_digest(&objective.evaluator, &dir);
     // Acceptance records are re-derived against the holdout's episodes and evaluator.
     let holdout = objective.acceptance.as_ref().map(|a| (crate::acceptance::Holdout::new(a).episodes(), registry_evaluator_digest(&a.evaluator, &dir)));
     let measurements = ledger.measurements()?;
@@ -92,17 +95,21 @@ pub fn verify(run_dir: &Path, key: &Key, tools_dir: Option<&Path>) -> anyhow::Re
         if !key.verify(&signed_round.signed(&header.run_id, &header.objective_digest), &m.signature) {
             fail("signature", "the HMAC does not match the record under this run and round (edited, or replayed from another round or run)".into());
         }
-        let (episodes, evaluator_digest) = match (m.acceptance_of, &holdout) {
-            (None, _) => &selection,
-            (Some(_), Some(h)) => h,
-            (Some(r), None) => {
-                fail("recorded", format!("an acceptance measurement (of round {r}) in a run whose objective has no holdout"));
+        let block_episodes = m.block.map(|b| block_episodes(&objective, b));
+        let (episodes, evaluator_digest) = match (&block_episodes, &holdout) {
+            (Some(Some(episodes)), _) => (episodes, &selection_evaluator),
+            (Some(None), _) => {
+                fail("evidence", format!("block {:?} lies outside the objective's evaluation pool", m.block));
+                continue;
+            }
+            (None, Some(h)) if m.acceptance_of.is_some() => (&h.0, &h.1),
+            (None, _) => {
+                fail("recorded", "a measurement that names neither an evaluation block nor the holdout".into());
                 continue;
             }
         };
         check_evidence(m, &store, episodes, &mut fail);
-        let candidate_round = m.acceptance_of.unwrap_or(round);
-        check_checkpoint(m, &store, candidate_round, acted.get(&candidate_round), &mut fail);
+        check_checkpoint(m, &store, round, &acted, &mut fail);
         if let Some(Ok(current)) = &evaluator_digest
             && *current != m.evaluator.descriptor_digest
         {
@@ -112,7 +119,33 @@ pub fn verify(run_dir: &Path, key: &Key, tools_dir: Option<&Path>) -> anyhow::Re
             fail("evaluator", e.clone());
         }
     }
+    for e in &events {
+        let EventKind::LookRecorded { block, candidate, champion, pairs, .. } = &e.kind else {
+            continue;
+        };
+        let mut fail = |check: &'static str, detail: String| failures.push(Failure { measurement: *candidate, round: e.round, check, detail });
+        match look_pairs(&objective, &header.run_id, &store, &measurements, *block, *candidate, *champion) {
+            Ok(derived) if derived == *pairs => {}
+            Ok(derived) => fail("pairs", format!("look on block {block}: the evidence in committed order gives pairs {derived}, the ledger says {pairs}")),
+            Err(why) => fail("pairs", format!("look on block {block}: {why}")),
+        }
+    }
     Ok(Report { run_id: header.run_id, measurements: measurements.len(), failures })
+}
+
+/// A look's pairs as the signed evidence of its two readings gives them, in committed order.
+fn look_pairs(objective: &Objective, run_id: &str, store: &ArtifactStore, measurements: &[MeasurementRecord], block: u64, candidate: u64, champion: Option<u64>) -> Result<String, String> {
+    let episodes = block_episodes(objective, block).ok_or("the block lies outside the evaluation pool")?;
+    let outcomes = |id: u64| -> Result<Vec<bool>, String> {
+        let m = measurements.iter().find(|m| m.id == id).ok_or(format!("measurement {id} is not in the table"))?;
+        let raw = store.get(&m.evidence_digest).map_err(|e| e.to_string())?;
+        Ok(parse_episodes(&raw, &episodes).map_err(|e| e.to_string())?.iter().map(|o| o.success).collect())
+    };
+    let cand = outcomes(candidate)?;
+    let champ = champion.map(outcomes).transpose()?.unwrap_or_else(|| vec![false; cand.len()]);
+    let order = look_order(run_id, block, episodes.len());
+    let pick = |v: &[bool]| order.iter().map(|&i| v[i]).collect::<Vec<bool>>();
+    Ok(crate::round::encode_pairs(&pick(&champ), &pick(&cand)))
 }
 
 fn check_evidence(m: &MeasurementRecord, store: &ArtifactStore, episodes: &[super::EpisodeId], fail: &mut impl FnMut(&'static str, String)) {
@@ -122,7 +155,9 @@ fn check_evidence(m: &MeasurementRecord, store: &ArtifactStore, episodes: &[supe
     };
     let outcomes = match parse_episodes(&raw, episodes) {
         Ok(o) => o,
-        Err(e) => return fail("evidence", format!("evidence {} no longer parses against the objective's episodes: {e}", m.evidence_digest)),
+        Err(e) => {
+            return fail("evidence", format!("evidence {} no longer parses against the objective's episodes: {e}", m.evidence_digest));
+        }
     };
     let digest = outcomes_digest(&outcomes);
     if digest != m.outcomes_digest {
@@ -135,22 +170,24 @@ fn check_evidence(m: &MeasurementRecord, store: &ArtifactStore, episodes: &[supe
     }
 }
 
-/// The measured checkpoint is `round`'s ACT candidate (for an acceptance record, the champion's round).
-fn check_checkpoint(m: &MeasurementRecord, store: &ArtifactStore, round: u64, acted: Option<&String>, fail: &mut impl FnMut(&'static str, String)) {
+/// The measured checkpoint exists and is the ACT candidate of `round` or an earlier round: a
+/// look reads the round's candidate and re-reads the champion, an exit read reads the champion.
+/// (Replay checks which one each reading had to be.)
+fn check_checkpoint(m: &MeasurementRecord, store: &ArtifactStore, round: u64, acted: &BTreeMap<u64, String>, fail: &mut impl FnMut(&'static str, String)) {
     if let Err(e) = store.get(&m.candidate_digest) {
         fail("checkpoint", format!("checkpoint {}: {e}", m.candidate_digest));
     }
-    match acted {
-        Some(d) if *d == m.candidate_digest => {}
-        Some(d) => fail("checkpoint", format!("round {round}'s ACT produced {d}, the measurement is of {}", m.candidate_digest)),
-        None => fail("checkpoint", format!("round {round} has no ACT receipt naming a candidate")),
+    if !acted.range(..=round).any(|(_, d)| *d == m.candidate_digest) {
+        fail("checkpoint", format!("no ACT of round {round} or earlier produced {}, the checkpoint the measurement is of", m.candidate_digest));
     }
 }
 
 /// The current digest of a registry evaluator's descriptor in `dir`, when the evaluator is one
 /// that lives in a descriptor file (`None` for the built-in scripted evaluator or a command).
 fn registry_evaluator_digest(evaluator: &Evaluator, dir: &Path) -> Option<Result<String, String>> {
-    let Evaluator::Tool { tool, .. } = evaluator else { return None };
+    let Evaluator::Tool { tool, .. } = evaluator else {
+        return None;
+    };
     if tool == crate::objective::SCRIPTED_EVALUATOR {
         return None;
     }

@@ -45,6 +45,13 @@ pub struct Objective {
     pub episodes: u32,
     #[serde(default)]
     pub gate: GateConfig,
+    /// Where the host draws episodes from: every look a fresh evaluation block, every
+    /// demonstration or rollout from the training pool; the two never meet.
+    #[serde(default)]
+    pub seed_pools: SeedPools,
+    /// What the read that decides `EXIT_TARGET_MET` must show.
+    #[serde(default)]
+    pub exit_criterion: ExitCriterion,
     #[serde(default = "default_stagnation")]
     pub stagnation_rounds: u32,
     pub budget: Budget,
@@ -88,6 +95,18 @@ impl Objective {
     /// The suite's notebook for an objective loaded from `objective_path`.
     pub fn notebook_path(&self, objective_path: &Path) -> PathBuf {
         beside(objective_path, self.notebook.as_deref(), &format!("notebooks/{}.jsonl", self.suite))
+    }
+
+    /// The seeds of evaluation block `block`: `seeds` shifted by `block` spans (the span is
+    /// `max - min + 1` of `seeds`), so block 0 is `seeds` itself and blocks never overlap;
+    /// `None` once a block would leave `seed_pools.evaluation`.
+    pub fn block_seeds(&self, block: u64) -> Option<Vec<u64>> {
+        let seeds = self.seeds.to_vec();
+        let (min, max) = (*seeds.iter().min()?, *seeds.iter().max()?);
+        let shift = (max - min + 1).checked_mul(block)?;
+        let pool = &self.seed_pools.evaluation;
+        let top = max.checked_add(shift)?;
+        (top < pool.end()).then(|| seeds.iter().map(|s| s + shift).collect())
     }
 
     /// The effective/ineffective threshold for tool quality.
@@ -192,11 +211,72 @@ impl Seeds {
     }
 }
 
+/// A contiguous range of seeds, `start .. start + count`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+pub struct SeedRange {
+    pub start: u64,
+    pub count: u64,
+}
+
+impl SeedRange {
+    /// One past the last seed (saturating: a range reaching u64::MAX ends there).
+    pub fn end(&self) -> u64 {
+        self.start.saturating_add(self.count)
+    }
+
+    pub fn contains(&self, seed: u64) -> bool {
+        (self.start..self.end()).contains(&seed)
+    }
+
+    pub fn overlaps(&self, other: &SeedRange) -> bool {
+        self.start < other.end() && other.start < self.end()
+    }
+}
+
+/// The host's seed pools. Evaluation blocks (selection and confirmation looks, exit reads) come
+/// from `evaluation`; data a tool or skill collects (demonstrations, DAgger rollouts) from
+/// `training`. The acceptance holdout has its own seeds, outside both.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+pub struct SeedPools {
+    #[serde(default = "default_evaluation_pool")]
+    pub evaluation: SeedRange,
+    #[serde(default = "default_training_pool")]
+    pub training: SeedRange,
+}
+
+impl Default for SeedPools {
+    fn default() -> Self {
+        SeedPools { evaluation: default_evaluation_pool(), training: default_training_pool() }
+    }
+}
+
+fn default_evaluation_pool() -> SeedRange {
+    SeedRange { start: 0, count: 100_000 }
+}
+
+fn default_training_pool() -> SeedRange {
+    SeedRange { start: 100_000, count: 900_000 }
+}
+
+/// What the exit read (the holdout, or a fresh evaluation block when there is none) must show
+/// for `EXIT_TARGET_MET`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExitCriterion {
+    /// The one-sided Wilson bound, at the level this read's share of alpha allows, clears the
+    /// target (the lower bound for `>=`/`>`, the upper for `<=`/`<`).
+    #[default]
+    LowerBound,
+    /// The read's point estimate meets the target.
+    Point,
+}
+
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum GateRule {
-    #[default]
     Fixed,
+    /// The default: the betting e-process, continued across fresh looks (`gate::procedure`).
+    #[default]
     EProcess,
     Msprt,
 }
@@ -211,11 +291,18 @@ pub struct GateConfig {
     pub margin: f64,
     #[serde(default)]
     pub min_delta: Option<f64>,
+    /// Looks a sequential rule may take on one challenger, each on a fresh block (default
+    /// [`crate::gate::procedure::DEFAULT_MAX_LOOKS`]); `fixed` always takes at most two.
+    #[serde(default)]
+    pub max_looks: Option<u32>,
+    /// Paired episodes one challenger may use over all its looks.
+    #[serde(default)]
+    pub max_episodes: Option<u64>,
 }
 
 impl Default for GateConfig {
     fn default() -> Self {
-        GateConfig { rule: GateRule::Fixed, alpha: default_alpha(), margin: default_margin(), min_delta: None }
+        GateConfig { rule: GateRule::EProcess, alpha: default_alpha(), margin: default_margin(), min_delta: None, max_looks: None, max_episodes: None }
     }
 }
 
@@ -428,7 +515,7 @@ fn semantic_problems(value: &Value, base: &Path) -> Vec<Problem> {
     check_episodes(value, "", &mut problems);
     check_episodes(value, "/acceptance", &mut problems);
     check_success_rate_targets(value, &mut problems);
-    check_holdout_disjoint(value, &mut problems);
+    check_seed_pools(value, &mut problems);
 
     if let (Some(max), Some(per_eval)) = (value.pointer("/budget/max_episodes").and_then(Value::as_u64), value.get("episodes").and_then(Value::as_u64))
         && max < per_eval
@@ -456,8 +543,12 @@ fn tasks_of(section: Option<&Value>) -> Vec<String> {
 
 /// `episodes` must equal len(tasks) x len(seeds): every episode is one (task, seed) pair.
 fn check_episodes(root: &Value, section: &str, problems: &mut Vec<Problem>) {
-    let Some(s) = root.pointer(section) else { return };
-    let (Some(episodes), Some(seeds)) = (s.get("episodes").and_then(Value::as_u64), seeds_of(s.get("seeds"))) else { return };
+    let Some(s) = root.pointer(section) else {
+        return;
+    };
+    let (Some(episodes), Some(seeds)) = (s.get("episodes").and_then(Value::as_u64), seeds_of(s.get("seeds"))) else {
+        return;
+    };
     let tasks = tasks_of(Some(s)).len() as u64;
     let pairs = tasks * seeds.len() as u64;
     if episodes != pairs {
@@ -480,19 +571,43 @@ fn check_success_rate_targets(root: &Value, problems: &mut Vec<Problem>) {
     }
 }
 
-/// The holdout must not share any (task, seed) episode with the selection evaluation.
-fn check_holdout_disjoint(root: &Value, problems: &mut Vec<Problem>) {
-    let Some(acc) = root.get("acceptance") else { return };
-    let (Some(sel), Some(hold)) = (seeds_of(root.get("seeds")), seeds_of(acc.get("seeds"))) else { return };
+/// The pools never meet: `seeds` (evaluation block 0) lies in the evaluation pool, the training
+/// pool is disjoint from it, and the holdout shares no seed with either pool on a shared task.
+fn check_seed_pools(root: &Value, problems: &mut Vec<Problem>) {
+    let pools: SeedPools = match root.get("seed_pools").map(|p| serde_json::from_value(p.clone())) {
+        None => SeedPools::default(),
+        Some(Ok(p)) => p,
+        Some(Err(_)) => return, // the schema reported it
+    };
+    let (eval, train) = (pools.evaluation, pools.training);
+    let show = |r: &SeedRange| format!("{}..{}", r.start, r.end());
+    if eval.overlaps(&train) {
+        problems.push(Problem::new("seed_pools.training", format!("{} overlaps the evaluation pool {}; training data must never come from evaluation episodes", show(&train), show(&eval))));
+    }
+    if let Some(sel) = seeds_of(root.get("seeds"))
+        && let Some(out) = sel.iter().find(|s| !eval.contains(**s))
+    {
+        problems.push(Problem::new("seeds", format!("seed {out} is outside the evaluation pool {} (seed_pools.evaluation)", show(&eval))));
+    }
+    let Some(acc) = root.get("acceptance") else {
+        return;
+    };
+    let Some(hold) = seeds_of(acc.get("seeds")) else {
+        return;
+    };
     let sel_tasks: BTreeSet<String> = tasks_of(Some(root)).into_iter().collect();
     let hold_tasks: BTreeSet<String> = tasks_of(Some(acc)).into_iter().collect();
     if sel_tasks.is_disjoint(&hold_tasks) {
         return;
     }
-    let sel: BTreeSet<u64> = sel.into_iter().collect();
-    let shared: Vec<String> = hold.iter().filter(|s| sel.contains(s)).map(u64::to_string).collect();
-    if !shared.is_empty() {
-        problems.push(Problem::new("acceptance.seeds", format!("seed(s) {} are also evaluation seeds on a shared task; a holdout must not overlap the selection episodes", shared.join(", "))));
+    for (pool, name) in [(eval, "evaluation"), (train, "training")] {
+        let shared: Vec<String> = hold.iter().filter(|s| pool.contains(**s)).take(5).map(u64::to_string).collect();
+        if !shared.is_empty() {
+            problems.push(Problem::new(
+                "acceptance.seeds",
+                format!("seed(s) {} lie in the {name} pool {} on a shared task; a holdout must not overlap any episode the campaign selects or trains on", shared.join(", "), show(&pool)),
+            ));
+        }
     }
 }
 

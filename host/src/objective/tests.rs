@@ -39,7 +39,9 @@ fn the_shipped_example_is_valid_and_digested_over_exact_bytes() {
 #[test]
 fn defaults_are_applied() {
     let o = yaml(MINIMAL).unwrap().objective;
-    assert_eq!(o.gate, GateConfig { rule: GateRule::Fixed, alpha: 0.05, margin: 1.5, min_delta: None });
+    assert_eq!(o.gate, GateConfig { rule: GateRule::EProcess, alpha: 0.05, margin: 1.5, min_delta: None, max_looks: None, max_episodes: None });
+    assert_eq!(o.seed_pools, SeedPools { evaluation: SeedRange { start: 0, count: 100_000 }, training: SeedRange { start: 100_000, count: 900_000 } });
+    assert_eq!(o.exit_criterion, ExitCriterion::LowerBound);
     assert_eq!(o.stagnation_rounds, 2);
     assert_eq!(o.tasks, vec!["default"]);
     assert_eq!(o.backend, BackendKind::Scripted);
@@ -106,7 +108,7 @@ fn acceptance_needs_its_evaluator_and_a_disjoint_holdout() {
     let p = problems(&overlapping);
     assert_eq!(p.len(), 1, "{p:#?}");
     assert_eq!(p[0].field, "acceptance.seeds");
-    assert!(p[0].message.contains("seed(s) 2 "), "{}", p[0].message);
+    assert!(p[0].message.contains("seed(s) 2, 9 lie in the evaluation pool 0..100000"), "{}", p[0].message);
 
     let disjoint_tasks = format!("{MINIMAL}acceptance: {{evaluator: {{tool: scripted.evaluate}}, tasks: [other], seeds: [2], episodes: 1, target: 0.7}}\n");
     assert!(yaml(&disjoint_tasks).is_ok());
@@ -152,4 +154,30 @@ fn comparison_direction() {
     assert!(!Comparison::Gt.holds(0.7, 0.7));
     assert!(Comparison::Lt.holds(0.1, 0.2));
     assert_eq!(Comparison::Le.sign(), -1.0);
+}
+
+#[test]
+fn seed_pools_never_meet() {
+    let p = problems(&format!("{MINIMAL}seed_pools: {{evaluation: {{start: 0, count: 1000}}, training: {{start: 900, count: 10}}}}\n"));
+    assert!(p.iter().any(|p| p.field == "seed_pools.training" && p.message.contains("900..910 overlaps the evaluation pool 0..1000")), "{p:#?}");
+    let p = problems(&format!("{MINIMAL}seed_pools: {{evaluation: {{start: 1, count: 1000}}}}\n"));
+    assert!(p.iter().any(|p| p.field == "seeds" && p.message.contains("seed 0 is outside the evaluation pool 1..1001")), "{p:#?}");
+    let holdout = format!("{MINIMAL}acceptance: {{evaluator: {{tool: scripted.evaluate}}, seeds: [100005], episodes: 1, target: 0.7}}\n");
+    let p = problems(&holdout);
+    assert!(p.iter().any(|p| p.field == "acceptance.seeds" && p.message.contains("training pool")), "{p:#?}");
+    assert!(yaml(&format!("{MINIMAL}acceptance: {{evaluator: {{tool: scripted.evaluate}}, seeds: [2000000], episodes: 1, target: 0.7}}\n")).is_ok());
+    let p = problems(&format!("{MINIMAL}seed_pools: {{evaluation: {{start: 0, count: 0}}}}\n"));
+    assert!(p.iter().any(|p| p.field.starts_with("seed_pools.evaluation")), "{p:#?}");
+}
+
+#[test]
+fn evaluation_blocks_are_disjoint_shifts_of_the_seeds_inside_the_pool() {
+    let o = yaml(&format!("{MINIMAL}seed_pools: {{evaluation: {{start: 0, count: 10}}}}\n")).unwrap().objective;
+    // seeds [0, 1, 2]: span 3, so blocks 0..=2 fit in 0..10 and block 3 (9, 10, 11) does not.
+    assert_eq!(o.block_seeds(0), Some(vec![0, 1, 2]));
+    assert_eq!(o.block_seeds(2), Some(vec![6, 7, 8]));
+    assert_eq!(o.block_seeds(3), None);
+    assert_eq!(o.block_seeds(u64::MAX), None);
+    let sparse = yaml(&MINIMAL.replace("seeds: [0, 1, 2]", "seeds: [0, 10]").replace("episodes: 3", "episodes: 2")).unwrap().objective;
+    assert_eq!(sparse.block_seeds(1), Some(vec![11, 21]));
 }

@@ -144,6 +144,7 @@ fn quality_comes_only_from_host_measurements() {
         evaluator: Default::default(),
         signature: String::new(),
         acceptance_of: None,
+        block: Some(1),
     };
     let q = quality_from_measurement("policy", "sha256:c", &m).unwrap();
     assert_eq!((q.successes, q.trials, q.measurement_id, q.benchmark.as_str()), (50, 100, 4, "quick"));

@@ -14,9 +14,10 @@ use serde::Serialize;
 use serde_json::Value;
 
 use crate::gate::Verdict;
+use crate::gate::procedure::{Procedure, Progress, spending};
 use crate::ledger::{CallRecord, Counter, Event, EventKind, ExitReason, Header, Ledger, LedgerError, MeasurementRecord, QualityRecord, Receipt};
 use crate::objective::Objective;
-use crate::round::{CommitKeyMaterial, Phase, RunState, Score, round_key};
+use crate::round::{CommitKeyMaterial, Look, Phase, Reading, RunState, Score, decode_pairs, look_cost, looks_evidence, pooled, round_key};
 
 /// Everything replay reads, loaded once.
 #[derive(Debug, Clone)]
@@ -119,7 +120,18 @@ struct Replay<'s> {
     skills: BTreeMap<String, (u64, u64)>,
     round_actions: Vec<String>,
     round_measurement: Option<&'s MeasurementRecord>,
+    /// The round's ACT candidate, its looks so far and the comparison after them.
+    round_candidate: Option<String>,
+    round_looks: Vec<Look>,
+    round_progress: Option<Progress>,
+    /// Measurements logged since the last look (a look's transaction writes them first).
+    pending: Vec<&'s MeasurementRecord>,
     round_score: Option<Score>,
+    /// Evaluation blocks handed out, comparisons that could promote, exit reads taken.
+    blocks: u64,
+    comparisons: u64,
+    alpha_spent: f64,
+    exit_reads: u64,
     champion: Option<String>,
     champion_value: Option<f64>,
     stagnation: u32,
@@ -155,7 +167,15 @@ impl<'s> Replay<'s> {
             skills: BTreeMap::new(),
             round_actions: Vec::new(),
             round_measurement: None,
+            round_candidate: None,
+            round_looks: Vec::new(),
+            round_progress: None,
+            pending: Vec::new(),
             round_score: None,
+            blocks: 0,
+            comparisons: 0,
+            alpha_spent: 0.0,
+            exit_reads: 0,
             champion: None,
             champion_value: None,
             stagnation: 0,
@@ -272,39 +292,116 @@ impl<'s> Replay<'s> {
                 Ok(())
             }
             EventKind::AcceptanceMeasured { measurement, champion_round, evidence_digest, verdict, .. } => self.acceptance(e, *measurement, *champion_round, evidence_digest, *verdict),
+            EventKind::LookRecorded { look, block, candidate, champion, pairs, progress } => self.look(e, *look, *block, *candidate, *champion, pairs, progress.as_ref()),
             EventKind::Exited { reason, .. } => self.exit(e, *reason),
         }
     }
 
-    /// An acceptance evaluation happens at a round boundary, of the current champion, once the
-    /// champion meets the target, as a host measurement whose verdict follows from its value.
+    /// An exit read happens at a round boundary, of the current champion, once its selection
+    /// reads meet the target: on the holdout, or on the next fresh block; its verdict is the exit
+    /// criterion re-applied at this read's share of alpha.
     fn acceptance(&mut self, e: &Event, id: u64, champion_round: u64, evidence: &str, verdict: crate::ledger::AcceptanceVerdict) -> Result<(), Violation> {
         let fail = |why: String| Err(v(Invariant::ControllerOwnedMeasurement, at(e), why));
         if self.completed.is_some() {
-            return fail("acceptance evaluation in the middle of a round".into());
+            return fail("exit read in the middle of a round".into());
         }
-        let Some(spec) = self.objective.as_ref().and_then(|o| o.acceptance.as_ref().map(|a| (o, a))) else {
-            return fail("acceptance evaluation in a run whose objective has no holdout".into());
+        let Some(o) = self.objective.as_ref() else {
+            return Ok(());
         };
-        let (o, acc) = spec;
         if !self.champion_value.is_some_and(|val| o.comparison.holds(val, o.target)) {
-            return fail("acceptance evaluation before the champion met the target".into());
+            return fail("exit read before the champion's selection reads met the target".into());
         }
         if id <= self.max_measurement {
             return fail(format!("measurement id {id} reused or decreased (previous {})", self.max_measurement));
         }
         self.max_measurement = id;
         let Some(m) = self.s.measurements.iter().find(|m| m.id == id) else {
-            return fail(format!("acceptance measurement {id} is logged but not in the measurements table"));
+            return fail(format!("exit-read measurement {id} is logged but not in the measurements table"));
         };
         if m.owner != "host" || m.evidence_digest != evidence || m.round != e.round || m.acceptance_of != Some(champion_round) || Some(&m.candidate_digest) != self.champion.as_ref() {
-            return fail(format!("acceptance measurement {id} in the table differs from its log entry or is not of the champion"));
+            return fail(format!("exit-read measurement {id} in the table differs from its log entry or is not of the champion"));
         }
-        let passed = o.comparison.holds(m.value, acc.target);
-        if passed != (verdict == crate::ledger::AcceptanceVerdict::AcceptancePassed) {
-            return fail(format!("acceptance measured {} against {} but the verdict says {verdict:?}", m.value, acc.target));
+        let (block, target) = match &o.acceptance {
+            Some(a) => (None, a.target),
+            None => (Some(self.blocks), o.target),
+        };
+        if m.block != block {
+            return fail(format!("exit read {id} used block {:?}; the next fresh block was {block:?}", m.block));
         }
-        self.accepted = Some((m.candidate_digest.clone(), passed));
+        self.exit_reads += 1;
+        let judged = crate::acceptance::judge(o.exit_criterion, o.comparison, m.successes, m.episodes, target, spending(o.gate.alpha, self.exit_reads))
+            .map_err(|err| v(Invariant::ControllerOwnedMeasurement, at(e), err.to_string()))?;
+        if judged.passed != (verdict == crate::ledger::AcceptanceVerdict::AcceptancePassed) {
+            return fail(format!("exit read {} of {}/{} against {target} gives passed = {}, the verdict says {verdict:?}", self.exit_reads, m.successes, m.episodes, judged.passed));
+        }
+        if block.is_some() {
+            self.blocks += 1;
+        }
+        self.episodes += m.episodes;
+        self.accepted = Some((m.candidate_digest.clone(), judged.passed));
+        Ok(())
+    }
+
+    /// A look: its measurements were logged in its own transaction, on the next fresh block, of
+    /// the round's candidate and (when compared) the champion; its pairs agree with their counts;
+    /// and its comparison is what the rule gives when re-run on the recorded pairs.
+    #[allow(clippy::too_many_arguments)]
+    fn look(&mut self, e: &Event, look: u32, block: u64, candidate: u64, champion: Option<u64>, pairs: &str, progress: Option<&Progress>) -> Result<(), Violation> {
+        let fail = |why: String| Err(v(Invariant::VerifiedTransitions, at(e), why));
+        if self.completed != Some(Phase::Act) {
+            return fail("a look outside MEASURE".into());
+        }
+        if look as usize != self.round_looks.len() + 1 || block != self.blocks {
+            return fail(format!("look {look} on block {block}; expected look {} on the next fresh block {}", self.round_looks.len() + 1, self.blocks));
+        }
+        let pending = std::mem::take(&mut self.pending);
+        let ids: Vec<u64> = pending.iter().map(|m| m.id).collect();
+        if ids != [Some(candidate), champion].into_iter().flatten().collect::<Vec<_>>() {
+            return fail(format!("look {look} names measurements {candidate}/{champion:?}; its transaction logged {ids:?}"));
+        }
+        let cand = pending[0];
+        let rival = self.champion.clone().filter(|c| Some(c) != self.round_candidate.as_ref());
+        if Some(&cand.candidate_digest) != self.round_candidate.as_ref() || pending.iter().any(|m| m.block != Some(block)) {
+            return fail(format!("look {look}: the candidate reading is not of this round's candidate on block {block}"));
+        }
+        let champ = pending.get(1).copied();
+        if champ.map(|m| &m.candidate_digest) != rival.as_ref() {
+            return fail(format!("look {look}: the champion reading is {:?}, the champion to compare with is {rival:?}", champ.map(|m| &m.candidate_digest)));
+        }
+        let Some((champ_bits, cand_bits)) = decode_pairs(pairs) else {
+            return fail(format!("look {look}: pairs {pairs:?} are not digits 0-3"));
+        };
+        let count = |bits: &[bool]| bits.iter().filter(|&&b| b).count() as u64;
+        let champ_k = champ.map_or(0, |m| m.successes);
+        if cand_bits.len() as u64 != cand.episodes || count(&cand_bits) != cand.successes || count(&champ_bits) != champ_k || champ.is_some_and(|m| m.episodes != cand.episodes) {
+            return fail(format!(
+                "look {look}: the pairs give {}/{} and {}/{}, the readings say {}/{} and {champ_k}",
+                count(&cand_bits),
+                cand_bits.len(),
+                count(&champ_bits),
+                champ_bits.len(),
+                cand.successes,
+                cand.episodes
+            ));
+        }
+        let o = self.objective.as_ref();
+        let derived = match (champ, o) {
+            (Some(_), Some(o)) => {
+                let procedure = Procedure::new(&o.gate, o.comparison, self.comparisons + 1).map_err(|err| v(Invariant::VerifiedTransitions, at(e), err.to_string()))?;
+                let before = self.round_progress.clone().unwrap_or_else(|| procedure.start());
+                Some(procedure.look(&before, &champ_bits, &cand_bits).map_err(|err| v(Invariant::VerifiedTransitions, at(e), format!("look {look}: {err}")))?)
+            }
+            (None, _) => None,
+            (Some(_), None) => progress.cloned(),
+        };
+        if derived.as_ref() != progress {
+            return fail(format!("look {look}: the rule re-run on the recorded pairs gives {}, the ledger says {}", json_of(&derived), json_of(&progress)));
+        }
+        self.blocks += 1;
+        self.episodes += cand.episodes + champ.map_or(0, |m| m.episodes);
+        self.round_looks.push(Look { block, candidate: Reading::of(cand), champion: champ.map(Reading::of), pairs: pairs.to_string() });
+        self.round_progress = derived;
+        self.round_measurement = Some(cand);
         Ok(())
     }
 
@@ -322,7 +419,7 @@ impl<'s> Replay<'s> {
         if m.owner != "host" || m.evidence_digest != evidence || m.round != e.round {
             return Err(v(Invariant::ControllerOwnedMeasurement, at(e), format!("measurement {id} in the table differs from its log entry")));
         }
-        self.round_measurement = Some(m);
+        self.pending.push(m);
         Ok(())
     }
 
@@ -357,7 +454,11 @@ impl<'s> Replay<'s> {
         if r.key != expected_key {
             return Err(v(Invariant::CommitKeyedEffects, at(e), format!("{} receipt keyed {} but the round's key is {expected_key}", r.phase.as_str(), r.key)));
         }
-        if matches!(r.phase, Phase::Act | Phase::Measure) {
+        // A MEASURE that stops an undecided comparison for the budget or the pool takes no look.
+        let stop = r.phase == Phase::Measure
+            && r.effect.pointer("/progress/stopped").is_some_and(Value::is_string)
+            && !self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::LookRecorded { .. }));
+        if matches!(r.phase, Phase::Act | Phase::Measure) && !stop {
             let completed = self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::WaitCompleted { .. }));
             if !completed {
                 return Err(v(Invariant::GenerationScopedWakeups, at(e), format!("{} committed without its wait's completion in the same transaction", r.phase.as_str())));
@@ -377,8 +478,14 @@ impl<'s> Replay<'s> {
                 self.round_actions = names;
             }
             // A round that measures a tool is evidence about the tool, not about a skill.
-            Phase::Act if !r.effect.get("measures_tool").is_none_or(Value::is_null) => self.round_actions.clear(),
-            Phase::Measure => self.measured(e, r)?,
+            Phase::Act => {
+                self.round_candidate = r.effect.pointer("/candidate/digest").and_then(Value::as_str).map(str::to_owned);
+                // A round that measures a tool is evidence about the tool, not about a skill.
+                if !r.effect.get("measures_tool").is_none_or(Value::is_null) {
+                    self.round_actions.clear();
+                }
+            }
+            Phase::Measure => self.measured(e, r, stop)?,
             Phase::Score => self.scored(e, r)?,
             Phase::ScoreApplied => self.score_applied(e, r)?,
             Phase::CleanupComplete | Phase::RoundAdvanced => {
@@ -391,6 +498,9 @@ impl<'s> Replay<'s> {
                     self.completed = None;
                     self.commit_key = None;
                     self.round_measurement = None;
+                    self.round_candidate = None;
+                    self.round_looks.clear();
+                    self.round_progress = None;
                     self.round_score = None;
                     return Ok(());
                 }
@@ -401,39 +511,73 @@ impl<'s> Replay<'s> {
         Ok(())
     }
 
-    fn measured(&mut self, e: &Event, r: &Receipt) -> Result<(), Violation> {
-        let n = r.effect.get("episodes").and_then(Value::as_u64);
+    /// MEASURE completes in the transaction of the look that decided (or with the error, or with
+    /// a stop for the budget or the pool that the ledger justifies).
+    fn measured(&mut self, e: &Event, r: &Receipt, stop: bool) -> Result<(), Violation> {
+        let fail = |why: String| Err(v(Invariant::ControllerOwnedMeasurement, at(e), why));
+        if !self.pending.is_empty() {
+            return fail(format!("measurements {:?} were logged outside a look", self.pending.iter().map(|m| m.id).collect::<Vec<_>>()));
+        }
+        let compared = self.champion.is_some() && self.champion != self.round_candidate;
         if r.effect.get("error").is_some() {
-            self.episodes += self.objective.as_ref().map_or(0, |o| u64::from(o.episodes));
+            if let Some(o) = &self.objective {
+                self.episodes += look_cost(o, compared);
+            }
+            self.blocks += 1;
             return Ok(());
         }
-        let logged = self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::MeasurementRecorded { .. }));
-        match self.round_measurement {
-            Some(m) if logged && Some(m.episodes) == n && r.effect.get("measurement").and_then(Value::as_u64) == Some(m.id) => {
-                self.episodes += m.episodes;
-                Ok(())
+        let recorded: Option<Progress> = r.effect.get("progress").cloned().and_then(|p| serde_json::from_value(p).ok());
+        if stop {
+            let (Some(o), Some(before)) = (&self.objective, &self.round_progress) else {
+                return fail("MEASURE stopped a comparison that had no look".into());
+            };
+            let over_budget = o.budget.max_episodes.is_some_and(|max| self.episodes + look_cost(o, compared) > max);
+            let pool_spent = o.block_seeds(self.blocks).is_none();
+            let why = recorded.as_ref().and_then(|p| p.stopped.clone()).unwrap_or_default();
+            let expected = Procedure::new(&o.gate, o.comparison, self.comparisons + 1).map(|p| p.stop(before, why)).ok();
+            if !(over_budget || pool_spent) || recorded != expected || before.decision.is_some() {
+                return fail("MEASURE stopped the comparison although the budget and the pool allowed another look".into());
             }
-            _ => Err(v(Invariant::ControllerOwnedMeasurement, at(e), "MEASURE receipt does not name a host measurement recorded in its transaction".into())),
+            self.round_progress = recorded;
+            return Ok(());
+        }
+        let logged = self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::LookRecorded { .. }));
+        let decided = self.round_progress.as_ref().is_none_or(|p| p.decision.is_some());
+        match self.round_measurement {
+            Some(m) if logged && decided && recorded == self.round_progress && r.effect.get("measurement").and_then(Value::as_u64) == Some(m.id) => Ok(()),
+            _ => fail("MEASURE receipt does not close a decided comparison with a look recorded in its transaction".into()),
         }
     }
 
+    /// SCORE's verdict is the one the looks decided (or ERROR, BASELINE, or NO_PROGRESS for the
+    /// champion measured as itself), its value the candidate's pooled reads, and its alpha this
+    /// comparison's share of the campaign's.
     fn scored(&mut self, e: &Event, r: &Receipt) -> Result<(), Violation> {
         let score: Score = serde_json::from_value(r.effect.get("score").cloned().unwrap_or(Value::Null))
             .map_err(|err| v(Invariant::VerifiedTransitions, at(e), format!("SCORE receipt has no readable score: {err}")))?;
-        let bad = match score.verdict {
-            Verdict::Baseline => self.champion.is_some().then_some("BASELINE although a champion exists"),
-            Verdict::Error => None,
-            _ if self.round_measurement.is_none() => Some("a verdict other than ERROR without a host measurement"),
-            _ if self.champion.is_none() => Some("a comparison verdict without a champion"),
-            _ => None,
+        let expected = if score.verdict == Verdict::Error {
+            Verdict::Error
+        } else if self.round_looks.is_empty() {
+            return Err(v(Invariant::VerifiedTransitions, at(e), format!("SCORE {} without a host measurement", score.verdict.as_str())));
+        } else {
+            match (&self.champion, &self.round_progress) {
+                (None, _) => Verdict::Baseline,
+                (Some(_), Some(p)) => p.decision.unwrap_or(Verdict::Error),
+                (Some(_), None) => Verdict::NoProgress,
+            }
         };
-        if let Some(bad) = bad {
-            return Err(v(Invariant::VerifiedTransitions, at(e), format!("SCORE {}: {bad}", score.verdict.as_str())));
+        if score.verdict != expected {
+            return Err(v(Invariant::VerifiedTransitions, at(e), format!("SCORE {} where the recorded looks decide {}", score.verdict.as_str(), expected.as_str())));
         }
-        if let Some(m) = self.round_measurement
-            && score.value != Some(m.value)
-        {
-            return Err(v(Invariant::ControllerOwnedMeasurement, at(e), format!("SCORE used value {:?}, the host measured {}", score.value, m.value)));
+        let value = pooled(self.round_looks.iter().map(|l| &l.candidate)).map(|(k, n)| k as f64 / n as f64);
+        if score.verdict != Verdict::Error && score.value != value {
+            return Err(v(Invariant::ControllerOwnedMeasurement, at(e), format!("SCORE used value {:?}, the host measured {value:?}", score.value)));
+        }
+        if let (Some(o), Some(_), true) = (&self.objective, &self.round_progress, score.verdict != Verdict::Error) {
+            let alpha = spending(o.gate.alpha, self.comparisons + 1);
+            if score.detail.get("alpha").and_then(Value::as_f64) != Some(alpha) {
+                return Err(v(Invariant::VerifiedTransitions, at(e), format!("SCORE spent alpha {}, comparison {} of the campaign may spend {alpha}", score.detail["alpha"], self.comparisons + 1)));
+            }
         }
         self.round_score = Some(score);
         Ok(())
@@ -450,7 +594,8 @@ impl<'s> Replay<'s> {
             return Err(v(Invariant::CommitKeyedEffects, at(e), "commit key material names another round or objective".into()));
         }
         if let Some(m) = self.round_measurement
-            && (material.measurement_generation != m.id || material.evidence_digest != m.evidence_digest || material.candidate_digest != m.candidate_digest)
+            && self.round_score.as_ref().is_some_and(|s| s.verdict != Verdict::Error)
+            && (material.measurement_generation != m.id || material.evidence_digest != looks_evidence(&self.round_looks) || material.candidate_digest != m.candidate_digest)
         {
             return Err(v(Invariant::CommitKeyedEffects, at(e), "commit key material does not match the round's measurement".into()));
         }
@@ -474,6 +619,13 @@ impl<'s> Replay<'s> {
             return Err(v(Invariant::VerifiedTransitions, at(e), format!("stagnation set to {} where the verdict gives {stagnation}", r.effect["stagnation_after"])));
         }
         self.stagnation = stagnation;
+        if self.round_progress.is_some() && score.verdict != Verdict::Error {
+            self.comparisons += 1;
+            self.alpha_spent += self.objective.as_ref().map_or(0.0, |o| spending(o.gate.alpha, self.comparisons));
+        }
+        if r.effect.get("alpha_spent_after").and_then(Value::as_f64).is_some_and(|a| a != self.alpha_spent) {
+            return Err(v(Invariant::VerifiedTransitions, at(e), format!("alpha spent set to {} where the comparisons give {}", r.effect["alpha_spent_after"], self.alpha_spent)));
+        }
         if !matches!(score.verdict, Verdict::Baseline | Verdict::Error) {
             for skill in &self.round_actions {
                 let c = self.skills.entry(skill.clone()).or_default();
@@ -483,7 +635,7 @@ impl<'s> Replay<'s> {
         }
         if score.verdict.promotes() {
             self.champion = after;
-            self.champion_value = self.round_measurement.map(|m| m.value);
+            self.champion_value = pooled(self.round_looks.iter().map(|l| &l.candidate)).map(|(k, n)| k as f64 / n as f64);
         }
         Ok(())
     }
@@ -494,12 +646,12 @@ impl<'s> Replay<'s> {
         }
         if let Some(o) = &self.objective {
             let ok = match reason {
-                ExitReason::ExitTargetMet => {
-                    self.champion_value.is_some_and(|val| o.comparison.holds(val, o.target))
-                        && (o.acceptance.is_none() || self.accepted.as_ref().is_some_and(|(c, passed)| *passed && Some(c) == self.champion.as_ref()))
-                }
+                ExitReason::ExitTargetMet => self.accepted.as_ref().is_some_and(|(c, passed)| *passed && Some(c) == self.champion.as_ref()),
                 ExitReason::ExitBudgetSpent => {
-                    o.budget.max_rounds.is_some_and(|m| self.rounds >= m) || o.budget.max_episodes.is_some_and(|m| self.episodes + u64::from(o.episodes) > m) || o.budget.max_wall_time_s.is_some()
+                    o.budget.max_rounds.is_some_and(|m| self.rounds >= m)
+                        || o.budget.max_episodes.is_some_and(|m| self.episodes + look_cost(o, self.champion.is_some()) > m)
+                        || o.block_seeds(self.blocks).is_none()
+                        || o.budget.max_wall_time_s.is_some()
                 }
             };
             if !ok {
@@ -551,6 +703,8 @@ impl<'s> Replay<'s> {
             && st.round.completed == self.completed
             && champion == self.champion
             && st.stagnation == self.stagnation
+            && st.blocks_used == self.blocks
+            && st.comparisons == self.comparisons
             && st.exit.as_ref().map(|x| x.reason) == self.exited
             && st.objective_digest == self.digest;
         if !consistent {
@@ -568,6 +722,10 @@ impl<'s> Replay<'s> {
         }
         Ok(())
     }
+}
+
+fn json_of<T: serde::Serialize>(value: &T) -> String {
+    serde_json::to_string(value).unwrap_or_default()
 }
 
 fn v(invariant: Invariant, at: String, what: String) -> Violation {

@@ -54,7 +54,11 @@ fn an_honest_interrupted_run_replays() {
     let r = check(&s).unwrap();
     assert_eq!(r.rounds, 4);
     assert_eq!(r.generations, 2);
-    assert_eq!(r.measurements, 4);
+    // Every look after the baseline reads both arms on a fresh block.
+    let looks = s.events.iter().filter(|e| matches!(e.kind, EventKind::LookRecorded { .. })).count() as u64;
+    assert_eq!(r.measurements, s.measurements.len() as u64);
+    assert_eq!(r.measurements, 2 * looks - 1);
+    assert!(looks > r.rounds, "some comparison took more than one look: {looks} looks in {} rounds", r.rounds);
 }
 
 #[test]
@@ -135,7 +139,7 @@ fn high_water_marks_cover_what_the_log_used() {
     s.high_water.insert("measurement", 1);
     let v = violation(&s);
     assert_eq!(v.at, "high_water table");
-    assert_eq!(v.what, "measurement high-water mark 1 is below the 4 the log used");
+    assert_eq!(v.what, format!("measurement high-water mark 1 is below the {} the log used", s.measurements.len()));
 }
 
 #[test]
@@ -261,4 +265,64 @@ fn skill_lifecycles_move_only_on_committed_evidence() {
         *to = crate::skills::library::Lifecycle::Deprecated;
     }
     assert!(violation(&early).what.contains("the rule gives Validated"));
+}
+
+/// The last look event of the first round that compared, as (seq, its progress).
+fn last_look(s: &Snapshot) -> usize {
+    let round = s.events.iter().find_map(|e| matches!(&e.kind, EventKind::LookRecorded { champion: Some(_), .. }).then_some(e.round)).expect("a compared look");
+    s.events.iter().rposition(|e| e.round == round && matches!(e.kind, EventKind::LookRecorded { .. })).unwrap()
+}
+
+#[test]
+fn every_verdict_is_rederived_from_the_recorded_pairs() {
+    let (_d, s) = honest();
+    // A forged decision in a look: the rule re-run on the pairs disagrees.
+    let mut forged = s.clone();
+    let seq = last_look(&forged);
+    if let EventKind::LookRecorded { progress: Some(p), .. } = &mut forged.events[seq].kind {
+        p.decision = Some(match p.decision {
+            Some(Verdict::Progress) => Verdict::Regression,
+            _ => Verdict::Progress,
+        });
+    }
+    let v = violation(&forged);
+    assert_eq!(v.invariant, Invariant::VerifiedTransitions);
+    assert!(v.what.contains("the rule re-run on the recorded pairs gives"), "{}", v.what);
+    // Swapping two pairs' arms keeps the count of episodes but not the readings' successes.
+    let mut swapped = s.clone();
+    if let EventKind::LookRecorded { pairs, .. } = &mut swapped.events[seq].kind {
+        let flipped: String = pairs
+            .chars()
+            .map(|c| match c {
+                '1' => '2',
+                '2' => '1',
+                c => c,
+            })
+            .collect();
+        *pairs = flipped;
+    }
+    let v = violation(&swapped);
+    assert!(v.what.contains("the pairs give") || v.what.contains("the rule re-run"), "{}", v.what);
+    // A SCORE that spends more alpha than its place in the campaign allows.
+    let mut greedy = s.clone();
+    let score = phase_seq(&greedy, greedy.events[seq].round, Phase::Score);
+    edit_receipt(&mut greedy, score, |r| r.effect["score"]["detail"]["alpha"] = 0.05.into());
+    let v = violation(&greedy);
+    assert!(v.what.contains("SCORE spent alpha 0.05"), "{}", v.what);
+}
+
+#[test]
+fn a_look_takes_the_next_fresh_block_and_names_the_readings_of_its_transaction() {
+    let (_d, s) = honest();
+    let seq = last_look(&s);
+    let mut reused = s.clone();
+    if let EventKind::LookRecorded { block, .. } = &mut reused.events[seq].kind {
+        *block -= 1;
+    }
+    assert!(violation(&reused).what.contains("expected look"), "{}", violation(&reused).what);
+    let mut other = s.clone();
+    if let EventKind::LookRecorded { candidate, .. } = &mut other.events[seq].kind {
+        *candidate += 100;
+    }
+    assert!(violation(&other).what.contains("its transaction logged"), "{}", violation(&other).what);
 }

@@ -30,6 +30,8 @@
 //! Replicates are split in chunks of fixed size, each with its own seeded Xoshiro256++ stream,
 //! so the result depends on the seed only, not on the number of threads.
 
+pub mod campaign;
+
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{Rng, RngExt, SeedableRng};
 use rayon::prelude::*;
@@ -40,9 +42,9 @@ use super::{Counts, GateError, agresti_caffo_half_width, check_alpha, mcnemar};
 
 /// The paper's null success rate (its champion's pooled rate over 1,200 episodes).
 pub const PAPER_P0: f64 = 0.565;
-const RHO_SHARED: f64 = 0.55;
+pub(crate) const RHO_SHARED: f64 = 0.55;
 const DRIFT_SD: f64 = 0.04;
-const CHUNK: u64 = 2_000;
+pub(crate) const CHUNK: u64 = 2_000;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -168,11 +170,11 @@ pub fn run(config: &Config) -> Result<Report, GateError> {
 
 /// `true` with probability `p`, using one 64-bit draw.
 #[inline]
-fn below(rng: &mut Xoshiro256PlusPlus, threshold: u64) -> bool {
+pub(crate) fn below(rng: &mut Xoshiro256PlusPlus, threshold: u64) -> bool {
     rng.next_u64() < threshold
 }
 
-fn threshold(p: f64) -> u64 {
+pub(crate) fn threshold(p: f64) -> u64 {
     (p.clamp(0.0, 1.0) * 18_446_744_073_709_551_615.0) as u64
 }
 
