@@ -21,15 +21,18 @@ target: 0.8
 evaluator:
   tool: evaluator
 
-# Paired evaluation: every candidate runs the same (task, seed) initial states.
+# One look: 20 seeds on each task, read by the candidate and the champion alike (paired); every
+# look takes a fresh block of seeds from the evaluation pool (default 0..100000).
 tasks: [reach, push, pick-place]
 seeds: { start: 0, count: 20 }
 episodes: 60
 
+# The anytime-valid e-process over up to 4 fresh looks (240 paired episodes) per challenger, so
+# the demo stays short; alpha bounds any false promotion over the whole campaign.
 gate:
-  rule: fixed
+  rule: e-process
   alpha: 0.05
-  margin: 1.5
+  max_looks: 4
 
 stagnation_rounds: 2
 
@@ -39,7 +42,7 @@ explore_skills: [continue-training, collect-demos, dagger-relabel]
 
 budget:
   max_rounds: 4
-  max_episodes: 2000
+  max_episodes: 4000
   max_wall_time_s: 1800
 
 allowed_executables: [python]

@@ -256,7 +256,7 @@ pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcom
             Step::Phase { phase: Phase::LedgerCommitted, .. } => println!("{}", round_summary(&objective, state)),
             Step::Acceptance(a) => {
                 let verdict = if a.passed { "ACCEPTANCE_PASSED" } else { "ACCEPTANCE_FAILED (the campaign continues)" };
-                println!("acceptance of the round-{} champion on the locked holdout: {} {}: {verdict}", a.champion_round, objective.metric, a.figure());
+                println!("exit read of the round-{} champion on {}: {} {}: {verdict}", a.champion_round, a.source, objective.metric, a.figure());
             }
             _ => {}
         }

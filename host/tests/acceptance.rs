@@ -15,13 +15,13 @@ const SKILLS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../skills");
 const TOOLS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tools");
 
 /// The quick objective with a low selection target (the baseline meets it), and a holdout of
-/// 50 episodes (seeds 1000..1025 on both tasks) with `holdout_target`.
+/// 50 episodes (seeds 2000000..2000025 on both tasks, outside both pools) with `holdout_target`.
 fn objective(dir: &Path, max_rounds: u64, holdout_target: f64) -> PathBuf {
     let path = common::objective(dir, max_rounds);
     let text = std::fs::read_to_string(&path).unwrap().replace("target: 0.8", "target: 0.1").replace(
         "allowed_executables: [python]",
         &format!(
-            "allowed_executables: [python]\ntools: {TOOLS}\nskills: {SKILLS}\nacceptance:\n  evaluator: {{ tool: scripted.evaluate }}\n  tasks: [reach, push]\n  seeds: {{ start: 1000, count: 25 }}\n  episodes: 50\n  target: {holdout_target}\n"
+            "allowed_executables: [python]\ntools: {TOOLS}\nskills: {SKILLS}\nacceptance:\n  evaluator: {{ tool: scripted.evaluate }}\n  tasks: [reach, push]\n  seeds: {{ start: 2000000, count: 25 }}\n  episodes: 50\n  target: {holdout_target}\n"
         ),
     );
     std::fs::write(&path, text).unwrap();
@@ -70,9 +70,9 @@ fn the_target_ends_the_run_only_once_the_holdout_accepts_the_champion() {
     let obj = objective(r.dir.path(), 6, 0.05);
     let out = r.bin().args(["run", obj.to_str().unwrap()]).assert().success().get_output().stdout.clone();
     let out = String::from_utf8(out).unwrap();
-    assert!(out.contains("acceptance of the round-0 champion on the locked holdout: success_rate"), "{out}");
+    assert!(out.contains("exit read of the round-0 champion on the acceptance holdout: success_rate"), "{out}");
     assert!(out.contains("ACCEPTANCE_PASSED"), "{out}");
-    assert!(out.contains("EXIT_TARGET_MET") && out.contains("; acceptance holdout "), "{out}");
+    assert!(out.contains("EXIT_TARGET_MET") && out.contains("its exit read on the acceptance holdout gives"), "{out}");
 
     let events = r.events();
     let acc = acceptances(&events);
@@ -146,17 +146,17 @@ fn reads_of_the_holdout_outside_acceptance_are_refused_and_logged() {
     let run_s = run.to_str().unwrap();
     // A tool call: refused before anything runs (no Python starts), and logged.
     r.bin()
-        .args(["tools", "call", "recorder", "--tools", TOOLS, "--run", run_s, "--args", r#"{"tasks": ["push"], "episodes": 3, "seed_start": 1010}"#])
+        .args(["tools", "call", "recorder", "--tools", TOOLS, "--run", run_s, "--args", r#"{"tasks": ["push"], "episodes": 3, "seed_start": 2000010}"#])
         .assert()
         .code(1)
-        .stderr(predicate::str::contains("seed 1010 of task push is in the acceptance holdout"));
+        .stderr(predicate::str::contains("seed 2000010 of task push is in the acceptance holdout"));
     r.bin()
-        .args(["tools", "call", "policy", "--tools", TOOLS, "--run", run_s, "--args", r#"{"checkpoint": "c.npz", "tasks": ["reach"], "seeds": {"start": 1020, "count": 2}}"#])
+        .args(["tools", "call", "policy", "--tools", TOOLS, "--run", run_s, "--args", r#"{"checkpoint": "c.npz", "tasks": ["reach"], "seeds": {"start": 2000020, "count": 2}}"#])
         .assert()
         .code(1)
-        .stderr(predicate::str::contains("seed 1020 of task reach is in the acceptance holdout"));
+        .stderr(predicate::str::contains("seed 2000020 of task reach is in the acceptance holdout"));
     // A skill: its recorder call is refused the same way, and the skill fails.
-    let input = r#"{"round": 1, "benchmark": "quick", "champion": null, "workdir": "scratch/round-1", "params": {"tasks": ["reach"], "episodes": 2, "steps": 10, "seed_start": 999}}"#;
+    let input = r#"{"round": 1, "benchmark": "quick", "champion": null, "workdir": "scratch/round-1", "params": {"tasks": ["reach"], "episodes": 2, "steps": 10, "seed_start": 1999999}}"#;
     r.bin().args(["skill", "run", "collect-demos", "--skills", SKILLS, "--tools", TOOLS, "--run", run_s, "--input", input]).assert().code(1);
     let refused: Vec<(String, String)> = r
         .events()
@@ -168,7 +168,7 @@ fn reads_of_the_holdout_outside_acceptance_are_refused_and_logged() {
         .collect();
     assert_eq!(refused.len(), 3, "{refused:#?}");
     assert!(refused[2].0.starts_with("skill:collect-demos@sha256:") && refused[2].0.ends_with(" recorder"), "{refused:#?}");
-    assert!(refused[2].1.contains("seed 1000 of task reach"), "{refused:#?}");
+    assert!(refused[2].1.contains("seed 2000000 of task reach"), "{refused:#?}");
     // The run itself is untouched and finishes.
     r.bin().args(["resume", run_s, "--quiet"]).assert().success();
     r.replay_and_verify();

@@ -26,9 +26,11 @@ const BIN: &str = env!("CARGO_BIN_EXE_agentic-robot");
 /// What a finished run did, per round: the facts that must match the golden run exactly.
 #[derive(Debug, Clone, PartialEq)]
 struct Outcome {
-    rounds: Vec<(u64, String, String, u64)>, // (round, verdict, candidate digest, successes)
+    rounds: Vec<(u64, String, String, u64)>, // (round, verdict, candidate digest, its successes in the deciding look)
     champion: Option<String>,
     episodes_spent: u64,
+    /// Host measurements: one per look and arm, and one per exit read.
+    measurements: u64,
 }
 
 /// Effect accounting for one finished run.
@@ -100,8 +102,10 @@ fn audit(run: &Path, golden: &Outcome, tally: &mut Tally, what: &str) -> Outcome
         }
     }
     tally.duplicated += per_key.keys().filter(|k| !keys.contains(k)).count() as u64;
-    // Ledger effects: one measurement per round, and the same per-round facts as the golden run.
-    tally.duplicated += (snap.measurements.len() as u64).saturating_sub(golden.rounds.len() as u64);
+    // Ledger effects: the golden run's measurements (one per look and arm), and the same
+    // per-round facts as the golden run.
+    tally.duplicated += outcome.measurements.saturating_sub(golden.measurements);
+    tally.lost += golden.measurements.saturating_sub(outcome.measurements);
     let missing = golden.rounds.iter().filter(|g| !outcome.rounds.contains(g)).count() as u64;
     tally.lost += missing;
     assert_eq!(&outcome, golden, "{what}: final state differs from the uninterrupted run");
@@ -111,11 +115,13 @@ fn audit(run: &Path, golden: &Outcome, tally: &mut Tally, what: &str) -> Outcome
 fn outcome_of(snap: &Snapshot) -> Outcome {
     let mut rounds = Vec::new();
     for r in snap.receipts.iter().filter(|r| r.phase == Phase::ScoreApplied) {
-        let m = snap.measurements.iter().find(|m| m.round == r.round).expect("a measurement per round");
+        let measure = snap.receipts.iter().find(|m| m.round == r.round && m.phase == Phase::Measure).expect("a MEASURE per round");
+        let id = measure.effect["measurement"].as_u64().expect("the deciding look's reading");
+        let m = snap.measurements.iter().find(|m| m.id == id).expect("the reading is recorded");
         rounds.push((r.round, r.effect["verdict"].as_str().unwrap().to_string(), m.candidate_digest.clone(), m.successes));
     }
     rounds.sort();
-    Outcome { rounds, champion: snap.state.champion.as_ref().map(|c| c.candidate_digest.clone()), episodes_spent: snap.state.episodes_spent }
+    Outcome { rounds, champion: snap.state.champion.as_ref().map(|c| c.candidate_digest.clone()), episodes_spent: snap.state.episodes_spent, measurements: snap.measurements.len() as u64 }
 }
 
 fn golden(rounds: u64, seed_start: u64) -> Outcome {

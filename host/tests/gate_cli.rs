@@ -102,7 +102,7 @@ fn a_campaign_runs_under_each_gate_rule_and_replays() {
     for rule in ["fixed", "e-process", "msprt"] {
         let dir = tempfile::tempdir().unwrap();
         let obj = common::objective(dir.path(), 4);
-        let text = std::fs::read_to_string(&obj).unwrap().replace("rule: fixed", &format!("rule: {rule}"));
+        let text = std::fs::read_to_string(&obj).unwrap().replace("rule: e-process", &format!("rule: {rule}"));
         std::fs::write(&obj, text).unwrap();
         let run = common::run_dir(dir.path());
         bin().args(["run", obj.to_str().unwrap()]).assert().success().stdout(predicate::str::contains("round   3"));
@@ -116,9 +116,16 @@ fn a_campaign_runs_under_each_gate_rule_and_replays() {
             .map(|e| e["receipt"]["effect"]["score"]["detail"].clone())
             .collect();
         assert_eq!(scores.len(), 4);
-        if rule != "fixed" {
-            // The sequential state is persisted with the round's measurement.
-            assert_eq!(scores[1]["state"]["episodes"], 100, "{rule}: {}", scores[1]);
+        // Round 1 compares: its progress covers every look, each of 100 fresh paired episodes,
+        // and spends the first comparison's share of alpha.
+        let looks = scores[1]["looks"].as_u64().unwrap();
+        assert_eq!(scores[1]["progress"]["episodes"], 100 * looks, "{rule}: {}", scores[1]);
+        assert_eq!(scores[1]["alpha"], 0.05 * 6.0 / (std::f64::consts::PI * std::f64::consts::PI));
+        if rule == "fixed" {
+            assert!(looks <= 2 && scores[1]["progress"]["screen"].is_object(), "{}", scores[1]);
+        } else {
+            assert_eq!(scores[1]["progress"]["better"]["episodes"], 100 * looks, "{rule}: {}", scores[1]);
+            assert_eq!(scores[1]["progress"]["e_values"].as_array().unwrap().len() as u64, looks);
             assert!(scores[1]["e_value"].as_f64().unwrap() > 0.0);
         }
     }

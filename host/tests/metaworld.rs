@@ -146,25 +146,25 @@ fn a_small_real_campaign_replays_and_verifies() {
 }
 
 /// On the real backend: the baseline meets a zero target, the champion is read once on the
-/// locked holdout (seeds 500..510) by the host's evaluator, and the run exits with the signed
+/// locked holdout (seeds 2000000..2000010, outside both pools) by the host's evaluator, and the run exits with the signed
 /// acceptance figure, which `verify` re-derives against the holdout's episodes.
 #[test]
 fn a_real_champion_is_accepted_on_the_locked_holdout() {
     let dir = tempfile::tempdir().unwrap();
     let objective = objective_in(dir.path(), "[reach]", 10, 3);
     let text = std::fs::read_to_string(&objective).unwrap().replace("target: 0.99", "target: 0.0")
-        + "acceptance: { evaluator: { tool: evaluator }, tasks: [reach], seeds: { start: 500, count: 10 }, episodes: 10, target: 0.0 }\n";
+        + "acceptance: { evaluator: { tool: evaluator }, tasks: [reach], seeds: { start: 2000000, count: 10 }, episodes: 10, target: 0.0 }\n";
     std::fs::write(&objective, text).unwrap();
     let out = common::bin().args(["run", objective.to_str().unwrap()]).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("acceptance of the round-0 champion on the locked holdout") && stdout.contains("ACCEPTANCE_PASSED"), "{stdout}");
+    assert!(stdout.contains("exit read of the round-0 champion on the acceptance holdout") && stdout.contains("ACCEPTANCE_PASSED"), "{stdout}");
     assert!(stdout.contains("EXIT_TARGET_MET") && stdout.contains("acceptance holdout"), "{stdout}");
     let run = dir.path().join("runs/mw");
     let ledger = agentic_robotics::ledger::Ledger::open_read_only(&run).unwrap();
     let accepted: Vec<_> = ledger.measurements().unwrap().into_iter().filter(|m| m.acceptance_of.is_some()).collect();
     assert_eq!(accepted.len(), 1);
-    assert_eq!((accepted[0].episodes, accepted[0].evaluator.argv.iter().any(|a| a.contains("500"))), (10, true), "{:?}", accepted[0].evaluator);
+    assert_eq!((accepted[0].episodes, accepted[0].evaluator.argv.iter().any(|a| a.contains("2000000"))), (10, true), "{:?}", accepted[0].evaluator);
     drop(ledger);
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     common::bin().args(["verify", run.to_str().unwrap()]).assert().success();

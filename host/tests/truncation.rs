@@ -14,9 +14,8 @@ use agentic_robotics::round::Phase;
 fn truncation_at_every_offset_of_the_last_transaction_never_loses_a_committed_round() {
     let dir = tempfile::tempdir().unwrap();
     let obj = common::objective(dir.path(), 3);
-    let per_round = Phase::ALL.len() as u64;
     // Stop just before round 1's ROUND_ADVANCED, snapshot, then commit exactly that transaction.
-    let (run, _) = campaign::run(&obj, &RunOptions { max_phases: Some(2 * per_round - 1), quiet: true }).unwrap();
+    let run = stop_before(&obj, |s| s.round.round == 1 && s.round.completed == Some(Phase::LedgerCommitted));
     let before = std::fs::read(run.join(LEDGER_FILE)).unwrap();
     campaign::resume(&run, &RunOptions { max_phases: Some(1), quiet: true }).unwrap();
     let after = std::fs::read(run.join(LEDGER_FILE)).unwrap();
@@ -67,13 +66,23 @@ fn a_ledger_rolled_back_behind_its_tip_witness_is_refused() {
     // a lost write-back cache) but a round had been committed. The tip witness catches it.
     let dir = tempfile::tempdir().unwrap();
     let obj = common::objective(dir.path(), 3);
-    let per_round = Phase::ALL.len() as u64;
-    let (run, _) = campaign::run(&obj, &RunOptions { max_phases: Some(per_round), quiet: true }).unwrap();
+    let run = stop_before(&obj, |s| s.round.round == 1 && s.round.completed.is_none());
     let older = std::fs::read(run.join(LEDGER_FILE)).unwrap();
-    campaign::resume(&run, &RunOptions { max_phases: Some(per_round), quiet: true }).unwrap();
+    while Ledger::open_read_only(&run).unwrap().state().unwrap().round.round < 2 {
+        campaign::resume(&run, &RunOptions { max_phases: Some(1), quiet: true }).unwrap();
+    }
     std::fs::write(run.join(LEDGER_FILE), &older).unwrap();
     match Ledger::open(&run) {
         Err(e @ LedgerError::LostCommits { .. }) => assert!(e.to_string().contains("lost committed transactions"), "{e}"),
         other => panic!("expected LostCommits, got {:?}", other.map(|_| ())),
     }
+}
+
+/// Starts the objective's run and steps it (one phase or look at a time) until `at` holds.
+fn stop_before(obj: &std::path::Path, at: impl Fn(&agentic_robotics::round::RunState) -> bool) -> std::path::PathBuf {
+    let (run, _) = campaign::run(obj, &RunOptions { max_phases: Some(1), quiet: true }).unwrap();
+    while !at(&Ledger::open_read_only(&run).unwrap().state().unwrap()) {
+        campaign::resume(&run, &RunOptions { max_phases: Some(1), quiet: true }).unwrap();
+    }
+    run
 }

@@ -44,6 +44,13 @@ impl Fixture {
         (out.status.code().unwrap(), checks)
     }
 
+    /// How many measurements the run recorded (ids are dense from 1).
+    fn count(&self) -> u64 {
+        let db = redb::Database::open(self.run.join("ledger.redb")).unwrap();
+        let r = redb::ReadableDatabase::begin_read(&db).unwrap();
+        redb::ReadableTableMetadata::len(&r.open_table(MEASUREMENTS).unwrap()).unwrap()
+    }
+
     fn measurement(&self, id: u64) -> Value {
         let db = redb::Database::open(self.run.join("ledger.redb")).unwrap();
         let r = redb::ReadableDatabase::begin_read(&db).unwrap();
@@ -120,7 +127,8 @@ fn an_edited_episode_outcome_is_detected_in_place_and_re_stored() {
     let path = f.store().path_of(f.measurement(1)["evidence_digest"].as_str().unwrap());
     let text = std::fs::read_to_string(&path).unwrap().replacen("\"success\":false", "\"success\":true", 1);
     std::fs::write(&path, text).unwrap();
-    assert_eq!(f.verify(), (1, vec!["evidence".into()]));
+    // The look that folded it cannot re-derive its pairs either.
+    assert_eq!(f.verify(), (1, vec!["evidence".into(), "pairs".into()]));
 }
 
 #[test]
@@ -129,20 +137,22 @@ fn a_dropped_or_duplicated_episode_is_detected() {
     f.edit_evidence(1, |lines| {
         lines.pop();
     });
-    assert_eq!(f.verify(), (1, vec!["evidence".into()]));
+    assert_eq!(f.verify(), (1, vec!["evidence".into(), "pairs".into()]));
     let f = Fixture::new();
     f.edit_evidence(1, |lines| {
         let first = lines[0].clone();
         lines.push(first);
     });
-    assert_eq!(f.verify(), (1, vec!["evidence".into()]));
+    assert_eq!(f.verify(), (1, vec!["evidence".into(), "pairs".into()]));
 }
 
 #[test]
 fn a_swapped_checkpoint_is_detected() {
     let f = Fixture::new();
-    let other = f.measurement(1)["candidate_digest"].clone();
-    f.edit_measurement(3, |m| m["candidate_digest"] = other);
+    // Round 1's candidate reading made to name a checkpoint only a later round produced.
+    let (mine, baseline) = (f.measurement(2)["candidate_digest"].clone(), f.measurement(1)["candidate_digest"].clone());
+    let later = (3..=f.count()).rev().map(|id| f.measurement(id)["candidate_digest"].clone()).find(|d| *d != mine && *d != baseline).expect("a later round's candidate");
+    f.edit_measurement(2, |m| m["candidate_digest"] = later);
     assert_eq!(f.verify(), (1, vec!["signature".into(), "checkpoint".into()]));
 }
 
@@ -198,7 +208,7 @@ fn another_installations_key_verifies_nothing() {
     let f = Fixture::new();
     std::fs::remove_file(f.key()).unwrap(); // verify makes a fresh key: a different installation
     let (code, checks) = f.verify();
-    assert_eq!((code, checks), (1, vec!["signature".to_string(); 3]));
+    assert_eq!((code, checks), (1, vec!["signature".to_string(); f.count() as usize]));
 }
 
 #[test]
