@@ -28,7 +28,12 @@ pub struct RoundRow {
     pub value: Option<f64>,
     /// The champion's value after this round's verdict.
     pub champion: Option<f64>,
+    /// The e-value the round ended with, and its path: one value per look (sequential rules).
     pub e_value: Option<f64>,
+    pub e_values: Vec<f64>,
+    /// Looks MEASURE took (each a fresh block read by both arms), and this comparison's alpha.
+    pub looks: u32,
+    pub alpha: Option<f64>,
     /// Who chose the round (`autopilot`, `mcp:CLIENT`) and what the choice cost.
     pub controller: String,
     pub controller_ms: f64,
@@ -66,8 +71,11 @@ pub struct Facts {
     pub skills: BTreeMap<String, (u64, u64, String)>,
     /// phase -> (count, total seconds)
     pub phase_time: BTreeMap<String, (u64, f64)>,
-    /// Acceptance readings of the holdout: (verdict, figure with its Wilson interval).
+    /// Exit reads (holdout or fresh block): (verdict, figure with its Wilson interval and bound).
     pub acceptance: Vec<(String, String)>,
+    /// Comparisons that could promote, and the alpha they spent (of `alpha`).
+    pub comparisons: u64,
+    pub alpha_spent: f64,
 }
 
 /// Reads the facts of the run at `run_dir` (read-only; a controller may be running).
@@ -76,7 +84,8 @@ pub fn gather(run_dir: &Path) -> Result<Facts> {
     let header = ledger.header()?;
     let state = ledger.state()?;
     let events = ledger.events()?;
-    let mut f = Facts { run_id: header.run_id, objective_digest: header.objective_digest, ..Facts::default() };
+    let mut f = Facts { run_id: header.run_id, objective_digest: header.objective_digest, comparisons: state.comparisons, alpha_spent: state.alpha_spent, ..Facts::default() };
+    let counts: BTreeMap<u64, (u64, u64)> = ledger.measurements()?.into_iter().map(|m| (m.id, (m.successes, m.episodes))).collect();
     let mut rows: BTreeMap<u64, RoundRow> = BTreeMap::new();
     let mut last_at: Option<u64> = None;
     let mut champion: Option<f64> = None;
@@ -106,21 +115,29 @@ pub fn gather(run_dir: &Path) -> Result<Facts> {
                         row.tokens = fx["cost"]["tokens"]["input"].as_u64().zip(fx["cost"]["tokens"]["output"].as_u64());
                     }
                     Phase::Act => row.summary = fx["candidate"]["summary"].as_str().unwrap_or_default().into(),
-                    Phase::Measure => {
-                        row.successes = fx["successes"].as_u64();
-                        row.episodes = fx["episodes"].as_u64();
-                    }
                     Phase::Score => {
                         let s = &fx["score"];
                         row.verdict = s["verdict"].as_str().unwrap_or_default().into();
                         row.value = s["value"].as_f64();
-                        row.e_value = s["detail"]["e_value"].as_f64();
+                        row.e_value = s["detail"]["e_value"].as_f64().filter(|_| !row.e_values.is_empty());
+                        row.alpha = s["detail"]["alpha"].as_f64();
                         if matches!(row.verdict.as_str(), "BASELINE" | "PROGRESS") {
                             champion = row.value;
                         }
                         row.champion = champion;
                     }
                     _ => {}
+                }
+            }
+            EventKind::LookRecorded { candidate, progress, .. } => {
+                let row = rows.entry(e.round).or_insert_with(|| RoundRow { round: e.round, ..RoundRow::default() });
+                row.looks += 1;
+                if let Some(&(k, n)) = counts.get(candidate) {
+                    row.successes = Some(row.successes.unwrap_or(0) + k);
+                    row.episodes = Some(row.episodes.unwrap_or(0) + n);
+                }
+                if let Some(e) = progress.as_ref().and_then(|p| p.better.as_ref().map(|b| b.e_value())) {
+                    row.e_values.push(e);
                 }
             }
             EventKind::AcceptanceMeasured { verdict, detail, champion_round, .. } => {
@@ -201,32 +218,55 @@ fn metric_svg(f: &Facts) -> String {
     s
 }
 
-/// The e-value of each round's comparison on a log scale, with the 1/alpha promotion line.
+/// Each round's e-value path across its looks, on a log scale, with that comparison's
+/// promotion line `1/alpha_i` (alpha shrinks with every comparison of the campaign).
 fn evalue_svg(f: &Facts) -> Option<String> {
-    let points: Vec<(usize, f64)> = f.rounds.iter().enumerate().filter_map(|(i, r)| r.e_value.map(|e| (i, e.max(1e-6)))).collect();
-    if points.is_empty() {
+    let paths: Vec<&RoundRow> = f.rounds.iter().filter(|r| !r.e_values.is_empty()).collect();
+    if paths.is_empty() {
         return None;
     }
-    let (w, h, pad) = (720.0, 220.0, 40.0);
-    let n = f.rounds.len().max(2) as f64;
-    let top = points.iter().map(|p| p.1).fold(1.0 / f.alpha, f64::max).log10().ceil().max(1.0);
-    let bottom = points.iter().map(|p| p.1).fold(1.0, f64::min).log10().floor().min(-1.0);
-    let x = |i: usize| pad + (w - 2.0 * pad) * i as f64 / (n - 1.0);
-    let y = |e: f64| h - pad - (h - 2.0 * pad) * (e.log10() - bottom) / (top - bottom);
-    let mut s = format!(r#"<svg viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-label="e-values"><rect width="{w}" height="{h}" fill="white"/>"#);
-    let line = 1.0 / f.alpha;
-    let _ = write!(
-        s,
-        r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#2a7" stroke-dasharray="6 4"/><text x="{}" y="{}" font-size="11" fill="#2a7">1/alpha = {line:.0}</text>"##,
-        w - pad,
-        w - pad - 80.0,
-        y(line) - 4.0,
-        y = y(line)
-    );
-    let pts: Vec<String> = points.iter().map(|(i, e)| format!("{:.1},{:.1}", x(*i), y(*e))).collect();
-    let _ = write!(s, r##"<polyline points="{}" fill="none" stroke="#36c" stroke-width="2"/>"##, pts.join(" "));
-    for (i, e) in &points {
-        let _ = write!(s, r##"<circle cx="{}" cy="{}" r="3" fill="#36c"><title>round {}: e = {e:.3}</title></circle>"##, x(*i), y(*e), f.rounds[*i].round);
+    let (w, h, pad) = (720.0, 240.0, 44.0);
+    let total: usize = paths.iter().map(|r| r.e_values.len()).sum();
+    let slot = (w - 2.0 * pad) / total as f64;
+    let lines = paths.iter().filter_map(|r| r.alpha.map(|a| 1.0 / a));
+    let values = paths.iter().flat_map(|r| r.e_values.iter().map(|e| e.max(1e-6)));
+    let top = values.clone().chain(lines).fold(1.0 / f.alpha, f64::max).log10().ceil().max(1.0);
+    let bottom = values.fold(1.0, f64::min).log10().floor().min(-1.0);
+    let x = |look: usize| pad + slot * (look as f64 + 0.5);
+    let y = |e: f64| h - pad - (h - 2.0 * pad) * (e.max(1e-6).log10() - bottom) / (top - bottom);
+    let mut s = format!(r#"<svg viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-label="e-value paths"><rect width="{w}" height="{h}" fill="white"/>"#);
+    for t in (bottom as i32)..=(top as i32) {
+        let v = 10f64.powi(t);
+        let _ = write!(s, r##"<line x1="{pad}" x2="{}" y1="{y:.1}" y2="{y:.1}" stroke="#eee"/><text x="4" y="{:.1}" font-size="11">1e{t}</text>"##, w - pad, y(v) + 4.0, y = y(v));
+    }
+    let mut start = 0;
+    for r in paths {
+        let n = r.e_values.len();
+        let (x0, x1) = (x(start) - slot / 2.0, x(start + n - 1) + slot / 2.0);
+        if let Some(a) = r.alpha {
+            let _ = write!(
+                s,
+                r##"<line x1="{x0:.1}" x2="{x1:.1}" y1="{y:.1}" y2="{y:.1}" stroke="#c33" stroke-dasharray="5 3"><title>round {}: 1/alpha = {:.1}</title></line>"##,
+                r.round,
+                1.0 / a,
+                y = y(1.0 / a)
+            );
+        }
+        let colour = if r.verdict == "PROGRESS" { "#c33" } else { "#36c" };
+        let points: Vec<String> = r.e_values.iter().enumerate().map(|(i, e)| format!("{:.1},{:.1}", x(start + i), y(*e))).collect();
+        let _ = write!(s, r##"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.5"/>"##, points.join(" "));
+        for (i, e) in r.e_values.iter().enumerate() {
+            let _ = write!(s, r##"<circle cx="{:.1}" cy="{:.1}" r="2.5" fill="{colour}"><title>round {} look {}: e = {e:.3}</title></circle>"##, x(start + i), y(*e), r.round, i + 1);
+        }
+        let _ = write!(
+            s,
+            r##"<text x="{:.1}" y="{}" font-size="11" text-anchor="middle">r{}</text><line x1="{x1:.1}" x2="{x1:.1}" y1="{pad}" y2="{}" stroke="#ddd"/>"##,
+            (x0 + x1) / 2.0,
+            h - pad + 16.0,
+            r.round,
+            h - pad
+        );
+        start += n;
     }
     s.push_str("</svg>");
     Some(s)
@@ -273,20 +313,37 @@ pub fn html(f: &Facts) -> String {
     let _ = write!(s, "<h2>Metric per round</h2><p>Points: the host's measurement with its 95% Wilson interval (red: promoted). Line: the champion. Dashed: the target.</p>{}", metric_svg(f));
     match evalue_svg(f) {
         Some(svg) => {
-            let _ = write!(s, "<h2>E-values</h2><p>The anytime-valid evidence for each round's candidate over the champion; promotion needs 1/alpha.</p>{svg}");
+            let _ = write!(
+                s,
+                "<h2>E-values</h2><p>The anytime-valid evidence for each round's candidate over the champion, look by look (each look a fresh block); promotion needs the e-value to reach that comparison's 1/alpha (dashed), which rises as the campaign spends its alpha.</p>{svg}"
+            );
         }
         None => s.push_str("<h2>E-values</h2><p>This run's gate is not anytime-valid (no e-values recorded).</p>"),
     }
     s.push_str("<h2>Rounds</h2>");
     s.push_str(&table(
-        &["round", "class", "metric", "95% interval", "verdict", "champion", "what it did", "why", "chosen by"],
+        &["round", "class", "metric", "95% interval", "looks", "alpha", "verdict", "champion", "what it did", "why", "chosen by"],
         f.rounds.iter().map(|r| {
             let iv = interval(r).map_or("-".into(), |(lo, hi)| format!("[{lo:.3}, {hi:.3}]"));
-            vec![r.round.to_string(), r.class.clone(), fmt_opt(r.value), iv, r.verdict.clone(), fmt_opt(r.champion), r.summary.clone(), r.rationale.clone(), r.controller_cost()]
+            let alpha = r.alpha.map_or("-".into(), |a| format!("{a:.5}"));
+            vec![
+                r.round.to_string(),
+                r.class.clone(),
+                fmt_opt(r.value),
+                iv,
+                r.looks.to_string(),
+                alpha,
+                r.verdict.clone(),
+                fmt_opt(r.champion),
+                r.summary.clone(),
+                r.rationale.clone(),
+                r.controller_cost(),
+            ]
         }),
     ));
+    let _ = write!(s, "<p>{} comparison(s) spent {:.5} of the campaign's alpha {} (the i-th may spend alpha &times; 6/(&pi;&sup2; i&sup2;)).</p>", f.comparisons, f.alpha_spent, f.alpha);
     if !f.acceptance.is_empty() {
-        s.push_str("<h2>Acceptance holdout</h2><p>Signed host readings of the locked holdout, one per champion that met the target, with 95% Wilson intervals.</p>");
+        s.push_str("<h2>Exit reads</h2><p>Signed host reads of the champion that decide the exit, one per champion whose selection reads met the target: on the acceptance holdout, or on a fresh evaluation block no selection used; with 95% Wilson intervals and the exit criterion's bound.</p>");
         s.push_str(&table(&["verdict", "reading"], f.acceptance.iter().map(|(v, d)| vec![v.clone(), d.clone()])));
     }
     s.push_str("<h2>Tool quality</h2>");
@@ -308,13 +365,14 @@ pub fn html(f: &Facts) -> String {
 /// The Markdown summary (terminals, pull requests).
 pub fn markdown(f: &Facts) -> String {
     let mut s = format!("# Run {}\n\n{} on `{}`, target {:.2}, gate `{}`. {}\n\n", f.run_id, f.metric, f.suite, f.target, f.rule, f.exit.as_deref().unwrap_or("Not exited (resumable)."));
-    s.push_str("| round | class | metric | 95% interval | verdict | champion | chosen by |\n|---|---|---|---|---|---|---|\n");
+    s.push_str("| round | class | metric | 95% interval | looks | verdict | champion | chosen by |\n|---|---|---|---|---|---|---|---|\n");
     for r in &f.rounds {
         let iv = interval(r).map_or("-".into(), |(lo, hi)| format!("[{lo:.3}, {hi:.3}]"));
-        let _ = writeln!(s, "| {} | {} | {} | {iv} | {} | {} | {} |", r.round, r.class, fmt_opt(r.value), r.verdict, fmt_opt(r.champion), r.controller_cost());
+        let _ = writeln!(s, "| {} | {} | {} | {iv} | {} | {} | {} | {} |", r.round, r.class, fmt_opt(r.value), r.looks, r.verdict, fmt_opt(r.champion), r.controller_cost());
     }
+    let _ = writeln!(s, "\n{} comparison(s) spent {:.5} of alpha {}.", f.comparisons, f.alpha_spent, f.alpha);
     for (verdict, reading) in &f.acceptance {
-        let _ = writeln!(s, "\nAcceptance: {verdict}, {reading}.");
+        let _ = writeln!(s, "\nExit read: {verdict}, {reading}.");
     }
     let promoted: Vec<&str> = f.skills.iter().filter(|(_, v)| v.2 == "validated").map(|(k, _)| k.as_str()).collect();
     let deprecated: Vec<&str> = f.skills.iter().filter(|(_, v)| v.2 == "deprecated").map(|(k, _)| k.as_str()).collect();
@@ -351,6 +409,7 @@ mod tests {
             episodes: Some(100),
             value: Some(k as f64 / 100.0),
             champion: Some(champion),
+            looks: 1,
             controller: "autopilot".into(),
             ..RoundRow::default()
         };
@@ -370,11 +429,11 @@ mod tests {
     fn the_markdown_lists_every_round_with_its_wilson_interval() {
         let md = markdown(&facts());
         // Wilson 95% for 45/100: [0.356, 0.548] (hand-checked with z = 1.959964).
-        assert!(md.contains("| 1 | c | 0.450 | [0.356, 0.548] | PROGRESS | 0.450 | autopilot, 0.00 ms |"), "{md}");
+        assert!(md.contains("| 1 | c | 0.450 | [0.356, 0.548] | 1 | PROGRESS | 0.450 | autopilot, 0.00 ms |"), "{md}");
         let mut f = facts();
         f.rounds[2].controller = "mcp:claude".into();
         f.rounds[2].tokens = Some((1234, 56));
-        assert!(markdown(&f).contains("| 2 | c | 0.440 | [0.347, 0.538] | NO_PROGRESS | 0.450 | mcp:claude, 1234 + 56 tokens |"), "{}", markdown(&f));
+        assert!(markdown(&f).contains("| 2 | c | 0.440 | [0.347, 0.538] | 1 | NO_PROGRESS | 0.450 | mcp:claude, 1234 + 56 tokens |"), "{}", markdown(&f));
         assert_eq!(md.matches("\n| ").count(), 4, "a header and three rounds: {md}");
     }
 
@@ -387,7 +446,11 @@ mod tests {
         assert!(!page.contains("http://") && !page.contains("https://") && !page.contains("src="), "no network");
         assert_eq!(page.matches("<circle").count(), 3, "one point per round");
         assert!(page.contains("not anytime-valid"));
-        f.rounds[1].e_value = Some(25.0);
-        assert!(html(&f).contains("1/alpha = 20"));
+        // Round 1's path over three looks, against its own 1/alpha_1 = 32.9.
+        f.rounds[1].e_values = vec![2.0, 9.0, 40.0];
+        f.rounds[1].alpha = Some(crate::gate::procedure::spending(0.05, 1));
+        let page = html(&f);
+        assert!(page.contains("round 1: 1/alpha = 32.9") && page.contains("round 1 look 3: e = 40.000"), "{page}");
+        assert_eq!(page.matches("<polyline").count(), 2, "the champion line and one e-value path");
     }
 }

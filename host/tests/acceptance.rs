@@ -91,8 +91,8 @@ fn the_target_ends_the_run_only_once_the_holdout_accepts_the_champion() {
     r.replay_and_verify();
     r.bin().args(["report", r.run_dir().to_str().unwrap()]).assert().success();
     let md = std::fs::read_to_string(r.run_dir().join("report.md")).unwrap();
-    assert!(md.contains(&format!("Acceptance: ACCEPTANCE_PASSED, round-0 champion: {}", a.figure())), "{md}");
-    assert!(std::fs::read_to_string(r.run_dir().join("report.html")).unwrap().contains("<h2>Acceptance holdout</h2>"));
+    assert!(md.contains(&format!("Exit read: ACCEPTANCE_PASSED, round-0 champion: {}", a.figure())), "{md}");
+    assert!(std::fs::read_to_string(r.run_dir().join("report.html")).unwrap().contains("<h2>Exit reads</h2>"));
 }
 
 #[test]
