@@ -80,7 +80,7 @@ pub struct StudyArgs {
     replicates: u64,
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    #[arg(long, value_enum, default_value = "arm-specific")]
+    #[arg(long, value_enum, default_value = "independent")]
     noise: Noise,
     #[arg(long, default_value_t = 0.08)]
     effect: f64,
@@ -99,7 +99,7 @@ enum StudyKind {
         replicates: u64,
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        #[arg(long, value_enum, default_value = "arm-specific")]
+        #[arg(long, value_enum, default_value = "independent")]
         noise: Noise,
         #[arg(long, default_value_t = 0.05)]
         alpha: f64,

@@ -96,15 +96,30 @@ impl State {
 
     /// Folds in one discordant pair (`improved` = the improving side won it).
     pub fn push_discordant(&mut self, improved: bool) {
-        if let Rule::EProcess { .. } = self.rule {
-            let lambda = self.bet();
-            let factor = if improved { 1.0 + lambda } else { 1.0 - lambda };
-            self.log_wealth += factor.ln();
+        self.push_discordants([improved]);
+    }
+
+    /// Folds in discordant pairs in order. The wealth is the same product of factors as pushing
+    /// them one by one, taken with one logarithm per `BATCH` pairs instead of one per pair (each
+    /// factor lies in `[0.5, 1.5]`, so a batch's product stays far inside f64's range).
+    pub fn push_discordants(&mut self, pairs: impl IntoIterator<Item = bool>) {
+        const BATCH: u32 = 256;
+        let betting = matches!(self.rule, Rule::EProcess { .. });
+        let (mut product, mut pending) = (1.0f64, 0);
+        for improved in pairs {
+            if betting {
+                let lambda = self.bet();
+                product *= if improved { 1.0 + lambda } else { 1.0 - lambda };
+                pending += 1;
+                if pending == BATCH {
+                    self.log_wealth += product.ln();
+                    (product, pending) = (1.0, 0);
+                }
+            }
+            *if improved { &mut self.n_plus } else { &mut self.n_minus } += 1;
         }
-        if improved {
-            self.n_plus += 1;
-        } else {
-            self.n_minus += 1;
+        if pending > 0 {
+            self.log_wealth += product.ln();
         }
     }
 
@@ -114,11 +129,8 @@ impl State {
         if champion.len() != challenger.len() {
             return Err(GateError::Unpaired { champion: champion.len(), challenger: challenger.len() });
         }
-        for (&x, &y) in champion.iter().zip(challenger) {
-            if x != y {
-                self.push_discordant((y && !x) == (sign > 0.0));
-            }
-        }
+        let up = sign > 0.0;
+        self.push_discordants(champion.iter().zip(challenger).filter(|(x, y)| x != y).map(|(&x, &y)| (y && !x) == up));
         self.episodes += champion.len() as u64;
         self.looks += 1;
         Ok(())
@@ -302,6 +314,22 @@ mod tests {
         assert_eq!((down.n_plus, down.n_minus), (1, 2));
         assert_eq!(up.push_look(&champ, &chall[..2], 1.0), Err(GateError::Unpaired { champion: 5, challenger: 2 }));
         assert_eq!(up.rejects(0.0), Err(GateError::Alpha(0.0)));
+    }
+
+    #[test]
+    fn batched_pairs_give_the_same_wealth_as_pairs_one_by_one() {
+        let pairs: Vec<bool> = (0..1000).map(|i| (i * 7919) % 7 < 4).collect();
+        let mut one = State::new(Rule::E_PROCESS);
+        let mut by_hand = 0.0;
+        for &p in &pairs {
+            let lambda = one.bet();
+            by_hand += if p { 1.0 + lambda } else { 1.0 - lambda }.ln();
+            one.push_discordant(p);
+        }
+        let mut batched = State::new(Rule::E_PROCESS);
+        batched.push_discordants(pairs.iter().copied());
+        assert_eq!((batched.n_plus, batched.n_minus), (one.n_plus, one.n_minus));
+        assert!((batched.log_wealth - by_hand).abs() < 1e-9 && (one.log_wealth - by_hand).abs() < 1e-12, "{} {} {by_hand}", batched.log_wealth, one.log_wealth);
     }
 
     #[test]

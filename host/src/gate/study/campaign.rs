@@ -4,7 +4,7 @@
 //! # What is simulated, and what is the engine's
 //! A comparison is what MEASURE does: build `Procedure::new(gate, comparison, index)` for the
 //! campaign's `index`-th comparison, then call `look` on fresh blocks of `look` paired episodes
-//! until it decides. Only the episodes are simulated (the study's noise models: `arm-specific`,
+//! until it decides. Only the episodes are simulated (the study's noise models: `independent`,
 //! independent arms; `shared`, fixed-seed episodes that both arms read with probability
 //! `RHO_SHARED`), and a look's order is a uniform shuffle from the replicate's stream where the
 //! engine uses `measure::look_order` (the same distribution, without a hash per swap).
@@ -56,7 +56,7 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { replicates: 20_000, seed: 1, noise: Noise::ArmSpecific, p0: PAPER_P0, look: 100, alpha: 0.05, candidates: 27, max_looks: None }
+        Config { replicates: 20_000, seed: 1, noise: Noise::Independent, p0: PAPER_P0, look: 100, alpha: 0.05, candidates: 27, max_looks: None }
     }
 }
 
@@ -105,7 +105,7 @@ struct Arms<'a> {
 fn compare(procedure: &Procedure, arms: &Arms<'_>, c: &Config, rng: &mut Xoshiro256PlusPlus, buf: &mut (Vec<bool>, Vec<bool>)) -> Result<(Verdict, u64, u64), GateError> {
     let mut progress = procedure.start();
     let t_rho = threshold(match c.noise {
-        Noise::ArmSpecific => 0.0,
+        Noise::Independent => 0.0,
         _ => RHO_SHARED,
     });
     let tasks = arms.champion.len();

@@ -6,14 +6,15 @@
 //! the paper's champion) against a challenger with `p1 = p0` (null) or `p1 = p0 + effect`
 //! (alternative). Episodes come in looks of `look` paired episodes (100), up to `max_episodes`
 //! (1,200) per arm. Episode `i` of a look yields `(x_i, y_i)`, champion and challenger success:
-//! - `arm-specific`: independent draws, `x ~ Bernoulli(p0)`, `y ~ Bernoulli(p1)`. This is the
+//! - `independent`: independent draws, `x ~ Bernoulli(p0)`, `y ~ Bernoulli(p1)`. This is the
 //!   model the paper's fixed-rule figures correspond to, and the default.
 //! - `shared`: with probability `rho = 0.55` both arms read one uniform `u` (`x = u < p0`,
 //!   `y = u < p1`), otherwise independent uniforms. The marginals stay exactly `p0` and `p1`;
 //!   `rho` is calibrated so that re-evaluating one policy flips `2 p (1 - p) (1 - rho) = 22%` of
 //!   episodes at `p = 0.565`, the paper's serial-control observation for fixed-seed episodes.
-//! - `overdispersed`: `shared`, and in every look each arm's probability drifts independently,
-//!   `p_arm,look = clamp(p_arm + N(0, 0.04^2), 0.01, 0.99)` (evaluation-to-evaluation drift).
+//! - `arm-drift`: `shared`, and in every look each arm's probability drifts independently,
+//!   `p_arm,look = clamp(p_arm + N(0, 0.04^2), 0.01, 0.99)` (evaluation-to-evaluation drift that
+//!   differs between arms: the paper's arm-specific drift).
 //!
 //! # Rules
 //! - `fixed-ac-1.5`: one look; PROGRESS outright at `delta >= 1.5 w` (Agresti–Caffo).
@@ -46,12 +47,17 @@ pub(crate) const RHO_SHARED: f64 = 0.55;
 const DRIFT_SD: f64 = 0.04;
 pub(crate) const CHUNK: u64 = 2_000;
 
+/// How the two arms' episode outcomes are drawn (see the module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Noise {
+    /// Fixed-seed episodes: both arms read one uniform with probability `RHO_SHARED`.
     Shared,
-    ArmSpecific,
-    Overdispersed,
+    /// Independent arms (the model the paper's fixed-rule figures correspond to).
+    Independent,
+    /// `shared`, plus each arm's rate drifting per look independently: the paper's
+    /// arm-specific drift.
+    ArmDrift,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -68,7 +74,7 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { replicates: 200_000, seed: 1, noise: Noise::ArmSpecific, effect: 0.08, p0: PAPER_P0, look: 100, max_episodes: 1_200, alpha: 0.05 }
+        Config { replicates: 200_000, seed: 1, noise: Noise::Independent, effect: 0.08, p0: PAPER_P0, look: 100, max_episodes: 1_200, alpha: 0.05 }
     }
 }
 
@@ -142,13 +148,16 @@ pub fn run(config: &Config) -> Result<Report, GateError> {
     }
     let started = std::time::Instant::now();
     let chunks = config.replicates.div_ceil(CHUNK);
+    let max_pairs = u64::from(config.max_episodes);
+    let tables = Tables { mcnemar: McNemarTable::new(config.alpha, max_pairs), msprt: SEQUENTIAL.map(|(_, rule)| MsprtTable::new(rule, config.alpha, max_pairs)) };
     let simulate = |effect: f64, stream: u64| {
         (0..chunks)
             .into_par_iter()
             .map(|c| {
                 let n = CHUNK.min(config.replicates - c * CHUNK);
                 let mut rng = Xoshiro256PlusPlus::seed_from_u64(config.seed ^ (stream << 40) ^ c.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-                (0..n).fold(Tally::default(), |t, _| t.add(replicate(config, effect, &mut rng)))
+                let mut signs = Vec::with_capacity(config.look as usize);
+                (0..n).fold(Tally::default(), |t, _| t.add(replicate(config, &tables, effect, &mut rng, &mut signs)))
             })
             .reduce(Tally::default, Tally::add)
     };
@@ -178,41 +187,122 @@ pub(crate) fn threshold(p: f64) -> u64 {
     (p.clamp(0.0, 1.0) * 18_446_744_073_709_551_615.0) as u64
 }
 
-fn replicate(c: &Config, effect: f64, rng: &mut Xoshiro256PlusPlus) -> Tally {
+/// The rules' decisions as lookup tables, built once per study from the same functions the gate
+/// uses, so a replicate decides each look in O(1) exactly as `mcnemar` and `State::rejects` would.
+struct Tables {
+    mcnemar: McNemarTable,
+    /// Per sequential rule: for the mixture SPRT, its table; betting rules compare wealth directly.
+    msprt: [MsprtTable; 3],
+}
+
+/// McNemar at `alpha` by discordant count `n = b + c`: the smallest `|b - c|` that rejects.
+struct McNemarTable(Vec<u64>);
+
+impl McNemarTable {
+    fn new(alpha: f64, max_n: u64) -> McNemarTable {
+        let rejects = |n: u64, d: u64| mcnemar((n - d) / 2, (n + d) / 2).p_value.is_some_and(|p| p <= alpha);
+        // For fixed n the p-value falls as |b - c| grows (b + c = n, so d and n share parity).
+        McNemarTable((0..=max_n).map(|n| (n % 2..=n).step_by(2).find(|&d| rejects(n, d)).unwrap_or(u64::MAX)).collect())
+    }
+
+    fn significant(&self, b: u64, c: u64) -> bool {
+        self.0.get((b + c) as usize).is_some_and(|&d| b.abs_diff(c) >= d)
+    }
+}
+
+/// The mixture SPRT at `alpha` by discordant count `n`: the fewest pairs won by the improving
+/// side at which `E >= 1/alpha` (at fixed `n`, `E` grows with `n_plus`). Empty for betting rules.
+struct MsprtTable(Vec<u64>);
+
+impl MsprtTable {
+    fn new(rule: Rule, alpha: f64, max_n: u64) -> MsprtTable {
+        if !matches!(rule, Rule::Msprt { .. }) {
+            return MsprtTable(Vec::new());
+        }
+        let rejects = |k: u64, n: u64| State { n_plus: k, n_minus: n - k, ..State::new(rule) }.rejects(alpha).unwrap_or(false);
+        // Binary search for the first k in 0..=n that rejects; n + 1 means none does.
+        let first = |n: u64| {
+            let (mut lo, mut hi) = (0, n + 1);
+            while lo < hi {
+                let mid = (lo + hi) / 2;
+                if rejects(mid, n) { hi = mid } else { lo = mid + 1 }
+            }
+            lo
+        };
+        MsprtTable((0..=max_n).map(first).collect())
+    }
+
+    fn rejects(&self, state: &State) -> bool {
+        let n = state.n_plus + state.n_minus;
+        self.0.get(n as usize).is_some_and(|&k| state.n_plus >= k)
+    }
+}
+
+/// One paired episode `(champion, challenger)` from a single 64-bit draw: the four outcomes'
+/// probabilities under the noise model (with probability `rho` both arms read one uniform,
+/// else independent draws), laid out as cumulative thresholds. The same distribution as drawing
+/// the sharing coin and the arms separately, at a third of the draws.
+struct PairDraw {
+    /// Cumulative thresholds of (1, 1), (1, 0), (0, 1); the rest is (0, 0).
+    both: u64,
+    champion_only: u64,
+    challenger_only: u64,
+}
+
+impl PairDraw {
+    fn new(p0: f64, p1: f64, rho: f64) -> PairDraw {
+        let shared = |a: f64, b: f64| rho * a + (1.0 - rho) * b;
+        let p11 = shared(p0.min(p1), p0 * p1);
+        let p10 = shared((p0 - p1).max(0.0), p0 * (1.0 - p1));
+        let p01 = shared((p1 - p0).max(0.0), (1.0 - p0) * p1);
+        PairDraw { both: threshold(p11), champion_only: threshold(p11 + p10), challenger_only: threshold(p11 + p10 + p01) }
+    }
+
+    #[inline]
+    fn draw(&self, rng: &mut Xoshiro256PlusPlus) -> (bool, bool) {
+        let u = rng.next_u64();
+        if u < self.both {
+            (true, true)
+        } else if u < self.champion_only {
+            (true, false)
+        } else {
+            (false, u < self.challenger_only)
+        }
+    }
+}
+
+fn replicate(c: &Config, tables: &Tables, effect: f64, rng: &mut Xoshiro256PlusPlus, signs: &mut Vec<bool>) -> Tally {
     let mut t = Tally::default();
     let rho = match c.noise {
-        Noise::ArmSpecific => 0.0,
-        Noise::Shared | Noise::Overdispersed => RHO_SHARED,
+        Noise::Independent => 0.0,
+        Noise::Shared | Noise::ArmDrift => RHO_SHARED,
     };
-    let t_rho = threshold(rho);
     let mut states = SEQUENTIAL.map(|(_, rule)| State::new(rule));
     let mut decided = [false; N_RULES];
     let (mut b, mut cc) = (0u64, 0u64);
     let looks = c.max_episodes / c.look;
+    let threshold_e = -c.alpha.ln();
     for look in 0..looks {
         let (p0, p1) = match c.noise {
-            Noise::Overdispersed => (drift(c.p0, rng), drift(c.p0 + effect, rng)),
+            Noise::ArmDrift => (drift(c.p0, rng), drift(c.p0 + effect, rng)),
             _ => (c.p0, c.p0 + effect),
         };
-        let (t0, t1) = (threshold(p0), threshold(p1));
+        let pair = PairDraw::new(p0, p1, rho);
         let (mut k0, mut k1) = (0u64, 0u64);
+        signs.clear();
         for _ in 0..c.look {
-            let (x, y) = if below(rng, t_rho) {
-                let u = rng.next_u64();
-                (u < t0, u < t1)
-            } else {
-                (below(rng, t0), below(rng, t1))
-            };
+            let (x, y) = pair.draw(rng);
             k0 += u64::from(x);
             k1 += u64::from(y);
             if x != y {
                 b += u64::from(x);
                 cc += u64::from(y);
-                for (j, (slot, _)) in SEQUENTIAL.iter().enumerate() {
-                    if !decided[*slot] {
-                        states[j].push_discordant(y);
-                    }
-                }
+                signs.push(y);
+            }
+        }
+        for (j, (slot, _)) in SEQUENTIAL.iter().enumerate() {
+            if !decided[*slot] {
+                states[j].push_discordants(signs.iter().copied());
             }
         }
         let episodes = u64::from((look + 1) * c.look);
@@ -225,7 +315,7 @@ fn replicate(c: &Config, effect: f64, rng: &mut Xoshiro256PlusPlus) -> Tally {
             t.episodes[0] += n;
             t.episodes[1] += n;
         }
-        let significant = mcnemar(b, cc).p_value.is_some_and(|p| p <= c.alpha);
+        let significant = tables.mcnemar.significant(b, cc);
         for (slot, direction_ok) in [(2, cc > b), (3, true)] {
             if !decided[slot] && significant && direction_ok {
                 decided[slot] = true;
@@ -233,12 +323,20 @@ fn replicate(c: &Config, effect: f64, rng: &mut Xoshiro256PlusPlus) -> Tally {
                 t.episodes[slot] += episodes;
             }
         }
-        for (j, (slot, _)) in SEQUENTIAL.iter().enumerate() {
-            if !decided[*slot] && states[j].log_e_value() >= -c.alpha.ln() {
+        for (j, (slot, rule)) in SEQUENTIAL.iter().enumerate() {
+            let rejects = match rule {
+                Rule::Msprt { .. } => tables.msprt[j].rejects(&states[j]),
+                Rule::EProcess { .. } => states[j].log_e_value() >= threshold_e,
+            };
+            if !decided[*slot] && rejects {
                 decided[*slot] = true;
                 t.rejected[*slot] += 1;
                 t.episodes[*slot] += episodes;
             }
+        }
+        // Once every rule that looks again has decided, further looks change nothing.
+        if decided[2..].iter().all(|&d| d) {
+            break;
         }
     }
     for slot in 2..N_RULES {
@@ -371,7 +469,7 @@ mod tests {
 
     #[test]
     fn anytime_valid_rules_hold_alpha_and_peeking_inflates() {
-        for noise in [Noise::ArmSpecific, Noise::Shared] {
+        for noise in [Noise::Independent, Noise::Shared] {
             let r = small(noise);
             for name in ["e-process-agrapa", "e-process", "msprt"] {
                 let x = rule(&r, name);
@@ -386,14 +484,14 @@ mod tests {
     /// difference within that look, so no episode-level rule keeps its level.
     #[test]
     fn arm_specific_drift_breaks_episode_level_validity() {
-        let r = small(Noise::Overdispersed);
+        let r = small(Noise::ArmDrift);
         assert!(rule(&r, "e-process").type1 > 0.05);
         assert!(rule(&r, "mcnemar-peeking").type1 > rule(&r, "e-process").type1);
     }
 
     #[test]
     fn our_bet_beats_the_papers_mixture_sprt() {
-        let r = small(Noise::ArmSpecific);
+        let r = small(Noise::Independent);
         let ours = rule(&r, "e-process");
         assert!(ours.power > 0.86 - 2.0 * ours.power_se && ours.mean_episodes < 700.0, "{ours:?}");
         assert!(ours.power > rule(&r, "e-process-agrapa").power && ours.power > rule(&r, "msprt").power);
@@ -401,13 +499,31 @@ mod tests {
 
     #[test]
     fn fixed_rules_match_the_papers_figures_under_independent_arms() {
-        let r = small(Noise::ArmSpecific);
+        let r = small(Noise::Independent);
         let ac = rule(&r, "fixed-ac-1.5");
         assert!((ac.type1 - 0.002).abs() < 0.002, "{}", ac.type1);
         let m12 = rule(&r, "fixed-12pt");
         assert!((m12.type1 - 0.049).abs() < 0.01, "{}", m12.type1);
         assert!((m12.power - 0.31).abs() < 0.03, "{}", m12.power);
         assert_eq!(ac.mean_episodes, 100.0);
+    }
+
+    #[test]
+    fn lookup_tables_decide_exactly_as_the_gate_functions() {
+        let alpha = 0.05;
+        let m = McNemarTable::new(alpha, 300);
+        for b in 0..150 {
+            for c in 0..150 {
+                assert_eq!(m.significant(b, c), mcnemar(b, c).p_value.is_some_and(|p| p <= alpha), "McNemar b = {b}, c = {c}");
+            }
+        }
+        let t = MsprtTable::new(Rule::MSPRT, alpha, 300);
+        for n in 0..=300 {
+            for k in 0..=n {
+                let s = State { n_plus: k, n_minus: n - k, ..State::new(Rule::MSPRT) };
+                assert_eq!(t.rejects(&s), s.rejects(alpha).unwrap(), "mSPRT {k} of {n}");
+            }
+        }
     }
 
     #[test]
