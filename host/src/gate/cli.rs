@@ -95,7 +95,7 @@ enum StudyKind {
     /// The engine's own procedure over a campaign: false promotions with equal candidates,
     /// power and episodes by effect and comparison index, optimism, the task trade-off null.
     Campaign {
-        #[arg(long, default_value_t = 20_000)]
+        #[arg(long, default_value_t = 10_000)]
         replicates: u64,
         #[arg(long, default_value_t = 1)]
         seed: u64,

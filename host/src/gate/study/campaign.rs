@@ -23,11 +23,11 @@
 //!   full `alpha`: Type-I with its Monte-Carlo SE.
 
 use rand::rngs::Xoshiro256PlusPlus;
-use rand::{Rng, RngExt, SeedableRng};
+use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::{CHUNK, Noise, PAPER_P0, RHO_SHARED, below, threshold};
+use super::{CHUNK, Noise, PAPER_P0, PairDraw, RHO_SHARED, below, threshold};
 use crate::gate::procedure::Procedure;
 use crate::gate::{GateError, Verdict, check_alpha};
 use crate::objective::{Comparison, GateConfig, GateRule};
@@ -56,7 +56,7 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { replicates: 20_000, seed: 1, noise: Noise::Independent, p0: PAPER_P0, look: 100, alpha: 0.05, candidates: 27, max_looks: None }
+        Config { replicates: 10_000, seed: 1, noise: Noise::Independent, p0: PAPER_P0, look: 100, alpha: 0.05, candidates: 27, max_looks: None }
     }
 }
 
@@ -104,32 +104,29 @@ struct Arms<'a> {
 /// challenger's pooled successes).
 fn compare(procedure: &Procedure, arms: &Arms<'_>, c: &Config, rng: &mut Xoshiro256PlusPlus, buf: &mut (Vec<bool>, Vec<bool>)) -> Result<(Verdict, u64, u64), GateError> {
     let mut progress = procedure.start();
-    let t_rho = threshold(match c.noise {
+    let rho = match c.noise {
         Noise::Independent => 0.0,
         _ => RHO_SHARED,
-    });
-    let tasks = arms.champion.len();
+    };
+    let draws: Vec<PairDraw> = arms.champion.iter().zip(arms.challenger).map(|(&p0, &p1)| PairDraw::new(p0, p1, rho)).collect();
     let (champ, chall) = buf;
     let mut successes = 0;
     loop {
         champ.clear();
         chall.clear();
         for i in 0..c.look as usize {
-            let (t0, t1) = (threshold(arms.champion[i % tasks]), threshold(arms.challenger[i % tasks]));
-            let (x, y) = if below(rng, t_rho) {
-                let u = rng.next_u64();
-                (u < t0, u < t1)
-            } else {
-                (below(rng, t0), below(rng, t1))
-            };
+            let (x, y) = draws[i % draws.len()].draw(rng);
             champ.push(x);
             chall.push(y);
         }
-        // The committed random order (uniform, as `measure::look_order`).
-        for i in (1..champ.len()).rev() {
-            let j = rng.random_range(0..=i);
-            champ.swap(i, j);
-            chall.swap(i, j);
+        // The committed random order (uniform, as `measure::look_order`); with one task the
+        // episodes are exchangeable already, so shuffling would not change the distribution.
+        if draws.len() > 1 {
+            for i in (1..champ.len()).rev() {
+                let j = rng.random_range(0..=i);
+                champ.swap(i, j);
+                chall.swap(i, j);
+            }
         }
         successes += chall.iter().filter(|&&s| s).count() as u64;
         progress = procedure.look(&progress, champ, chall)?;

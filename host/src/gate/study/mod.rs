@@ -242,7 +242,7 @@ impl MsprtTable {
 /// probabilities under the noise model (with probability `rho` both arms read one uniform,
 /// else independent draws), laid out as cumulative thresholds. The same distribution as drawing
 /// the sharing coin and the arms separately, at a third of the draws.
-struct PairDraw {
+pub(crate) struct PairDraw {
     /// Cumulative thresholds of (1, 1), (1, 0), (0, 1); the rest is (0, 0).
     both: u64,
     champion_only: u64,
@@ -250,7 +250,7 @@ struct PairDraw {
 }
 
 impl PairDraw {
-    fn new(p0: f64, p1: f64, rho: f64) -> PairDraw {
+    pub(crate) fn new(p0: f64, p1: f64, rho: f64) -> PairDraw {
         let shared = |a: f64, b: f64| rho * a + (1.0 - rho) * b;
         let p11 = shared(p0.min(p1), p0 * p1);
         let p10 = shared((p0 - p1).max(0.0), p0 * (1.0 - p1));
@@ -258,16 +258,11 @@ impl PairDraw {
         PairDraw { both: threshold(p11), champion_only: threshold(p11 + p10), challenger_only: threshold(p11 + p10 + p01) }
     }
 
+    /// Branch-free: the outcome is a coin flip per episode, which no branch predictor guesses.
     #[inline]
-    fn draw(&self, rng: &mut Xoshiro256PlusPlus) -> (bool, bool) {
+    pub(crate) fn draw(&self, rng: &mut Xoshiro256PlusPlus) -> (bool, bool) {
         let u = rng.next_u64();
-        if u < self.both {
-            (true, true)
-        } else if u < self.champion_only {
-            (true, false)
-        } else {
-            (false, u < self.challenger_only)
-        }
+        (u < self.champion_only, (u < self.both) | ((u >= self.champion_only) & (u < self.challenger_only)))
     }
 }
 
@@ -289,17 +284,20 @@ fn replicate(c: &Config, tables: &Tables, effect: f64, rng: &mut Xoshiro256PlusP
         };
         let pair = PairDraw::new(p0, p1, rho);
         let (mut k0, mut k1) = (0u64, 0u64);
+        // `signs` holds the look's discordant pairs, written without branching on each episode.
         signs.clear();
+        signs.resize(c.look as usize, false);
+        let mut discordant = 0;
         for _ in 0..c.look {
             let (x, y) = pair.draw(rng);
             k0 += u64::from(x);
             k1 += u64::from(y);
-            if x != y {
-                b += u64::from(x);
-                cc += u64::from(y);
-                signs.push(y);
-            }
+            b += u64::from(x & !y);
+            cc += u64::from(y & !x);
+            signs[discordant] = y;
+            discordant += usize::from(x != y);
         }
+        signs.truncate(discordant);
         for (j, (slot, _)) in SEQUENTIAL.iter().enumerate() {
             if !decided[*slot] {
                 states[j].push_discordants(signs.iter().copied());
