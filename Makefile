@@ -19,6 +19,8 @@ demo: build
 	@scripts/demo.sh $(BIN) $(DEMO_OBJECTIVE) $(DEMO_RUN)
 
 test: setup
+	$(CARGO) fmt --check
+	$(CARGO) clippy --release --locked --workspace --all-targets --features failpoints -- -D warnings
 	$(CARGO) test --release --locked --workspace --features failpoints
 
 bench: build

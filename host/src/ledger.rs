@@ -187,7 +187,7 @@ pub enum EventKind {
         candidate: u64,
         champion: Option<u64>,
         pairs: String,
-        progress: Option<crate::gate::procedure::Progress>,
+        progress: Option<Box<crate::gate::procedure::Progress>>,
     },
     /// A tool call was refused before anything ran.
     ToolCallRefused {

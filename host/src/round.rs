@@ -855,7 +855,10 @@ impl<'a> Engine<'a> {
                 (Some(c), Some(e), Some(out)) => Some(put(w, &c.candidate_digest, e, out)?),
                 _ => None,
             };
-            w.append(round, EventKind::LookRecorded { look, block, candidate: cand_record.id, champion: champ_record.as_ref().map(|m| m.id), pairs: pairs.clone(), progress: next.clone() })?;
+            w.append(
+                round,
+                EventKind::LookRecorded { look, block, candidate: cand_record.id, champion: champ_record.as_ref().map(|m| m.id), pairs: pairs.clone(), progress: next.clone().map(Box::new) },
+            )?;
             s.round.looks.push(Look { block, candidate: Reading::of(&cand_record), champion: champ_record.as_ref().map(Reading::of), pairs: pairs.clone() });
             s.blocks_used = block + 1;
             s.episodes_spent += cost;

@@ -94,14 +94,12 @@ fn tampering_with_the_ledger_file_is_reported_by_replay() {
             let mut t = txn.open_table(def).unwrap();
             let (seq, mut event) = {
                 use redb::ReadableTable;
-                let hit = t
-                    .iter()
+                t.iter()
                     .unwrap()
                     .map(|e| e.unwrap())
                     .map(|(k, v)| (k.value(), serde_json::from_slice::<serde_json::Value>(v.value()).unwrap()))
                     .find(|(_, e)| e["event"] == "measurement_recorded")
-                    .unwrap();
-                hit
+                    .unwrap()
             };
             event["owner"] = "skill:evil".into();
             t.insert(seq, serde_json::to_vec(&event).unwrap().as_slice()).unwrap();

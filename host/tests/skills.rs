@@ -110,7 +110,8 @@ fn every_hostile_behaviour_is_contained_with_its_class() {
     let good = admit(&rt, "continue_training");
     let limits = Limits { fuel: 2_000_000_000, deadline_ms: 2_000, memory_bytes: 32 << 20, ..Limits::default() };
     let allowed = vec!["trainer".to_string(), "evaluator".to_string()];
-    let cases: Vec<(&str, fn(&Failure) -> bool)> = vec![
+    type Expect = fn(&Failure) -> bool;
+    let cases: Vec<(&str, Expect)> = vec![
         ("loop", |f| matches!(f, Failure::OutOfFuel | Failure::Deadline)),
         ("allocate", |f| *f == Failure::Memory),
         // A Rust guest's frames live on its shadow stack in linear memory, which runs out before

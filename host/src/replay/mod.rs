@@ -292,7 +292,7 @@ impl<'s> Replay<'s> {
                 Ok(())
             }
             EventKind::AcceptanceMeasured { measurement, champion_round, evidence_digest, verdict, .. } => self.acceptance(e, *measurement, *champion_round, evidence_digest, *verdict),
-            EventKind::LookRecorded { look, block, candidate, champion, pairs, progress } => self.look(e, *look, *block, *candidate, *champion, pairs, progress.as_ref()),
+            EventKind::LookRecorded { look, block, candidate, champion, pairs, progress } => self.look(e, *look, *block, *candidate, *champion, pairs, progress.as_deref()),
             EventKind::Exited { reason, .. } => self.exit(e, *reason),
         }
     }
@@ -465,10 +465,8 @@ impl<'s> Replay<'s> {
             }
         }
         match r.phase {
-            Phase::Bind => {
-                if r.effect.get("objective_digest").and_then(Value::as_str) != Some(self.digest.as_str()) {
-                    return Err(v(Invariant::ObjectiveImmutability, at(e), format!("BIND ran against objective {}, the run is bound to {}", r.effect["objective_digest"], self.digest)));
-                }
+            Phase::Bind if r.effect.get("objective_digest").and_then(Value::as_str) != Some(self.digest.as_str()) => {
+                return Err(v(Invariant::ObjectiveImmutability, at(e), format!("BIND ran against objective {}, the run is bound to {}", r.effect["objective_digest"], self.digest)));
             }
             Phase::Analyze => {
                 let mut names: Vec<String> =

@@ -337,10 +337,8 @@ fn replicate(c: &Config, tables: &Tables, effect: f64, rng: &mut Xoshiro256PlusP
             break;
         }
     }
-    for slot in 2..N_RULES {
-        if !decided[slot] {
-            t.episodes[slot] += u64::from(looks * c.look);
-        }
+    for (episodes, _) in t.episodes.iter_mut().zip(decided).skip(2).filter(|(_, d)| !d) {
+        *episodes += u64::from(looks * c.look);
     }
     t
 }
