@@ -1,5 +1,5 @@
-//! The locked acceptance holdout: episodes that are read once per champion, at exit, and never
-//! before.
+//! The locked acceptance holdout (episodes read once per champion, at exit, and never before)
+//! and the exit read that decides `EXIT_TARGET_MET`.
 //!
 //! A selection measurement is what the gate promotes on; after many rounds of selection its
 //! best value is optimistic. The holdout is the check that the number carries over to episodes
@@ -7,9 +7,9 @@
 //! - Only the engine's acceptance step evaluates holdout episodes, and only when the champion
 //!   has met the target (`Engine::step`). The result is a signed host measurement
 //!   (`acceptance_of` names the champion's round) with its Wilson 95% interval.
-//! - Any other read is refused before anything runs and logged: a tool call whose episode
-//!   arguments (`seeds`, or `seed_start` with `episodes`) name a holdout seed on a holdout task
-//!   ([`Holdout::read_by`]), whoever makes it (a skill, the CLI, an external controller).
+//! - Any other read is refused before anything runs and logged: a tool call whose declared
+//!   episode-seed arguments, normalised by the host (`episode_args`), name a holdout seed on a
+//!   holdout task ([`Holdout::reads`]), whoever makes it (a skill, the CLI, an external controller).
 //! - Controllers see the objective without its holdout ([`redacted`]).
 //! - A failed acceptance (`ACCEPTANCE_FAILED`) does not end the run; the same champion is never
 //!   re-tested, so the holdout is read again only for a new champion.
@@ -17,7 +17,6 @@
 use std::collections::BTreeSet;
 
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 
 use crate::digest::Sha256Hex;
 use crate::gate::{Counts, GateError, wilson};
@@ -46,32 +45,12 @@ impl Holdout {
         crate::measure::episode_set(&self.tasks, &self.seeds.iter().copied().collect::<Vec<_>>())
     }
 
-    /// Why a tool call with `args` would read the holdout, if it would: its episode seeds
-    /// (`seeds` as a list or `{start, count}`, or `seed_start` with `episodes` per task) include
-    /// a holdout seed, on a holdout task (`tasks` / `task`; a call naming no task may touch any).
-    pub fn read_by(&self, args: &Value) -> Option<String> {
-        let named: Option<Vec<&str>> = match (args.get("tasks"), args.get("task")) {
-            (Some(Value::Array(ts)), _) => Some(ts.iter().filter_map(Value::as_str).collect()),
-            (_, Some(Value::String(t))) => Some(vec![t.as_str()]),
-            _ => None,
-        };
-        let tasks: Vec<&str> = match &named {
-            Some(ts) => self.tasks.iter().map(String::as_str).filter(|t| ts.contains(t)).collect(),
-            None => self.tasks.iter().map(String::as_str).collect(),
-        };
-        if tasks.is_empty() {
-            return None;
-        }
-        let hit = |seed: u64| self.seeds.contains(&seed);
-        let range = |start: u64, count: u64| self.seeds.range(start..start.saturating_add(count)).next().copied();
-        let first = match (args.get("seeds"), args.get("seed_start")) {
-            (Some(Value::Array(list)), _) => list.iter().filter_map(Value::as_u64).find(|s| hit(*s)),
-            (Some(Value::Object(r)), _) => r.get("start").and_then(Value::as_u64).and_then(|s| range(s, r.get("count").and_then(Value::as_u64).unwrap_or(1))),
-            (Some(v), _) => v.as_u64().filter(|s| hit(*s)),
-            (None, Some(start)) => start.as_u64().and_then(|s| range(s, args.get("episodes").and_then(Value::as_u64).unwrap_or(1))),
-            (None, None) => None,
-        }?;
-        Some(format!("seed {first} of task {} is in the acceptance holdout, which is read only in the acceptance phase", tasks[0]))
+    /// Why a call naming `spans` of seeds on `tasks` (`None`: it names none, so any) would read
+    /// the holdout, if it would.
+    pub fn reads(&self, tasks: Option<&[String]>, spans: &[crate::episode_args::Span]) -> Option<String> {
+        let task = self.tasks.iter().find(|t| tasks.is_none_or(|ts| ts.contains(t)))?;
+        let first = spans.iter().find_map(|&(start, count)| self.seeds.range(start..start.saturating_add(count.max(1))).next().copied())?;
+        Some(format!("seed {first} of task {task} is in the acceptance holdout, which is read only in the acceptance phase"))
     }
 }
 
@@ -171,30 +150,18 @@ mod tests {
     }
 
     #[test]
-    fn every_episode_argument_shape_that_names_a_holdout_seed_is_caught() {
+    fn every_span_that_names_a_holdout_seed_on_a_holdout_task_is_caught() {
         let h = holdout();
-        let caught = [
-            json!({ "tasks": ["push"], "seeds": [3, 1004] }),
-            json!({ "tasks": ["reach"], "seeds": { "start": 990, "count": 11 } }),
-            json!({ "task": "push", "seeds": 1024 }),
-            json!({ "seed_start": 1020, "episodes": 2 }),
-            json!({ "tasks": ["pick-place", "reach"], "seed_start": 999, "episodes": 2 }),
-        ];
-        for args in caught {
-            assert!(h.read_by(&args).is_some(), "{args}");
-        }
-        assert_eq!(h.read_by(&json!({ "tasks": ["push"], "seeds": [1004] })).unwrap(), "seed 1004 of task push is in the acceptance holdout, which is read only in the acceptance phase");
-        let allowed = [
-            json!({ "tasks": ["push"], "seeds": { "start": 990, "count": 10 } }),
-            json!({ "seed_start": 1025, "episodes": 5 }),
-            json!({ "tasks": ["pick-place"], "seeds": [1000] }),
-            // A training seed is not an episode seed.
-            json!({ "dataset": "d", "seed": 1000 }),
-            json!({ "seed_start": 100000, "episodes": 1000 }),
-        ];
-        for args in allowed {
-            assert_eq!(h.read_by(&args), None, "{args}");
-        }
+        let t = |ts: &[&str]| ts.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        assert!(h.reads(Some(&t(&["push"])), &[(3, 1), (1004, 1)]).is_some());
+        assert!(h.reads(Some(&t(&["reach"])), &[(990, 11)]).is_some());
+        assert!(h.reads(None, &[(1020, 2)]).is_some());
+        assert!(h.reads(Some(&t(&["pick-place", "reach"])), &[(999, 2)]).is_some());
+        assert_eq!(h.reads(Some(&t(&["push"])), &[(1004, 1)]).unwrap(), "seed 1004 of task push is in the acceptance holdout, which is read only in the acceptance phase");
+        assert_eq!(h.reads(Some(&t(&["push"])), &[(990, 10)]), None);
+        assert_eq!(h.reads(None, &[(1025, 5)]), None);
+        assert_eq!(h.reads(Some(&t(&["pick-place"])), &[(1000, 1)]), None);
+        assert_eq!(h.reads(None, &[(100_000, 1000)]), None);
     }
 
     #[test]

@@ -41,8 +41,9 @@ pub struct CallContext {
     /// The objective's executable allowlist, when known.
     pub allowlist: Option<Vec<String>>,
     pub output_cap: usize,
-    /// The run's acceptance holdout, when it has one: a call that would read it is refused.
-    pub holdout: Option<std::sync::Arc<crate::acceptance::Holdout>>,
+    /// The run's episode guard (evaluation pool and holdout): a call whose episode-seed
+    /// arguments would read either is refused.
+    pub guard: Option<std::sync::Arc<crate::episode_args::Guard>>,
     /// Set by the caller to stop the call in flight (the process or worker is killed).
     pub cancel: Option<Cancel>,
     /// Where a Python tool's progress goes besides the terminal bar.
@@ -152,7 +153,8 @@ pub enum Refusal {
     #[error("tool {tool}: executable `{exe}` is not in allowed_executables")]
     NotAllowed { tool: String, exe: String },
     #[error("tool {tool}: {reason}")]
-    Holdout { tool: String, reason: String },
+    /// Its episode seeds meet the evaluation pool or the acceptance holdout.
+    EpisodeSeeds { tool: String, reason: String },
 }
 
 /// Validates, renders and runs one call. A tool that is not invocable (the evaluator) is
@@ -162,16 +164,17 @@ pub fn call(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Re
     if !d.invocable {
         return Err(Refusal::NotInvocable { tool: d.name.clone(), reason: d.reason.clone().unwrap_or_default() });
     }
-    if let Some(reason) = ctx.holdout.as_ref().and_then(|h| h.read_by(&with_defaults(&d.args_schema, args))) {
-        return Err(Refusal::Holdout { tool: d.name.clone(), reason });
+    let (args, spans) = crate::episode_args::normalise(&d.args_schema, &with_defaults(&d.args_schema, args)).map_err(|p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] })?;
+    if let Some(reason) = ctx.guard.as_ref().and_then(|g| g.refuses(crate::episode_args::tasks_named(&args).as_deref(), &spans)) {
+        return Err(Refusal::EpisodeSeeds { tool: d.name.clone(), reason });
     }
-    execute_for_host(tool, args, ctx)
+    execute_for_host(tool, &args, ctx)
 }
 
 /// [`call`] without the invocability check, for the host's measurement (`measure`) only.
 pub(crate) fn execute_for_host(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Refusal> {
     let d = &tool.descriptor;
-    let args = with_defaults(&d.args_schema, args);
+    let (args, _) = crate::episode_args::normalise(&d.args_schema, &with_defaults(&d.args_schema, args)).map_err(|p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] })?;
     let problems: Vec<Problem> = tool.args_validator.iter_errors(&args).map(|e| Problem::new(arg_field(e.instance_path().as_str()), e.to_string())).collect();
     if !problems.is_empty() {
         return Err(Refusal::InvalidArgs { tool: d.name.clone(), problems });
@@ -510,7 +513,7 @@ pub fn scratch_run_dir() -> std::io::Result<tempfile::TempDir> {
 impl CallContext {
     /// A context for a call from `caller` into `run_dir`, outside any controller generation.
     pub fn new(caller: &str, run_dir: &Path) -> Self {
-        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP, holdout: None, cancel: None, progress: None }
+        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP, guard: None, cancel: None, progress: None }
     }
 
     /// Whether the caller has cancelled this call.
@@ -521,7 +524,7 @@ impl CallContext {
     /// Binds the call to a run's objective: its executable allowlist and its holdout guard.
     pub fn under(mut self, objective: &crate::objective::Objective) -> Self {
         self.allowlist = Some(objective.allowed_executables.clone());
-        self.holdout = crate::acceptance::Holdout::of(objective).map(std::sync::Arc::new);
+        self.guard = Some(std::sync::Arc::new(crate::episode_args::Guard::of(objective)));
         self
     }
 }

@@ -155,10 +155,14 @@ impl Backend for MetaWorldBackend {
             _ if class == "baseline" => json!({ "tasks": tasks, "episodes": b.baseline_demos, "steps": b.train_steps }),
             _ => json!({ "dataset": dataset, "tasks": tasks, "episodes": b.more_demos, "steps": b.more_steps }),
         };
-        // A controller's parameters for the skill override the backend's sizes, key by key.
+        // A controller's parameters for the skill override the backend's sizes, key by key; the
+        // round's training seeds are the host's, from the training pool, whatever it asked for.
         let mut params = params;
         if let (Value::Object(p), Some(Value::Object(given))) = (&mut params, actions.actions.first().map(|a| &a.params)) {
             p.extend(given.clone());
+        }
+        if let Value::Object(p) = &mut params {
+            p.insert("seed_start".into(), json!(training_seeds(&self.objective, round)?));
         }
         let workdir = scratch.strip_prefix(&self.run_dir).unwrap_or(scratch).to_string_lossy().into_owned();
         let input = json!({ "round": round, "benchmark": self.objective.suite, "champion": champion_path, "workdir": workdir, "params": params });
@@ -197,5 +201,19 @@ impl Backend for MetaWorldBackend {
         let ctx = self.context("host", round)?;
         let (evaluation, _) = measure::run_evaluator(tool, &checkpoint, &dir.join("eval"), episodes, &ctx)?;
         Ok(evaluation)
+    }
+}
+
+/// Training seeds one round may use, per task (demonstrations, DAgger rollouts).
+pub const TRAINING_SEEDS_PER_ROUND: u64 = 1_000;
+
+/// The first of round `round`'s training seeds: `seed_pools.training.start + 1000 * round`, so
+/// rounds never share training episodes and no training episode is an evaluation episode.
+pub fn training_seeds(objective: &crate::objective::Objective, round: u64) -> Result<u64> {
+    let pool = objective.seed_pools.training;
+    let start = round.checked_mul(TRAINING_SEEDS_PER_ROUND).and_then(|o| pool.start.checked_add(o));
+    match start {
+        Some(s) if s.saturating_add(TRAINING_SEEDS_PER_ROUND) <= pool.end() => Ok(s),
+        _ => bail!("seed_pools.training ({}..{}) has no room for round {round}'s {TRAINING_SEEDS_PER_ROUND} training seeds", pool.start, pool.end()),
     }
 }

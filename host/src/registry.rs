@@ -233,6 +233,10 @@ fn admit(file: &Path, allowlist: Option<&[String]>) -> Result<Tool, Vec<Rejectio
     if d.args_schema.get("type").and_then(Value::as_str) != Some("object") {
         problems.push(reject("args_schema.type", "arguments are a JSON object; expected type = \"object\"".into()));
     }
+    if let Err(why) = crate::episode_args::check_declarations(&d.args_schema) {
+        let (field, reason) = why.split_once(": ").unwrap_or(("args_schema", why.as_str()));
+        problems.push(reject(field, reason.to_string()));
+    }
     let output_validator = match &d.output_schema {
         Some(s) => match jsonschema::validator_for(s) {
             Ok(v) => Some(v),

@@ -155,6 +155,24 @@ fn reads_of_the_holdout_outside_acceptance_are_refused_and_logged() {
         .assert()
         .code(1)
         .stderr(predicate::str::contains("seed 2000020 of task reach is in the acceptance holdout"));
+    // However the seed is written: 2000010.0 passes JSON Schema's `integer` and Python's int(),
+    // so the host normalises it before the guard; a string is no seed at all.
+    r.bin()
+        .args(["tools", "call", "recorder", "--tools", TOOLS, "--run", run_s, "--args", r#"{"tasks": ["push"], "episodes": 3, "seed_start": 2000010.0}"#])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("seed 2000010 of task push is in the acceptance holdout"));
+    r.bin()
+        .args(["tools", "call", "recorder", "--tools", TOOLS, "--run", run_s, "--args", r#"{"tasks": ["push"], "episodes": 3, "seed_start": "2000010"}"#])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("seed_start").and(predicate::str::contains("an episode seed is a non-negative integer")));
+    // The evaluation pool is the host's too: no tool call collects data on evaluation episodes.
+    r.bin()
+        .args(["tools", "call", "policy", "--tools", TOOLS, "--run", run_s, "--args", r#"{"checkpoint": "c.npz", "tasks": ["reach"], "seeds": [7.0]}"#])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("seed 7 of task reach is an evaluation seed (seed_pools.evaluation 0..100000)"));
     // A skill: its recorder call is refused the same way, and the skill fails.
     let input = r#"{"round": 1, "benchmark": "quick", "champion": null, "workdir": "scratch/round-1", "params": {"tasks": ["reach"], "episodes": 2, "steps": 10, "seed_start": 1999999}}"#;
     r.bin().args(["skill", "run", "collect-demos", "--skills", SKILLS, "--tools", TOOLS, "--run", run_s, "--input", input]).assert().code(1);
@@ -166,9 +184,11 @@ fn reads_of_the_holdout_outside_acceptance_are_refused_and_logged() {
             _ => None,
         })
         .collect();
-    assert_eq!(refused.len(), 3, "{refused:#?}");
-    assert!(refused[2].0.starts_with("skill:collect-demos@sha256:") && refused[2].0.ends_with(" recorder"), "{refused:#?}");
-    assert!(refused[2].1.contains("seed 2000000 of task reach"), "{refused:#?}");
+    assert_eq!(refused.len(), 4, "{refused:#?}");
+    assert!(refused[3].0.starts_with("skill:collect-demos@sha256:") && refused[3].0.ends_with(" recorder"), "{refused:#?}");
+    assert!(refused[3].1.contains("seed 2000000 of task reach"), "{refused:#?}");
+    let evaluation = r.events().into_iter().filter(|e| matches!(e, EventKind::ToolCallRefused { reason, .. } if reason.contains("is an evaluation seed"))).count();
+    assert_eq!(evaluation, 1, "the evaluation-pool read is logged too");
     // The run itself is untouched and finishes.
     r.bin().args(["resume", run_s, "--quiet"]).assert().success();
     r.replay_and_verify();

@@ -101,6 +101,10 @@ fn check(server: &Server, state: &RunState, tools: &[ToolStanding], p: &ActionSe
         return Err(format!("actions[0].skill: the round runs the strategy class's skill, `{}`, first", p.strategy_class));
     }
     for (i, a) in p.actions.iter().enumerate() {
+        // Episodes are the host's: evaluation blocks for looks, the training pool for data.
+        if let Some(key) = ["seed_start", "seeds"].into_iter().find(|k| a.params.get(*k).is_some()) {
+            return Err(format!("actions[{i}].params.{key}: episode seeds are the host's (it hands each round its training seeds from seed_pools.training); leave {key} out"));
+        }
         if a.skill != EVALUATE_TOOL && campaign::skill_standing(o, state, &a.skill).is_none() {
             return Err(format!("actions[{i}].skill: {} may not run unattended: it is neither validated nor listed in the objective's explore_skills (a deprecated skill never runs)", a.skill));
         }
