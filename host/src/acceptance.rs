@@ -143,7 +143,6 @@ pub fn judge(criterion: ExitCriterion, comparison: Comparison, k: u64, n: u64, t
 #[cfg(test)]
 mod tests {
     use super::*;
-    use serde_json::json;
 
     fn holdout() -> Holdout {
         Holdout { tasks: vec!["reach".into(), "push".into()], seeds: (1000..1025).collect() }
