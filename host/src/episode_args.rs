@@ -171,7 +171,7 @@ mod tests {
     fn every_encoding_becomes_canonical_integers_or_is_refused() {
         let (args, spans) = normalise(&schema(), &json!({ "seeds": [5000.0, 7], "seed_start": 100000.0, "episodes": 3.0, "seed": 1.5 })).unwrap();
         assert_eq!(args, json!({ "seeds": [5000, 7], "seed_start": 100000, "episodes": 3, "seed": 1.5 }));
-        assert_eq!(spans, vec![(5000, 1), (7, 1), (100000, 3)]);
+        assert_eq!(spans, vec![(100000, 3), (5000, 1), (7, 1)], "in argument-name order");
         let (args, spans) = normalise(&schema(), &json!({ "seeds": { "start": 10.0, "count": 2 } })).unwrap();
         assert_eq!((args["seeds"].clone(), spans), (json!({ "start": 10, "count": 2 }), vec![(10, 2)]));
         for bad in [
