@@ -42,7 +42,15 @@ fn declared(schema: &Value) -> Result<Vec<(String, Declared)>, String> {
         .map(|(name, k)| match k {
             Value::Bool(true) => Ok((name.clone(), Declared::Seeds)),
             Value::Object(o) => match o.get("count").and_then(Value::as_str) {
-                Some(count) if o.len() == 1 && schema.pointer(&format!("/properties/{count}")).is_some() => Ok((name.clone(), Declared::Start { count: count.to_string() })),
+                // The count must be known to the host: required, or with a schema default (a
+                // tool's own silent default would let a run start just below a guarded pool).
+                Some(count)
+                    if o.len() == 1
+                        && schema.pointer(&format!("/properties/{count}")).is_some()
+                        && (schema.pointer(&format!("/properties/{count}/default")).is_some() || schema.get("required").and_then(Value::as_array).is_some_and(|r| r.iter().any(|x| x == count))) =>
+                {
+                    Ok((name.clone(), Declared::Start { count: count.to_string() }))
+                }
                 _ => Err(format!("args_schema.properties.{name}.{KEYWORD}: expected true or {{\"count\": \"<an argument of this tool>\"}}")),
             },
             _ => Err(format!("args_schema.properties.{name}.{KEYWORD}: expected true or {{\"count\": \"<an argument of this tool>\"}}")),
@@ -112,13 +120,15 @@ pub fn normalise(schema: &Value, args: &Value) -> Result<(Value, Vec<Span>), Pro
     Ok((Value::Object(out), spans))
 }
 
-/// The tasks a call names (`tasks` or `task`); `None` when it names none and may touch any.
+/// The tasks a call names (`tasks` or `task`); `None` (any task) when it names none, an empty
+/// list, or anything but strings, since a tool may read those as "every task".
 pub fn tasks_named(args: &Value) -> Option<Vec<String>> {
-    match (args.get("tasks"), args.get("task")) {
-        (Some(Value::Array(ts)), _) => Some(ts.iter().filter_map(Value::as_str).map(str::to_owned).collect()),
-        (_, Some(Value::String(t))) => Some(vec![t.clone()]),
-        _ => None,
-    }
+    let named: Vec<String> = match (args.get("tasks"), args.get("task")) {
+        (Some(Value::Array(ts)), _) => ts.iter().map(|t| t.as_str().map(str::to_owned)).collect::<Option<_>>()?,
+        (_, Some(Value::String(t))) => vec![t.clone()],
+        _ => return None,
+    };
+    (!named.is_empty()).then_some(named)
 }
 
 /// What a run's calls may not read: the evaluation pool on the objective's tasks, and the holdout.
@@ -159,7 +169,7 @@ mod tests {
     use serde_json::json;
 
     fn schema() -> Value {
-        json!({ "type": "object", "properties": {
+        json!({ "type": "object", "required": ["episodes"], "properties": {
             "seeds": { KEYWORD: true },
             "seed_start": { "type": "integer", KEYWORD: { "count": "episodes" } },
             "episodes": { "type": "integer" },
@@ -198,6 +208,13 @@ mod tests {
         assert!(check_declarations(&schema()).is_ok());
         assert!(check_declarations(&json!({ "properties": { "s": { KEYWORD: "yes" } } })).unwrap_err().contains("args_schema.properties.s.x-episode-seeds"));
         assert!(check_declarations(&json!({ "properties": { "s": { KEYWORD: { "count": "nope" } } } })).is_err());
+        // A count the host cannot know (neither required nor defaulted) is refused.
+        assert!(check_declarations(&json!({ "properties": { "s": { KEYWORD: { "count": "n" } }, "n": { "type": "integer" } } })).is_err());
+        assert!(check_declarations(&json!({ "required": ["n"], "properties": { "s": { KEYWORD: { "count": "n" } }, "n": { "type": "integer" } } })).is_ok());
+        // An empty or odd task list means any task to the guard.
+        assert_eq!(tasks_named(&json!({ "tasks": [] })), None);
+        assert_eq!(tasks_named(&json!({ "tasks": ["reach", 3] })), None);
+        assert_eq!(tasks_named(&json!({ "task": "push" })), Some(vec!["push".to_string()]));
     }
 
     #[test]

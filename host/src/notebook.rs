@@ -38,9 +38,12 @@ impl NotebookRow {
             .action_set
             .as_ref()
             .map_or_else(|| "nothing".to_string(), |a| format!("{}: {}", a.strategy_class, a.actions.iter().map(|x| format!("{}({})", x.skill, x.tool)).collect::<Vec<_>>().join(" + ")));
-        let learned = match (&r.score, &r.measurement) {
-            (Some(s), Some(m)) => {
-                format!("{:?}: measured {:.3} ({}/{}) against champion {}", s.verdict, m.value, m.successes, m.episodes, s.champion_value.map_or("none".to_string(), |v| format!("{v:.3}")))
+        // The candidate's reads pooled over the round's looks, as the verdict saw them.
+        let pooled = crate::round::pooled(r.looks.iter().map(|l| &l.candidate)).filter(|_| r.measure_error.is_none());
+        let learned = match (&r.score, pooled) {
+            (Some(s), Some((k, n))) => {
+                let champion = s.champion_value.map_or("none".to_string(), |v| format!("{v:.3}"));
+                format!("{:?}: measured {:.3} ({k}/{n}, {} look(s)) against champion {champion}", s.verdict, k as f64 / n as f64, r.looks.len())
             }
             (Some(s), None) => format!("{:?}: measurement failed", s.verdict),
             _ => "no verdict".into(),

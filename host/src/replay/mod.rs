@@ -132,6 +132,12 @@ struct Replay<'s> {
     comparisons: u64,
     alpha_spent: f64,
     exit_reads: u64,
+    /// Champions (artifact digests) that have had their one exit read.
+    exit_read: BTreeSet<String>,
+    /// The round's MEASURE ended in an error (so its SCORE must be ERROR, and only then).
+    round_measure_error: bool,
+    /// The evaluation block each wait reserved at launch.
+    reserved: BTreeMap<u64, u64>,
     champion: Option<String>,
     champion_value: Option<f64>,
     stagnation: u32,
@@ -176,6 +182,9 @@ impl<'s> Replay<'s> {
             comparisons: 0,
             alpha_spent: 0.0,
             exit_reads: 0,
+            exit_read: BTreeSet::new(),
+            round_measure_error: false,
+            reserved: BTreeMap::new(),
             champion: None,
             champion_value: None,
             stagnation: 0,
@@ -211,7 +220,10 @@ impl<'s> Replay<'s> {
                 return Err(v(Invariant::ObjectiveImmutability, at(e), format!("RunCreated binds {objective_digest}, the header {}", self.s.header.objective_digest)));
             }
             self.digest = objective_digest.clone();
-            self.objective = serde_json::from_value(objective.clone()).ok();
+            // Every check that needs the objective depends on it: a log whose recorded objective
+            // no longer reads is rejected, not replayed with those checks skipped.
+            let parsed = serde_json::from_value(objective.clone()).map_err(|err| v(Invariant::ObjectiveImmutability, at(e), format!("RunCreated's objective does not read: {err}")))?;
+            self.objective = Some(parsed);
             return Ok(());
         }
         if e.round != self.round {
@@ -230,12 +242,22 @@ impl<'s> Replay<'s> {
             _ if e.generation != self.generation => {
                 Err(v(Invariant::GenerationScopedWakeups, at(e), format!("written by generation {} while generation {} is current", e.generation, self.generation)))
             }
-            EventKind::WaitLaunched { wait, .. } => {
+            EventKind::WaitLaunched { wait, purpose, block } => {
                 if *wait <= self.max_wait {
                     return Err(v(Invariant::GenerationScopedWakeups, at(e), format!("wait id {wait} reused (high-water {})", self.max_wait)));
                 }
                 self.max_wait = *wait;
                 self.open_waits.insert(*wait, e.generation);
+                if let Some(b) = block {
+                    if *b != self.blocks {
+                        return Err(v(Invariant::VerifiedTransitions, at(e), format!("wait {wait} reserves block {b}; the next fresh block is {}", self.blocks)));
+                    }
+                    self.blocks += 1;
+                    self.reserved.insert(*wait, *b);
+                }
+                if purpose == "acceptance" {
+                    self.exit_reads += 1;
+                }
                 Ok(())
             }
             EventKind::WaitCompleted { wait, wait_generation } => match self.open_waits.remove(wait) {
@@ -321,21 +343,27 @@ impl<'s> Replay<'s> {
         if m.owner != "host" || m.evidence_digest != evidence || m.round != e.round || m.acceptance_of != Some(champion_round) || Some(&m.candidate_digest) != self.champion.as_ref() {
             return fail(format!("exit-read measurement {id} in the table differs from its log entry or is not of the champion"));
         }
+        let reserved = self.completed_wait_block(e);
         let (block, target) = match &o.acceptance {
             Some(a) => (None, a.target),
-            None => (Some(self.blocks), o.target),
+            None => (reserved, o.target),
         };
-        if m.block != block {
-            return fail(format!("exit read {id} used block {:?}; the next fresh block was {block:?}", m.block));
+        if m.block != block || block.is_none() && o.acceptance.is_none() {
+            return fail(format!("exit read {id} used block {:?}; its wait reserved {reserved:?}", m.block));
         }
-        self.exit_reads += 1;
+        if !self.exit_read.insert(m.candidate_digest.clone()) {
+            return fail(format!("a second exit read of champion {}; each champion is read once", m.candidate_digest));
+        }
+        if !self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::WaitCompleted { .. })) {
+            return fail("an exit read committed without its wait's completion in the same transaction".into());
+        }
+        if o.budget.max_episodes.is_some_and(|max| self.episodes + m.episodes > max) {
+            return fail(format!("an exit read of {} episodes past budget.max_episodes", m.episodes));
+        }
         let judged = crate::acceptance::judge(o.exit_criterion, o.comparison, m.successes, m.episodes, target, spending(o.gate.alpha, self.exit_reads))
             .map_err(|err| v(Invariant::ControllerOwnedMeasurement, at(e), err.to_string()))?;
         if judged.passed != (verdict == crate::ledger::AcceptanceVerdict::AcceptancePassed) {
             return fail(format!("exit read {} of {}/{} against {target} gives passed = {}, the verdict says {verdict:?}", self.exit_reads, m.successes, m.episodes, judged.passed));
-        }
-        if block.is_some() {
-            self.blocks += 1;
         }
         self.episodes += m.episodes;
         self.accepted = Some((m.candidate_digest.clone(), judged.passed));
@@ -351,8 +379,9 @@ impl<'s> Replay<'s> {
         if self.completed != Some(Phase::Act) {
             return fail("a look outside MEASURE".into());
         }
-        if look as usize != self.round_looks.len() + 1 || block != self.blocks {
-            return fail(format!("look {look} on block {block}; expected look {} on the next fresh block {}", self.round_looks.len() + 1, self.blocks));
+        let reserved = self.completed_wait_block(e);
+        if look as usize != self.round_looks.len() + 1 || Some(block) != reserved {
+            return fail(format!("look {look} on block {block}; expected look {} on the block its wait reserved ({reserved:?})", self.round_looks.len() + 1));
         }
         let pending = std::mem::take(&mut self.pending);
         let ids: Vec<u64> = pending.iter().map(|m| m.id).collect();
@@ -397,8 +426,11 @@ impl<'s> Replay<'s> {
         if derived.as_ref() != progress {
             return fail(format!("look {look}: the rule re-run on the recorded pairs gives {}, the ledger says {}", json_of(&derived), json_of(&progress)));
         }
-        self.blocks += 1;
-        self.episodes += cand.episodes + champ.map_or(0, |m| m.episodes);
+        let cost = cand.episodes + champ.map_or(0, |m| m.episodes);
+        if o.and_then(|o| o.budget.max_episodes).is_some_and(|max| self.episodes + cost > max) {
+            return fail(format!("look {look} of {cost} episodes past budget.max_episodes ({} spent)", self.episodes));
+        }
+        self.episodes += cost;
         self.round_looks.push(Look { block, candidate: Reading::of(cand), champion: champ.map(Reading::of), pairs: pairs.to_string() });
         self.round_progress = derived;
         self.round_measurement = Some(cand);
@@ -499,6 +531,7 @@ impl<'s> Replay<'s> {
                     self.round_candidate = None;
                     self.round_looks.clear();
                     self.round_progress = None;
+                    self.round_measure_error = false;
                     self.round_score = None;
                     return Ok(());
                 }
@@ -521,7 +554,7 @@ impl<'s> Replay<'s> {
             if let Some(o) = &self.objective {
                 self.episodes += look_cost(o, compared);
             }
-            self.blocks += 1;
+            self.round_measure_error = true;
             return Ok(());
         }
         let recorded: Option<Progress> = r.effect.get("progress").cloned().and_then(|p| serde_json::from_value(p).ok());
@@ -553,7 +586,7 @@ impl<'s> Replay<'s> {
     fn scored(&mut self, e: &Event, r: &Receipt) -> Result<(), Violation> {
         let score: Score = serde_json::from_value(r.effect.get("score").cloned().unwrap_or(Value::Null))
             .map_err(|err| v(Invariant::VerifiedTransitions, at(e), format!("SCORE receipt has no readable score: {err}")))?;
-        let expected = if score.verdict == Verdict::Error {
+        let expected = if self.round_measure_error {
             Verdict::Error
         } else if self.round_looks.is_empty() {
             return Err(v(Invariant::VerifiedTransitions, at(e), format!("SCORE {} without a host measurement", score.verdict.as_str())));
@@ -621,7 +654,7 @@ impl<'s> Replay<'s> {
             self.comparisons += 1;
             self.alpha_spent += self.objective.as_ref().map_or(0.0, |o| spending(o.gate.alpha, self.comparisons));
         }
-        if r.effect.get("alpha_spent_after").and_then(Value::as_f64).is_some_and(|a| a != self.alpha_spent) {
+        if r.effect.get("alpha_spent_after").and_then(Value::as_f64) != Some(self.alpha_spent) {
             return Err(v(Invariant::VerifiedTransitions, at(e), format!("alpha spent set to {} where the comparisons give {}", r.effect["alpha_spent_after"], self.alpha_spent)));
         }
         if !matches!(score.verdict, Verdict::Baseline | Verdict::Error) {
@@ -703,6 +736,9 @@ impl<'s> Replay<'s> {
             && st.stagnation == self.stagnation
             && st.blocks_used == self.blocks
             && st.comparisons == self.comparisons
+            && st.alpha_spent == self.alpha_spent
+            && st.exit_reads == self.exit_reads
+            && st.episodes_spent == self.episodes
             && st.exit.as_ref().map(|x| x.reason) == self.exited
             && st.objective_digest == self.digest;
         if !consistent {
@@ -719,6 +755,16 @@ impl<'s> Replay<'s> {
             ));
         }
         Ok(())
+    }
+}
+
+impl Replay<'_> {
+    /// The block reserved by the wait whose completion shares `e`'s transaction.
+    fn completed_wait_block(&self, e: &Event) -> Option<u64> {
+        self.s.events.iter().filter(|x| x.txn == e.txn).find_map(|x| match x.kind {
+            EventKind::WaitCompleted { wait, .. } => self.reserved.get(&wait).copied(),
+            _ => None,
+        })
     }
 }
 

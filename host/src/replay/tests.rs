@@ -326,3 +326,25 @@ fn a_look_takes_the_next_fresh_block_and_names_the_readings_of_its_transaction()
     }
     assert!(violation(&other).what.contains("its transaction logged"), "{}", violation(&other).what);
 }
+
+#[test]
+fn an_error_verdict_needs_a_measurement_that_failed() {
+    // Recording a comparison as ERROR would skip its alpha and hand the next one a larger share.
+    let (_d, mut s) = honest();
+    let seq = last_look(&s);
+    let score = phase_seq(&s, s.events[seq].round, Phase::Score);
+    edit_receipt(&mut s, score, |r| r.effect["score"]["verdict"] = "ERROR".into());
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::VerifiedTransitions);
+    assert!(v.what.starts_with("SCORE ERROR where the recorded looks decide"), "{}", v.what);
+}
+
+#[test]
+fn the_gate_counters_in_the_state_follow_the_log() {
+    for edit in [|st: &mut RunState| st.episodes_spent -= 100, |st: &mut RunState| st.alpha_spent = 0.0, |st: &mut RunState| st.blocks_used -= 1] {
+        let (_d, mut s) = honest();
+        edit(&mut s.state);
+        let v = violation(&s);
+        assert_eq!((v.invariant, v.at.as_str()), (Invariant::LogBeforeAdvance, "state table"), "{}", v.what);
+    }
+}
