@@ -109,10 +109,6 @@ pub enum EventKind {
     WaitLaunched {
         wait: u64,
         purpose: String,
-        /// The evaluation block the wait reserves: handed out here, in the launch transaction,
-        /// so a kill before the wait completes burns it instead of reading it again.
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        block: Option<u64>,
     },
     WaitCompleted {
         wait: u64,

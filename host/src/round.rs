@@ -624,12 +624,10 @@ impl<'a> Engine<'a> {
     /// A kill before that leaves the wait open; the next start abandons it and the read runs again.
     fn accept_champion(&mut self, champion: Champion) -> Result<AcceptanceResult> {
         let o = self.objective.objective.clone();
-        let block = self.ledger.state()?.blocks_used;
-        // The read's share of alpha and (without a holdout) its block are spent at launch: a
-        // read killed and taken again is a new read at a stricter level, on a new block.
-        let wait = self.launch("acceptance", Reserve::ExitRead(o.acceptance.is_none().then_some(block)))?;
+        let wait = self.launch("acceptance")?;
         let state = self.ledger.state()?;
         let round = state.round.round;
+        let block = state.blocks_used;
         let (episodes, evaluator, target, source) = match &o.acceptance {
             Some(spec) => (Holdout::new(spec).episodes(), &spec.evaluator, spec.target, "the acceptance holdout".to_string()),
             None => (measure::block_episodes(&o, block).context("no fresh evaluation block for the exit read")?, &o.evaluator, o.target, format!("fresh block {block}")),
@@ -639,7 +637,7 @@ impl<'a> Engine<'a> {
         let evidence_digest = self.store.put(&raw)?;
         let outcomes = measure::parse_episodes(&raw, &episodes).context("the exit read's episode lines")?;
         let (k, n) = (measure::successes(&outcomes), outcomes.len() as u64);
-        let index = state.exit_reads;
+        let index = state.exit_reads + 1;
         let judged = crate::acceptance::judge(o.exit_criterion, o.comparison, k, n, target, spending(o.gate.alpha, index))?;
         self.accept(&state, wait)?;
         let (generation, key) = (self.generation, &self.key);
@@ -665,8 +663,12 @@ impl<'a> Engine<'a> {
             w.append(round, EventKind::WaitCompleted { wait, wait_generation: generation })?;
             w.append(round, EventKind::AcceptanceMeasured { measurement: id, champion_round: champion.round, evidence_digest: evidence_digest.clone(), verdict, detail: result.figure() })?;
             s.acceptance = Some(result.clone());
+            s.exit_reads = index;
             s.exit_read.insert(champion.candidate_digest.clone());
             s.episodes_spent += n;
+            if fresh {
+                s.blocks_used = block + 1;
+            }
             w.put_state(&s)?;
             Ok(result)
         })?;
@@ -692,27 +694,14 @@ impl<'a> Engine<'a> {
     }
 
     /// Records a wait for work that leaves the transaction (a backend action, an evaluation, a
-    /// timer), under this generation; only this generation may complete it. What the wait
-    /// `reserve`s is spent in the same transaction, so a kill before its completion can never hand
-    /// the same evidence out twice (a look killed after peeking at its block cannot read it again).
-    pub fn launch(&self, purpose: &str, reserve: Reserve) -> Result<u64> {
+    /// timer), under this generation; only this generation may complete it.
+    pub fn launch(&self, purpose: &str) -> Result<u64> {
         let round = self.ledger.state()?.round.round;
         let id = self.ledger.write(self.generation, |w| {
             let id = w.next(Counter::Wait)?;
             let mut s = w.state()?;
             s.round.waits.insert(id, Wait { id, generation: self.generation, purpose: purpose.to_string() });
-            let block = match reserve {
-                Reserve::Nothing => None,
-                Reserve::Block(b) => Some(b),
-                Reserve::ExitRead(b) => {
-                    s.exit_reads += 1;
-                    b
-                }
-            };
-            if let Some(b) = block {
-                s.blocks_used = b + 1;
-            }
-            w.append(round, EventKind::WaitLaunched { wait: id, purpose: purpose.to_string(), block })?;
+            w.append(round, EventKind::WaitLaunched { wait: id, purpose: purpose.to_string() })?;
             w.put_state(&s)?;
             Ok(id)
         })?;
@@ -757,7 +746,7 @@ impl<'a> Engine<'a> {
     }
 
     fn act(&mut self, _state: RunState) -> Result<()> {
-        let wait = self.launch("act", Reserve::Nothing)?;
+        let wait = self.launch("act")?;
         let state = self.ledger.state()?;
         let round = state.round.round;
         let actions = state.round.action_set.clone().context("ACT without an action set")?;
@@ -817,7 +806,7 @@ impl<'a> Engine<'a> {
         }
         let episodes = episodes.context("no fresh evaluation block (seed_pools.evaluation is spent)")?;
         let look = state.round.looks.len() as u32 + 1;
-        let wait = self.launch(&format!("measure look {look}"), Reserve::Block(block))?;
+        let wait = self.launch(&format!("measure look {look}"))?;
         let state = self.ledger.state()?;
         let cand = self.read(round, &candidate.digest, &episodes)?;
         let champ = rival.as_ref().map(|c| self.read(round, &c.candidate_digest, &episodes)).transpose()?;
@@ -829,6 +818,7 @@ impl<'a> Engine<'a> {
                 let effect = json!({ "evidence_digest": cand.1, "error": e.to_string(), "owner": "host", "looks": state.round.looks.len() });
                 self.complete(state, wait, Phase::Measure, effect, |s| {
                     s.episodes_spent += cost;
+                    s.blocks_used = block + 1;
                     s.round.measure_error = Some(e.to_string());
                 })?;
                 return Ok(None);
@@ -876,6 +866,7 @@ impl<'a> Engine<'a> {
                 EventKind::LookRecorded { look, block, candidate: cand_record.id, champion: champ_record.as_ref().map(|m| m.id), pairs: pairs.clone(), progress: next.clone().map(Box::new) },
             )?;
             s.round.looks.push(Look { block, candidate: Reading::of(&cand_record), champion: champ_record.as_ref().map(Reading::of), pairs: pairs.clone() });
+            s.blocks_used = block + 1;
             s.episodes_spent += cost;
             s.round.progress = next.clone();
             s.round.measurement = Some(cand_record.clone());
@@ -1111,16 +1102,6 @@ impl<'a> Engine<'a> {
         })?;
         Ok(())
     }
-}
-
-/// What a wait spends when it is launched (see [`Engine::launch`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Reserve {
-    Nothing,
-    /// An evaluation block (a look).
-    Block(u64),
-    /// An exit read's share of alpha, and its fresh block when there is no holdout.
-    ExitRead(Option<u64>),
 }
 
 /// Episodes one look costs: the candidate's block, and the champion's re-read when compared.

@@ -28,7 +28,7 @@ fn a_late_completion_from_an_older_generation_is_refused_and_logged() {
     let (mut c, mut b) = (Autopilot::for_backend(BackendKind::Scripted), ScriptedBackend::default());
     let engine = Engine::start(Ledger::open(&run).unwrap(), loaded.clone(), &mut c, &mut b).unwrap();
     assert_eq!(engine.generation(), 2);
-    let wait = engine.launch("act", agentic_robotics::round::Reserve::Nothing).unwrap();
+    let wait = engine.launch("act").unwrap();
     drop(engine);
 
     // Generation 3 abandons it at start; its completion, arriving late, is refused.

@@ -136,8 +136,6 @@ struct Replay<'s> {
     exit_read: BTreeSet<String>,
     /// The round's MEASURE ended in an error (so its SCORE must be ERROR, and only then).
     round_measure_error: bool,
-    /// The evaluation block each wait reserved at launch.
-    reserved: BTreeMap<u64, u64>,
     champion: Option<String>,
     champion_value: Option<f64>,
     stagnation: u32,
@@ -184,7 +182,6 @@ impl<'s> Replay<'s> {
             exit_reads: 0,
             exit_read: BTreeSet::new(),
             round_measure_error: false,
-            reserved: BTreeMap::new(),
             champion: None,
             champion_value: None,
             stagnation: 0,
@@ -242,22 +239,12 @@ impl<'s> Replay<'s> {
             _ if e.generation != self.generation => {
                 Err(v(Invariant::GenerationScopedWakeups, at(e), format!("written by generation {} while generation {} is current", e.generation, self.generation)))
             }
-            EventKind::WaitLaunched { wait, purpose, block } => {
+            EventKind::WaitLaunched { wait, .. } => {
                 if *wait <= self.max_wait {
                     return Err(v(Invariant::GenerationScopedWakeups, at(e), format!("wait id {wait} reused (high-water {})", self.max_wait)));
                 }
                 self.max_wait = *wait;
                 self.open_waits.insert(*wait, e.generation);
-                if let Some(b) = block {
-                    if *b != self.blocks {
-                        return Err(v(Invariant::VerifiedTransitions, at(e), format!("wait {wait} reserves block {b}; the next fresh block is {}", self.blocks)));
-                    }
-                    self.blocks += 1;
-                    self.reserved.insert(*wait, *b);
-                }
-                if purpose == "acceptance" {
-                    self.exit_reads += 1;
-                }
                 Ok(())
             }
             EventKind::WaitCompleted { wait, wait_generation } => match self.open_waits.remove(wait) {
@@ -343,13 +330,12 @@ impl<'s> Replay<'s> {
         if m.owner != "host" || m.evidence_digest != evidence || m.round != e.round || m.acceptance_of != Some(champion_round) || Some(&m.candidate_digest) != self.champion.as_ref() {
             return fail(format!("exit-read measurement {id} in the table differs from its log entry or is not of the champion"));
         }
-        let reserved = self.completed_wait_block(e);
         let (block, target) = match &o.acceptance {
             Some(a) => (None, a.target),
-            None => (reserved, o.target),
+            None => (Some(self.blocks), o.target),
         };
-        if m.block != block || block.is_none() && o.acceptance.is_none() {
-            return fail(format!("exit read {id} used block {:?}; its wait reserved {reserved:?}", m.block));
+        if m.block != block {
+            return fail(format!("exit read {id} used block {:?}; the next fresh block was {block:?}", m.block));
         }
         if !self.exit_read.insert(m.candidate_digest.clone()) {
             return fail(format!("a second exit read of champion {}; each champion is read once", m.candidate_digest));
@@ -360,10 +346,14 @@ impl<'s> Replay<'s> {
         if o.budget.max_episodes.is_some_and(|max| self.episodes + m.episodes > max) {
             return fail(format!("an exit read of {} episodes past budget.max_episodes", m.episodes));
         }
+        self.exit_reads += 1;
         let judged = crate::acceptance::judge(o.exit_criterion, o.comparison, m.successes, m.episodes, target, spending(o.gate.alpha, self.exit_reads))
             .map_err(|err| v(Invariant::ControllerOwnedMeasurement, at(e), err.to_string()))?;
         if judged.passed != (verdict == crate::ledger::AcceptanceVerdict::AcceptancePassed) {
             return fail(format!("exit read {} of {}/{} against {target} gives passed = {}, the verdict says {verdict:?}", self.exit_reads, m.successes, m.episodes, judged.passed));
+        }
+        if block.is_some() {
+            self.blocks += 1;
         }
         self.episodes += m.episodes;
         self.accepted = Some((m.candidate_digest.clone(), judged.passed));
@@ -379,9 +369,8 @@ impl<'s> Replay<'s> {
         if self.completed != Some(Phase::Act) {
             return fail("a look outside MEASURE".into());
         }
-        let reserved = self.completed_wait_block(e);
-        if look as usize != self.round_looks.len() + 1 || Some(block) != reserved {
-            return fail(format!("look {look} on block {block}; expected look {} on the block its wait reserved ({reserved:?})", self.round_looks.len() + 1));
+        if look as usize != self.round_looks.len() + 1 || block != self.blocks {
+            return fail(format!("look {look} on block {block}; expected look {} on the next fresh block {}", self.round_looks.len() + 1, self.blocks));
         }
         let pending = std::mem::take(&mut self.pending);
         let ids: Vec<u64> = pending.iter().map(|m| m.id).collect();
@@ -430,6 +419,7 @@ impl<'s> Replay<'s> {
         if o.and_then(|o| o.budget.max_episodes).is_some_and(|max| self.episodes + cost > max) {
             return fail(format!("look {look} of {cost} episodes past budget.max_episodes ({} spent)", self.episodes));
         }
+        self.blocks += 1;
         self.episodes += cost;
         self.round_looks.push(Look { block, candidate: Reading::of(cand), champion: champ.map(Reading::of), pairs: pairs.to_string() });
         self.round_progress = derived;
@@ -554,6 +544,7 @@ impl<'s> Replay<'s> {
             if let Some(o) = &self.objective {
                 self.episodes += look_cost(o, compared);
             }
+            self.blocks += 1;
             self.round_measure_error = true;
             return Ok(());
         }
@@ -755,16 +746,6 @@ impl<'s> Replay<'s> {
             ));
         }
         Ok(())
-    }
-}
-
-impl Replay<'_> {
-    /// The block reserved by the wait whose completion shares `e`'s transaction.
-    fn completed_wait_block(&self, e: &Event) -> Option<u64> {
-        self.s.events.iter().filter(|x| x.txn == e.txn).find_map(|x| match x.kind {
-            EventKind::WaitCompleted { wait, .. } => self.reserved.get(&wait).copied(),
-            _ => None,
-        })
     }
 }
 
