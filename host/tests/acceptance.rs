@@ -145,34 +145,17 @@ fn reads_of_the_holdout_outside_acceptance_are_refused_and_logged() {
     let run = r.run_dir();
     let run_s = run.to_str().unwrap();
     // A tool call: refused before anything runs (no Python starts), and logged.
-    r.bin()
-        .args(["tools", "call", "recorder", "--tools", TOOLS, "--run", run_s, "--args", r#"{"tasks": ["push"], "episodes": 3, "seed_start": 2000010}"#])
-        .assert()
-        .code(1)
-        .stderr(predicate::str::contains("seed 2000010 of task push is in the acceptance holdout"));
-    r.bin()
-        .args(["tools", "call", "policy", "--tools", TOOLS, "--run", run_s, "--args", r#"{"checkpoint": "c.npz", "tasks": ["reach"], "seeds": {"start": 2000020, "count": 2}}"#])
-        .assert()
-        .code(1)
-        .stderr(predicate::str::contains("seed 2000020 of task reach is in the acceptance holdout"));
+    let refused_call = |tool: &str, args: &str, why: &str| {
+        r.bin().args(["tools", "call", tool, "--tools", TOOLS, "--run", run_s, "--args", args]).assert().code(1).stderr(predicate::str::contains(why));
+    };
+    refused_call("recorder", r#"{"tasks": ["push"], "episodes": 3, "seed_start": 2000010}"#, "seed 2000010 of task push is in the acceptance holdout");
+    refused_call("policy", r#"{"checkpoint": "c.npz", "tasks": ["reach"], "seeds": {"start": 2000020, "count": 2}}"#, "seed 2000020 of task reach is in the acceptance holdout");
     // However the seed is written: 2000010.0 passes JSON Schema's `integer` and Python's int(),
     // so the host normalises it before the guard; a string is no seed at all.
-    r.bin()
-        .args(["tools", "call", "recorder", "--tools", TOOLS, "--run", run_s, "--args", r#"{"tasks": ["push"], "episodes": 3, "seed_start": 2000010.0}"#])
-        .assert()
-        .code(1)
-        .stderr(predicate::str::contains("seed 2000010 of task push is in the acceptance holdout"));
-    r.bin()
-        .args(["tools", "call", "recorder", "--tools", TOOLS, "--run", run_s, "--args", r#"{"tasks": ["push"], "episodes": 3, "seed_start": "2000010"}"#])
-        .assert()
-        .code(1)
-        .stderr(predicate::str::contains("seed_start").and(predicate::str::contains("an episode seed is a non-negative integer")));
+    refused_call("recorder", r#"{"tasks": ["push"], "episodes": 3, "seed_start": 2000010.0}"#, "seed 2000010 of task push is in the acceptance holdout");
+    refused_call("recorder", r#"{"tasks": ["push"], "episodes": 3, "seed_start": "2000010"}"#, "seed_start: \"2000010\" is not a seed; an episode seed is a non-negative integer");
     // The evaluation pool is the host's too: no tool call collects data on evaluation episodes.
-    r.bin()
-        .args(["tools", "call", "policy", "--tools", TOOLS, "--run", run_s, "--args", r#"{"checkpoint": "c.npz", "tasks": ["reach"], "seeds": [7.0]}"#])
-        .assert()
-        .code(1)
-        .stderr(predicate::str::contains("seed 7 of task reach is an evaluation seed (seed_pools.evaluation 0..100000)"));
+    refused_call("policy", r#"{"checkpoint": "c.npz", "tasks": ["reach"], "seeds": [7.0]}"#, "seed 7 of task reach is an evaluation seed (seed_pools.evaluation 0..100000)");
     // A skill: its recorder call is refused the same way, and the skill fails.
     let input = r#"{"round": 1, "benchmark": "quick", "champion": null, "workdir": "scratch/round-1", "params": {"tasks": ["reach"], "episodes": 2, "steps": 10, "seed_start": 1999999}}"#;
     r.bin().args(["skill", "run", "collect-demos", "--skills", SKILLS, "--tools", TOOLS, "--run", run_s, "--input", input]).assert().code(1);
