@@ -13,6 +13,10 @@
 //!   it; an effect outside the ledger (the notebook row) is applied idempotently under that key.
 //! - Measurement is the host's: the backend returns raw per-episode lines; the host parses them
 //!   (`measure.rs`) and records the measurement itself.
+//! - MEASURE is look by look: each look is its own wait on the next evaluation block, reads the
+//!   candidate and the champion there, and folds the pairs into the comparison read back from the
+//!   state (`gate::procedure`); the look, both readings and the new state share one transaction,
+//!   and MEASURE's receipt joins the look that decides. Exit is decided on a fresh exit read.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
