@@ -236,9 +236,19 @@ pub fn resume(run_dir: &Path, opts: &RunOptions) -> Result<Outcome> {
     if let Some(exit) = ledger.state()?.exit {
         return Ok(Outcome::Exited(exit));
     }
-    let header = ledger.header()?;
-    let loaded = objective::load(Path::new(&header.objective_path)).with_context(|| format!("loading the objective run {} is bound to", header.run_id))?;
+    let loaded = bound_objective(&ledger)?;
     drive(ledger, loaded, opts)
+}
+
+/// The objective a run is bound to, parsed from the exact bytes it stored at creation
+/// (`artifacts/`, by the bound digest, re-hashed on read), never from the file as it is now.
+/// Whether the file still matches is the engine's check, made before any decision.
+pub fn bound_objective(ledger: &Ledger) -> Result<Loaded> {
+    let header = ledger.header()?;
+    let store = ArtifactStore::open(ledger.run_dir().join("artifacts"))?;
+    let bytes =
+        store.get(&header.objective_digest).with_context(|| format!("run {}: the objective bytes it is bound to ({}) are missing from its artifacts", header.run_id, header.objective_digest))?;
+    objective::parse(Path::new(&header.objective_path), &bytes).with_context(|| format!("parsing the objective run {} is bound to", header.run_id))
 }
 
 /// Drives an open run with the autopilot, the objective's backend and its gate.

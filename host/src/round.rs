@@ -491,7 +491,30 @@ impl<'a> Engine<'a> {
             Ok(generation)
         })?;
         let key = signing::Key::for_run(ledger.run_dir())?;
-        Ok(Engine { ledger, store, objective, generation, controller, backend, notebook: Vec::new(), key })
+        let engine = Engine { ledger, store, objective, generation, controller, backend, notebook: Vec::new(), key };
+        // Before any decision of this generation: the objective it holds must be the one the run
+        // bound, and so must the file (an edit is recorded and halts the run).
+        engine.check_objective(&engine.ledger.state()?)?;
+        Ok(engine)
+    }
+
+    /// Refuses to go on unless both the objective this engine holds and the file at its path
+    /// hash to the digest the run bound; a mismatch is recorded as `objective_changed` under this
+    /// generation and returned as [`Halt::ObjectiveChanged`].
+    fn check_objective(&self, state: &RunState) -> Result<()> {
+        let path = self.objective.path.clone();
+        let found = match std::fs::read(&path) {
+            Ok(bytes) => digest::sha256(&bytes),
+            Err(e) => format!("unreadable ({e})"),
+        };
+        let held = &self.objective.digest;
+        if found == state.objective_digest && *held == state.objective_digest {
+            return Ok(());
+        }
+        let found = if *held == state.objective_digest { found } else { held.clone() };
+        let (round, expected) = (state.round.round, state.objective_digest.clone());
+        self.ledger.write(self.generation, |w| w.append(round, EventKind::ObjectiveChanged { expected: expected.clone(), found: found.clone() }))?;
+        Err(Halt::ObjectiveChanged { path, expected, found }.into())
     }
 
     /// The suite's notebook, shared with the objective's other runs.
@@ -536,6 +559,10 @@ impl<'a> Engine<'a> {
             return Ok(Step::Exited(exit.clone()));
         }
         let phase = state.next_phase().expect("a run that has not exited has a next phase");
+        // A round boundary decides (an exit read, the exit): only under the bound objective.
+        if phase == Phase::Bind {
+            self.check_objective(&state)?;
+        }
         if phase == Phase::Bind
             && let Some(champion) = self.untested_champion(&state)
         {
@@ -713,20 +740,10 @@ impl<'a> Engine<'a> {
         Ok(id)
     }
 
+    /// BIND runs after `step` checked the objective at this round boundary.
     fn bind(&mut self, state: RunState) -> Result<()> {
-        let path = self.objective.path.clone();
-        let found = match std::fs::read(&path) {
-            Ok(bytes) => digest::sha256(&bytes),
-            Err(e) => format!("unreadable ({e})"),
-        };
-        if found != state.objective_digest {
-            let round = state.round.round;
-            let expected = state.objective_digest.clone();
-            self.ledger.write(self.generation, |w| w.append(round, EventKind::ObjectiveChanged { expected: expected.clone(), found: found.clone() }))?;
-            return Err(Halt::ObjectiveChanged { path, expected, found }.into());
-        }
         self.notebook = notebook::read(&self.notebook_path())?;
-        let effect = json!({ "objective_digest": found, "notebook_rows": self.notebook.len() });
+        let effect = json!({ "objective_digest": self.objective.digest, "notebook_rows": self.notebook.len() });
         self.commit(state, Phase::Bind, effect, |_, _| Ok(Value::Null))
     }
 

@@ -112,3 +112,29 @@ fn resume_completes_the_first_missing_phase_after_every_phase() {
         assert_eq!(rows.len(), 2, "one notebook row per round (stop after {stop})");
     }
 }
+
+#[test]
+fn an_objective_edited_at_a_round_boundary_is_caught_before_any_decision() {
+    // The baseline meets this target, so the next step at the boundary would take the exit read
+    // and exit: an edit made there must halt the run first, on every entry path that starts a
+    // controller (run, resume, MCP round.run all go through Engine::start and Engine::step).
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 3);
+    let low = std::fs::read_to_string(&obj).unwrap().replace("target: 0.8", "target: 0.1").replace("exit_criterion: lower-bound", "exit_criterion: point");
+    std::fs::write(&obj, &low).unwrap();
+    let (run, _) = campaign::run(&obj, &paused(11)).unwrap(); // round 0 committed, at the boundary
+    assert_eq!(Ledger::open_read_only(&run).unwrap().state().unwrap().round.round, 1);
+    std::fs::write(&obj, low.replace("target: 0.1", "target: 0.05")).unwrap();
+    let err = campaign::resume(&run, &to_exit()).unwrap_err();
+    assert!(format!("{err:#}").contains("changed since the run bound it"), "{err:#}");
+    let events = Ledger::open_read_only(&run).unwrap().events().unwrap();
+    assert!(events.iter().any(|e| matches!(e.kind, EventKind::ObjectiveChanged { .. })));
+    assert!(!events.iter().any(|e| matches!(e.kind, EventKind::AcceptanceMeasured { .. } | EventKind::Exited { .. })), "no exit read and no exit under an edited objective");
+    replay::check(&Snapshot::read(&Ledger::open_read_only(&run).unwrap()).unwrap()).unwrap();
+    // The run resumes with the exact bytes it bound (read from its artifacts), once the file matches.
+    std::fs::write(&obj, &low).unwrap();
+    assert!(matches!(campaign::resume(&run, &to_exit()).unwrap(), Outcome::Exited(_)));
+    let loaded = campaign::bound_objective(&Ledger::open_read_only(&run).unwrap()).unwrap();
+    assert_eq!(loaded.objective.target, 0.1);
+    replay::check(&Snapshot::read(&Ledger::open_read_only(&run).unwrap()).unwrap()).unwrap();
+}

@@ -89,8 +89,7 @@ impl Server {
     /// writes to `sink`.
     pub fn open(run_dir: &Path, sink: Sink) -> Result<Arc<Server>> {
         let ledger = Ledger::open(run_dir)?;
-        let header = ledger.header()?;
-        let loaded = crate::objective::load(Path::new(&header.objective_path)).with_context(|| format!("loading the objective run {} is bound to", header.run_id))?;
+        let loaded = crate::campaign::bound_objective(&ledger)?;
         let o = &loaded.objective;
         let tools = o.tools_dir(&loaded.path);
         let registry = or_empty(Registry::load(&tools, Some(&o.allowed_executables))).with_context(|| format!("reading tool descriptors in {}", tools.display()))?;

@@ -30,6 +30,9 @@ pub struct Snapshot {
     pub calls: Vec<CallRecord>,
     pub high_water: BTreeMap<&'static str, u64>,
     pub state: RunState,
+    /// The objective parsed from the exact bytes the run bound (its artifact by the bound
+    /// digest), as JSON; `None` when they are missing or no longer parse.
+    pub bound_objective: Option<Value>,
 }
 
 impl Snapshot {
@@ -47,8 +50,17 @@ impl Snapshot {
             calls: ledger.calls()?,
             high_water,
             state: ledger.state()?,
+            bound_objective: bound_objective(ledger),
         })
     }
+}
+
+/// The run's bound objective bytes, re-hashed and parsed (see [`Snapshot::bound_objective`]).
+fn bound_objective(ledger: &Ledger) -> Option<Value> {
+    let header = ledger.header().ok()?;
+    let bytes = crate::artifacts::ArtifactStore::open(ledger.run_dir().join("artifacts")).ok()?.get(&header.objective_digest).ok()?;
+    let loaded = crate::objective::parse(std::path::Path::new(&header.objective_path), &bytes).ok()?;
+    serde_json::to_value(loaded.objective).ok()
 }
 
 /// The invariant a violation breaks.
@@ -217,6 +229,16 @@ impl<'s> Replay<'s> {
                 return Err(v(Invariant::ObjectiveImmutability, at(e), format!("RunCreated binds {objective_digest}, the header {}", self.s.header.objective_digest)));
             }
             self.digest = objective_digest.clone();
+            // The objective every check re-derives with is the one the run bound: the recorded
+            // copy must equal the bytes behind the bound digest, so it cannot be edited alone.
+            if self.s.bound_objective.as_ref() != Some(objective) {
+                let why = if self.s.bound_objective.is_some() {
+                    "differs from the objective bytes the run bound"
+                } else {
+                    "cannot be checked: the bound objective bytes are missing from the run's artifacts or no longer parse"
+                };
+                return Err(v(Invariant::ObjectiveImmutability, at(e), format!("RunCreated's objective {why}")));
+            }
             // Every check that needs the objective depends on it: a log whose recorded objective
             // no longer reads is rejected, not replayed with those checks skipped.
             let parsed = serde_json::from_value(objective.clone()).map_err(|err| v(Invariant::ObjectiveImmutability, at(e), format!("RunCreated's objective does not read: {err}")))?;
@@ -614,6 +636,15 @@ impl<'s> Replay<'s> {
         }
         if material.round != self.round || material.objective_digest != self.digest {
             return Err(v(Invariant::CommitKeyedEffects, at(e), "commit key material names another round or objective".into()));
+        }
+        if let Some(o) = &self.objective
+            && (material.metric != o.metric || material.comparison != o.comparison.as_str() || material.target != o.target)
+        {
+            return Err(v(
+                Invariant::CommitKeyedEffects,
+                at(e),
+                format!("commit key material ({} {} {}) is not the bound objective's ({} {} {})", material.metric, material.comparison, material.target, o.metric, o.comparison, o.target),
+            ));
         }
         if let Some(m) = self.round_measurement
             && self.round_score.as_ref().is_some_and(|s| s.verdict != Verdict::Error)

@@ -348,3 +348,16 @@ fn the_gate_counters_in_the_state_follow_the_log() {
         assert_eq!((v.invariant, v.at.as_str()), (Invariant::LogBeforeAdvance, "state table"), "{}", v.what);
     }
 }
+
+#[test]
+fn the_recorded_objective_is_the_one_the_run_bound() {
+    // Raising alpha in RunCreated would let every verdict be re-derived at a laxer level.
+    let (_d, mut s) = honest();
+    let EventKind::RunCreated { objective, .. } = &mut s.events[0].kind else { panic!("the log starts with RunCreated") };
+    objective["gate"]["alpha"] = 0.5.into();
+    let v = violation(&s);
+    assert_eq!((v.invariant, v.what.as_str()), (Invariant::ObjectiveImmutability, "RunCreated's objective differs from the objective bytes the run bound"));
+    let (_d, mut s) = honest();
+    s.bound_objective = None;
+    assert!(violation(&s).what.contains("bound objective bytes are missing"));
+}
