@@ -407,7 +407,11 @@ impl Ledger {
                 for t in [CALLS, MEASUREMENTS] {
                     w.txn.open_table(t).map_err(LedgerError::storage)?;
                 }
+                // Every table exists from creation, so a run that never completed a phase reads
+                // as empty tables, not as "table does not exist".
                 w.txn.open_table(TOOL_QUALITY).map_err(LedgerError::storage)?;
+                w.txn.open_table(RECEIPTS).map_err(LedgerError::storage)?;
+                w.txn.open_table(HIGH_WATER).map_err(LedgerError::storage)?;
                 w.append(
                     0,
                     EventKind::RunCreated {

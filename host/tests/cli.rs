@@ -152,3 +152,17 @@ fn runs_of_a_suite_share_its_notebook() {
         .collect();
     assert_eq!(binds, [2, 3], "the second run's rounds saw the first run's rows, then its own too");
 }
+
+#[test]
+fn a_run_that_never_completed_a_phase_replays_verifies_and_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 3);
+    common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "0"]).assert().success();
+    let run = common::run_dir(dir.path());
+    let run_s = run.to_str().unwrap();
+    common::bin().args(["replay", run_s]).assert().success().stdout(predicates::str::contains("OK"));
+    common::bin().args(["status", run_s]).assert().success();
+    common::bin().args(["report", run_s]).assert().success();
+    common::bin().args(["resume", run_s, "--quiet"]).assert().success();
+    common::bin().args(["replay", run_s]).assert().success();
+}
