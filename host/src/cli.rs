@@ -143,14 +143,23 @@ pub fn main() -> i32 {
     }
 }
 
-/// Ctrl-C (or SIGTERM) while driving a run: every committed phase is already durable, so the
-/// process only says how to continue and exits 130; the backend worker dies with it.
-fn on_interrupt_say_resume() {
+/// What the interrupt handler prints: set once, before the handler is installed, so the handler
+/// only reads initialised bytes.
+static INTERRUPT_MESSAGE: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+
+/// Ctrl-C (or SIGTERM) while driving the run at `run_dir`: every committed phase is already
+/// durable, so the process only says how to continue (with the run's real path) and exits 130;
+/// the backend worker dies with it.
+fn on_interrupt_say_resume(run_dir: &Path) {
+    let run_dir = std::path::absolute(run_dir).unwrap_or_else(|_| run_dir.to_path_buf());
+    let message = format!("\ninterrupted: the run stops at its last durable phase; continue it with `agentic-robot resume {}`\n", run_dir.display());
+    let _ = INTERRUPT_MESSAGE.set(message.into_bytes());
     extern "C" fn handler(_: libc::c_int) {
-        const MSG: &[u8] = b"\ninterrupted: the run stops at its last durable phase; continue it with `agentic-robot resume RUN`\n";
-        // SAFETY: write(2) and _exit(2) are async-signal-safe.
+        let message = INTERRUPT_MESSAGE.get().map_or(&[][..], Vec::as_slice);
+        // SAFETY: write(2) and _exit(2) are async-signal-safe; the message was set before the
+        // handler was installed and is never changed.
         unsafe {
-            libc::write(2, MSG.as_ptr().cast(), MSG.len());
+            libc::write(2, message.as_ptr().cast(), message.len());
             libc::_exit(130);
         }
     }
@@ -182,13 +191,15 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Validate { objective, json } => validate(&objective, json),
         Command::Init { objective } => init(&objective),
         Command::Run { objective, opts } => {
-            on_interrupt_say_resume();
+            // The run folder the objective names (its own error, if any, comes from `run`).
+            let run_dir = crate::objective::load(&objective).map(|l| l.run_dir).unwrap_or_else(|_| PathBuf::from("RUN"));
+            on_interrupt_say_resume(&run_dir);
             let (run_dir, outcome) = campaign::run(&objective, &opts.options())?;
             report_outcome(&run_dir, &outcome);
             Ok(0)
         }
         Command::Resume { run, opts } => {
-            on_interrupt_say_resume();
+            on_interrupt_say_resume(&run);
             let outcome = campaign::resume(&run, &opts.options())?;
             report_outcome(&run, &outcome);
             Ok(0)

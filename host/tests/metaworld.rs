@@ -295,7 +295,8 @@ fn ctrl_c_says_how_to_resume_and_leaves_no_worker_running() {
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let out = child.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(130));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("continue it with `agentic-robot resume RUN`"), "{}", String::from_utf8_lossy(&out.stderr));
+    let run = dir.path().join("runs/mw");
+    assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("continue it with `agentic-robot resume {}`", run.display())), "{}", String::from_utf8_lossy(&out.stderr));
     let gone = (0..100).any(|_| {
         std::thread::sleep(std::time::Duration::from_millis(20));
         !std::path::Path::new(&format!("/proc/{worker}")).exists() || std::fs::read_to_string(format!("/proc/{worker}/stat")).is_ok_and(|s| s.contains(") Z "))
