@@ -399,7 +399,7 @@ impl Ledger {
         let _ = std::fs::remove_file(&staging); // a leftover of a crashed creation
         {
             let db = builder().create(&staging).map_err(|e| open_error(run_dir, e))?;
-            let ledger = Ledger { db: std::sync::Arc::new(Db::Write(db)), run_dir: run_dir.to_path_buf() };
+            let ledger = Ledger { db: std::sync::Arc::new(Db::Write(db)), run_dir: absolute(run_dir) };
             ledger.write(0, |w| {
                 let mut meta = w.txn.open_table(META).map_err(LedgerError::storage)?;
                 meta.insert("header", serde_json::to_string(header).expect("header serializes").as_str()).map_err(LedgerError::storage)?;
@@ -433,7 +433,7 @@ impl Ledger {
     pub fn open(run_dir: &Path) -> Result<Ledger> {
         let path = existing(run_dir)?;
         let db = guarded(run_dir, || builder().open(&path))?;
-        let ledger = Ledger { db: std::sync::Arc::new(Db::Write(db)), run_dir: run_dir.to_path_buf() };
+        let ledger = Ledger { db: std::sync::Arc::new(Db::Write(db)), run_dir: absolute(run_dir) };
         ledger.check()?;
         Ok(ledger)
     }
@@ -442,11 +442,13 @@ impl Ledger {
     pub fn open_read_only(run_dir: &Path) -> Result<Ledger> {
         let path = existing(run_dir)?;
         let db = guarded(run_dir, || builder().open_read_only(&path))?;
-        let ledger = Ledger { db: std::sync::Arc::new(Db::Read(db)), run_dir: run_dir.to_path_buf() };
+        let ledger = Ledger { db: std::sync::Arc::new(Db::Read(db)), run_dir: absolute(run_dir) };
         ledger.check()?;
         Ok(ledger)
     }
 
+    /// The run folder, absolute (resolved at open against the working directory of that moment),
+    /// so every path derived from it means the same to a backend worker with another cwd.
     pub fn run_dir(&self) -> &Path {
         &self.run_dir
     }
@@ -715,4 +717,9 @@ fn guarded<D>(run_dir: &Path, open: impl FnOnce() -> Result<D, redb::DatabaseErr
             Err(LedgerError::Damaged { path: run_dir.join(LEDGER_FILE), reason })
         }
     }
+}
+
+/// `path` made absolute against the current directory (unchanged if that cannot be read).
+fn absolute(path: &Path) -> std::path::PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
 }

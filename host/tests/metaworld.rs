@@ -123,9 +123,15 @@ fn objective_in(dir: &Path, tasks: &str, seeds: u64, rounds: u64) -> PathBuf {
 fn a_small_real_campaign_replays_and_verifies() {
     let dir = tempfile::tempdir().unwrap();
     let objective = objective_in(dir.path(), "[reach]", 10, 2);
-    let out = common::bin().args(["run", objective.to_str().unwrap()]).output().unwrap();
+    // Round 0, then round 1 resumed from another working directory by a relative path: every
+    // path the host hands the worker is absolute (it once staged the champion relative to the
+    // caller's cwd, and the worker, elsewhere, did not find it).
+    let out = common::bin().args(["run", objective.to_str().unwrap(), "--max-phases", "12"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let stdout = String::from_utf8_lossy(&out.stdout);
+    let first = String::from_utf8_lossy(&out.stdout).into_owned();
+    let out = common::bin().current_dir(dir.path()).args(["resume", "runs/mw"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = first + &String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("BASELINE") && stdout.contains("EXIT_BUDGET_SPENT"), "{stdout}");
     let run = dir.path().join("runs/mw");
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
