@@ -164,17 +164,28 @@ pub fn call(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Re
     if !d.invocable {
         return Err(Refusal::NotInvocable { tool: d.name.clone(), reason: d.reason.clone().unwrap_or_default() });
     }
-    let (args, spans) = crate::episode_args::normalise(&d.args_schema, &with_defaults(&d.args_schema, args)).map_err(|p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] })?;
+    let (args, spans) = normalised(tool, args)?;
     if let Some(reason) = ctx.guard.as_ref().and_then(|g| g.refuses(crate::episode_args::tasks_named(&args).as_deref(), &spans)) {
         return Err(Refusal::EpisodeSeeds { tool: d.name.clone(), reason });
     }
-    execute_for_host(tool, &args, ctx)
+    execute_normalised(tool, args, ctx)
+}
+
+/// `args` with the schema's defaults applied and its episode-seed arguments in canonical form,
+/// and the spans of seeds they name.
+fn normalised(tool: &Tool, args: &Value) -> Result<(Value, Vec<crate::episode_args::Span>), Refusal> {
+    let d = &tool.descriptor;
+    crate::episode_args::normalise(&d.args_schema, &with_defaults(&d.args_schema, args)).map_err(|p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] })
 }
 
 /// [`call`] without the invocability check, for the host's measurement (`measure`) only.
 pub(crate) fn execute_for_host(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Refusal> {
+    execute_normalised(tool, normalised(tool, args)?.0, ctx)
+}
+
+/// Validates, renders and runs arguments [`normalised`] already prepared.
+fn execute_normalised(tool: &Tool, args: Value, ctx: &CallContext) -> Result<Envelope, Refusal> {
     let d = &tool.descriptor;
-    let (args, _) = crate::episode_args::normalise(&d.args_schema, &with_defaults(&d.args_schema, args)).map_err(|p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] })?;
     let problems: Vec<Problem> = tool.args_validator.iter_errors(&args).map(|e| Problem::new(arg_field(e.instance_path().as_str()), e.to_string())).collect();
     if !problems.is_empty() {
         return Err(Refusal::InvalidArgs { tool: d.name.clone(), problems });

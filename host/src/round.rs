@@ -135,11 +135,9 @@ pub struct RunState {
     /// The alpha those comparisons spent, summed (never more than the objective's alpha).
     #[serde(default)]
     pub alpha_spent: f64,
-    /// Exit reads taken (each spends its own share of alpha on the exit criterion).
-    #[serde(default)]
-    pub exit_reads: u64,
     /// The champions (artifact digests) already read for the exit: each is read once, even if
-    /// the same artifact is promoted again later.
+    /// the same artifact is promoted again later, so its size counts the campaign's exit reads
+    /// (the `j`-th spends its own share of alpha on the exit criterion).
     #[serde(default)]
     pub exit_read: std::collections::BTreeSet<Sha256Hex>,
 }
@@ -162,7 +160,6 @@ impl RunState {
             blocks_used: 0,
             comparisons: 0,
             alpha_spent: 0.0,
-            exit_reads: 0,
             exit_read: std::collections::BTreeSet::new(),
         }
     }
@@ -266,6 +263,11 @@ pub fn encode_pairs(champion: &[bool], challenger: &[bool]) -> String {
 /// The arms of `Look::pairs` (champion, challenger); `None` on any other character.
 pub fn decode_pairs(pairs: &str) -> Option<(Vec<bool>, Vec<bool>)> {
     pairs.bytes().map(|c| (b'0'..=b'3').contains(&c).then(|| ((c - b'0') >= 2, (c - b'0') % 2 == 1))).collect::<Option<Vec<_>>>().map(|v| v.into_iter().unzip())
+}
+
+/// The rate of one arm's reads pooled over a round's looks.
+pub fn pooled_rate<'a>(readings: impl IntoIterator<Item = &'a Reading>) -> Option<f64> {
+    pooled(readings).map(|(k, n)| k as f64 / n as f64)
 }
 
 /// Successes and episodes of one arm pooled over a round's looks.
@@ -668,7 +670,7 @@ impl<'a> Engine<'a> {
         let evidence_digest = self.store.put(&raw)?;
         let outcomes = measure::parse_episodes(&raw, &episodes).context("the exit read's episode lines")?;
         let (k, n) = (measure::successes(&outcomes), outcomes.len() as u64);
-        let index = state.exit_reads + 1;
+        let index = state.exit_read.len() as u64 + 1;
         let judged = crate::acceptance::judge(o.exit_criterion, o.comparison, k, n, target, spending(o.gate.alpha, index))?;
         self.accept(&state, wait)?;
         let (generation, key) = (self.generation, &self.key);
@@ -694,7 +696,6 @@ impl<'a> Engine<'a> {
             w.append(round, EventKind::WaitCompleted { wait, wait_generation: generation })?;
             w.append(round, EventKind::AcceptanceMeasured { measurement: id, champion_round: champion.round, evidence_digest: evidence_digest.clone(), verdict, detail: result.figure() })?;
             s.acceptance = Some(result.clone());
-            s.exit_reads = index;
             s.exit_read.insert(champion.candidate_digest.clone());
             s.episodes_spent += n;
             if fresh {
@@ -974,8 +975,8 @@ impl<'a> Engine<'a> {
             (None, None, None) if !r.looks.is_empty() => (Verdict::Baseline, json!({ "rule": "baseline" })),
             _ => bail!("SCORE without a measurement"),
         };
-        let value = pooled(r.looks.iter().map(|l| &l.candidate)).map(|(k, n)| k as f64 / n as f64);
-        let champion_value = pooled(r.looks.iter().filter_map(|l| l.champion.as_ref())).map(|(k, n)| k as f64 / n as f64).or(state.champion.as_ref().map(|c| c.value));
+        let value = pooled_rate(r.looks.iter().map(|l| &l.candidate));
+        let champion_value = pooled_rate(r.looks.iter().filter_map(|l| l.champion.as_ref())).or(state.champion.as_ref().map(|c| c.value));
         let after = verdict.next_stagnation(state.stagnation);
         let must_switch = o.stagnation_rounds > 0 && after >= o.stagnation_rounds;
         let score = Score { verdict, value, champion_value, detail, must_switch_strategy: must_switch };

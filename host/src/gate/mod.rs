@@ -15,7 +15,7 @@ use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
 
 use crate::objective::Comparison;
 
-/// The z used by the Agresti–Caffo margin (the paper's and DESIGN.md's 1.96).
+/// The z used by the Agresti–Caffo margin (1.96, as in the paper's Table 2 and docs/gate.md).
 pub const Z95: f64 = 1.96;
 
 /// Slack for comparing differences of rates against thresholds (far below 1/n for any real n).

@@ -4,7 +4,7 @@
 //! [`check`] walks the events in sequence order with a small state machine of its own and
 //! compares what the log implies with the receipts, measurements, counters and the canonical
 //! state. It never trusts the engine's code: a ledger written by a buggy or hostile writer fails
-//! here. Three of DESIGN.md's eleven invariants (open menu, no runtime self-modification,
+//! here. Three of the eleven invariants ARCHITECTURE.md lists (open menu, no runtime self-modification,
 //! placement independence) concern code and deployment, not records; they are not checked here.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -17,7 +17,7 @@ use crate::gate::Verdict;
 use crate::gate::procedure::{Procedure, Progress, spending};
 use crate::ledger::{CallRecord, Counter, Event, EventKind, ExitReason, Header, Ledger, LedgerError, MeasurementRecord, QualityRecord, Receipt};
 use crate::objective::Objective;
-use crate::round::{CommitKeyMaterial, Look, Phase, Reading, RunState, Score, decode_pairs, look_cost, looks_evidence, pooled, round_key};
+use crate::round::{CommitKeyMaterial, Look, Phase, Reading, RunState, Score, decode_pairs, look_cost, looks_evidence, pooled_rate, round_key};
 
 /// Everything replay reads, loaded once.
 #[derive(Debug, Clone)]
@@ -143,7 +143,6 @@ struct Replay<'s> {
     blocks: u64,
     comparisons: u64,
     alpha_spent: f64,
-    exit_reads: u64,
     /// Champions (artifact digests) that have had their one exit read.
     exit_read: BTreeSet<String>,
     /// The round's MEASURE ended in an error (so its SCORE must be ERROR, and only then).
@@ -191,7 +190,6 @@ impl<'s> Replay<'s> {
             blocks: 0,
             comparisons: 0,
             alpha_spent: 0.0,
-            exit_reads: 0,
             exit_read: BTreeSet::new(),
             round_measure_error: false,
             champion: None,
@@ -368,11 +366,11 @@ impl<'s> Replay<'s> {
         if o.budget.max_episodes.is_some_and(|max| self.episodes + m.episodes > max) {
             return fail(format!("an exit read of {} episodes past budget.max_episodes", m.episodes));
         }
-        self.exit_reads += 1;
-        let judged = crate::acceptance::judge(o.exit_criterion, o.comparison, m.successes, m.episodes, target, spending(o.gate.alpha, self.exit_reads))
+        let read = self.exit_read.len() as u64;
+        let judged = crate::acceptance::judge(o.exit_criterion, o.comparison, m.successes, m.episodes, target, spending(o.gate.alpha, read))
             .map_err(|err| v(Invariant::ControllerOwnedMeasurement, at(e), err.to_string()))?;
         if judged.passed != (verdict == crate::ledger::AcceptanceVerdict::AcceptancePassed) {
-            return fail(format!("exit read {} of {}/{} against {target} gives passed = {}, the verdict says {verdict:?}", self.exit_reads, m.successes, m.episodes, judged.passed));
+            return fail(format!("exit read {} of {}/{} against {target} gives passed = {}, the verdict says {verdict:?}", read, m.successes, m.episodes, judged.passed));
         }
         if block.is_some() {
             self.blocks += 1;
@@ -613,7 +611,7 @@ impl<'s> Replay<'s> {
         if score.verdict != expected {
             return Err(v(Invariant::VerifiedTransitions, at(e), format!("SCORE {} where the recorded looks decide {}", score.verdict.as_str(), expected.as_str())));
         }
-        let value = pooled(self.round_looks.iter().map(|l| &l.candidate)).map(|(k, n)| k as f64 / n as f64);
+        let value = pooled_rate(self.round_looks.iter().map(|l| &l.candidate));
         if score.verdict != Verdict::Error && score.value != value {
             return Err(v(Invariant::ControllerOwnedMeasurement, at(e), format!("SCORE used value {:?}, the host measured {value:?}", score.value)));
         }
@@ -688,7 +686,7 @@ impl<'s> Replay<'s> {
         }
         if score.verdict.promotes() {
             self.champion = after;
-            self.champion_value = pooled(self.round_looks.iter().map(|l| &l.candidate)).map(|(k, n)| k as f64 / n as f64);
+            self.champion_value = pooled_rate(self.round_looks.iter().map(|l| &l.candidate));
         }
         Ok(())
     }
@@ -759,7 +757,7 @@ impl<'s> Replay<'s> {
             && st.blocks_used == self.blocks
             && st.comparisons == self.comparisons
             && st.alpha_spent == self.alpha_spent
-            && st.exit_reads == self.exit_reads
+            && st.exit_read == self.exit_read
             && st.episodes_spent == self.episodes
             && st.exit.as_ref().map(|x| x.reason) == self.exited
             && st.objective_digest == self.digest;
