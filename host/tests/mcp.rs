@@ -243,3 +243,28 @@ fn round_run_refuses_what_the_host_owns_and_runs_what_it_may() {
     assert_eq!(exited["structuredContent"]["exited"]["reason"], "EXIT_BUDGET_SPENT", "{exited}");
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
 }
+
+/// The host's episode guard and the bound objective hold over MCP as on the CLI: a tool call
+/// naming an evaluation seed (however it is written) is refused and logged, a proposal may not
+/// choose episode seeds, and an objective edited under the server stops the round unrun.
+#[test]
+fn mcp_calls_obey_the_episode_guard_and_the_bound_objective() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = scripted_run(dir.path());
+    let text = |r: &Value| -> String {
+        assert_eq!(r["isError"], true, "{r}");
+        r["content"][0]["text"].as_str().unwrap().to_string()
+    };
+    let refused = text(&call_once(&run, "recorder", json!({ "tasks": ["reach"], "episodes": 2, "seed_start": 5.0 })));
+    assert!(refused.contains("seed 5 of task reach is an evaluation seed"), "{refused}");
+    assert!(Ledger::open_read_only(&run).unwrap().events().unwrap().iter().any(|e| matches!(&e.kind, EventKind::ToolCallRefused { reason, .. } if reason.contains("is an evaluation seed"))));
+    let seeds = json!({ "strategy_class": "baseline", "actions": [{ "skill": "collect-demos", "tool": "recorder", "params": { "seed_start": 0 } }], "rationale": "x" });
+    assert!(text(&call_once(&run, "round.run", seeds)).starts_with("actions[0].params.seed_start: episode seeds are the host's"));
+    let obj = dir.path().join("objective.yaml");
+    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace("alpha: 0.05", "alpha: 0.2")).unwrap();
+    let stopped = text(&call_once(&run, "round.run", json!({ "strategy_class": "baseline", "actions": [{ "skill": "collect-demos", "tool": "recorder" }], "rationale": "x" })));
+    assert!(stopped.contains("changed since the run bound it"), "{stopped}");
+    let events = Ledger::open_read_only(&run).unwrap().events().unwrap();
+    assert!(events.iter().any(|e| matches!(e.kind, EventKind::ObjectiveChanged { .. })));
+    assert!(!events.iter().any(|e| matches!(&e.kind, EventKind::PhaseCompleted { .. })), "no phase ran under the edited objective");
+}

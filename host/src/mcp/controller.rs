@@ -101,10 +101,6 @@ fn check(server: &Server, state: &RunState, tools: &[ToolStanding], p: &ActionSe
         return Err(format!("actions[0].skill: the round runs the strategy class's skill, `{}`, first", p.strategy_class));
     }
     for (i, a) in p.actions.iter().enumerate() {
-        // Episodes are the host's: evaluation blocks for looks, the training pool for data.
-        if let Some(key) = ["seed_start", "seeds"].into_iter().find(|k| a.params.get(*k).is_some()) {
-            return Err(format!("actions[{i}].params.{key}: episode seeds are the host's (it hands each round its training seeds from seed_pools.training); leave {key} out"));
-        }
         if a.skill != EVALUATE_TOOL && campaign::skill_standing(o, state, &a.skill).is_none() {
             return Err(format!("actions[{i}].skill: {} may not run unattended: it is neither validated nor listed in the objective's explore_skills (a deprecated skill never runs)", a.skill));
         }
@@ -118,6 +114,17 @@ fn check(server: &Server, state: &RunState, tools: &[ToolStanding], p: &ActionSe
                 return Err(format!("actions[{i}].tool: {} is {} ({}); measure it first (strategy_class evaluate-tool)", t.name, t.quality.status.as_str(), t.quality.note));
             }
             Some(_) => {}
+        }
+    }
+    Ok(())
+}
+
+/// Episodes are the host's (evaluation blocks for looks, the training pool for data), so no
+/// proposal, the baseline's included, may name them.
+fn seeds_are_the_hosts(p: &ActionSet) -> Result<(), String> {
+    for (i, a) in p.actions.iter().enumerate() {
+        if let Some(key) = ["seed_start", "seeds"].into_iter().find(|k| a.params.get(*k).is_some()) {
+            return Err(format!("actions[{i}].params.{key}: episode seeds are the host's (it hands each round its training seeds from seed_pools.training); leave {key} out"));
         }
     }
     Ok(())
@@ -142,6 +149,7 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
     let o = &server.loaded.objective;
     let tools = backend.tool_standings(&server.ledger, &o.suite, o.quality_threshold(), state.champion.as_ref())?;
     let checked = match state.champion {
+        _ if let Err(why) = seeds_are_the_hosts(&proposal) => Err(why),
         None if proposal.strategy_class == "baseline" => Ok(()),
         None => Err("strategy_class: the first round is the baseline (no champion yet); propose strategy_class \"baseline\" with the collect-demos skill".to_string()),
         Some(_) => check(server, &state, &tools, &proposal),
@@ -155,8 +163,13 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
         cost["tokens"] = t.clone();
     }
     let mut controller = External { name: format!("mcp:{}", server.client_name()), proposal: Some(proposal), cost };
-    let mut engine = Engine::start(server.ledger.clone(), server.loaded.clone(), &mut controller, backend.as_mut())?;
     let round = state.round.round;
+    // A start refused (the objective no longer matches the run's) is the round's result, as a
+    // refused step is, not a protocol failure.
+    let mut engine = match Engine::start(server.ledger.clone(), server.loaded.clone(), &mut controller, backend.as_mut()) {
+        Ok(engine) => engine,
+        Err(e) => return Ok(tool_error(&format!("round {round} did not start: {e:#}"))),
+    };
     let mut acceptance = None;
     // The committed round, read once its last effect is in (the next step clears it).
     let mut committed = None;
