@@ -269,7 +269,7 @@ fn init(path: &Path) -> Result<i32> {
             anyhow::anyhow!("cannot create {}: {e}", path.display())
         }
     })?;
-    f.write_all(objective::EXAMPLE.as_bytes())?;
+    f.write_all(objective::example_for(path).as_bytes())?;
     println!("wrote {}; check it with `agentic-robot validate {}`", path.display(), path.display());
     Ok(0)
 }

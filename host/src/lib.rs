@@ -12,6 +12,7 @@ pub mod campaign;
 pub mod cli;
 pub mod crash;
 pub mod digest;
+pub mod document;
 pub mod episode_args;
 pub mod gate;
 pub mod invoke;

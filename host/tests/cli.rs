@@ -43,6 +43,12 @@ fn init_writes_a_valid_example_and_refuses_to_overwrite() {
     std::fs::write(&path, "mine").unwrap();
     bin().args(["init", path.to_str().unwrap()]).assert().code(1).stderr(predicate::str::contains("never overwrites"));
     assert_eq!(std::fs::read_to_string(&path).unwrap(), "mine");
+    // `init x.toml` wrote YAML that `validate` then refused; each extension gets its own format.
+    for name in ["objective.toml", "objective.json"] {
+        let p = dir.path().join(name);
+        bin().args(["init", p.to_str().unwrap()]).assert().success();
+        bin().args(["validate", p.to_str().unwrap()]).assert().success().stdout(predicate::str::starts_with("OK sha256:"));
+    }
 }
 
 #[test]

@@ -47,6 +47,9 @@ fn bad_gate_inputs_name_the_argument() {
     bin().args(["gate", "compare", "--champion", "5/0", "--challenger", "3/4"]).assert().code(2).stderr(predicate::str::contains("N > 0"));
     bin().args(["gate", "wilson", "3/4", "--confidence", "1.2"]).assert().code(1).stderr(predicate::str::contains("confidence = 1.2"));
     bin().args(["gate", "compare", "--champion", "1/2", "--challenger", "1/2", "--margin=-1"]).assert().code(1).stderr(predicate::str::contains("margin = -1"));
+    // --k 4294967295 aborted allocating 34 GB; sizes are bounded where they are parsed.
+    bin().args(["gate", "study", "selection", "--k", "4294967295"]).assert().code(2).stderr(predicate::str::contains("--k").and(predicate::str::contains("2..=10000")));
+    bin().args(["gate", "study", "campaign", "--candidates", "0"]).assert().code(2).stderr(predicate::str::contains("--candidates"));
     // A u64 sum of these wrapped around to 4 and read "inconclusive".
     let huge = json(&["gate", "mcnemar", "--b", "18446744073709551612", "--c", "10"]);
     assert_eq!(huge["method"], "chi2");

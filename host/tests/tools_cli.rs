@@ -19,6 +19,7 @@ fn check_accepts_the_seeded_tools_and_lists_every_broken_one() {
     let out = String::from_utf8(out).unwrap();
     assert!(out.lines().any(|l| l.contains("bad-name.toml: name:")), "{out}");
     assert!(out.lines().any(|l| l.contains("no-timeout.toml: (root):") && l.contains("timeout_s")), "{out}");
+    assert!(out.lines().any(|l| l.contains("huge-timeout.toml: timeout_s:") && l.contains("604800")), "{out}");
     assert!(out.lines().any(|l| l.contains("shell.toml: invoke.argv[0]: executable `bash` is not in allowed_executables")), "{out}");
     // The objective allows `python`, not `python3`: the good fixture is refused too, by name.
     assert!(out.lines().any(|l| l.contains("good.toml: invoke.argv[0]: executable `python3`")), "{out}");

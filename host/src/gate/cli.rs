@@ -104,20 +104,21 @@ enum StudyKind {
         #[arg(long, default_value_t = 0.05)]
         alpha: f64,
         /// Equal challengers per campaign in the false-promotion count.
-        #[arg(long, default_value_t = 27)]
+        #[arg(long, default_value_t = 27, value_parser = clap::value_parser!(u32).range(1..=10_000))]
         candidates: u32,
         /// Paired episodes per look.
-        #[arg(long, default_value_t = 100)]
+        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         look: u32,
         /// Looks a sequential rule may take per challenger (the objective's gate.max_looks).
-        #[arg(long)]
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
         max_looks: Option<u32>,
         #[arg(long)]
         json: bool,
     },
     /// The winner's curse: optimism of best-of-k reads and of margin rules at equal true rates.
     Selection {
-        #[arg(long, default_value_t = 27)]
+        /// Candidates read per selection, 2 to 10,000.
+        #[arg(long, default_value_t = 27, value_parser = clap::value_parser!(u32).range(2..=10_000))]
         k: u32,
         #[arg(long, default_value_t = 200_000)]
         replicates: u64,

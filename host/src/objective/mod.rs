@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::digest::{self, Sha256Hex};
+use crate::document;
 
 /// The objective schema, shipped in the repository and compiled into the binary.
 pub const SCHEMA: &str = include_str!("../../../schemas/objective.schema.json");
@@ -193,6 +194,12 @@ pub enum Evaluator {
         command: Vec<String>,
     },
 }
+
+/// The most seeds one `seeds` field may name (so one look is at most this many per task).
+pub const MAX_SEEDS: u64 = 100_000;
+
+/// Seeds are below 2^32: the backends' generators (numpy's legacy seeding, MuJoCo's) take 32-bit seeds.
+pub const SEED_SPACE: u64 = 1 << 32;
 
 /// The fixed evaluation seeds; every candidate is evaluated on the same ones (paired).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -396,6 +403,19 @@ pub struct Loaded {
     pub run_dir: PathBuf,
 }
 
+/// The example objective in the format `path`'s extension selects: the commented YAML, or the
+/// same objective as TOML (`.toml`) or JSON (`.json`), which carry no comments.
+pub fn example_for(path: &Path) -> String {
+    let value = || document::parse_yaml(EXAMPLE).expect("the shipped example parses");
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("toml") => {
+            format!("# An agentic-robotics objective; `agentic-robot init objective.yaml` writes it with comments.\n{}", toml::to_string_pretty(&value()).expect("the example is TOML-representable"))
+        }
+        Some("json") => serde_json::to_string_pretty(&value()).expect("serializes") + "\n",
+        _ => EXAMPLE.to_owned(),
+    }
+}
+
 /// Reads, parses and fully checks an objective file.
 pub fn load(path: &Path) -> Result<Loaded, ObjectiveError> {
     let bytes = std::fs::read(path).map_err(|source| ObjectiveError::Read { path: path.to_path_buf(), source })?;
@@ -420,29 +440,19 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Loaded, ObjectiveError> {
 fn parse_document(path: &Path, bytes: &[u8]) -> Result<Value, ObjectiveError> {
     let parse_error = |line: usize, column: usize, message: String| ObjectiveError::Parse { path: path.to_path_buf(), line, column, message };
     let text = std::str::from_utf8(bytes).map_err(|e| {
-        let (line, column) = line_column(bytes, e.valid_up_to());
+        let (line, column) = document::line_column(bytes, e.valid_up_to());
         parse_error(line, column, "file is not UTF-8".into())
     })?;
     let is_toml = path.extension().is_some_and(|e| e == "toml");
     if is_toml {
+        document::check_bounds(text).map_err(|r| parse_error(r.line, r.column, r.message))?;
         toml::from_str::<Value>(text).map_err(|e| {
-            let (line, column) = e.span().map_or((1, 1), |s| line_column(bytes, s.start));
+            let (line, column) = e.span().map_or((1, 1), |s| document::line_column(bytes, s.start));
             parse_error(line, column, e.message().to_string())
         })
     } else {
-        serde_norway::from_str::<Value>(text).map_err(|e| {
-            let (line, column) = e.location().map_or((1, 1), |l| (l.line(), l.column()));
-            parse_error(line, column, e.to_string())
-        })
+        document::parse_yaml(text).map_err(|r| parse_error(r.line, r.column, r.message))
     }
-}
-
-/// 1-based line and column of a byte offset.
-fn line_column(bytes: &[u8], offset: usize) -> (usize, usize) {
-    let before = &bytes[..offset.min(bytes.len())];
-    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
-    let column = before.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
-    (line, column)
 }
 
 fn validator() -> &'static jsonschema::Validator {
@@ -529,9 +539,14 @@ fn strings(value: Option<&Value>) -> Vec<String> {
     value.and_then(Value::as_array).map_or_else(Vec::new, |a| a.iter().filter_map(|s| s.as_str().map(str::to_owned)).collect())
 }
 
+/// The seeds a `seeds` field names, or `None` where the schema refuses it (a range too long to
+/// list or past the seed space is never expanded: these checks run before the schema's verdict).
 fn seeds_of(value: Option<&Value>) -> Option<Vec<u64>> {
     let seeds: Seeds = serde_json::from_value(value?.clone()).ok()?;
-    Some(seeds.to_vec())
+    match seeds {
+        Seeds::Range { start, count } if count > MAX_SEEDS || start.saturating_add(count) > SEED_SPACE => None,
+        seeds => Some(seeds.to_vec()),
+    }
 }
 
 fn tasks_of(section: Option<&Value>) -> Vec<String> {
@@ -581,6 +596,11 @@ fn check_seed_pools(root: &Value, problems: &mut Vec<Problem>) {
     };
     let (eval, train) = (pools.evaluation, pools.training);
     let show = |r: &SeedRange| format!("{}..{}", r.start, r.end());
+    for (pool, name) in [(eval, "evaluation"), (train, "training")] {
+        if pool.end() > SEED_SPACE {
+            problems.push(Problem::new(format!("seed_pools.{name}"), format!("{} ends past 2^32; the backends' generators take 32-bit seeds", show(&pool))));
+        }
+    }
     if eval.overlaps(&train) {
         problems.push(Problem::new("seed_pools.training", format!("{} overlaps the evaluation pool {}; training data must never come from evaluation episodes", show(&train), show(&eval))));
     }

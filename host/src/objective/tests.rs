@@ -181,3 +181,52 @@ fn evaluation_blocks_are_disjoint_shifts_of_the_seeds_inside_the_pool() {
     let sparse = yaml(&MINIMAL.replace("seeds: [0, 1, 2]", "seeds: [0, 10]").replace("episodes: 3", "episodes: 2")).unwrap().objective;
     assert_eq!(sparse.block_seeds(1), Some(vec![11, 21]));
 }
+
+/// Inputs a fuzzer found: each is refused by field, quickly, without expanding anything.
+#[test]
+fn hostile_sizes_are_refused_by_field() {
+    let with = |line: &str| format!("{}{line}\n", MINIMAL.replace("seeds: [0, 1, 2]\n", "").replace("episodes: 3\n", ""));
+    let fields = |text: &str| problems(text).into_iter().map(|p| p.field).collect::<Vec<_>>();
+    // A seed count of 2^64-1 panicked (the range was collected); 10^12 aborted on allocation.
+    for count in [u64::MAX, 1_000_000_000_000, MAX_SEEDS + 1] {
+        let f = fields(&with(&format!("seeds: {{start: 0, count: {count}}}\nepisodes: 3")));
+        assert!(f.contains(&"seeds".to_string()), "count {count}: {f:?}");
+    }
+    assert!(fields(&with("seeds: {start: 18446744073709551615, count: 5}\nepisodes: 5")).contains(&"seeds".to_string()), "start + count past u64 is refused, not wrapped");
+    assert!(fields(&with("seeds: [4294967296]\nepisodes: 1")).contains(&"seeds".to_string()), "seeds are 32-bit");
+    // A 10 MB task name made one round write over 1 GB.
+    let long = "t".repeat(129);
+    assert!(fields(&format!("{MINIMAL}tasks: [{long}]\n")).contains(&"tasks[0]".to_string()));
+    assert!(fields(&format!("{MINIMAL}tasks: [\"a b\"]\n")).contains(&"tasks[0]".to_string()), "a task id has no spaces");
+    assert!(fields(&format!("{MINIMAL}seed_pools: {{evaluation: {{start: 0, count: 100}}, training: {{start: 4294967290, count: 100}}}}\n")).contains(&"seed_pools.training".to_string()));
+    assert!(fields(&MINIMAL.replace("budget: {max_rounds: 3}", "budget: {max_rounds: 10000000}")).contains(&"budget.max_rounds".to_string()));
+}
+
+#[test]
+fn duplicate_keys_are_refused_not_last_one_wins() {
+    let doubled = format!("{MINIMAL}target: 0.1\n");
+    match yaml(&doubled) {
+        Err(ObjectiveError::Parse { message, .. }) => assert!(message.contains("duplicate key `target`"), "{message}"),
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_flood_of_unclosed_brackets_is_refused_before_parsing() {
+    let flood = format!("{MINIMAL}x: {}\n", "[ ".repeat(100_000));
+    match yaml(&flood) {
+        Err(ObjectiveError::Parse { message, .. }) => assert!(message.contains("`[`/`{`"), "{message}"),
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+}
+
+#[test]
+fn the_example_in_every_format_is_the_same_objective() {
+    let yaml = parse(Path::new("/o/objective.yaml"), example_for(Path::new("x.yaml")).as_bytes()).unwrap();
+    for name in ["x.toml", "x.json"] {
+        let text = example_for(Path::new(name));
+        let other = parse(&Path::new("/o").join(name), text.as_bytes()).unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
+        assert_eq!(other.objective, yaml.objective, "{name}");
+    }
+    assert!(example_for(Path::new("x.toml")).starts_with("# "));
+}

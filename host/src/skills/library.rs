@@ -185,7 +185,7 @@ pub fn read_manifest(dir: &Path) -> Result<(Manifest, String, String), Problem> 
     let p = |field: &str, reason: String| Problem { skill: folder.clone(), field: field.into(), reason };
     let text = std::fs::read_to_string(dir.join(MANIFEST)).map_err(|e| p(MANIFEST, format!("cannot read: {e}")))?;
     let (front, body) = split_frontmatter(&text).ok_or_else(|| p(MANIFEST, "no YAML frontmatter between --- lines".into()))?;
-    let manifest: Manifest = serde_norway::from_str(front).map_err(|e| p("frontmatter", e.to_string()))?;
+    let manifest: Manifest = crate::document::from_yaml(front).map_err(|e| p("frontmatter", e.message))?;
     let body = body.to_string();
     Ok((manifest, text, body))
 }
