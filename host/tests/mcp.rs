@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use agentic_robotics::ledger::{EventKind, Ledger};
+use agentic_robotics::mcp;
 use serde_json::{Value, json};
 
 fn repo() -> PathBuf {
@@ -29,12 +30,15 @@ fn scripted_run(dir: &Path) -> PathBuf {
 /// Sends `lines` to a server on `run`, closes stdin, and returns every reply by id (and the
 /// id-less ones under `null`), checking that stdout held nothing but protocol messages.
 fn exchange(run: &Path, lines: &[String]) -> Vec<Value> {
+    exchange_bytes(run, lines.iter().flat_map(|l| format!("{l}\n").into_bytes()).collect())
+}
+
+/// [`exchange`] with raw bytes on stdin.
+fn exchange_bytes(run: &Path, input: Vec<u8>) -> Vec<Value> {
     let mut child =
         Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["mcp", "--run", run.to_str().unwrap()]).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
     let mut stdin = child.stdin.take().unwrap();
-    for l in lines {
-        writeln!(stdin, "{l}").unwrap();
-    }
+    stdin.write_all(&input).unwrap();
     drop(stdin);
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -103,6 +107,38 @@ fn every_protocol_error_gets_its_json_rpc_code() {
     let events = Ledger::open_read_only(&run).unwrap().events().unwrap();
     assert!(events.iter().any(|e| matches!(&e.kind, EventKind::ToolCallRefused { tool, caller, .. } if tool == "evaluator" && caller == "mcp")), "the attempt to measure is logged");
     assert!(events.iter().any(|e| matches!(&e.kind, EventKind::ToolCallRefused { tool, caller, reason } if tool == "trainer" && caller == "mcp" && reason.contains("steps"))));
+}
+
+#[test]
+fn no_input_ends_the_server_and_a_flood_of_calls_is_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 3);
+    let text =
+        std::fs::read_to_string(&obj).unwrap().replace("allowed_executables: [python]", &format!("allowed_executables: [python, python3]\ntools: {}", repo().join("tests/fixtures/tools").display()));
+    std::fs::write(&obj, text).unwrap();
+    common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "0"]).assert().success();
+    let run = common::run_dir(dir.path());
+
+    // One line of invalid UTF-8 ended the server (stdin was read with `lines()?`).
+    let mut input = format!("{}\n", init(1, "2025-11-25")).into_bytes();
+    input.extend_from_slice(b"{\"jsonrpc\":\"2.0\",\"id\":2,\"method\":\"ping\xff\"}\n");
+    // Then ten calls at once of a tool that hangs until its 0.5 s timeout.
+    let flood = mcp::MAX_CALLS_IN_FLIGHT as u64 + 6;
+    for id in 0..flood {
+        input.extend(format!("{}\n", req(100 + id, "tools/call", json!({ "name": "forker", "arguments": { "mode": "hang" } }))).into_bytes());
+    }
+    input.extend(format!("{}\n", req(3, "ping", json!({}))).into_bytes());
+    let replies = exchange_bytes(&run, input);
+    let parse_errors: Vec<&Value> = replies.iter().filter(|r| r["id"].is_null()).collect();
+    assert_eq!(parse_errors.len(), 1, "{replies:#?}");
+    assert_eq!(parse_errors[0]["error"]["code"], -32700);
+    assert!(parse_errors[0]["error"]["message"].as_str().unwrap().contains("not UTF-8"));
+    assert_eq!(by_id(&replies, json!(3))["result"], json!({}), "the server went on after the bad line");
+    let busy = (100..100 + flood).filter(|&id| by_id(&replies, json!(id))["error"]["code"] == -32001).count();
+    let ran = (100..100 + flood).filter(|&id| by_id(&replies, json!(id))["result"]["isError"] == true).count();
+    assert_eq!((ran, busy), (mcp::MAX_CALLS_IN_FLIGHT, 6), "{replies:#?}");
+    let why = by_id(&replies, json!(100 + flood - 1))["error"]["message"].as_str().unwrap().to_string();
+    assert!(why.contains("server busy"), "{why}");
 }
 
 /// A metaworld run on one task, ten seeds, created but not started.

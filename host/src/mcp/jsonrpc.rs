@@ -11,8 +11,54 @@ pub const INVALID_REQUEST: i64 = -32600;
 pub const METHOD_NOT_FOUND: i64 = -32601;
 pub const INVALID_PARAMS: i64 = -32602;
 pub const INTERNAL_ERROR: i64 = -32603;
+/// This server: a `tools/call` past the in-flight bound (an implementation-defined server error).
+pub const SERVER_BUSY: i64 = -32001;
 /// MCP: `resources/read` of a URI the server does not have.
 pub const RESOURCE_NOT_FOUND: i64 = -32002;
+
+/// The longest message line read; a longer one is answered `-32700` and skipped, never buffered.
+pub const MAX_LINE_BYTES: usize = 16 << 20;
+
+/// Reads the next line of `input` as one message: `Ok(None)` at end of input, `Ok(Some(Err(reply)))`
+/// for a line that cannot be a message (over [`MAX_LINE_BYTES`], or not UTF-8), which is consumed
+/// whole so the next line is read cleanly.
+pub fn read_line(input: &mut impl std::io::BufRead) -> std::io::Result<Option<Result<String, Value>>> {
+    let mut line = Vec::new();
+    let mut too_long = false;
+    let mut any = false;
+    loop {
+        let chunk = input.fill_buf()?;
+        if chunk.is_empty() {
+            break;
+        }
+        any = true;
+        let (take, done) = match chunk.iter().position(|&b| b == b'\n') {
+            Some(i) => (i + 1, true),
+            None => (chunk.len(), false),
+        };
+        if !too_long {
+            line.extend_from_slice(&chunk[..take]);
+            if line.len() > MAX_LINE_BYTES + 1 {
+                too_long = true;
+                line = Vec::new();
+            }
+        }
+        input.consume(take);
+        if done {
+            break;
+        }
+    }
+    if !any {
+        return Ok(None);
+    }
+    if too_long {
+        return Ok(Some(Err(error(Value::Null, PARSE_ERROR, &format!("parse error: a message line is longer than {MAX_LINE_BYTES} bytes"), None))));
+    }
+    while line.last().is_some_and(|b| *b == b'\n' || *b == b'\r') {
+        line.pop();
+    }
+    Ok(Some(String::from_utf8(line).map_err(|e| error(Value::Null, PARSE_ERROR, &format!("parse error: the line is not UTF-8 (invalid byte at offset {})", e.utf8_error().valid_up_to()), None))))
+}
 
 /// One incoming line, classified.
 #[derive(Debug, Clone, PartialEq)]
@@ -103,6 +149,24 @@ mod tests {
         assert_eq!(code(parse(r#"{"jsonrpc":"2.0","id":"a","method":7}"#)), (json!("a"), INVALID_REQUEST));
         assert_eq!(code(parse(r#"{"jsonrpc":"2.0","id":5,"method":"tools/list","params":[1]}"#)), (json!(5), INVALID_PARAMS));
         assert_eq!(code(parse(r#"{"jsonrpc":"2.0","id":6}"#)), (json!(6), INVALID_REQUEST));
+    }
+
+    #[test]
+    fn lines_that_cannot_be_messages_are_answered_and_skipped() {
+        let mut big = vec![b'x'; MAX_LINE_BYTES + 10];
+        big.push(b'\n');
+        let mut input: Vec<u8> = b"{\"a\":1}\r\n\xff\xfe bad\n".to_vec();
+        input.extend_from_slice(&big);
+        input.extend_from_slice(b"last");
+        let mut reader = std::io::BufReader::with_capacity(4096, &input[..]);
+        assert_eq!(read_line(&mut reader).unwrap(), Some(Ok("{\"a\":1}".to_string())));
+        let not_utf8 = read_line(&mut reader).unwrap().unwrap().unwrap_err();
+        assert_eq!(not_utf8["error"]["code"], PARSE_ERROR);
+        assert!(not_utf8["error"]["message"].as_str().unwrap().contains("not UTF-8"));
+        let long = read_line(&mut reader).unwrap().unwrap().unwrap_err();
+        assert!(long["error"]["message"].as_str().unwrap().contains("longer than"));
+        assert_eq!(read_line(&mut reader).unwrap(), Some(Ok("last".to_string())), "the line after a skipped one is read whole");
+        assert_eq!(read_line(&mut reader).unwrap(), None);
     }
 
     #[test]

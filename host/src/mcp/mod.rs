@@ -10,6 +10,9 @@
 //! - Every malformed message gets its JSON-RPC error (`jsonrpc`); an unknown method `-32601`;
 //!   wrong params `-32602`; a tool's argument-validation failure is a *result* with
 //!   `isError: true` naming the argument.
+//! - No input ends the server: a line that is not UTF-8 or longer than 16 MiB is answered
+//!   `-32700` and skipped; at most `MAX_CALLS_IN_FLIGHT` calls run at once and the rest are
+//!   refused with `-32001` (server busy), never queued without bound.
 //! - `tools/call` runs on its own thread, so `ping` and `notifications/cancelled` are served
 //!   while it runs; a cancelled call's process is killed, its envelope (in the run's call log)
 //!   says `cancelled`, and, as the spec asks, no response is sent for it.
@@ -30,7 +33,7 @@ pub mod controller;
 pub mod jsonrpc;
 
 use std::collections::HashMap;
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -50,6 +53,9 @@ use jsonrpc::Incoming;
 pub const PROTOCOL_VERSION: &str = "2025-11-25";
 /// Revisions whose handshake this server also speaks (a client asking for one gets it back).
 pub const SUPPORTED_VERSIONS: &[&str] = &["2025-11-25", "2025-06-18", "2025-03-26"];
+/// `tools/call`s served at once. Each may hold a CPython worker or a skill instance, so a flood
+/// of calls is refused (`SERVER_BUSY`) past this many instead of starting one process each.
+pub const MAX_CALLS_IN_FLIGHT: usize = 4;
 /// Tools per `tools/list` page.
 pub const PAGE_SIZE: usize = 8;
 
@@ -132,6 +138,12 @@ impl Server {
             Incoming::Request { id, method, params } => {
                 let started = Instant::now();
                 if method == "tools/call" && self.initialized() {
+                    let in_flight = self.in_flight.lock().expect("in-flight lock").len();
+                    if in_flight >= MAX_CALLS_IN_FLIGHT {
+                        let why = format!("server busy: {in_flight} tool calls are running, the most this server runs at once; retry when one has answered");
+                        self.send(&jsonrpc::error(id, jsonrpc::SERVER_BUSY, &why, Some(json!({ "in_flight": in_flight, "max": MAX_CALLS_IN_FLIGHT }))));
+                        return None;
+                    }
                     return Some(self.spawn_call(id, params, started));
                 }
                 let reply = match self.request(&id, &method, &params) {
@@ -293,12 +305,13 @@ pub fn serve(run_dir: &Path) -> Result<()> {
     let server = Server::open(run_dir, sink)?;
     eprintln!("agentic-robot mcp: serving run {} on stdio (MCP {PROTOCOL_VERSION})", run_dir.display());
     let mut calls = Vec::new();
-    for line in std::io::stdin().lock().lines() {
-        let line = line.context("reading stdin")?;
-        if line.trim().is_empty() {
-            continue;
+    let mut stdin = std::io::stdin().lock();
+    while let Some(line) = jsonrpc::read_line(&mut stdin).context("reading stdin")? {
+        match line {
+            Err(reply) => server.send(&reply),
+            Ok(line) if line.trim().is_empty() => {}
+            Ok(line) => calls.extend(server.handle_line(&line)),
         }
-        calls.extend(server.handle_line(&line));
         calls.retain(|c: &std::thread::JoinHandle<()>| !c.is_finished());
     }
     // stdin closed: answer what is in flight (a client that wants it stopped sends SIGTERM, and
