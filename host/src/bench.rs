@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 
-use crate::campaign::{self, RunOptions};
+use crate::campaign;
 use crate::ledger::Ledger;
 use crate::round::Phase;
 
@@ -324,29 +324,63 @@ fn resume(sizes: &[u64], samples: usize, json: bool) -> Result<i32> {
     Ok(0)
 }
 
-/// Builds a run with `n` committed rounds (durably, as a real run would).
+/// Builds a run with `n` committed rounds (durably, as a real run would): the engine, the
+/// scripted backend and its gate, driven by [`Rotation`] so no class ever closes, one look per
+/// challenger, and pools and budgets sized so nothing ends the run before round `n`.
 fn build_ledger(dir: &Path, n: u64) -> Result<std::path::PathBuf> {
-    let text = crate::objective::EXAMPLE
-        .replace("max_rounds: 12", &format!("max_rounds: {}", n + 100))
-        .replace("tasks: [reach, push]", "tasks: [reach]")
-        .replace("seeds: { start: 0, count: 50 }", "seeds: { start: 0, count: 10 }")
-        .replace("episodes: 100", "episodes: 10")
-        .replace("max_episodes: 5000", "max_episodes: 100000000")
-        .replace("max_wall_time_s: 3600", "max_wall_time_s: 1000000")
-        .replace("target: 0.8", "target: 1.0")
-        .replace("comparison: \">=\"", "comparison: \">\"");
+    let mut text = crate::objective::EXAMPLE.to_string();
+    for (from, to) in [
+        ("max_rounds: 12", format!("max_rounds: {}", n + 100)),
+        ("tasks: [reach, push]", "tasks: [reach]".into()),
+        ("seeds: { start: 0, count: 50 }", "seeds: { start: 0, count: 10 }".into()),
+        ("episodes: 100", "episodes: 10".into()),
+        ("evaluation: { start: 0, count: 100000 }", format!("evaluation: {{ start: 0, count: {} }}", 10 * (n + 100))),
+        ("training: { start: 100000, count: 900000 }", format!("training: {{ start: {}, count: 1000 }}", 10 * (n + 100))),
+        ("max_looks: 12", "max_looks: 1".into()),
+        ("max_episodes: 40000", "max_episodes: 1000000000000".into()),
+        ("max_wall_time_s: 3600", "max_wall_time_s: 100000000".into()),
+        ("target: 0.8", "target: 1.0".into()),
+        ("comparison: \">=\"", "comparison: \">\"".into()),
+    ] {
+        if !text.contains(from) {
+            bail!("the benchmark's objective no longer has `{from}` to replace (the example objective changed)");
+        }
+        text = text.replace(from, &to);
+    }
     let obj = dir.join("objective.yaml");
     std::fs::write(&obj, text)?;
     let (ledger, loaded) = campaign::create(&obj)?;
     let run = loaded.run_dir.clone();
     let phases = n * Phase::ALL.len() as u64;
-    let opts = RunOptions { max_phases: Some(phases), quiet: true };
-    campaign::drive(ledger, loaded, &opts)?;
+    let mut controller = Rotation::default();
+    let mut backend = campaign::backend_for(&loaded, &ledger)?;
+    let outcome = crate::round::Engine::start(ledger, loaded, &mut controller, backend.as_mut())?.run(Some(phases), |_, _| {})?;
     let rounds = Ledger::open_read_only(&run)?.state()?.round.round;
     if rounds != n {
-        bail!("benchmark ledger has {rounds} rounds, wanted {n}");
+        bail!("benchmark ledger has {rounds} rounds, wanted {n} ({outcome:?})");
     }
     Ok(run)
+}
+
+/// The benchmark's controller: the baseline, then the scripted classes in turn, for ever (the
+/// autopilot would rightly close them and stop for a person long before 10,000 rounds).
+#[derive(Default)]
+struct Rotation {
+    next: usize,
+}
+
+impl crate::round::Controller for Rotation {
+    fn name(&self) -> String {
+        "bench-rotation".into()
+    }
+
+    fn analyze(&mut self, ctx: &crate::round::RoundContext<'_>) -> Result<crate::round::ActionSet> {
+        let class = if ctx.state.champion.is_none() { "baseline" } else { crate::scripted::CLASSES[self.next % crate::scripted::CLASSES.len()].0 };
+        self.next += 1;
+        let skill = if class == "baseline" { "collect-demos" } else { class };
+        let action = crate::round::Action { skill: skill.into(), tool: "recorder".into(), params: serde_json::Value::Null };
+        Ok(crate::round::ActionSet { actions: vec![action], strategy_class: class.into(), rationale: "benchmark rotation".into() })
+    }
 }
 
 fn copy_dir(from: &Path, to: &Path) -> Result<()> {

@@ -15,7 +15,7 @@ use crate::ledger::{FORMAT_VERSION, Header, Ledger, now_us};
 use crate::metaworld::MetaWorldBackend;
 use crate::objective::{self, BackendKind, Loaded};
 use crate::registry::{Kind, Status, rank};
-use crate::round::{Action, ActionSet, Backend, Controller, Engine, ExitRecord, Phase, RoundContext, RunState, Step, ToolStanding};
+use crate::round::{Action, ActionSet, Backend, Controller, Engine, NeedsPerson, Phase, RoundContext, RunState, Step, ToolStanding};
 use crate::scripted::{self, ScriptedBackend};
 use crate::skills::library::Lifecycle;
 
@@ -77,16 +77,17 @@ impl Controller for Autopilot {
                 choice => Some((c, choice)),
             }
         });
-        let (class, choice) = chosen.with_context(|| {
+        let Some((class, choice)) = chosen else {
             let closed = closed.iter().map(|(c, why)| format!("{c} is closed ({why})")).collect::<Vec<_>>().join("; ");
-            format!(
+            return Err(NeedsPerson(format!(
                 "no strategy class may run unattended: none of {} is validated or listed in explore_skills, open, and served by a usable tool (deprecated skills never run){}{}{}",
                 self.classes.join(", "),
                 banned.map_or(String::new(), |b| format!("; {b} must be switched away from")),
                 if closed.is_empty() { String::new() } else { format!("; {closed}") },
                 blocked.iter().map(|b| format!("; {b}")).collect::<String>()
-            )
-        })?;
+            ))
+            .into());
+        };
         let mut rationale = format!("{class} ({}): best promotion record ({:.2} smoothed)", standing(class).unwrap_or_default(), rate(class));
         if let Some(b) = banned {
             rationale.push_str(&format!("; switched away from {b} after {} non-improving round(s)", s.stagnation));
@@ -196,12 +197,7 @@ pub struct RunOptions {
 }
 
 /// How a controller process ended.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Outcome {
-    Exited(ExitRecord),
-    /// Stopped by `max_phases`; the run is resumable.
-    Paused,
-}
+pub use crate::round::Outcome;
 
 /// Creates a run from an objective and drives it.
 pub fn run(objective_path: &Path, opts: &RunOptions) -> Result<(PathBuf, Outcome)> {
@@ -218,10 +214,18 @@ pub fn create(objective_path: &Path) -> Result<(Ledger, Loaded)> {
     let abs = std::path::absolute(objective_path).unwrap_or_else(|_| objective_path.to_path_buf());
     let nonce = format!("{}:{}:{}", loaded.digest, now_us(), std::process::id());
     let run_id = format!("run-{}", &crate::digest::sha256(nonce.as_bytes())[7..19]);
-    let header = Header { run_id: run_id.clone(), objective_digest: loaded.digest.clone(), objective_path: abs.to_string_lossy().into_owned(), format_version: FORMAT_VERSION };
     if run_dir.join(crate::ledger::LEDGER_FILE).exists() {
         return Err(crate::ledger::LedgerError::Exists(run_dir).into());
     }
+    // The installation's first run creates its measurement key; the run records which key.
+    let key = crate::measure::signing::Key::for_new_run(&run_dir)?;
+    let header = Header {
+        run_id: run_id.clone(),
+        objective_digest: loaded.digest.clone(),
+        objective_path: abs.to_string_lossy().into_owned(),
+        format_version: FORMAT_VERSION,
+        key_fingerprint: Some(key.fingerprint()),
+    };
     // Keep the exact objective bytes with the run, named by the digest the run is bound to
     // (before the ledger exists, so a crash here leaves no run to resume, only a file to reuse).
     ArtifactStore::open(run_dir.join("artifacts"))?.put(&std::fs::read(objective_path)?)?;
@@ -237,7 +241,38 @@ pub fn resume(run_dir: &Path, opts: &RunOptions) -> Result<Outcome> {
         return Ok(Outcome::Exited(exit));
     }
     let loaded = bound_objective(&ledger)?;
+    refuse_unsound(&ledger, &loaded)?;
     drive(ledger, loaded, opts)
+}
+
+/// A ledger is driven forward only if replay accepts it and it is not behind its own history:
+/// every notebook row this run committed (the notebook lives outside the run directory) must
+/// name a round the ledger committed, under the same commit key. That bounds a rollback (a
+/// run folder restored from an older copy, `ledger.tip` deleted with it) to the round in
+/// flight: losing a whole committed round, or re-running one differently, is refused.
+pub fn refuse_unsound(ledger: &Ledger, loaded: &Loaded) -> Result<()> {
+    let run = ledger.run_dir().display().to_string();
+    let inspect = format!("inspect it with `agentic-robot replay {run}` and `agentic-robot export {run}`; it is not driven forward");
+    let snapshot = crate::replay::Snapshot::read(ledger).with_context(|| format!("run {run}: its ledger does not read whole; {inspect}"))?;
+    if let Err(v) = crate::replay::check(&snapshot) {
+        anyhow::bail!("run {run}: its ledger fails replay ({v}); {inspect}");
+    }
+    let keys: std::collections::BTreeMap<u64, &str> = snapshot.receipts.iter().filter(|r| r.phase == Phase::ReadyToScore).map(|r| (r.round, r.key.as_str())).collect();
+    let notebook = loaded.objective.notebook_path(&loaded.path);
+    for row in crate::notebook::read(&notebook)?.iter().filter(|r| r.run_id.as_deref() == Some(snapshot.header.run_id.as_str())) {
+        let (Some(round), Some(key)) = (row.round, row.commit_key.as_deref()) else { continue };
+        match keys.get(&round) {
+            Some(k) if *k == key => {}
+            Some(k) => anyhow::bail!(
+                "run {run}: the notebook {} records round {round} under commit key {key}, the ledger under {k}: the ledger is not the history that wrote the notebook; {inspect}",
+                notebook.display()
+            ),
+            None => {
+                anyhow::bail!("run {run}: the notebook {} records round {round} of this run committed, but the ledger has no such round (restored from an older copy?); {inspect}", notebook.display())
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The objective a run is bound to, parsed from the exact bytes it stored at creation
@@ -258,7 +293,7 @@ pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcom
     let objective = loaded.objective.clone();
     let mut engine = Engine::start(ledger, loaded, &mut controller, backend.as_mut())?;
     let quiet = opts.quiet;
-    let exit = engine.run(opts.max_phases, |step, state| {
+    engine.run(opts.max_phases, |step, state| {
         if quiet {
             return;
         }
@@ -270,8 +305,7 @@ pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcom
             }
             _ => {}
         }
-    })?;
-    Ok(exit.map_or(Outcome::Paused, Outcome::Exited))
+    })
 }
 
 /// The backend the objective names, for a run whose ledger is `ledger`.
@@ -333,9 +367,12 @@ mod tests {
     use super::*;
     use crate::round::{Champion, SkillEvidence};
 
+    /// The example objective exploring `explore` (comma-separated; empty: none, which
+    /// `validate` refuses but a state edited by hand could still present).
     fn objective(explore: &str) -> objective::Objective {
-        let text = objective::EXAMPLE.replace("explore_skills: [continue-training, collect-demos, dagger-relabel]", &format!("explore_skills: [{explore}]"));
-        objective::parse(Path::new("objective.yaml"), text.as_bytes()).unwrap().objective
+        let mut o = objective::parse(Path::new("objective.yaml"), objective::EXAMPLE.as_bytes()).unwrap().objective;
+        o.explore_skills = explore.split(',').map(str::trim).filter(|s| !s.is_empty()).map(str::to_owned).collect();
+        o
     }
 
     fn state_with(lifecycles: &[(&str, Lifecycle)]) -> RunState {
@@ -437,8 +474,9 @@ mod tests {
         let explored = choose(&objective("dagger-relabel, continue-training"), &state_with(&[("continue-training", Lifecycle::Deprecated)])).unwrap();
         assert_eq!(explored.strategy_class, "dagger-relabel");
         assert!(explored.rationale.contains("allowed for exploration by the objective"), "{}", explored.rationale);
-        let none = choose(&objective(""), &state_with(&[])).unwrap_err().to_string();
-        assert!(none.contains("none of continue-training, collect-demos, dagger-relabel is validated or listed in explore_skills"), "{none}");
+        let none = choose(&objective(""), &state_with(&[])).unwrap_err();
+        let NeedsPerson(why) = none.downcast_ref::<NeedsPerson>().expect("a named stop, not a failure");
+        assert!(why.contains("none of continue-training, collect-demos, dagger-relabel is validated or listed in explore_skills"), "{why}");
         // The baseline needs no skill standing: it is the host's round 0.
         let mut fresh = state_with(&[]);
         fresh.champion = None;

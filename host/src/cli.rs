@@ -195,14 +195,12 @@ fn dispatch(command: Command) -> Result<i32> {
             let run_dir = crate::objective::load(&objective).map(|l| l.run_dir).unwrap_or_else(|_| PathBuf::from("RUN"));
             on_interrupt_say_resume(&run_dir);
             let (run_dir, outcome) = campaign::run(&objective, &opts.options())?;
-            report_outcome(&run_dir, &outcome);
-            Ok(0)
+            Ok(report_outcome(&run_dir, &outcome))
         }
         Command::Resume { run, opts } => {
             on_interrupt_say_resume(&run);
             let outcome = campaign::resume(&run, &opts.options())?;
-            report_outcome(&run, &outcome);
-            Ok(0)
+            Ok(report_outcome(&run, &outcome))
         }
         Command::Status { run, json } => status(&run, json),
         Command::Export { run, out, .. } => export(&run, out.as_deref()),
@@ -229,11 +227,23 @@ fn dispatch(command: Command) -> Result<i32> {
     }
 }
 
-fn report_outcome(run_dir: &Path, outcome: &Outcome) {
+/// Exit code of a run that stopped because a person must act ([`Outcome::NeedsPerson`]).
+pub const NEEDS_PERSON: i32 = 4;
+
+/// Says how the drive ended; returns the process's exit code.
+fn report_outcome(run_dir: &Path, outcome: &Outcome) -> i32 {
+    let run = run_dir.display();
     match outcome {
-        Outcome::Exited(exit) => println!("{}: {} ({})", run_dir.display(), serde_json::to_value(exit.reason).expect("serializes").as_str().unwrap_or("EXIT"), exit.detail),
-        Outcome::Paused => println!("{}: paused; continue with `agentic-robot resume {}`", run_dir.display(), run_dir.display()),
+        Outcome::Exited(exit) => println!("{run}: {} ({})", serde_json::to_value(exit.reason).expect("serializes").as_str().unwrap_or("EXIT"), exit.detail),
+        Outcome::Paused => println!("{run}: paused; continue with `agentic-robot resume {run}`"),
+        Outcome::NeedsPerson(why) => {
+            println!(
+                "{run}: NEEDS_PERSON: {why}.\nAdd a skill to the library (a new objective may list it in explore_skills), or propose the next round yourself over MCP (`agentic-robot mcp --run {run}`, tool round.run); then `agentic-robot resume {run}`."
+            );
+            return NEEDS_PERSON;
+        }
     }
+    0
 }
 
 fn validate(path: &Path, json: bool) -> Result<i32> {
@@ -276,6 +286,9 @@ fn init(path: &Path) -> Result<i32> {
 
 fn status(run: &Path, json: bool) -> Result<i32> {
     let ledger = Ledger::open_read_only(run)?;
+    if ledger.is_recovered_copy() {
+        eprintln!("note: {} was not closed cleanly (its process was killed?); this is its last committed state, and `agentic-robot resume` recovers the file itself", run.display());
+    }
     let header = ledger.header()?;
     let state = ledger.state()?;
     let phase = state.next_phase().map_or("EXITED", |p| p.as_str());

@@ -195,6 +195,11 @@ pub enum EventKind {
         caller: String,
         reason: String,
     },
+    /// The controller could not choose a round (every class closed, or none may run
+    /// unattended); the run stopped before ANALYZE and resumes there.
+    NeedsPerson {
+        reason: String,
+    },
 }
 
 /// Why a run ended. Interruption is never an exit.
@@ -326,6 +331,10 @@ pub struct Header {
     pub objective_digest: Sha256Hex,
     pub objective_path: String,
     pub format_version: u64,
+    /// The fingerprint of the measurement key the run signs with (`key:` + 16 hex digits);
+    /// absent in runs created before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub key_fingerprint: Option<String>,
 }
 
 /// The tip witness written beside the ledger after each round boundary.
@@ -345,6 +354,8 @@ pub enum LedgerError {
     Exists(PathBuf),
     #[error("ledger {path} cannot be opened, the file is damaged (truncated or overwritten?): {reason}")]
     Damaged { path: PathBuf, reason: String },
+    #[error("ledger {0} was not closed cleanly (its writer was killed or ran out of disk); `resume` recovers it")]
+    NotClosedCleanly(PathBuf),
     #[error("ledger {path} lost committed transactions: its tip witness records event {tip_seq}, but {found}")]
     LostCommits { path: PathBuf, tip_seq: u64, found: String },
     #[error("ledger format {found} is not the supported format {FORMAT_VERSION}")]
@@ -382,6 +393,9 @@ pub struct Ledger {
 enum Db {
     Write(redb::Database),
     Read(redb::ReadOnlyDatabase),
+    /// A private copy of a ledger that was not closed cleanly (a kill, ENOSPC), recovered to
+    /// its last committed transaction; read-only commands read it and never touch the run.
+    Recovered(redb::Database, #[allow(dead_code)] tempfile::TempPath),
 }
 
 impl Ledger {
@@ -438,13 +452,24 @@ impl Ledger {
         Ok(ledger)
     }
 
-    /// Opens an existing run for reading only (status, export, replay).
+    /// Opens an existing run for reading only (status, export, replay, verify, report). A ledger
+    /// whose writer died without closing it is read as of its last committed transaction, from
+    /// a recovered private copy: a crash is not damage, and reading never writes to the run.
     pub fn open_read_only(run_dir: &Path) -> Result<Ledger> {
         let path = existing(run_dir)?;
-        let db = guarded(run_dir, || builder().open_read_only(&path))?;
-        let ledger = Ledger { db: std::sync::Arc::new(Db::Read(db)), run_dir: absolute(run_dir) };
+        let db = match guarded(run_dir, || builder().open_read_only(&path)) {
+            Ok(db) => Db::Read(db),
+            Err(LedgerError::NotClosedCleanly(_)) => recovered_copy(run_dir, &path)?,
+            Err(e) => return Err(e),
+        };
+        let ledger = Ledger { db: std::sync::Arc::new(db), run_dir: absolute(run_dir) };
         ledger.check()?;
         Ok(ledger)
+    }
+
+    /// Whether this handle reads a recovered copy (the writer stopped without closing the file).
+    pub fn is_recovered_copy(&self) -> bool {
+        matches!(&*self.db, Db::Recovered(..))
     }
 
     /// The run folder, absolute (resolved at open against the working directory of that moment),
@@ -552,6 +577,7 @@ impl Ledger {
         let txn = match &*self.db {
             Db::Write(db) => db.begin_read(),
             Db::Read(db) => db.begin_read(),
+            Db::Recovered(db, _) => db.begin_read(),
         }
         .map_err(LedgerError::storage)?;
         f(&txn)
@@ -701,9 +727,20 @@ fn existing(run_dir: &Path) -> Result<PathBuf> {
     if path.exists() { Ok(path) } else { Err(LedgerError::Missing(run_dir.to_path_buf())) }
 }
 
+/// Copies the ledger file to a private temporary file and opens that copy for writing, which
+/// lets the storage engine roll it back to its last committed transaction.
+fn recovered_copy(run_dir: &Path, path: &Path) -> Result<Db> {
+    let copy = tempfile::Builder::new().prefix("agentic-robotics-ledger-").tempfile().map_err(LedgerError::storage)?.into_temp_path();
+    std::fs::copy(path, &copy).map_err(LedgerError::storage)?;
+    let db = guarded(run_dir, || builder().open(&copy))?;
+    Ok(Db::Recovered(db, copy))
+}
+
 fn open_error(run_dir: &Path, e: redb::DatabaseError) -> LedgerError {
     match e {
         redb::DatabaseError::DatabaseAlreadyOpen => LedgerError::Locked(run_dir.to_path_buf()),
+        // A read-only open of a file whose writer died: it needs the recovery a writer does.
+        redb::DatabaseError::RepairAborted => LedgerError::NotClosedCleanly(run_dir.join(LEDGER_FILE)),
         other => LedgerError::Damaged { path: run_dir.join(LEDGER_FILE), reason: other.to_string() },
     }
 }

@@ -212,6 +212,10 @@ pub struct RoundRecord {
     pub candidate: Option<Candidate>,
     pub measurement: Option<MeasurementRecord>,
     pub measure_error: Option<String>,
+    /// Why ACT produced no candidate (the skill or backend failed, classified); the round
+    /// then skips MEASURE and scores ERROR.
+    #[serde(default)]
+    pub act_error: Option<ActError>,
     pub score: Option<Score>,
     pub commit_key: Option<Sha256Hex>,
     /// The registry tool this round's candidate is, when the round measures a tool directly.
@@ -285,6 +289,7 @@ impl RoundRecord {
             candidate: None,
             measurement: None,
             measure_error: None,
+            act_error: None,
             score: None,
             commit_key: None,
             tool_under_test: None,
@@ -451,6 +456,45 @@ pub enum Step {
     /// The champion met the target and was evaluated on the acceptance holdout.
     Acceptance(AcceptanceResult),
     Exited(ExitRecord),
+    /// ANALYZE found no round the controller may run; nothing was committed.
+    NeedsPerson(String),
+}
+
+/// How a drive of the engine ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    Exited(ExitRecord),
+    /// Stopped by `max_phases`; the run is resumable.
+    Paused,
+    /// The controller could not choose a round; a person must act (the reason says what), then
+    /// `resume` continues at ANALYZE.
+    NeedsPerson(String),
+}
+
+/// A controller's answer when no round may run unattended: not a failure of the run, which
+/// stops in a named, resumable state ([`Outcome::NeedsPerson`]).
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("needs a person: {0}")]
+pub struct NeedsPerson(pub String);
+
+/// Why ACT produced no candidate: the failure's class (a skill's: `fuel`, `deadline`,
+/// `memory`, `trap`, `skill`, ...; anything else: `backend`) and the whole message.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ActError {
+    pub class: String,
+    pub message: String,
+}
+
+impl ActError {
+    fn of(e: &anyhow::Error) -> ActError {
+        let class = e
+            .chain()
+            .find_map(|c| c.downcast_ref::<crate::skills::runtime::Failure>())
+            .and_then(|f| serde_json::to_value(f).ok())
+            .and_then(|v| v["class"].as_str().map(str::to_owned))
+            .unwrap_or_else(|| "backend".into());
+        ActError { class, message: format!("{e:#}") }
+    }
 }
 
 /// The round engine: drives one run's ledger through phases on behalf of one controller generation.
@@ -492,7 +536,7 @@ impl<'a> Engine<'a> {
             w.put_state(&state)?;
             Ok(generation)
         })?;
-        let key = signing::Key::for_run(ledger.run_dir())?;
+        let key = signing::Key::for_run(ledger.run_dir(), ledger.header()?.key_fingerprint.as_deref())?;
         let engine = Engine { ledger, store, objective, generation, controller, backend, notebook: Vec::new(), key };
         // Before any decision of this generation: the objective it holds must be the one the run
         // bound, and so must the file (an edit is recorded and halts the run).
@@ -537,19 +581,20 @@ impl<'a> Engine<'a> {
     }
 
     /// Runs phases until the run exits (or `max_phases` phases have run).
-    pub fn run(&mut self, max_phases: Option<u64>, mut on_step: impl FnMut(&Step, &RunState)) -> Result<Option<ExitRecord>> {
+    pub fn run(&mut self, max_phases: Option<u64>, mut on_step: impl FnMut(&Step, &RunState)) -> Result<Outcome> {
         let mut done = 0u64;
         loop {
             if max_phases.is_some_and(|m| done >= m) {
-                return Ok(None);
+                return Ok(Outcome::Paused);
             }
             let step = self.step()?;
             let state = self.ledger.state()?;
             on_step(&step, &state);
-            if let Step::Exited(exit) = step {
-                return Ok(Some(exit));
+            match step {
+                Step::Exited(exit) => return Ok(Outcome::Exited(exit)),
+                Step::NeedsPerson(why) => return Ok(Outcome::NeedsPerson(why)),
+                _ => done += 1,
             }
-            done += 1;
         }
     }
 
@@ -586,7 +631,11 @@ impl<'a> Engine<'a> {
         let round = state.round.round;
         match phase {
             Phase::Bind => self.bind(state)?,
-            Phase::Analyze => self.analyze(state)?,
+            Phase::Analyze => {
+                if let Some(why) = self.analyze(state)? {
+                    return Ok(Step::NeedsPerson(why));
+                }
+            }
             Phase::Act => self.act(state)?,
             Phase::Measure => {
                 if let Some(look) = self.measure(state)? {
@@ -748,7 +797,9 @@ impl<'a> Engine<'a> {
         self.commit(state, Phase::Bind, effect, |_, _| Ok(Value::Null))
     }
 
-    fn analyze(&mut self, mut state: RunState) -> Result<()> {
+    /// ANALYZE: the controller's action set, or (returned) why it could choose none, recorded
+    /// as a `needs_person` event with the phase left open.
+    fn analyze(&mut self, mut state: RunState) -> Result<Option<String>> {
         if self.notebook.is_empty() {
             self.notebook = notebook::read(&self.notebook_path())?;
         }
@@ -757,14 +808,25 @@ impl<'a> Engine<'a> {
         let view = crate::acceptance::redacted(&self.objective.objective);
         let tools = self.backend.tool_standings(&self.ledger, &view.suite, view.quality_threshold(), state.champion.as_ref()).context("reading the tools' quality")?;
         let ctx = RoundContext { objective: &view, state: &state, notebook: &self.notebook, tools: &tools };
-        let action_set = self.controller.analyze(&ctx).context("controller failed to choose an action set")?;
+        let action_set = match self.controller.analyze(&ctx) {
+            Ok(a) => a,
+            Err(e) => match e.downcast::<NeedsPerson>() {
+                Ok(NeedsPerson(why)) => {
+                    let round = state.round.round;
+                    self.ledger.write(self.generation, |w| w.append(round, EventKind::NeedsPerson { reason: why.clone() }))?;
+                    return Ok(Some(why));
+                }
+                Err(e) => return Err(e.context("controller failed to choose an action set")),
+            },
+        };
         let mut cost = json!({ "wall_us": started.elapsed().as_micros() as u64 });
         if let (Value::Object(c), Value::Object(more)) = (&mut cost, self.controller.cost()) {
             c.extend(more);
         }
         let effect = json!({ "controller": self.controller.name(), "action_set": action_set, "cost": cost });
         state.round.action_set = Some(action_set);
-        self.commit(state, Phase::Analyze, effect, |_, _| Ok(Value::Null))
+        self.commit(state, Phase::Analyze, effect, |_, _| Ok(Value::Null))?;
+        Ok(None)
     }
 
     fn act(&mut self, _state: RunState) -> Result<()> {
@@ -775,7 +837,15 @@ impl<'a> Engine<'a> {
         let champion = state.champion.as_ref().map(|c| self.store.get(&c.candidate_digest)).transpose()?;
         let scratch = scratch_dir(self.ledger.run_dir(), round);
         std::fs::create_dir_all(&scratch)?;
-        let out = self.backend.act(round, champion.as_deref(), &actions, &scratch).context("backend action failed")?;
+        // A failed action is the round's result (ERROR), not the run's end: the next round goes on.
+        let out = match self.backend.act(round, champion.as_deref(), &actions, &scratch) {
+            Ok(out) => out,
+            Err(e) => {
+                let failure = ActError::of(&e.context("backend action failed"));
+                let effect = json!({ "error": failure, "owner": "backend" });
+                return self.complete(state, wait, Phase::Act, effect, |s| s.round.act_error = Some(failure));
+            }
+        };
         let digest = self.store.put(&out.artifact)?;
         let candidate = Candidate { digest: digest.clone(), summary: out.summary };
         let effect = json!({ "candidate": candidate, "measures_tool": out.measures_tool });
@@ -800,6 +870,11 @@ impl<'a> Engine<'a> {
     /// before the transaction leaves the wait open: the next generation abandons it and takes
     /// the same block again (nothing of it was recorded), so a look is never lost or repeated.
     fn measure(&mut self, state: RunState) -> Result<Option<u32>> {
+        if let Some(failure) = state.round.act_error.clone() {
+            let effect = json!({ "looks": 0, "skipped": "ACT produced no candidate", "act_error": failure, "owner": "host" });
+            self.commit(state, Phase::Measure, effect, |_, _| Ok(Value::Null))?;
+            return Ok(None);
+        }
         let o = self.objective.objective.clone();
         let round = state.round.round;
         let candidate = state.round.candidate.clone().context("MEASURE without a candidate")?;
@@ -952,6 +1027,7 @@ impl<'a> Engine<'a> {
         let o = &self.objective.objective;
         let r = &state.round;
         let (verdict, detail) = match (&r.measure_error, &r.progress, &state.champion) {
+            _ if let Some(failure) = &r.act_error => (Verdict::Error, json!({ "phase": "ACT", "error": failure })),
             (Some(err), progress, _) => (Verdict::Error, json!({ "error": err, "progress": progress })),
             (None, Some(p), Some(_)) => {
                 let verdict = p.decision.context("SCORE before the comparison decided")?;
@@ -996,17 +1072,20 @@ impl<'a> Engine<'a> {
     pub fn commit_material(&self, state: &RunState) -> Result<CommitKeyMaterial> {
         let o = &self.objective.objective;
         let r = &state.round;
-        let candidate = r.candidate.as_ref().context("commit without a candidate")?;
-        let (generation, evidence) = match (&r.measurement, &r.measure_error) {
-            (Some(m), None) => (m.id, looks_evidence(&r.looks)),
-            (_, Some(e)) => (0, digest::sha256(e.as_bytes())),
-            (None, None) => bail!("commit without a measurement"),
+        // A round whose ACT failed has no candidate: its key names the digest of no bytes and
+        // the failure as evidence (the round number keeps it unique).
+        let (candidate, generation, evidence) = match (&r.candidate, &r.measurement, &r.measure_error, &r.act_error) {
+            (None, _, _, Some(a)) => (digest::sha256(b""), 0, digest::sha256(a.message.as_bytes())),
+            (Some(c), Some(m), None, None) => (c.digest.clone(), m.id, looks_evidence(&r.looks)),
+            (Some(c), _, Some(e), None) => (c.digest.clone(), 0, digest::sha256(e.as_bytes())),
+            (None, ..) => bail!("commit without a candidate"),
+            _ => bail!("commit without a measurement"),
         };
         Ok(CommitKeyMaterial {
             objective_digest: state.objective_digest.clone(),
             round: r.round,
             measurement_generation: generation,
-            candidate_digest: candidate.digest.clone(),
+            candidate_digest: candidate,
             evidence_digest: evidence,
             metric: o.metric.clone(),
             comparison: o.comparison.as_str().to_string(),

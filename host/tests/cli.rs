@@ -4,6 +4,7 @@ mod common;
 
 use common::bin;
 use predicates::prelude::*;
+use serde_json::{Value, json};
 
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/objectives");
 
@@ -171,4 +172,34 @@ fn a_run_that_never_completed_a_phase_replays_verifies_and_reports() {
     common::bin().args(["report", run_s]).assert().success();
     common::bin().args(["resume", run_s, "--quiet"]).assert().success();
     common::bin().args(["replay", run_s]).assert().success();
+}
+
+/// Every class closed by earlier evidence: the run stops in a named, resumable state (exit 4,
+/// a `needs_person` event, the phase left open) instead of failing, and stays there on resume.
+#[test]
+fn a_run_with_every_class_closed_stops_for_a_person_and_resumes_there() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 5);
+    std::fs::create_dir_all(dir.path().join("notebooks")).unwrap();
+    let mut rows = String::new();
+    for (class, _) in agentic_robotics::scripted::CLASSES {
+        for i in 0..agentic_robotics::campaign::CLOSE_AFTER {
+            let row = json!({ "round": i + 1, "commit_key": null, "did": format!("{class}: an earlier try"), "learned": "NoProgress", "source": "an earlier run" });
+            rows.push_str(&format!("{row}\n"));
+        }
+    }
+    std::fs::write(dir.path().join("notebooks/quick.jsonl"), rows).unwrap();
+    let run = common::run_dir(dir.path());
+    let run_s = run.to_str().unwrap();
+    let stopped = bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(4).get_output().stdout.clone();
+    let stopped = String::from_utf8(stopped).unwrap();
+    assert!(stopped.contains("NEEDS_PERSON") && stopped.contains("collect-demos is closed (4 notebook rows, none improving)"), "{stopped}");
+    assert!(stopped.contains(&format!("agentic-robot resume {run_s}")), "{stopped}");
+    let status: Value = serde_json::from_slice(&bin().args(["status", run_s, "--json"]).assert().success().get_output().stdout).unwrap();
+    assert_eq!((status["round"].as_u64(), status["next_phase"].as_str()), (Some(1), Some("ANALYZE")), "the baseline ran; round 1 waits at ANALYZE");
+    bin().args(["resume", run_s, "--quiet"]).assert().code(4).stdout(predicate::str::contains("NEEDS_PERSON"));
+    bin().args(["replay", run_s]).assert().success();
+    let events = agentic_robotics::ledger::Ledger::open_read_only(&run).unwrap().events().unwrap();
+    let stops = events.iter().filter(|e| matches!(&e.kind, agentic_robotics::ledger::EventKind::NeedsPerson { reason } if reason.contains("closed"))).count();
+    assert_eq!(stops, 2, "each stop is on record");
 }

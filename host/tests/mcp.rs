@@ -280,6 +280,35 @@ fn round_run_refuses_what_the_host_owns_and_runs_what_it_may() {
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
 }
 
+/// An action that fails in ACT is the round's result, ERROR with the failure classified, and
+/// the run goes on (it stopped with an error a person had to read); replay agrees.
+#[test]
+fn a_failed_action_is_an_error_round_and_the_run_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = scripted_run(dir.path());
+    let baseline = call_once(&run, "round.run", json!({ "strategy_class": "baseline", "actions": [{ "skill": "collect-demos", "tool": "recorder" }], "rationale": "baseline" }));
+    assert_eq!(baseline["structuredContent"]["verdict"], "BASELINE", "{baseline}");
+    // The scripted backend can measure only its policy tool: this ACT fails.
+    let failed = call_once(&run, "round.run", proposal("evaluate-tool", "trainer"));
+    assert_eq!(failed["isError"], false, "{failed}");
+    assert_eq!((failed["structuredContent"]["round"].as_u64(), failed["structuredContent"]["verdict"].as_str()), (Some(1), Some("ERROR")), "{failed}");
+    assert_eq!(failed["structuredContent"]["looks"], 0, "nothing was measured");
+    let ledger = Ledger::open_read_only(&run).unwrap();
+    let act = ledger.events().unwrap().into_iter().find_map(|e| match e.kind {
+        EventKind::PhaseCompleted { receipt } if receipt.round == 1 && receipt.phase.as_str() == "ACT" => Some(receipt.effect),
+        _ => None,
+    });
+    let act = act.expect("ACT has a receipt");
+    assert_eq!(act["error"]["class"], "backend", "{act}");
+    assert!(act["error"]["message"].as_str().unwrap().contains("can measure only the policy tool"), "{act}");
+    let state = ledger.state().unwrap();
+    assert_eq!((state.round.round, state.episodes_spent), (2, 100), "the run went on, and the failed round spent no episodes");
+    drop(ledger);
+    let next = call_once(&run, "round.run", proposal("evaluate-tool", "policy"));
+    assert_eq!(next["structuredContent"]["round"], 2, "{next}");
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+}
+
 /// The host's episode guard and the bound objective hold over MCP as on the CLI: a tool call
 /// naming an evaluation seed (however it is written) is refused and logged, a proposal may not
 /// choose episode seeds, and an objective edited under the server stops the round unrun.

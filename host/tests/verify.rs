@@ -6,6 +6,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use agentic_robotics::artifacts::ArtifactStore;
+use predicates::prelude::PredicateBooleanExt;
 use redb::ReadableTable;
 use serde_json::Value;
 
@@ -203,12 +204,45 @@ fn an_edited_evaluator_command_is_detected() {
     assert_eq!(f.verify(), (1, vec!["signature".into()]));
 }
 
+/// A missing key was silently recreated by `verify` (a write from a read-only command) and by
+/// `resume`, after which every earlier signature failed for good. Now both refuse, and another
+/// installation's key is named as such, not reported as edits.
 #[test]
-fn another_installations_key_verifies_nothing() {
+fn a_missing_or_foreign_key_is_named_never_replaced() {
     let f = Fixture::new();
-    std::fs::remove_file(f.key()).unwrap(); // verify makes a fresh key: a different installation
+    let original = std::fs::read(f.key()).unwrap();
+    let run = f.run.to_str().unwrap();
+    std::fs::remove_file(f.key()).unwrap();
+    f.bin().args(["verify", run]).assert().code(1).stderr(predicates::str::contains("no measurement key at").and(predicates::str::contains("created only by the first `run`")));
+    assert!(!f.key().exists(), "verify wrote no key");
+    // A paused run of the same installation: resume refuses to sign with a new key.
+    let paused = tempfile::tempdir().unwrap();
+    f.bin().args(["run", common::objective(paused.path(), 3).to_str().unwrap(), "--max-phases", "3"]).assert().success();
+    std::fs::remove_file(f.key()).unwrap();
+    f.bin().args(["resume", common::run_dir(paused.path()).to_str().unwrap()]).assert().code(1).stderr(predicates::str::contains("no measurement key at"));
+    assert!(!f.key().exists(), "resume wrote no key");
+
+    // Another installation: its own key, made by its own first run.
+    let other = f.dir.path().join("other/measurement.key");
+    let elsewhere = tempfile::tempdir().unwrap();
+    common::bin().env("AGENTIC_ROBOTICS_KEY", &other).args(["run", common::objective(elsewhere.path(), 1).to_str().unwrap(), "--max-phases", "0"]).assert().success();
+    let said = common::bin().env("AGENTIC_ROBOTICS_KEY", &other).args(["verify", run]).assert().code(1).get_output().stderr.clone();
+    let said = String::from_utf8(said).unwrap();
+    assert!(said.contains("the run was signed with key key:") && said.contains("has fingerprint key:"), "{said}");
+    assert!(!said.contains("edited"), "{said}");
+
+    std::fs::write(f.key(), original).unwrap();
+    std::fs::set_permissions(f.key(), std::os::unix::fs::PermissionsExt::from_mode(0o600)).unwrap();
     let (code, checks) = f.verify();
-    assert_eq!((code, checks), (1, vec!["signature".to_string(); f.count() as usize]));
+    assert_eq!((code, checks), (0, vec![]), "the run's own key verifies everything again");
+}
+
+#[test]
+fn a_key_reached_through_a_symlink_into_the_run_is_refused() {
+    let f = Fixture::new();
+    let link = f.dir.path().join("config-link");
+    std::os::unix::fs::symlink(&f.run, &link).unwrap();
+    common::bin().env("AGENTIC_ROBOTICS_KEY", link.join("measurement.key")).args(["verify", f.run.to_str().unwrap()]).assert().code(1).stderr(predicates::str::contains("is inside the run directory"));
 }
 
 #[test]

@@ -183,6 +183,7 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
             Err(e) => {
                 return Ok(tool_error(&format!("round {round} stopped: {e:#}; it stays resumable (`agentic-robot resume {}`)", server.run_dir.display())));
             }
+            Ok(Step::NeedsPerson(why)) => return Ok(tool_error(&format!("round {round}: {why}"))),
             Ok(Step::Acceptance(a)) => acceptance = Some(json!({ "passed": a.passed, "champion_round": a.champion_round })),
             Ok(Step::Exited(exit)) => {
                 return Ok(structured(json!({ "round": round, "exited": exit, "acceptance": acceptance })));

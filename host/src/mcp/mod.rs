@@ -96,6 +96,7 @@ impl Server {
     pub fn open(run_dir: &Path, sink: Sink) -> Result<Arc<Server>> {
         let ledger = Ledger::open(run_dir)?;
         let loaded = crate::campaign::bound_objective(&ledger)?;
+        crate::campaign::refuse_unsound(&ledger, &loaded)?;
         let o = &loaded.objective;
         let tools = o.tools_dir(&loaded.path);
         let registry = or_empty(Registry::load(&tools, Some(&o.allowed_executables))).with_context(|| format!("reading tool descriptors in {}", tools.display()))?;

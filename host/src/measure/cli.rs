@@ -95,7 +95,8 @@ fn copy_tree(from: &Path, to: &Path) -> std::io::Result<()> {
 
 /// Verifies a run's measurements; exit 1 listing every failure.
 pub fn verify(run: &Path, tools: Option<&Path>, json: bool) -> Result<i32> {
-    let key = signing::Key::for_run(run)?;
+    let fingerprint = crate::ledger::Ledger::open_read_only(run)?.header()?.key_fingerprint;
+    let key = signing::Key::for_run(run, fingerprint.as_deref())?;
     let report = verify_run::verify(run, &key, tools)?;
     if json {
         println!("{}", serde_json::to_string(&json!({ "ok": report.ok(), "report": report }))?);

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use hmac::{KeyInit, Mac};
 use serde::{Deserialize, Serialize};
-use sha2::Sha256;
+use sha2::{Digest, Sha256};
 
 use crate::digest::{self, Sha256Hex};
 
@@ -65,12 +65,18 @@ pub enum KeyError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("measurement key {path}: expected {KEY_LEN} bytes, found {found}")]
     Length { path: PathBuf, found: usize },
-    #[error("measurement key {path}: mode {mode:o} lets others read it; expected 600 (chmod 600 it or remove it to make a new one)")]
+    #[error("measurement key {path}: mode {mode:o} lets others read it; expected 600 (chmod 600 it)")]
     Permissions { path: PathBuf, mode: u32 },
     #[error("measurement key {key} is inside the run directory {run}; it must live outside every run (set {KEY_ENV})")]
     InsideRun { key: PathBuf, run: PathBuf },
     #[error("no home directory to keep the measurement key in; set {KEY_ENV} to a file path")]
     NoHome,
+    #[error(
+        "no measurement key at {0}; keys are created only by the first `run` of an installation. Restore the key this installation signed with (or set {KEY_ENV} to it): a new key could never verify the measurements already signed"
+    )]
+    Missing(PathBuf),
+    #[error("this installation's measurement key {path} has fingerprint {found}, the run was signed with key {expected}; use the installation that ran it, or set {KEY_ENV} to that key")]
+    OtherKey { path: PathBuf, expected: String, found: String },
 }
 
 /// The installation's signing key.
@@ -99,17 +105,38 @@ pub fn key_path() -> Result<PathBuf, KeyError> {
 }
 
 impl Key {
-    /// Loads the key, creating it (0600, random) on first use. Refuses a key inside `run_dir`.
-    pub fn for_run(run_dir: &Path) -> Result<Key, KeyError> {
-        let path = std::path::absolute(key_path()?).map_err(|source| KeyError::Io { path: PathBuf::new(), source })?;
-        let run = std::path::absolute(run_dir).map_err(|source| KeyError::Io { path: run_dir.to_path_buf(), source })?;
-        if path.starts_with(&run) {
-            return Err(KeyError::InsideRun { key: path, run });
-        }
+    /// The key for a run being created: loaded, or created (0600, random) when this is the
+    /// installation's first run. Refuses a key inside `run_dir`.
+    pub fn for_new_run(run_dir: &Path) -> Result<Key, KeyError> {
+        let path = outside_run(run_dir)?;
         if !path.exists() {
             create(&path)?;
         }
         Key::load(&path)
+    }
+
+    /// The key an existing run signs and verifies with. Never created here: a missing key is
+    /// refused (a new one would silently fail every earlier signature), as is a key whose
+    /// fingerprint is not `expected`, the one the run recorded at creation.
+    pub fn for_run(run_dir: &Path, expected: Option<&str>) -> Result<Key, KeyError> {
+        let path = outside_run(run_dir)?;
+        if !path.exists() {
+            return Err(KeyError::Missing(path));
+        }
+        let key = Key::load(&path)?;
+        match expected {
+            Some(f) if f != key.fingerprint() => Err(KeyError::OtherKey { path, expected: f.to_string(), found: key.fingerprint() }),
+            _ => Ok(key),
+        }
+    }
+
+    /// A public name for the key: `key:` + the first 16 hex digits of a domain-separated sha256
+    /// of its bytes. It identifies the key without revealing anything that signs.
+    pub fn fingerprint(&self) -> String {
+        let mut h = Sha256::new();
+        h.update(b"agentic-robotics measurement key fingerprint\0");
+        h.update(self.bytes);
+        format!("key:{}", &hex::encode(h.finalize())[..16])
     }
 
     /// Loads an existing key file; it must be 32 bytes and readable by its owner only.
@@ -151,6 +178,37 @@ impl Key {
 }
 
 pub const SIGNATURE_PREFIX: &str = "hmac-sha256:";
+
+/// The key's path, refused when it resolves (symlinks included, in any folder above it) into
+/// `run_dir`: a key the run's own files could replace signs nothing.
+fn outside_run(run_dir: &Path) -> Result<PathBuf, KeyError> {
+    let path = std::path::absolute(key_path()?).map_err(|source| KeyError::Io { path: PathBuf::new(), source })?;
+    let run = std::path::absolute(run_dir).map_err(|source| KeyError::Io { path: run_dir.to_path_buf(), source })?;
+    let resolved = resolve(&path);
+    let run_resolved = resolve(&run);
+    if path.starts_with(&run) || resolved.starts_with(&run_resolved) || resolved.starts_with(&run) {
+        return Err(KeyError::InsideRun { key: path, run });
+    }
+    Ok(path)
+}
+
+/// `path` with every symlink resolved, through its deepest existing ancestor.
+fn resolve(path: &Path) -> PathBuf {
+    let mut tail = Vec::new();
+    let mut at = path;
+    loop {
+        if let Ok(real) = std::fs::canonicalize(at) {
+            return tail.iter().rev().fold(real, |p, c| p.join(c));
+        }
+        match (at.parent(), at.file_name()) {
+            (Some(parent), Some(name)) => {
+                tail.push(name.to_os_string());
+                at = parent;
+            }
+            _ => return path.to_path_buf(),
+        }
+    }
+}
 
 /// Writes a fresh random key atomically: a private temp file hard-linked into place, so two
 /// processes racing to create it both end up reading the same complete key.

@@ -522,6 +522,11 @@ fn semantic_problems(value: &Value, base: &Path) -> Vec<Problem> {
         }
     }
 
+    // Every skill starts a run as a candidate, so with none listed for exploration no round
+    // after the baseline could ever run (each would need a person).
+    if value.get("explore_skills").and_then(Value::as_array).is_none_or(Vec::is_empty) {
+        problems.push(Problem::new("explore_skills", "lists no skill; every skill starts a run as a candidate, so no round after the baseline could run unattended. List the skills the campaign may explore, e.g. [continue-training, collect-demos, dagger-relabel]"));
+    }
     check_episodes(value, "", &mut problems);
     check_episodes(value, "/acceptance", &mut problems);
     check_success_rate_targets(value, &mut problems);

@@ -22,6 +22,7 @@ seeds: [0, 1, 2]
 episodes: 3
 budget: {max_rounds: 3}
 allowed_executables: [python]
+explore_skills: [collect-demos]
 "#;
 
 #[test]
@@ -64,6 +65,7 @@ target = 0.7
 seeds = [0, 1, 2]
 episodes = 3
 allowed_executables = ["python"]
+explore_skills = ["collect-demos"]
 [evaluator]
 tool = "scripted.evaluate"
 [budget]

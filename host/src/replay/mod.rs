@@ -147,6 +147,8 @@ struct Replay<'s> {
     exit_read: BTreeSet<String>,
     /// The round's MEASURE ended in an error (so its SCORE must be ERROR, and only then).
     round_measure_error: bool,
+    /// ACT of the current round failed: MEASURE must skip, and SCORE must say ERROR.
+    round_act_error: bool,
     champion: Option<String>,
     champion_value: Option<f64>,
     stagnation: u32,
@@ -192,6 +194,7 @@ impl<'s> Replay<'s> {
             alpha_spent: 0.0,
             exit_read: BTreeSet::new(),
             round_measure_error: false,
+            round_act_error: false,
             champion: None,
             champion_value: None,
             stagnation: 0,
@@ -299,7 +302,7 @@ impl<'s> Replay<'s> {
                     None => Err(v(Invariant::LogBeforeAdvance, at(e), format!("call {call} is logged but not in the calls table"))),
                 }
             }
-            EventKind::ToolCallRefused { .. } | EventKind::SkillRan { .. } => Ok(()),
+            EventKind::ToolCallRefused { .. } | EventKind::SkillRan { .. } | EventKind::NeedsPerson { .. } => Ok(()),
             EventKind::SkillLifecycleChanged { skill, from, to, rounds, improving } => {
                 let in_registration = self.s.events.iter().any(|x| x.txn == e.txn && matches!(&x.kind, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
                 let seen = self.skills.get(skill).copied().unwrap_or((0, 0));
@@ -500,7 +503,9 @@ impl<'s> Replay<'s> {
         let stop = r.phase == Phase::Measure
             && r.effect.pointer("/progress/stopped").is_some_and(Value::is_string)
             && !self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::LookRecorded { .. }));
-        if matches!(r.phase, Phase::Act | Phase::Measure) && !stop {
+        // A MEASURE after a failed ACT has nothing to read: no wait, no look.
+        let skipped = r.phase == Phase::Measure && self.round_act_error;
+        if matches!(r.phase, Phase::Act | Phase::Measure) && !stop && !skipped {
             let completed = self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::WaitCompleted { .. }));
             if !completed {
                 return Err(v(Invariant::GenerationScopedWakeups, at(e), format!("{} committed without its wait's completion in the same transaction", r.phase.as_str())));
@@ -520,6 +525,7 @@ impl<'s> Replay<'s> {
             // A round that measures a tool is evidence about the tool, not about a skill.
             Phase::Act => {
                 self.round_candidate = r.effect.pointer("/candidate/digest").and_then(Value::as_str).map(str::to_owned);
+                self.round_act_error = r.effect.get("error").is_some();
                 // A round that measures a tool is evidence about the tool, not about a skill.
                 if !r.effect.get("measures_tool").is_none_or(Value::is_null) {
                     self.round_actions.clear();
@@ -542,6 +548,7 @@ impl<'s> Replay<'s> {
                     self.round_looks.clear();
                     self.round_progress = None;
                     self.round_measure_error = false;
+                    self.round_act_error = false;
                     self.round_score = None;
                     return Ok(());
                 }
@@ -558,6 +565,14 @@ impl<'s> Replay<'s> {
         let fail = |why: String| Err(v(Invariant::ControllerOwnedMeasurement, at(e), why));
         if !self.pending.is_empty() {
             return fail(format!("measurements {:?} were logged outside a look", self.pending.iter().map(|m| m.id).collect::<Vec<_>>()));
+        }
+        // A failed ACT leaves nothing to measure: MEASURE skips, reading and spending nothing.
+        if self.round_act_error != r.effect.get("act_error").is_some() {
+            return fail(format!("MEASURE {} although ACT {}", if self.round_act_error { "measured" } else { "skipped" }, if self.round_act_error { "failed" } else { "produced a candidate" }));
+        }
+        if self.round_act_error {
+            self.round_measure_error = true;
+            return Ok(());
         }
         let compared = self.champion.is_some() && self.champion != self.round_candidate;
         if r.effect.get("error").is_some() {
