@@ -116,6 +116,88 @@ fn tampering_with_the_ledger_file_is_reported_by_replay() {
     bin().args(["replay", run.to_str().unwrap()]).assert().code(1).stdout(predicate::str::starts_with("REPLAY VIOLATION: controller-owned-measurement at event"));
 }
 
+/// Resume (and the MCP server) drove more rounds onto a ledger that replay rejects. Now a ledger
+/// that replay would reject, or whose events no longer decode, is refused with how to inspect it.
+#[test]
+fn a_ledger_replay_rejects_is_never_driven_forward() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 3);
+    let run = common::run_dir(dir.path());
+    let run_s = run.to_str().unwrap();
+    bin().args(["run", obj.to_str().unwrap(), "--max-phases", "14"]).assert().success();
+    let file = run.join("ledger.redb");
+    let pristine = std::fs::read(&file).unwrap();
+    let edit = |seq_of: &dyn Fn(&serde_json::Value) -> bool, with: &dyn Fn(&mut Vec<u8>)| {
+        let db = redb::Database::create(&file).unwrap();
+        let txn = db.begin_write().unwrap();
+        {
+            use redb::ReadableTable;
+            let def: redb::TableDefinition<u64, &[u8]> = redb::TableDefinition::new("events");
+            let mut t = txn.open_table(def).unwrap();
+            let (seq, mut bytes) = t.iter().unwrap().map(|e| e.unwrap()).map(|(k, v)| (k.value(), v.value().to_vec())).find(|(_, v)| seq_of(&serde_json::from_slice(v).unwrap())).unwrap();
+            with(&mut bytes);
+            t.insert(seq, bytes.as_slice()).unwrap();
+        }
+        txn.commit().unwrap();
+    };
+    // An event that no longer decodes.
+    edit(&|e| e["event"] == "measurement_recorded", &|b| b.truncate(b.len() / 2));
+    let before = std::fs::read(&file).unwrap();
+    bin().args(["resume", run_s]).assert().code(1).stderr(predicate::str::contains("is not driven forward").and(predicate::str::contains(format!("agentic-robot replay {run_s}"))));
+    bin().args(["mcp", "--run", run_s]).write_stdin("").assert().code(1).stderr(predicate::str::contains("is not driven forward"));
+    assert_eq!(std::fs::read(&file).unwrap().len(), before.len(), "nothing was driven onto it");
+    // An event that decodes but breaks an invariant.
+    std::fs::write(&file, &pristine).unwrap();
+    edit(&|e| e["event"] == "measurement_recorded", &|b| {
+        let mut v: serde_json::Value = serde_json::from_slice(b).unwrap();
+        v["owner"] = "skill:evil".into();
+        *b = serde_json::to_vec(&v).unwrap();
+    });
+    bin().args(["resume", run_s]).assert().code(1).stderr(predicate::str::contains("fails replay (controller-owned-measurement"));
+}
+
+/// A run folder restored from an older copy, with `ledger.tip` deleted too, is caught by the
+/// notebook rows the lost rounds wrote (the notebook lives outside the run).
+#[test]
+fn a_ledger_restored_from_an_older_copy_is_refused_without_its_tip() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 4);
+    let run = common::run_dir(dir.path());
+    let run_s = run.to_str().unwrap();
+    bin().args(["run", obj.to_str().unwrap(), "--max-phases", "14"]).assert().success();
+    let old = std::fs::read(run.join("ledger.redb")).unwrap();
+    bin().args(["resume", run_s, "--max-phases", "30"]).assert().success();
+    std::fs::write(run.join("ledger.redb"), old).unwrap();
+    std::fs::remove_file(run.join("ledger.tip")).unwrap();
+    bin().args(["resume", run_s]).assert().code(1).stderr(predicate::str::contains("but the ledger has no such round (restored from an older copy?)"));
+}
+
+/// After a SIGKILL the file is not closed cleanly; read-only commands said "damaged ... repair
+/// aborted" until a writer opened it. They now read its last committed state and leave it as is.
+#[test]
+fn read_only_commands_read_a_killed_runs_last_committed_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 200);
+    let run = common::run_dir(dir.path());
+    let run_s = run.to_str().unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["run", obj.to_str().unwrap(), "--quiet"]).stdout(std::process::Stdio::null()).spawn().unwrap();
+    let rounds = |run: &std::path::Path| agentic_robotics::ledger::Ledger::open_read_only(run).ok().and_then(|l| l.state().ok()).map_or(0, |s| s.round.round);
+    let started = std::time::Instant::now();
+    while rounds(&run) < 2 && started.elapsed() < std::time::Duration::from_secs(60) {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let bytes = std::fs::read(run.join("ledger.redb")).unwrap();
+    bin().args(["status", run_s]).assert().success().stderr(predicate::str::contains("was not closed cleanly"));
+    bin().args(["replay", run_s]).assert().success().stdout(predicate::str::starts_with("OK"));
+    bin().args(["export", run_s, "--jsonl"]).assert().success();
+    bin().args(["report", run_s, "--out", dir.path().join("report").to_str().unwrap()]).assert().success();
+    bin().args(["verify", run_s]).assert().success();
+    assert_eq!(std::fs::read(run.join("ledger.redb")).unwrap(), bytes, "reading changed nothing");
+    bin().args(["resume", run_s, "--max-phases", "1"]).assert().success();
+}
+
 #[test]
 fn missing_runs_and_locked_runs_have_clear_errors() {
     bin().args(["status", "/no/such/run"]).assert().code(2).stderr(predicate::str::contains("no run at /no/such/run"));
