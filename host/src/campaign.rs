@@ -207,9 +207,26 @@ pub fn run(objective_path: &Path, opts: &RunOptions) -> Result<(PathBuf, Outcome
     Ok((run_dir, outcome))
 }
 
+/// Whether a run of `loaded` could start: the folders it names exist and what its backend
+/// reads before the first round loads. Checked by `validate` and before a run is created, so a
+/// run folder is never made for a run that cannot run.
+pub fn check_can_run(loaded: &Loaded) -> Result<()> {
+    let o = &loaded.objective;
+    for (field, named, dir) in [("tools", &o.tools, o.tools_dir(&loaded.path)), ("skills", &o.skills, o.skills_dir(&loaded.path))] {
+        if named.is_some() && !dir.is_dir() {
+            anyhow::bail!("{field}: the folder {} does not exist", dir.display());
+        }
+    }
+    if o.backend == BackendKind::Metaworld {
+        MetaWorldBackend::preflight(o, &loaded.path)?;
+    }
+    Ok(())
+}
+
 /// Creates a run (its ledger, bound to the objective's digest) without driving it.
 pub fn create(objective_path: &Path) -> Result<(Ledger, Loaded)> {
     let loaded = objective::load(objective_path)?;
+    check_can_run(&loaded)?;
     let run_dir = loaded.run_dir.clone();
     let abs = std::path::absolute(objective_path).unwrap_or_else(|_| objective_path.to_path_buf());
     let nonce = format!("{}:{}:{}", loaded.digest, now_us(), std::process::id());

@@ -247,7 +247,12 @@ fn report_outcome(run_dir: &Path, outcome: &Outcome) -> i32 {
 }
 
 fn validate(path: &Path, json: bool) -> Result<i32> {
-    match objective::load(path) {
+    // An objective that parses but that no run could start with is not OK either.
+    let checked = objective::load(path).and_then(|loaded| match campaign::check_can_run(&loaded) {
+        Ok(()) => Ok(loaded),
+        Err(e) => Err(ObjectiveError::Invalid { path: path.to_path_buf(), problems: vec![objective::Problem::new("(run)", format!("{e:#}"))] }),
+    });
+    match checked {
         Ok(loaded) => {
             if json {
                 println!("{}", serde_json::json!({ "ok": true, "digest": loaded.digest }));

@@ -64,8 +64,17 @@ impl MetaWorldBackend {
     /// The backend for a run of `objective` (loaded from `objective_path`) whose ledger is
     /// `ledger` (a clone of the engine's: the skills' calls are recorded in it).
     pub fn new(objective: &Objective, objective_path: &Path, ledger: Ledger) -> Result<Self> {
+        let (registry, library, skills_root) = Self::preflight(objective, objective_path)?;
+        let runtime = Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
+        let run_dir = ledger.run_dir().to_path_buf();
+        Ok(MetaWorldBackend { registry: Arc::new(registry), library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::default() })
+    }
+
+    /// What the backend needs before any run of `objective` exists: its tool descriptors (with
+    /// the evaluators it names) and a skill library without problems.
+    pub fn preflight(objective: &Objective, objective_path: &Path) -> Result<(Registry, Library, std::path::PathBuf)> {
         let tools = objective.tools_dir(objective_path);
-        let registry = Arc::new(Registry::load(&tools, Some(&objective.allowed_executables)).with_context(|| format!("reading tool descriptors in {}", tools.display()))?);
+        let registry = Registry::load(&tools, Some(&objective.allowed_executables)).with_context(|| format!("reading tool descriptors in {}", tools.display()))?;
         for (field, evaluator) in std::iter::once(("objective.evaluator", &objective.evaluator)).chain(objective.acceptance.as_ref().map(|a| ("objective.acceptance.evaluator", &a.evaluator))) {
             match evaluator {
                 Evaluator::Tool { tool, .. } if registry.get(tool).is_some() => {}
@@ -78,9 +87,7 @@ impl MetaWorldBackend {
         if let Some(p) = library.problems.first() {
             bail!("skill library {}: {p:?} (run `agentic-robot skill check`)", skills_root.display());
         }
-        let runtime = Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
-        let run_dir = ledger.run_dir().to_path_buf();
-        Ok(MetaWorldBackend { registry, library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::default() })
+        Ok((registry, library, skills_root))
     }
 
     /// Calls `tool` as `controller:CLASS`, recorded in the run's call log; a refusal or an

@@ -285,3 +285,15 @@ fn a_run_with_every_class_closed_stops_for_a_person_and_resumes_there() {
     let stops = events.iter().filter(|e| matches!(&e.kind, agentic_robotics::ledger::EventKind::NeedsPerson { reason } if reason.contains("closed"))).count();
     assert_eq!(stops, 2, "each stop is on record");
 }
+
+/// `validate` said OK on an objective whose `tools:` folder did not exist, and `run` then made a
+/// run folder it could not run. Both now refuse, and nothing is left behind.
+#[test]
+fn a_run_is_created_only_when_it_can_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 2);
+    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace("allowed_executables: [python]", "allowed_executables: [python]\ntools: no-such-folder")).unwrap();
+    bin().args(["validate", obj.to_str().unwrap()]).assert().code(1).stdout(predicate::str::contains("tools: the folder").and(predicate::str::contains("no-such-folder does not exist")));
+    bin().args(["run", obj.to_str().unwrap()]).assert().code(1).stderr(predicate::str::contains("no-such-folder does not exist"));
+    assert!(!common::run_dir(dir.path()).exists(), "no run folder was made");
+}
