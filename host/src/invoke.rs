@@ -193,6 +193,10 @@ fn execute_normalised(tool: &Tool, args: Value, ctx: &CallContext) -> Result<Env
     let mut values: Map<String, Value> = args.as_object().cloned().unwrap_or_default();
     for name in tool.run_path_args() {
         let resolve = |v: &str| {
+            // An empty value names no path (a fresh start, not the run directory itself).
+            if v.is_empty() {
+                return Ok(Value::String(String::new()));
+            }
             let resolved = preflight::normalize(&ctx.run_dir.join(v));
             match resolved.starts_with(preflight::normalize(&ctx.run_dir)) {
                 true => Ok(Value::String(resolved.to_string_lossy().into_owned())),

@@ -208,6 +208,46 @@ impl Registry {
     }
 }
 
+/// Names a registry tool may not take: the host's own tools (the scripted evaluator and every
+/// tool the MCP server serves), so no descriptor can stand in for a host lookup or the gate.
+pub const RESERVED_NAMES: &[&str] =
+    &["scripted.evaluate", "round.run", "round.context", "registry.list", "registry.describe", "registry.quality", "skills.list", "skills.show", "skills.run", "ledger.read", "notebook.read"];
+
+/// Substrings of an argument name that say it holds a path; such an argument must declare
+/// `"x-run-path"` (true, or false to say on purpose that it is not confined to the run).
+const PATH_LIKE: &[&str] = &["path", "dir", "file", "checkpoint", "resume", "dataset", "store"];
+
+/// The checks a schema cannot express: reserved names, undeclared path arguments, and Python
+/// entry points that are not code the descriptor ships under its own `path`.
+fn semantic_rejections(file: &Path, d: &Descriptor) -> Vec<(String, String)> {
+    let mut problems = Vec::new();
+    if RESERVED_NAMES.contains(&d.name.as_str()) {
+        problems.push(("name".to_string(), format!("{:?} is the name of a host tool; a registry tool may not take it", d.name)));
+    }
+    for (name, p) in properties(&d.args_schema) {
+        let stringy = |p: &Value| p.get("type").and_then(Value::as_str) == Some("string");
+        let holds_paths = stringy(p) || p.get("items").is_some_and(stringy);
+        let declared = p.get("x-run-path").is_some() || p.get("items").is_some_and(|i| i.get("x-run-path").is_some());
+        if holds_paths && !declared && PATH_LIKE.iter().any(|w| name.to_ascii_lowercase().contains(w)) {
+            problems.push((
+                format!("args_schema.properties.{name}"),
+                "looks like a path: declare \"x-run-path\": true so values must stay inside the run directory (or false to say it is not a path)".to_string(),
+            ));
+        }
+    }
+    if let Invoke::Python { python, path, .. } = &d.invoke {
+        let package = python.split([':', '.']).next().unwrap_or_default();
+        let root = file.parent().unwrap_or(Path::new(".")).join(path);
+        if !(root.join(package).join("__init__.py").is_file() || root.join(format!("{package}.py")).is_file()) {
+            problems.push((
+                "invoke.python".to_string(),
+                format!("package `{package}` is not in {} (invoke.path); a Python entry point must be code the descriptor ships, never the interpreter's own modules", root.display()),
+            ));
+        }
+    }
+    problems
+}
+
 /// Reads, checks and compiles one descriptor; every problem is returned at once.
 fn admit(file: &Path, allowlist: Option<&[String]>) -> Result<Tool, Vec<Rejection>> {
     let reject = |field: &str, reason: String| Rejection { file: file.to_path_buf(), field: field.to_string(), reason };
@@ -230,6 +270,9 @@ fn admit(file: &Path, allowlist: Option<&[String]>) -> Result<Tool, Vec<Rejectio
             None
         }
     };
+    for (field, reason) in semantic_rejections(file, &d) {
+        problems.push(reject(&field, reason));
+    }
     if d.args_schema.get("type").and_then(Value::as_str) != Some("object") {
         problems.push(reject("args_schema.type", "arguments are a JSON object; expected type = \"object\"".into()));
     }

@@ -71,3 +71,18 @@ fn calls_into_a_run_are_recorded_and_refusals_logged() {
     bin().args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", r#"{"value": "x"}"#]).assert().code(1).stderr(predicate::str::contains("its ledger is sealed"));
     bin().args(["tools", "quality", "echo", "--tools", &tools, "--run", run_s]).assert().success().stdout(predicate::str::contains("echo: unvalidated on quick — never measured on quick"));
 }
+
+/// The trainer's `resume` read another run's checkpoint and opened /etc/passwd: it is a run path now.
+#[test]
+fn the_trainers_resume_must_stay_inside_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = common::paused_run_allowing_python3(dir.path(), 2);
+    for resume in ["/etc/passwd", "../../other-run/checkpoints/x.npz"] {
+        let args = serde_json::json!({ "dataset": "datasets/d", "resume": resume }).to_string();
+        bin()
+            .args(["tools", "call", "trainer", "--tools", &path("tools"), "--run", run.to_str().unwrap(), "--args", &args])
+            .assert()
+            .code(1)
+            .stderr(predicate::str::contains(format!("argument resume = {resume:?} is outside the run directory")));
+    }
+}

@@ -329,3 +329,14 @@ pub fn read_resource(server: &Server, uri: &str) -> Result<Option<Value>> {
         None => Ok(None),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// A registry descriptor may never take a host tool's name: every name served here is reserved.
+    #[test]
+    fn every_host_tool_name_is_reserved_in_the_registry() {
+        for h in super::host_tools() {
+            assert!(crate::registry::RESERVED_NAMES.contains(&h.name), "{} is served but not reserved", h.name);
+        }
+    }
+}

@@ -35,7 +35,7 @@ fn the_six_seeded_descriptors_load() {
     let evaluator = reg.get("evaluator").unwrap();
     assert!(!evaluator.descriptor.invocable);
     assert!(evaluator.descriptor.reason.as_deref().unwrap().contains("measurement"));
-    assert_eq!(reg.get("trainer").unwrap().run_path_args(), vec!["dataset", "store"]);
+    assert_eq!(reg.get("trainer").unwrap().run_path_args(), vec!["dataset", "resume", "store"]);
     assert_eq!(reg.get("dataset-editor").unwrap().run_path_args(), vec!["inputs", "store"], "arrays of run paths count");
     let worker = reg.get("trainer").unwrap().worker_config().unwrap();
     assert!(worker.python_path.ends_with("host/python") && worker.venv.as_ref().unwrap().ends_with(".venv"), "{worker:?}");
@@ -150,4 +150,36 @@ fn quality_comes_only_from_host_measurements() {
     assert_eq!((q.successes, q.trials, q.measurement_id, q.benchmark.as_str()), (50, 100, 4, "quick"));
     m.owner = "skill:evaluate-tool".into();
     assert!(quality_from_measurement("policy", "sha256:c", &m).unwrap_err().contains("only host measurements"));
+}
+
+/// `python = "subprocess:run"` passed `tools check` and ran a shell script; a tool named like a
+/// host tool could stand in for it; a `resume` argument read another run's checkpoint.
+#[test]
+fn entry_points_names_and_path_arguments_are_the_descriptors_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |f: &str, text: String| std::fs::write(dir.path().join(f), text).unwrap();
+    let entry_point = |name: &str, entry: &str| good(name).replace("[invoke]\nargv = [\"python\", \"-c\", \"print(1)\", \"{n}\"]", &format!("[invoke]\npython = \"{entry}\"\npath = \"pkg\""));
+    std::fs::create_dir_all(dir.path().join("pkg/mine")).unwrap();
+    std::fs::write(dir.path().join("pkg/mine/__init__.py"), "def main(args):\n    return args\n").unwrap();
+    write("a-shipped.toml", entry_point("shipped", "mine:main"));
+    write("b-stdlib.toml", entry_point("stdlib", "subprocess:run"));
+    write("c-os.toml", entry_point("os-system", "os.path:join"));
+    write("d-reserved.toml", good("round.run"));
+    write("e-host-eval.toml", good("scripted.evaluate"));
+    write("f-resume.toml", good("resumer").replace("properties.n = {", "properties.resume = { type = \"string\" }\nproperties.n = {"));
+    write("g-declared.toml", good("declared").replace("properties.n = {", "properties.checkpoint_dir = { type = \"string\", x-run-path = false }\nproperties.n = {"));
+    let reg = Registry::load(dir.path(), Some(&python())).unwrap();
+    assert_eq!(reg.tools().map(Tool::name).collect::<Vec<_>>(), vec!["declared", "shipped"]);
+    let why = |file: &str| reg.rejected.iter().filter(|r| r.file.ends_with(file)).map(|r| (r.field.clone(), r.reason.clone())).collect::<Vec<_>>();
+    for file in ["b-stdlib.toml", "c-os.toml"] {
+        assert_eq!(why(file).len(), 1, "{:?}", why(file));
+        assert_eq!(why(file)[0].0, "invoke.python");
+        assert!(why(file)[0].1.contains("must be code the descriptor ships"), "{:?}", why(file));
+    }
+    assert!(why("d-reserved.toml")[0].1.contains("is the name of a host tool"), "{:?}", why("d-reserved.toml"));
+    assert_eq!(why("e-host-eval.toml")[0].0, "name");
+    assert_eq!(
+        why("f-resume.toml"),
+        vec![("args_schema.properties.resume".into(), "looks like a path: declare \"x-run-path\": true so values must stay inside the run directory (or false to say it is not a path)".into())]
+    );
 }
