@@ -103,6 +103,27 @@ fn hostile_imports_are_refused_at_admission() {
     assert!(matches!(rt.admit(b"not wasm"), Err(AdmissionError::Invalid(_))));
 }
 
+/// The memory bound is the store's: many instances, many memories or one huge table cannot
+/// multiply it (70 instances of a 64 MiB memory reached about 4 GB and were classed `trap`).
+#[test]
+fn memory_is_bounded_for_the_whole_store() {
+    let rt = Runtime::new(None).unwrap();
+    let good = admit(&rt, "continue_training");
+    for name in ["many-instances", "many-memories", "large-table"] {
+        let wat = std::fs::read_to_string(PathBuf::from(ROOT).join(format!("tests/hostile/{name}.wat"))).unwrap();
+        let skill = rt.admit(wat.as_bytes()).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let report = rt.run(&skill, host(), &[], &Limits::default(), &json!({}));
+        assert_eq!(report.outcome, Err(Failure::Memory), "{name}");
+        let ok = rt.run(&good, host(), &["trainer".into()], &Limits::default(), &json!({ "champion": "c", "workdir": "w", "params": { "dataset": "d" } }));
+        assert!(ok.outcome.is_ok(), "after {name}: {:?}", ok.outcome);
+    }
+    // Within the bound the same shape runs: the corpus is refused for its size, not its form.
+    let wat = std::fs::read_to_string(PathBuf::from(ROOT).join("tests/hostile/many-instances.wat")).unwrap();
+    let skill = rt.admit(wat.as_bytes()).unwrap();
+    let roomy = Limits { memory_bytes: 71 * (64 << 20), instances: 100, memories: 100, ..Limits::default() };
+    assert_eq!(rt.run(&skill, host(), &[], &roomy, &json!({})).outcome, Ok(json!({})));
+}
+
 #[test]
 fn every_hostile_behaviour_is_contained_with_its_class() {
     let rt = Runtime::new(None).unwrap();

@@ -44,6 +44,7 @@ pub struct Limits {
     /// Wall-clock bound on the guest's own execution (tool calls run on the host and are bounded
     /// by their descriptors' timeouts).
     pub deadline_ms: u64,
+    /// The whole store's linear memories and tables together (every instance's), in bytes.
     pub memory_bytes: usize,
     pub instances: usize,
     pub tables: usize,
@@ -164,30 +165,48 @@ struct State {
     in_host: Duration,
 }
 
-/// Enforces memory and count limits and remembers that it denied a growth (wasmtime reports a
-/// denied growth as an ordinary error, not a `Trap`).
+/// Bytes one table element is charged against the memory bound (a funcref or externref slot
+/// is at most two words, plus wasmtime's bookkeeping).
+const TABLE_ELEMENT_BYTES: usize = 16;
+
+/// Enforces the store's limits and remembers that it denied a growth (wasmtime reports a denied
+/// growth as an ordinary error, not a `Trap`). `memory_bytes` bounds the *whole store*: every
+/// linear memory of every core instance, plus every table at [`TABLE_ELEMENT_BYTES`] per
+/// element, so many instances or memories cannot multiply it. wasmtime calls the growth hooks
+/// for each memory's and table's initial size too, so creation is counted like growth.
 struct Limiter {
     memory_bytes: usize,
     instances: usize,
     tables: usize,
     memories: usize,
+    /// Bytes of memories and tables the store holds now.
+    in_use: usize,
     denied: bool,
 }
 
-impl ResourceLimiter for Limiter {
-    fn memory_growing(&mut self, _current: usize, desired: usize, _maximum: Option<usize>) -> wasmtime::Result<bool> {
-        if desired > self.memory_bytes {
+impl Limiter {
+    fn new(limits: &Limits) -> Limiter {
+        Limiter { memory_bytes: limits.memory_bytes, instances: limits.instances, tables: limits.tables, memories: limits.memories, in_use: 0, denied: false }
+    }
+
+    /// Charges growing something from `current` to `desired` bytes against the store's bound.
+    fn charge(&mut self, what: &str, current: usize, desired: usize) -> wasmtime::Result<bool> {
+        let total = self.in_use.saturating_sub(current).saturating_add(desired);
+        if total > self.memory_bytes {
             self.denied = true;
-            return Err(wasmtime::Error::msg(format!("memory growth to {desired} bytes exceeds the limit of {}", self.memory_bytes)));
+            return Err(wasmtime::Error::msg(format!("{what} growth to {desired} bytes would bring the store's memories and tables to {total} bytes, over the limit of {}", self.memory_bytes)));
         }
+        self.in_use = total;
         Ok(true)
     }
-    fn table_growing(&mut self, _current: usize, desired: usize, _maximum: Option<usize>) -> wasmtime::Result<bool> {
-        if desired > 1_000_000 {
-            self.denied = true;
-            return Err(wasmtime::Error::msg("table growth beyond 1,000,000 elements"));
-        }
-        Ok(true)
+}
+
+impl ResourceLimiter for Limiter {
+    fn memory_growing(&mut self, current: usize, desired: usize, _maximum: Option<usize>) -> wasmtime::Result<bool> {
+        self.charge("memory", current, desired)
+    }
+    fn table_growing(&mut self, current: usize, desired: usize, _maximum: Option<usize>) -> wasmtime::Result<bool> {
+        self.charge("table", current.saturating_mul(TABLE_ELEMENT_BYTES), desired.saturating_mul(TABLE_ELEMENT_BYTES))
     }
     fn instances(&self) -> usize {
         self.instances
@@ -350,15 +369,7 @@ impl Runtime {
     }
 
     fn instantiate(&self, skill: &Admitted, host: Box<dyn SkillHost>, allowed: &[String], limits: &Limits) -> Result<(Store<State>, Skill), Failure> {
-        let state = State {
-            host,
-            allowed: allowed.to_vec(),
-            budget: limits.tool_calls,
-            budget_hit: false,
-            attempts: Vec::new(),
-            limiter: Limiter { memory_bytes: limits.memory_bytes, instances: limits.instances, tables: limits.tables, memories: limits.memories, denied: false },
-            in_host: Duration::ZERO,
-        };
+        let state = State { host, allowed: allowed.to_vec(), budget: limits.tool_calls, budget_hit: false, attempts: Vec::new(), limiter: Limiter::new(limits), in_host: Duration::ZERO };
         let mut store = Store::new(&self.engine, state);
         store.limiter(|s| &mut s.limiter);
         store.set_fuel(limits.fuel).map_err(|e| Failure::Trap(e.to_string()))?;
@@ -433,6 +444,11 @@ fn same_major(found: &str, served: &str) -> bool {
 
 fn classify(e: wasmtime::Error, store: &Store<State>) -> Failure {
     if store.data().limiter.denied {
+        return Failure::Memory;
+    }
+    // wasmtime's own count limits (instances, memories, tables) refuse creation with this
+    // message; like a denied growth, that is the store's memory bound, not a guest trap.
+    if format!("{e:#}").contains("resource limit exceeded") {
         return Failure::Memory;
     }
     match e.downcast_ref::<Trap>() {
