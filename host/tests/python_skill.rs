@@ -19,7 +19,9 @@ fn the_python_skill_is_admitted_and_passes_its_fixture() {
     std::fs::write(dir.join("skill.wasm"), &component).unwrap();
     let manifest = std::fs::read_to_string(format!("{SRC}/SKILL.md")).unwrap().replace(&format!("sha256:{}", "0".repeat(64)), &digest);
     std::fs::write(dir.join("SKILL.md"), manifest).unwrap();
-    std::fs::write(lib.path().join("LIBRARY.lock"), format!("[survey-tools]\n\"0.1.0\" = \"{digest}\"\n")).unwrap();
+    let (parsed, _, _) = agentic_robotics::skills::library::read_manifest(&dir).unwrap();
+    let grants = agentic_robotics::skills::library::grants_digest(&parsed);
+    std::fs::write(lib.path().join("LIBRARY.lock"), format!("[survey-tools.\"0.1.0\"]\ncomponent = \"{digest}\"\ngrants = \"{grants}\"\n")).unwrap();
     std::fs::copy(format!("{SRC}/tests/ranks-usable-tools.json"), dir.join("tests/ranks-usable-tools.json")).unwrap();
     let lib_s = lib.path().to_str().unwrap();
     bin().args(["skill", "check", "--skills", lib_s]).assert().success().stdout("OK 1 skill(s)\n");

@@ -99,6 +99,14 @@ fn manifest_limits_bound_the_run() {
     let manifest = dir.path().join("continue-training/SKILL.md");
     let text = std::fs::read_to_string(&manifest).unwrap().replace("  component: skill.wasm\n", "  component: skill.wasm\n  limits: { tool_calls: 0 }\n");
     std::fs::write(&manifest, text).unwrap();
+    // Locked with these grants (as `skill admit` of a version built with them would lock it).
+    use agentic_robotics::skills::library::{self, Lock, Locked};
+    let lock_path = dir.path().join("LIBRARY.lock");
+    let mut lock: Lock = toml::from_str(&std::fs::read_to_string(&lock_path).unwrap()).unwrap();
+    let (m, _, _) = library::read_manifest(&dir.path().join("continue-training")).unwrap();
+    let component = lock["continue-training"]["0.2.0"].component().to_string();
+    lock.get_mut("continue-training").unwrap().insert("0.2.0".into(), Locked::Granted { component, grants: library::grants_digest(&m) });
+    std::fs::write(&lock_path, toml::to_string(&lock).unwrap()).unwrap();
     let fixture = dir.path().join("continue-training/tests/resumes-the-champion.json");
     bin()
         .args(["skill", "test", "continue-training", "--skills", dir.path().to_str().unwrap(), "--fixture", fixture.to_str().unwrap()])
@@ -139,6 +147,29 @@ fn admit_checks_the_component_against_its_manifest_and_the_lock() {
     bin().args(["skill", "check", "--skills", lib]).assert().success();
 }
 
+/// The lock covers what a manifest grants: widening a skill's allowed-tools or limits under a
+/// locked version is refused like a changed component, and no grant may pass the host's maxima.
+#[test]
+fn grants_are_locked_with_the_component_and_bounded_by_the_host() {
+    let dir = tempfile::tempdir().unwrap();
+    copy_library(dir.path());
+    let lib_s = dir.path().to_str().unwrap();
+    bin().args(["skill", "check", "--skills", lib_s]).assert().success();
+    let manifest = dir.path().join("continue-training/SKILL.md");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    let line = text.lines().find(|l| l.starts_with("allowed-tools:")).unwrap().to_string();
+    std::fs::write(&manifest, text.replace(&line, &format!("{line} evaluator"))).unwrap();
+    bin()
+        .args(["skill", "check", "--skills", lib_s])
+        .assert()
+        .code(1)
+        .stdout(predicate::str::contains("continue-training: allowed-tools: allowed-tools or metadata.limits differ from what continue-training 0.2.0 was locked with"));
+    let limits = text.replace("  component:", "  limits: { memory_bytes: 17179869184 }\n  component:");
+    assert_ne!(limits, text);
+    std::fs::write(&manifest, limits).unwrap();
+    bin().args(["skill", "check", "--skills", lib_s]).assert().code(1).stdout(predicate::str::contains("metadata.limits.memory_bytes: 17179869184 is over the host's maximum of 4294967296"));
+}
+
 /// The authoring loop end to end: bump a skill's version in its source and SKILL.md, rebuild,
 /// and both versions stay addressable: the lock holds both, the old component moves to
 /// `.archive/`, and `skill run --digest` runs either.
@@ -159,19 +190,18 @@ fn a_version_bump_archives_the_old_component_and_both_versions_run_by_digest() {
     };
     bump(sources.join("continue-training/src/lib.rs"), r#"const VERSION: &'static str = "0.2.0";"#, r#"const VERSION: &'static str = "0.3.0";"#);
     bump(lib.join("continue-training/SKILL.md"), "version: \"0.2.0\"", "version: \"0.3.0\"");
-    let lock = |lib: &std::path::Path| std::fs::read_to_string(lib.join("LIBRARY.lock")).unwrap();
+    let lock = |lib: &std::path::Path| toml::from_str::<agentic_robotics::skills::library::Lock>(&std::fs::read_to_string(lib.join("LIBRARY.lock")).unwrap()).unwrap();
     let before = lock(&lib);
-    let old = before.lines().skip_while(|l| !l.starts_with("[continue-training]")).find(|l| l.starts_with("\"0.2.0\"")).and_then(|l| l.split('"').nth(3)).unwrap().to_string();
+    let old = before["continue-training"]["0.2.0"].component().to_string();
     let (lib_s, src_s) = (lib.to_str().unwrap(), sources.to_str().unwrap());
     bin().args(["skill", "build", "--skills", lib_s, "--sources", src_s]).assert().success();
     let after = lock(&lib);
-    assert!(after.contains(&format!("\"0.2.0\" = \"{old}\"")), "the old version stays locked:\n{after}");
-    let new = after.lines().skip_while(|l| !l.starts_with("[continue-training]")).find(|l| l.starts_with("\"0.3.0\"")).and_then(|l| l.split('"').nth(3)).unwrap().to_string();
+    assert_eq!(after["continue-training"]["0.2.0"], before["continue-training"]["0.2.0"], "the old version stays locked");
+    let new = after["continue-training"]["0.3.0"].component().to_string();
     assert_ne!(new, old);
     assert!(lib.join(".archive").join(format!("{}.wasm", old.trim_start_matches("sha256:"))).is_file(), "the old component is archived by digest");
     for other in ["collect-demos", "dagger-relabel", "evaluate-tool"] {
-        let section = |t: &str| t.lines().skip_while(|l| !l.starts_with(&format!("[{other}]"))).take_while(|l| !l.is_empty()).collect::<Vec<_>>().join("\n");
-        assert_eq!(section(&after), section(&before), "{other} rebuilt to the same bytes (reproducible builds)");
+        assert_eq!(after[other], before[other], "{other} rebuilt to the same bytes (reproducible builds)");
     }
     bin().args(["skill", "check", "--skills", lib_s]).assert().success();
     let tools = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/tools-for-skills");

@@ -231,7 +231,7 @@ fn read_lock(root: &Path) -> Result<Lock> {
 }
 
 fn write_lock(root: &Path, lock: &Lock) -> Result<()> {
-    let header = "# Admitted skill versions: name -> version -> component digest. Written by `agentic-robot skill build|admit`.\n";
+    let header = "# Admitted skill versions: name -> version -> component digest and grants digest (allowed-tools, limits). Written by `agentic-robot skill build|admit`.\n";
     std::fs::write(root.join(LOCK_FILE), format!("{header}{}", toml::to_string(lock)?))?;
     Ok(())
 }
@@ -253,11 +253,16 @@ fn install(root: &Path, dir: &Path, component: &[u8], lock: &mut Lock) -> Result
     let (m, text) = read_manifest(dir)?;
     let name = m.name.clone();
     let digest = digest::sha256(component);
+    let grants = library::grants_digest(&m);
     let versions = lock.entry(name.clone()).or_default();
-    if let Some(locked) = versions.get(&m.metadata.version)
-        && *locked != digest
-    {
-        bail!("{name}: the component changed but metadata.version is still {} (locked to {locked}); bump the version", m.metadata.version);
+    match versions.get(&m.metadata.version) {
+        Some(locked) if locked.component() != digest => {
+            bail!("{name}: the component changed but metadata.version is still {} (locked to {}); bump the version", m.metadata.version, locked.component())
+        }
+        Some(library::Locked::Granted { grants: locked, .. }) if *locked != grants => {
+            bail!("{name}: allowed-tools or metadata.limits changed but metadata.version is still {}; bump the version", m.metadata.version)
+        }
+        _ => {}
     }
     let current = dir.join(&m.metadata.component);
     if let Ok(previous) = std::fs::read(&current)
@@ -267,7 +272,7 @@ fn install(root: &Path, dir: &Path, component: &[u8], lock: &mut Lock) -> Result
         std::fs::create_dir_all(&archive)?;
         std::fs::write(library::archived(root, &digest::sha256(&previous)), previous)?;
     }
-    versions.insert(m.metadata.version.clone(), digest.clone());
+    versions.insert(m.metadata.version.clone(), library::Locked::Granted { component: digest.clone(), grants });
     std::fs::write(&current, component)?;
     std::fs::write(dir.join(library::MANIFEST), text.replacen(&format!("sha256: \"{}\"", m.metadata.sha256), &format!("sha256: \"{digest}\""), 1))?;
     Ok(format!("{name} {} {digest} ({} bytes)", m.metadata.version, component.len()))

@@ -1,8 +1,9 @@
 //! The skill library (`skills/`): one folder per skill with its `SKILL.md` (Agent Skills format)
-//! and its component, and `skills/LIBRARY.lock` (name -> version -> digest).
+//! and its component, and `skills/LIBRARY.lock` (name -> version -> component and grants digests).
 //!
 //! Guarantees: a skill is listed only if its manifest is valid, its component's sha256 equals the
-//! manifest's, and the lock records that version with that digest; every other state is a
+//! manifest's, and the lock records that version with that digest and the digest of the
+//! manifest's grants (allowed-tools, limits), each within the host's maxima; every other state is a
 //! [`Problem`] naming the skill, the field and the reason. A skill's version *is* its digest:
 //! editing a component without a new lock entry is refused.
 
@@ -115,8 +116,32 @@ impl std::fmt::Display for Problem {
     }
 }
 
-/// name -> version -> digest.
-pub type Lock = BTreeMap<String, BTreeMap<String, Sha256Hex>>;
+/// name -> version -> what was locked.
+pub type Lock = BTreeMap<String, BTreeMap<String, Locked>>;
+
+/// One locked version: its component's digest and the digest of what its manifest grants it
+/// (`allowed-tools` and `metadata.limits`), so widening a skill's tools or limits is a new
+/// version, as changing its code is. A bare digest is a version locked before grants were
+/// covered: such an entry still names an archived component, but a current skill needs both.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Locked {
+    Component(Sha256Hex),
+    Granted { component: Sha256Hex, grants: Sha256Hex },
+}
+
+impl Locked {
+    pub fn component(&self) -> &str {
+        match self {
+            Locked::Component(c) | Locked::Granted { component: c, .. } => c,
+        }
+    }
+}
+
+/// The digest of what `m` grants its skill: its allowed tools, in order, and its limits.
+pub fn grants_digest(m: &Manifest) -> Sha256Hex {
+    digest::canonical_sha256(&serde_json::json!({ "allowed-tools": m.allowed_tools, "limits": m.metadata.limits }))
+}
 
 #[derive(Debug, Default)]
 pub struct Library {
@@ -155,7 +180,7 @@ impl Library {
 
     /// The component file of any locked version of `name`, current or archived, by digest.
     pub fn component_by_digest(&self, root: &Path, name: &str, digest: &str) -> Option<PathBuf> {
-        if !self.lock.get(name)?.values().any(|d| d == digest) {
+        if !self.lock.get(name)?.values().any(|d| d.component() == digest) {
             return None;
         }
         let current = self.entries.get(name).filter(|e| e.manifest.metadata.sha256 == digest).map(|e| e.component_path.clone());
@@ -208,6 +233,9 @@ fn check_entry(dir: &Path, lock: &Lock) -> Result<Entry, Vec<Problem>> {
     if m.allowed_tools.iter().any(|t| !t.bytes().all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b)) || t.is_empty()) {
         problems.push(p("allowed-tools", "tool names are MCP-legal ([A-Za-z0-9_.-])".into()));
     }
+    for (field, granted, max) in super::runtime::Limits::beyond_max(&m.metadata.limits) {
+        problems.push(p(&format!("metadata.limits.{field}"), format!("{granted} is over the host's maximum of {max}")));
+    }
     let component_path = dir.join(&m.metadata.component);
     match std::fs::read(&component_path) {
         Ok(bytes) => {
@@ -219,8 +247,12 @@ fn check_entry(dir: &Path, lock: &Lock) -> Result<Entry, Vec<Problem>> {
         Err(e) => problems.push(p("metadata.component", format!("cannot read {}: {e}", component_path.display()))),
     }
     match lock.get(&m.name).and_then(|v| v.get(&m.metadata.version)) {
-        Some(d) if *d == m.metadata.sha256 => {}
-        Some(d) => problems.push(p("metadata.version", format!("{} is locked to {d}; a changed component is a new version", m.metadata.version))),
+        Some(l) if l.component() != m.metadata.sha256 => problems.push(p("metadata.version", format!("{} is locked to {}; a changed component is a new version", m.metadata.version, l.component()))),
+        Some(Locked::Granted { grants, .. }) if *grants == grants_digest(m) => {}
+        Some(Locked::Granted { .. }) => {
+            problems.push(p("allowed-tools", format!("allowed-tools or metadata.limits differ from what {} {} was locked with; a changed grant is a new version", m.name, m.metadata.version)))
+        }
+        Some(Locked::Component(_)) => problems.push(p("metadata.version", format!("{} {} was locked before grants were covered; admit it again", m.name, m.metadata.version))),
         None => problems.push(p("metadata.version", format!("{} {} is not in {LOCK_FILE}; admit it first", m.name, m.metadata.version))),
     }
     if problems.is_empty() { Ok(Entry { manifest, body, dir: dir.to_path_buf(), component_path }) } else { Err(problems) }

@@ -75,6 +75,27 @@ pub struct LimitOverrides {
 }
 
 impl Limits {
+    /// The most any SKILL.md or objective may grant one run (the objective schema repeats these
+    /// bounds): an hour of guest time, 4 GiB of memory and tables, 64 MiB of output.
+    pub const MAX: Limits =
+        Limits { fuel: 1_000_000_000_000, deadline_ms: 3_600_000, memory_bytes: 4 << 30, instances: 1_000, tables: 1_000, memories: 1_000, output_bytes: 64 << 20, tool_calls: 10_000 };
+
+    /// The fields of `o` above [`Limits::MAX`], as (field, granted, maximum).
+    pub fn beyond_max(o: &LimitOverrides) -> Vec<(&'static str, u64, u64)> {
+        let m = Limits::MAX;
+        let fields = [
+            ("fuel", o.fuel, m.fuel),
+            ("deadline_ms", o.deadline_ms, m.deadline_ms),
+            ("memory_bytes", o.memory_bytes.map(|v| v as u64), m.memory_bytes as u64),
+            ("instances", o.instances.map(|v| v as u64), m.instances as u64),
+            ("tables", o.tables.map(|v| v as u64), m.tables as u64),
+            ("memories", o.memories.map(|v| v as u64), m.memories as u64),
+            ("output_bytes", o.output_bytes.map(|v| v as u64), m.output_bytes as u64),
+            ("tool_calls", o.tool_calls.map(u64::from), u64::from(m.tool_calls)),
+        ];
+        fields.into_iter().filter_map(|(f, v, max)| v.filter(|v| *v > max).map(|v| (f, v, max))).collect()
+    }
+
     /// These limits with `o`'s fields applied.
     pub fn with(self, o: &LimitOverrides) -> Limits {
         Limits {
