@@ -573,14 +573,19 @@ impl Ledger {
         })
     }
 
+    /// Runs `f` in one read transaction. A damaged page can make the storage engine panic
+    /// while reading (a fuzzed file did: an index past its page); that is reported as damage.
     fn read<T>(&self, f: impl FnOnce(&redb::ReadTransaction) -> Result<T>) -> Result<T> {
-        let txn = match &*self.db {
-            Db::Write(db) => db.begin_read(),
-            Db::Read(db) => db.begin_read(),
-            Db::Recovered(db, _) => db.begin_read(),
-        }
-        .map_err(LedgerError::storage)?;
-        f(&txn)
+        let read = std::panic::AssertUnwindSafe(|| {
+            let txn = match &*self.db {
+                Db::Write(db) => db.begin_read(),
+                Db::Read(db) => db.begin_read(),
+                Db::Recovered(db, _) => db.begin_read(),
+            }
+            .map_err(LedgerError::storage)?;
+            f(&txn)
+        });
+        std::panic::catch_unwind(read).unwrap_or_else(|panic| Err(LedgerError::Damaged { path: self.run_dir.join(LEDGER_FILE), reason: panic_reason(panic.as_ref()) }))
     }
 
     /// Format version and tip witness checks, run at every open.
@@ -749,11 +754,14 @@ fn open_error(run_dir: &Path, e: redb::DatabaseError) -> LedgerError {
 fn guarded<D>(run_dir: &Path, open: impl FnOnce() -> Result<D, redb::DatabaseError> + std::panic::UnwindSafe) -> Result<D> {
     match std::panic::catch_unwind(open) {
         Ok(r) => r.map_err(|e| open_error(run_dir, e)),
-        Err(panic) => {
-            let reason = panic.downcast_ref::<String>().cloned().or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_else(|| "storage engine panicked".into());
-            Err(LedgerError::Damaged { path: run_dir.join(LEDGER_FILE), reason })
-        }
+        Err(panic) => Err(LedgerError::Damaged { path: run_dir.join(LEDGER_FILE), reason: panic_reason(panic.as_ref()) }),
     }
+}
+
+/// What a contained panic of the storage engine said.
+fn panic_reason(panic: &(dyn std::any::Any + Send)) -> String {
+    let said = panic.downcast_ref::<String>().cloned().or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()));
+    format!("the storage engine failed reading it: {}", said.unwrap_or_else(|| "panicked".into()))
 }
 
 /// `path` made absolute against the current directory (unchanged if that cannot be read).
