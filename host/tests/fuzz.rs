@@ -171,10 +171,10 @@ fn damaged_ledger_files_are_refused_not_panicked_on() {
         }
         std::fs::write(&file, &bytes).unwrap();
         // In process, so a panic fails this test (the guarded open turns redb's into errors).
-        if let Ok(l) = ledger::Ledger::open_read_only(&run) {
-            if let Ok(snapshot) = agentic_robotics::replay::Snapshot::read(&l) {
-                let _ = agentic_robotics::replay::check(&snapshot);
-            }
+        if let Ok(l) = ledger::Ledger::open_read_only(&run)
+            && let Ok(snapshot) = agentic_robotics::replay::Snapshot::read(&l)
+        {
+            let _ = agentic_robotics::replay::check(&snapshot);
         }
     }
 }
