@@ -159,6 +159,12 @@ struct Replay<'s> {
     rounds: u64,
     generations: u64,
     receipts_seen: BTreeSet<(String, Phase)>,
+    /// Indexes built once, so replay is linear in the log: event indices by transaction,
+    /// table rows by id, receipts by (key, phase), and the ids the log says it recorded.
+    by_txn: std::collections::HashMap<u64, Vec<usize>>,
+    measurement_rows: std::collections::HashMap<u64, &'s MeasurementRecord>,
+    call_rows: std::collections::HashMap<u64, &'s CallRecord>,
+    receipt_rows: std::collections::HashMap<(&'s str, Phase), &'s Receipt>,
 }
 
 fn at(e: &Event) -> String {
@@ -204,7 +210,19 @@ impl<'s> Replay<'s> {
             rounds: 0,
             generations: 0,
             receipts_seen: BTreeSet::new(),
+            by_txn: s.events.iter().enumerate().fold(std::collections::HashMap::new(), |mut m, (i, e)| {
+                m.entry(e.txn).or_insert_with(Vec::new).push(i);
+                m
+            }),
+            measurement_rows: s.measurements.iter().map(|m| (m.id, m)).collect(),
+            call_rows: s.calls.iter().map(|c| (c.call_id, c)).collect(),
+            receipt_rows: s.receipts.iter().map(|r| ((r.key.as_str(), r.phase), r)).collect(),
         }
+    }
+
+    /// Whether an event of `e`'s transaction satisfies `pred`.
+    fn in_txn(&self, e: &Event, pred: impl Fn(&EventKind) -> bool) -> bool {
+        self.by_txn.get(&e.txn).is_some_and(|ix| ix.iter().any(|&i| pred(&self.s.events[i].kind)))
     }
 
     fn run(mut self) -> Result<Report, Violation> {
@@ -296,7 +314,7 @@ impl<'s> Replay<'s> {
                     return Err(v(Invariant::LogBeforeAdvance, at(e), format!("call id {call} reused or decreased (previous {})", self.max_call)));
                 }
                 self.max_call = *call;
-                match self.s.calls.iter().find(|c| c.call_id == *call) {
+                match self.call_rows.get(call) {
                     Some(c) if c.tool == *tool && c.caller == *caller && c.generation == e.generation => Ok(()),
                     Some(_) => Err(v(Invariant::LogBeforeAdvance, at(e), format!("call {call} in the calls table differs from its log entry"))),
                     None => Err(v(Invariant::LogBeforeAdvance, at(e), format!("call {call} is logged but not in the calls table"))),
@@ -304,7 +322,7 @@ impl<'s> Replay<'s> {
             }
             EventKind::ToolCallRefused { .. } | EventKind::SkillRan { .. } | EventKind::NeedsPerson { .. } => Ok(()),
             EventKind::SkillLifecycleChanged { skill, from, to, rounds, improving } => {
-                let in_registration = self.s.events.iter().any(|x| x.txn == e.txn && matches!(&x.kind, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
+                let in_registration = self.in_txn(e, |k| matches!(k, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
                 let seen = self.skills.get(skill).copied().unwrap_or((0, 0));
                 let rule = crate::skills::library::next_lifecycle(*from, *rounds, *improving);
                 if !in_registration || rule != *to || seen != (*rounds, *improving) {
@@ -317,7 +335,7 @@ impl<'s> Replay<'s> {
                 Ok(())
             }
             EventKind::QualityRecorded { tool, measurement, .. } => {
-                let in_registration = self.s.events.iter().any(|x| x.txn == e.txn && matches!(&x.kind, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
+                let in_registration = self.in_txn(e, |k| matches!(k, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
                 if !in_registration || self.round_measurement.map(|m| m.id) != Some(*measurement) {
                     return Err(v(Invariant::MeasuredQuality, at(e), format!("quality of {tool} set outside REGISTRATION_COMMITTED or from another round's measurement ({measurement})")));
                 }
@@ -347,7 +365,7 @@ impl<'s> Replay<'s> {
             return fail(format!("measurement id {id} reused or decreased (previous {})", self.max_measurement));
         }
         self.max_measurement = id;
-        let Some(m) = self.s.measurements.iter().find(|m| m.id == id) else {
+        let Some(&m) = self.measurement_rows.get(&id) else {
             return fail(format!("exit-read measurement {id} is logged but not in the measurements table"));
         };
         if m.owner != "host" || m.evidence_digest != evidence || m.round != e.round || m.acceptance_of != Some(champion_round) || Some(&m.candidate_digest) != self.champion.as_ref() {
@@ -363,7 +381,7 @@ impl<'s> Replay<'s> {
         if !self.exit_read.insert(m.candidate_digest.clone()) {
             return fail(format!("a second exit read of champion {}; each champion is read once", m.candidate_digest));
         }
-        if !self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::WaitCompleted { .. })) {
+        if !self.in_txn(e, |k| matches!(k, EventKind::WaitCompleted { .. })) {
             return fail("an exit read committed without its wait's completion in the same transaction".into());
         }
         if o.budget.max_episodes.is_some_and(|max| self.episodes + m.episodes > max) {
@@ -458,7 +476,7 @@ impl<'s> Replay<'s> {
             return Err(v(Invariant::ControllerOwnedMeasurement, at(e), format!("measurement id {id} reused or decreased (previous {})", self.max_measurement)));
         }
         self.max_measurement = id;
-        let Some(m) = self.s.measurements.iter().find(|m| m.id == id) else {
+        let Some(&m) = self.measurement_rows.get(&id) else {
             return Err(v(Invariant::ControllerOwnedMeasurement, at(e), format!("measurement {id} is logged but not in the measurements table")));
         };
         if m.owner != "host" || m.evidence_digest != evidence || m.round != e.round {
@@ -483,7 +501,7 @@ impl<'s> Replay<'s> {
         if r.round != e.round || r.generation != e.generation {
             return Err(v(Invariant::LogBeforeAdvance, at(e), format!("receipt stamped round {} generation {}, its event round {} generation {}", r.round, r.generation, e.round, e.generation)));
         }
-        let stored = self.s.receipts.iter().find(|x| x.key == r.key && x.phase == r.phase);
+        let stored = self.receipt_rows.get(&(r.key.as_str(), r.phase)).copied();
         if stored != Some(r) {
             let what = if stored.is_some() { "differs from the receipt its event logged (receipts are frozen)" } else { "is missing from the receipts table" };
             return Err(v(Invariant::LogBeforeAdvance, at(e), format!("receipt ({}, {}) {what}", r.key, r.phase.as_str())));
@@ -500,13 +518,11 @@ impl<'s> Replay<'s> {
             return Err(v(Invariant::CommitKeyedEffects, at(e), format!("{} receipt keyed {} but the round's key is {expected_key}", r.phase.as_str(), r.key)));
         }
         // A MEASURE that stops an undecided comparison for the budget or the pool takes no look.
-        let stop = r.phase == Phase::Measure
-            && r.effect.pointer("/progress/stopped").is_some_and(Value::is_string)
-            && !self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::LookRecorded { .. }));
+        let stop = r.phase == Phase::Measure && r.effect.pointer("/progress/stopped").is_some_and(Value::is_string) && !self.in_txn(e, |k| matches!(k, EventKind::LookRecorded { .. }));
         // A MEASURE after a failed ACT has nothing to read: no wait, no look.
         let skipped = r.phase == Phase::Measure && self.round_act_error;
         if matches!(r.phase, Phase::Act | Phase::Measure) && !stop && !skipped {
-            let completed = self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::WaitCompleted { .. }));
+            let completed = self.in_txn(e, |k| matches!(k, EventKind::WaitCompleted { .. }));
             if !completed {
                 return Err(v(Invariant::GenerationScopedWakeups, at(e), format!("{} committed without its wait's completion in the same transaction", r.phase.as_str())));
             }
@@ -598,7 +614,7 @@ impl<'s> Replay<'s> {
             self.round_progress = recorded;
             return Ok(());
         }
-        let logged = self.s.events.iter().any(|x| x.txn == e.txn && matches!(x.kind, EventKind::LookRecorded { .. }));
+        let logged = self.in_txn(e, |k| matches!(k, EventKind::LookRecorded { .. }));
         let decided = self.round_progress.as_ref().is_none_or(|p| p.decision.is_some());
         match self.round_measurement {
             Some(m) if logged && decided && recorded == self.round_progress && r.effect.get("measurement").and_then(Value::as_u64) == Some(m.id) => Ok(()),
@@ -735,15 +751,24 @@ impl<'s> Replay<'s> {
                 return Err(v(Invariant::LogBeforeAdvance, "receipts table".into(), format!("receipt ({}, {}) has no PhaseCompleted event", r.key, r.phase.as_str())));
             }
         }
+        let logged_measurements: BTreeSet<u64> = self
+            .s
+            .events
+            .iter()
+            .filter_map(|e| match &e.kind {
+                EventKind::MeasurementRecorded { measurement, .. } | EventKind::AcceptanceMeasured { measurement, .. } => Some(*measurement),
+                _ => None,
+            })
+            .collect();
+        let logged_calls: BTreeSet<u64> = self.s.events.iter().filter_map(|e| if let EventKind::ToolCalled { call, .. } = &e.kind { Some(*call) } else { None }).collect();
         for m in &self.s.measurements {
-            let logged =
-                self.s.events.iter().any(|e| matches!(&e.kind, EventKind::MeasurementRecorded { measurement, .. } | EventKind::AcceptanceMeasured { measurement, .. } if *measurement == m.id));
+            let logged = logged_measurements.contains(&m.id);
             if !logged || m.owner != "host" {
                 return Err(v(Invariant::ControllerOwnedMeasurement, "measurements table".into(), format!("measurement {} was not recorded by the host in the log", m.id)));
             }
         }
         for q in &self.s.quality {
-            if !self.s.measurements.iter().any(|m| m.id == q.measurement_id) {
+            if !self.measurement_rows.contains_key(&q.measurement_id) {
                 return Err(v(
                     Invariant::MeasuredQuality,
                     "tool_quality table".into(),
@@ -752,7 +777,7 @@ impl<'s> Replay<'s> {
             }
         }
         for c in &self.s.calls {
-            if !self.s.events.iter().any(|e| matches!(&e.kind, EventKind::ToolCalled { call, .. } if *call == c.call_id)) {
+            if !logged_calls.contains(&c.call_id) {
                 return Err(v(Invariant::LogBeforeAdvance, "calls table".into(), format!("call {} has no ToolCalled event", c.call_id)));
             }
         }

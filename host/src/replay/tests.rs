@@ -340,6 +340,18 @@ fn an_error_verdict_needs_a_measurement_that_failed() {
 }
 
 #[test]
+fn a_skipped_measure_needs_a_failed_act() {
+    // Claiming ACT failed would let a round skip its looks (and its alpha) while its candidate
+    // exists; a MEASURE that skips without a failed ACT is caught the same way.
+    let (_d, mut s) = honest();
+    let round = s.events[last_look(&s)].round;
+    let measure = phase_seq(&s, round, Phase::Measure);
+    edit_receipt(&mut s, measure, |r| r.effect = serde_json::json!({ "looks": 0, "skipped": "ACT produced no candidate", "act_error": { "class": "backend", "message": "x" }, "owner": "host" }));
+    let v = violation(&s);
+    assert!(v.what.contains("MEASURE skipped although ACT produced a candidate") || v.what.contains("without its wait"), "{}", v.what);
+}
+
+#[test]
 fn the_gate_counters_in_the_state_follow_the_log() {
     for edit in [|st: &mut RunState| st.episodes_spent -= 100, |st: &mut RunState| st.alpha_spent = 0.0, |st: &mut RunState| st.blocks_used -= 1] {
         let (_d, mut s) = honest();
