@@ -115,7 +115,7 @@ impl MetaWorldBackend {
         let ctx = self.context(&entry.caller(), round)?;
         let run = SkillRun { runtime: &self.runtime, registry: self.registry.clone(), ledger: Some(&self.ledger), objective: Some(&self.objective) };
         let report = run.run(entry, &std::fs::read(&entry.component_path)?, &ctx, input)?;
-        report.outcome.map_err(|f| anyhow::Error::new(f).context(format!("skill {} failed", entry.caller())))
+        report.outcome.map_err(|f| anyhow::Error::new(f).context(format!("{} failed", entry.caller())))
     }
 
     /// Writes the champion's bytes where the tools can read them; returns its run-relative path.

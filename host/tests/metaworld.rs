@@ -6,6 +6,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
+use agentic_robotics::ledger::{EventKind, Ledger};
 use serde_json::{Value, json};
 
 fn repo() -> PathBuf {
@@ -154,6 +155,41 @@ fn a_small_real_campaign_replays_and_verifies() {
 /// On the real backend: the baseline meets a zero target, the champion is read once on the
 /// locked holdout (seeds 2000000..2000010, outside both pools) by the host's evaluator, and the run exits with the signed
 /// acceptance figure, which `verify` re-derives against the holdout's episodes.
+/// A real skill that fails in ACT (here out of fuel under the objective's skill_limits) makes
+/// its round ERROR with the failure's class, spends no episodes, and the campaign goes on to
+/// its budget instead of stopping with an error a person has to read; replay agrees.
+#[test]
+fn a_skill_that_fails_in_act_is_an_error_round_and_the_campaign_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let objective = objective_in(dir.path(), "[reach]", 10, 2);
+    let text = std::fs::read_to_string(&objective).unwrap().replace("allowed_executables: [python]", "allowed_executables: [python]\nskill_limits: { fuel: 1000 }");
+    std::fs::write(&objective, text).unwrap();
+    let out = common::bin().args(["run", objective.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("EXIT_BUDGET_SPENT"), "{stdout}");
+    let run = dir.path().join("runs/mw");
+    let ledger = Ledger::open_read_only(&run).unwrap();
+    let acts: Vec<Value> = ledger
+        .events()
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e.kind {
+            EventKind::PhaseCompleted { receipt } if receipt.phase.as_str() == "ACT" => Some(receipt.effect),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(acts.len(), 2, "both rounds ran their ACT");
+    for act in &acts {
+        assert_eq!(act["error"]["class"], "out_of_fuel", "{act}");
+        assert!(act["error"]["message"].as_str().unwrap().contains("skill:collect-demos@sha256:"), "{act}");
+    }
+    let state = ledger.state().unwrap();
+    assert_eq!((state.episodes_spent, state.champion.is_none()), (0, true));
+    drop(ledger);
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+}
+
 #[test]
 fn a_real_champion_is_accepted_on_the_locked_holdout() {
     let dir = tempfile::tempdir().unwrap();
