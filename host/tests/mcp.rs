@@ -122,8 +122,9 @@ fn no_input_ends_the_server_and_a_flood_of_calls_is_bounded() {
     // One line of invalid UTF-8 ended the server (stdin was read with `lines()?`).
     let mut input = format!("{}\n", init(1, "2025-11-25")).into_bytes();
     input.extend_from_slice(b"{\"jsonrpc\":\"2.0\",\"id\":2,\"method\":\"ping\xff\"}\n");
-    // Then ten calls at once of a tool that hangs until its 0.5 s timeout.
-    let flood = mcp::MAX_CALLS_IN_FLIGHT as u64 + 6;
+    // Then a flood of calls to a tool that hangs until its 0.5 s timeout: four run, sixteen
+    // wait their turn, the rest are refused.
+    let flood = (mcp::MAX_CALLS_IN_FLIGHT + mcp::MAX_CALLS_QUEUED) as u64 + 3;
     for id in 0..flood {
         input.extend(format!("{}\n", req(100 + id, "tools/call", json!({ "name": "forker", "arguments": { "mode": "hang" } }))).into_bytes());
     }
@@ -136,7 +137,7 @@ fn no_input_ends_the_server_and_a_flood_of_calls_is_bounded() {
     assert_eq!(by_id(&replies, json!(3))["result"], json!({}), "the server went on after the bad line");
     let busy = (100..100 + flood).filter(|&id| by_id(&replies, json!(id))["error"]["code"] == -32001).count();
     let ran = (100..100 + flood).filter(|&id| by_id(&replies, json!(id))["result"]["isError"] == true).count();
-    assert_eq!((ran, busy), (mcp::MAX_CALLS_IN_FLIGHT, 6), "{replies:#?}");
+    assert_eq!((ran, busy), (mcp::MAX_CALLS_IN_FLIGHT + mcp::MAX_CALLS_QUEUED, 3), "{replies:#?}");
     let why = by_id(&replies, json!(100 + flood - 1))["error"]["message"].as_str().unwrap().to_string();
     assert!(why.contains("server busy"), "{why}");
 }

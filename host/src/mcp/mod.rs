@@ -11,8 +11,9 @@
 //!   wrong params `-32602`; a tool's argument-validation failure is a *result* with
 //!   `isError: true` naming the argument.
 //! - No input ends the server: a line that is not UTF-8 or longer than 16 MiB is answered
-//!   `-32700` and skipped; at most `MAX_CALLS_IN_FLIGHT` calls run at once and the rest are
-//!   refused with `-32001` (server busy), never queued without bound.
+//!   `-32700` and skipped; at most `MAX_CALLS_IN_FLIGHT` calls run at once, up to
+//!   `MAX_CALLS_QUEUED` more wait their turn, and the rest are refused with `-32001` (server
+//!   busy): nothing is queued without bound.
 //! - `tools/call` runs on its own thread, so `ping` and `notifications/cancelled` are served
 //!   while it runs; a cancelled call's process is killed, its envelope (in the run's call log)
 //!   says `cancelled`, and, as the spec asks, no response is sent for it.
@@ -53,9 +54,11 @@ use jsonrpc::Incoming;
 pub const PROTOCOL_VERSION: &str = "2025-11-25";
 /// Revisions whose handshake this server also speaks (a client asking for one gets it back).
 pub const SUPPORTED_VERSIONS: &[&str] = &["2025-11-25", "2025-06-18", "2025-03-26"];
-/// `tools/call`s served at once. Each may hold a CPython worker or a skill instance, so a flood
-/// of calls is refused (`SERVER_BUSY`) past this many instead of starting one process each.
+/// `tools/call`s run at once. Each may hold a CPython worker or a skill instance, so a flood of
+/// calls waits in a queue instead of starting one process each.
 pub const MAX_CALLS_IN_FLIGHT: usize = 4;
+/// Calls that may wait for a runner; past this a call is refused `SERVER_BUSY`.
+pub const MAX_CALLS_QUEUED: usize = 16;
 /// Tools per `tools/list` page.
 pub const PAGE_SIZE: usize = 8;
 
@@ -74,14 +77,32 @@ pub struct Server {
     pub runtime: Runtime,
     sink: Sink,
     session: Mutex<Session>,
-    /// Calls in flight by request id (its JSON text), so `notifications/cancelled` can stop them.
+    /// Calls accepted and not yet answered (running or queued) by request id (its JSON text),
+    /// so `notifications/cancelled` can stop them.
     in_flight: Mutex<HashMap<String, Cancel>>,
+    /// Calls waiting for one of the `MAX_CALLS_IN_FLIGHT` runners.
+    calls: Mutex<CallQueue>,
     /// The objective's backend, built once per session; its lock also makes round transactions
     /// one at a time.
     pub(crate) backend: Mutex<Box<dyn crate::round::Backend + Send>>,
     /// When the agent last read the round context: its thinking time for the next round runs
     /// from there.
     pub(crate) context_read: Mutex<Option<Instant>>,
+}
+
+/// One accepted `tools/call`.
+struct Call {
+    id: Value,
+    params: Map<String, Value>,
+    started: Instant,
+    cancel: Cancel,
+}
+
+/// The calls waiting for a runner, and how many runners are busy.
+#[derive(Default)]
+struct CallQueue {
+    running: usize,
+    waiting: std::collections::VecDeque<Call>,
 }
 
 #[derive(Debug, Default)]
@@ -115,6 +136,7 @@ impl Server {
             sink,
             session: Mutex::new(Session::default()),
             in_flight: Mutex::new(HashMap::new()),
+            calls: Mutex::new(CallQueue::default()),
             backend: Mutex::new(backend),
             context_read: Mutex::new(None),
         }))
@@ -139,13 +161,7 @@ impl Server {
             Incoming::Request { id, method, params } => {
                 let started = Instant::now();
                 if method == "tools/call" && self.initialized() {
-                    let in_flight = self.in_flight.lock().expect("in-flight lock").len();
-                    if in_flight >= MAX_CALLS_IN_FLIGHT {
-                        let why = format!("server busy: {in_flight} tool calls are running, the most this server runs at once; retry when one has answered");
-                        self.send(&jsonrpc::error(id, jsonrpc::SERVER_BUSY, &why, Some(json!({ "in_flight": in_flight, "max": MAX_CALLS_IN_FLIGHT }))));
-                        return None;
-                    }
-                    return Some(self.spawn_call(id, params, started));
+                    return self.accept_call(id, params, started);
                 }
                 let reply = match self.request(&id, &method, &params) {
                     Ok(mut result) => {
@@ -237,24 +253,56 @@ impl Server {
         }
     }
 
-    fn spawn_call(self: &Arc<Self>, id: Value, params: Map<String, Value>, started: Instant) -> std::thread::JoinHandle<()> {
+    /// Runs a `tools/call` on a runner thread, or queues it while `MAX_CALLS_IN_FLIGHT` run;
+    /// past `MAX_CALLS_QUEUED` waiting it is refused `SERVER_BUSY`. A queued call can be
+    /// cancelled before it starts. Returns the runner thread it started, if any.
+    fn accept_call(self: &Arc<Self>, id: Value, params: Map<String, Value>, started: Instant) -> Option<std::thread::JoinHandle<()>> {
+        let mut calls = self.calls.lock().expect("call queue lock");
+        if calls.running >= MAX_CALLS_IN_FLIGHT && calls.waiting.len() >= MAX_CALLS_QUEUED {
+            let why = format!("server busy: {} tool calls are running and {} waiting, the most this server holds; retry when one has answered", calls.running, calls.waiting.len());
+            self.send(&jsonrpc::error(id, jsonrpc::SERVER_BUSY, &why, Some(json!({ "running": calls.running, "queued": calls.waiting.len() }))));
+            return None;
+        }
         let cancel = Cancel::default();
         self.in_flight.lock().expect("in-flight lock").insert(id.to_string(), cancel.clone());
+        let call = Call { id, params, started, cancel };
+        if calls.running >= MAX_CALLS_IN_FLIGHT {
+            calls.waiting.push_back(call);
+            return None;
+        }
+        calls.running += 1;
         let server = self.clone();
-        std::thread::spawn(move || {
-            let reply = match catalog::call(&server, &params, &cancel) {
+        Some(std::thread::spawn(move || {
+            let mut next = Some(call);
+            while let Some(call) = next {
+                server.answer_call(call);
+                let mut calls = server.calls.lock().expect("call queue lock");
+                next = calls.waiting.pop_front();
+                if next.is_none() {
+                    calls.running -= 1;
+                }
+            }
+        }))
+    }
+
+    /// Runs one call and sends its answer (none for a cancelled call, as the spec asks).
+    fn answer_call(&self, Call { id, params, started, cancel }: Call) {
+        let reply = if cancel.is_cancelled() {
+            None
+        } else {
+            Some(match catalog::call(self, &params, &cancel) {
                 Ok(mut result) => {
                     stamp(&mut result, started);
                     jsonrpc::result(id.clone(), result)
                 }
                 Err(catalog::CallError::Protocol(code, why)) => jsonrpc::error(id.clone(), code, &why, None),
                 Err(catalog::CallError::Internal(e)) => internal(&id, &e),
-            };
-            server.in_flight.lock().expect("in-flight lock").remove(&id.to_string());
-            if !cancel.is_cancelled() {
-                server.send(&reply);
-            }
-        })
+            })
+        };
+        self.in_flight.lock().expect("in-flight lock").remove(&id.to_string());
+        if let Some(reply) = reply.filter(|_| !cancel.is_cancelled()) {
+            self.send(&reply);
+        }
     }
 
     /// Sends `notifications/progress` for `token`, when the request carried one.
