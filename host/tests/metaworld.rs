@@ -140,6 +140,8 @@ fn a_small_real_campaign_replays_and_verifies() {
     // The evaluator's descriptor is part of what each measurement was signed with.
     let tools_copy = dir.path().join("tools");
     std::fs::create_dir(&tools_copy).unwrap();
+    // The descriptors' Python package beside the copy, where their `path` says it is.
+    std::os::unix::fs::symlink(repo().join("host"), dir.path().join("host")).unwrap();
     for f in std::fs::read_dir(tools()).unwrap() {
         let f = f.unwrap().path();
         std::fs::copy(&f, tools_copy.join(f.file_name().unwrap())).unwrap();
@@ -152,9 +154,6 @@ fn a_small_real_campaign_replays_and_verifies() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("evaluator: the evaluator descriptor now hashes to"), "{}", String::from_utf8_lossy(&out.stdout));
 }
 
-/// On the real backend: the baseline meets a zero target, the champion is read once on the
-/// locked holdout (seeds 2000000..2000010, outside both pools) by the host's evaluator, and the run exits with the signed
-/// acceptance figure, which `verify` re-derives against the holdout's episodes.
 /// A real skill that fails in ACT (here out of fuel under the objective's skill_limits) makes
 /// its round ERROR with the failure's class, spends no episodes, and the campaign goes on to
 /// its budget instead of stopping with an error a person has to read; replay agrees.
@@ -190,6 +189,9 @@ fn a_skill_that_fails_in_act_is_an_error_round_and_the_campaign_goes_on() {
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
 }
 
+/// On the real backend: the baseline meets a zero target, the champion is read once on the
+/// locked holdout (seeds 2000000..2000010, outside both pools) by the host's evaluator, and the run exits with the signed
+/// acceptance figure, which `verify` re-derives against the holdout's episodes.
 #[test]
 fn a_real_champion_is_accepted_on_the_locked_holdout() {
     let dir = tempfile::tempdir().unwrap();
