@@ -26,9 +26,7 @@ use crate::skills::host::SkillRun;
 use crate::skills::library::Library;
 use crate::skills::runtime::Runtime;
 
-/// The tasks of the `mw10` suite (MetaWorld v3 names without `-v3`); the Python package's
-/// `suite.MW10` must list the same (a test checks it through the worker).
-pub const MW10: &[&str] = &["reach", "push", "pick-place", "peg-insert-side", "assembly", "pick-place-wall", "push-wall", "coffee-push", "shelf-place", "box-close"];
+pub use crate::objective::MW10;
 
 /// The strategy classes this backend carries out.
 pub const CLASSES: &[&str] = &["continue-training", "collect-demos", "dagger-relabel"];

@@ -6,6 +6,7 @@
 
 pub mod bootstrap;
 pub mod cli;
+pub mod config;
 pub mod procedure;
 pub mod sequential;
 pub mod study;
@@ -13,7 +14,7 @@ pub mod study;
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
 
-use crate::objective::Comparison;
+use config::Comparison;
 
 /// The z used by the Agresti–Caffo margin (1.96, as in the paper's Table 2 and docs/gate.md).
 pub const Z95: f64 = 1.96;

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use super::sequential::{Rule, State};
 use super::{Counts, GateError, MarginDecision, McNemar, Verdict, check_alpha, compare, confirm};
-use crate::objective::{Comparison, GateConfig, GateRule};
+use crate::gate::config::{Comparison, GateConfig, GateRule};
 
 /// Default cap on looks for the sequential rules: 12 looks of 100 is the study's 1,200 episodes.
 pub const DEFAULT_MAX_LOOKS: u32 = 12;

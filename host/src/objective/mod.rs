@@ -18,6 +18,7 @@ use serde_json::Value;
 
 use crate::digest::{self, Sha256Hex};
 use crate::document;
+pub use crate::gate::config::{Comparison, GateConfig, GateRule};
 
 /// The objective schema, shipped in the repository and compiled into the binary.
 pub const SCHEMA: &str = include_str!("../../../schemas/objective.schema.json");
@@ -79,7 +80,7 @@ pub struct Objective {
     pub explore_skills: Vec<String>,
     /// Bounds for every skill run in this campaign, applied over each SKILL.md's own limits.
     #[serde(default)]
-    pub skill_limits: crate::skills::runtime::LimitOverrides,
+    pub skill_limits: LimitOverrides,
 }
 
 impl Objective {
@@ -132,55 +133,6 @@ pub enum BackendKind {
     Metaworld,
 }
 
-/// Direction of the objective: `candidate <cmp> target` is the exit test, and the sign of an
-/// improvement follows it (`<=`/`<` minimise).
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
-pub enum Comparison {
-    #[serde(rename = ">=")]
-    Ge,
-    #[serde(rename = ">")]
-    Gt,
-    #[serde(rename = "<=")]
-    Le,
-    #[serde(rename = "<")]
-    Lt,
-}
-
-impl Comparison {
-    /// Whether `value` satisfies `value <cmp> target`.
-    pub fn holds(self, value: f64, target: f64) -> bool {
-        match self {
-            Comparison::Ge => value >= target,
-            Comparison::Gt => value > target,
-            Comparison::Le => value <= target,
-            Comparison::Lt => value < target,
-        }
-    }
-
-    /// +1 when larger is better, -1 when smaller is better.
-    pub fn sign(self) -> f64 {
-        match self {
-            Comparison::Ge | Comparison::Gt => 1.0,
-            Comparison::Le | Comparison::Lt => -1.0,
-        }
-    }
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Comparison::Ge => ">=",
-            Comparison::Gt => ">",
-            Comparison::Le => "<=",
-            Comparison::Lt => "<",
-        }
-    }
-}
-
-impl fmt::Display for Comparison {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
 /// How a candidate is measured: a registry tool, or an argv template.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(untagged)]
@@ -194,6 +146,25 @@ pub enum Evaluator {
         command: Vec<String>,
     },
 }
+
+/// Overrides of a skill run's sandbox limits (`skills::runtime::Limits`), from an objective's
+/// `skill_limits` or a SKILL.md's `metadata.limits`; unset fields keep the default.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitOverrides {
+    pub fuel: Option<u64>,
+    pub deadline_ms: Option<u64>,
+    pub memory_bytes: Option<usize>,
+    pub instances: Option<usize>,
+    pub tables: Option<usize>,
+    pub memories: Option<usize>,
+    pub output_bytes: Option<usize>,
+    pub tool_calls: Option<u32>,
+}
+
+/// The tasks of the `mw10` suite (MetaWorld v3 names without `-v3`); the Python package's
+/// `suite.MW10` must list the same (a test checks it through the worker).
+pub const MW10: &[&str] = &["reach", "push", "pick-place", "peg-insert-side", "assembly", "pick-place-wall", "push-wall", "coffee-push", "shelf-place", "box-close"];
 
 /// The most seeds one `seeds` field may name (so one look is at most this many per task).
 pub const MAX_SEEDS: u64 = 100_000;
@@ -278,41 +249,6 @@ pub enum ExitCriterion {
     Point,
 }
 
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum GateRule {
-    Fixed,
-    /// The default: the betting e-process, continued across fresh looks (`gate::procedure`).
-    #[default]
-    EProcess,
-    Msprt,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct GateConfig {
-    #[serde(default)]
-    pub rule: GateRule,
-    #[serde(default = "default_alpha")]
-    pub alpha: f64,
-    #[serde(default = "default_margin")]
-    pub margin: f64,
-    #[serde(default)]
-    pub min_delta: Option<f64>,
-    /// Looks a sequential rule may take on one challenger, each on a fresh block (default
-    /// [`crate::gate::procedure::DEFAULT_MAX_LOOKS`]); `fixed` always takes at most two.
-    #[serde(default)]
-    pub max_looks: Option<u32>,
-    /// Paired episodes one challenger may use over all its looks.
-    #[serde(default)]
-    pub max_episodes: Option<u64>,
-}
-
-impl Default for GateConfig {
-    fn default() -> Self {
-        GateConfig { rule: GateRule::EProcess, alpha: default_alpha(), margin: default_margin(), min_delta: None, max_looks: None, max_episodes: None }
-    }
-}
-
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 pub struct Budget {
     #[serde(default)]
@@ -339,12 +275,6 @@ fn default_tasks() -> Vec<String> {
 }
 fn default_stagnation() -> u32 {
     2
-}
-fn default_alpha() -> f64 {
-    0.05
-}
-fn default_margin() -> f64 {
-    1.5
 }
 
 /// One thing wrong with an objective, located by its field path (`gate.alpha`, `evaluator.command[2]`).
@@ -515,8 +445,8 @@ fn semantic_problems(value: &Value, base: &Path) -> Vec<Problem> {
         }
         for (field, tasks) in [("tasks", value.get("tasks")), ("acceptance.tasks", value.pointer("/acceptance/tasks"))] {
             for (i, t) in tasks.and_then(Value::as_array).into_iter().flatten().enumerate() {
-                if let Some(t) = t.as_str().filter(|t| !crate::metaworld::MW10.contains(t)) {
-                    problems.push(Problem::new(format!("{field}[{i}]"), format!("{t:?} is not a task of the metaworld suites; expected one of {}", crate::metaworld::MW10.join(", "))));
+                if let Some(t) = t.as_str().filter(|t| !MW10.contains(t)) {
+                    problems.push(Problem::new(format!("{field}[{i}]"), format!("{t:?} is not a task of the metaworld suites; expected one of {}", MW10.join(", "))));
                 }
             }
         }

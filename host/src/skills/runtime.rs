@@ -59,20 +59,7 @@ impl Default for Limits {
     }
 }
 
-/// Per-skill overrides of [`Limits`] (from a SKILL.md's `metadata.limits`); unset fields keep the
-/// default.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LimitOverrides {
-    pub fuel: Option<u64>,
-    pub deadline_ms: Option<u64>,
-    pub memory_bytes: Option<usize>,
-    pub instances: Option<usize>,
-    pub tables: Option<usize>,
-    pub memories: Option<usize>,
-    pub output_bytes: Option<usize>,
-    pub tool_calls: Option<u32>,
-}
+pub use crate::objective::LimitOverrides;
 
 impl Limits {
     /// The most any SKILL.md or objective may grant one run (the objective schema repeats these

@@ -28,9 +28,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::{CHUNK, Noise, PAPER_P0, PairDraw, RHO_SHARED, below, threshold};
+use crate::gate::config::{Comparison, GateConfig, GateRule};
 use crate::gate::procedure::Procedure;
 use crate::gate::{GateError, Verdict, check_alpha};
-use crate::objective::{Comparison, GateConfig, GateRule};
 
 /// The rules the study compares, with the objective's defaults for everything else.
 pub const RULES: [GateRule; 3] = [GateRule::Fixed, GateRule::EProcess, GateRule::Msprt];
