@@ -234,7 +234,7 @@ pub const NEEDS_PERSON: i32 = 4;
 fn report_outcome(run_dir: &Path, outcome: &Outcome) -> i32 {
     let run = run_dir.display();
     match outcome {
-        Outcome::Exited(exit) => println!("{run}: {} ({})", serde_json::to_value(exit.reason).expect("serializes").as_str().unwrap_or("EXIT"), exit.detail),
+        Outcome::Exited(exit) => println!("{run}: {} ({})", exit.reason.as_str(), exit.detail),
         Outcome::Paused => println!("{run}: paused; continue with `agentic-robot resume {run}`"),
         Outcome::NeedsPerson(why) => {
             println!(
@@ -322,7 +322,7 @@ fn status(run: &Path, json: bool) -> Result<i32> {
         println!("stagnation {}", state.stagnation);
         println!("episodes   {}", state.episodes_spent);
         if let Some(x) = &state.exit {
-            println!("exit       {:?}: {}", x.reason, x.detail);
+            println!("exit       {}: {}", x.reason.as_str(), x.detail);
         }
     }
     Ok(0)

@@ -210,6 +210,16 @@ pub enum ExitReason {
     ExitBudgetSpent,
 }
 
+impl ExitReason {
+    /// The name the ledger and every report use (its serde form).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ExitReason::ExitTargetMet => "EXIT_TARGET_MET",
+            ExitReason::ExitBudgetSpent => "EXIT_BUDGET_SPENT",
+        }
+    }
+}
+
 /// How an acceptance evaluation of a champion came out (the `acceptance_measured` event).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
@@ -217,6 +227,16 @@ pub enum AcceptanceVerdict {
     AcceptancePassed,
     /// The run continues; the holdout is read again only for a new champion.
     AcceptanceFailed,
+}
+
+impl AcceptanceVerdict {
+    /// The name the ledger and every report use (its serde form).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AcceptanceVerdict::AcceptancePassed => "ACCEPTANCE_PASSED",
+            AcceptanceVerdict::AcceptanceFailed => "ACCEPTANCE_FAILED",
+        }
+    }
 }
 
 /// Proof that a phase's effect was applied, keyed by the round's commit key (or, before the commit
@@ -229,12 +249,6 @@ pub struct Receipt {
     pub generation: u64,
     /// The phase's effect: what it decided or produced.
     pub effect: Value,
-}
-
-impl Receipt {
-    pub fn effect_digest(&self) -> Sha256Hex {
-        digest::canonical_sha256(&self.effect)
-    }
 }
 
 /// A host-owned measurement (the `measurements` table).
@@ -362,8 +376,6 @@ pub enum LedgerError {
     Format { found: String },
     #[error("receipt for ({key}, {phase:?}) already exists; receipts are frozen")]
     ReceiptExists { key: String, phase: Phase },
-    #[error("high-water mark {counter} would decrease from {current} to {proposed}")]
-    HighWaterDecrease { counter: &'static str, current: u64, proposed: u64 },
     #[error("ledger storage error: {0}")]
     Storage(String),
 }
@@ -670,17 +682,6 @@ impl Writer {
         Ok(next)
     }
 
-    /// Raises a counter to `value`; refuses to lower it.
-    pub fn raise(&mut self, counter: Counter, value: u64) -> Result<()> {
-        let mut t = self.txn.open_table(HIGH_WATER).map_err(LedgerError::storage)?;
-        let current = high_water_in(&t, counter)?;
-        if value < current {
-            return Err(LedgerError::HighWaterDecrease { counter: counter.key(), current, proposed: value });
-        }
-        t.insert(counter.key(), value).map_err(LedgerError::storage)?;
-        Ok(())
-    }
-
     pub fn put_measurement(&mut self, m: &MeasurementRecord) -> Result<()> {
         let bytes = serde_json::to_vec(m).expect("measurements serialize");
         self.txn.open_table(MEASUREMENTS).map_err(LedgerError::storage)?.insert(m.id, bytes.as_slice()).map_err(LedgerError::storage)?;
@@ -767,4 +768,19 @@ fn panic_reason(panic: &(dyn std::any::Any + Send)) -> String {
 /// `path` made absolute against the current directory (unchanged if that cannot be read).
 fn absolute(path: &Path) -> std::path::PathBuf {
     std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_the_stored_forms() {
+        for r in [ExitReason::ExitTargetMet, ExitReason::ExitBudgetSpent] {
+            assert_eq!(serde_json::to_value(r).unwrap(), r.as_str());
+        }
+        for v in [AcceptanceVerdict::AcceptancePassed, AcceptanceVerdict::AcceptanceFailed] {
+            assert_eq!(serde_json::to_value(v).unwrap(), v.as_str());
+        }
+    }
 }

@@ -48,6 +48,21 @@ pub enum Kind {
     Other,
 }
 
+impl Kind {
+    /// The name a descriptor and every report use (its serde form).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kind::Policy => "policy",
+            Kind::Trainer => "trainer",
+            Kind::Evaluator => "evaluator",
+            Kind::Recorder => "recorder",
+            Kind::DatasetEditor => "dataset-editor",
+            Kind::Calibrator => "calibrator",
+            Kind::Other => "other",
+        }
+    }
+}
+
 /// How a tool is invoked: an argv template run without a shell, or a Python entry point run in
 /// the backend worker. Both go through `invoke::call`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -160,7 +160,7 @@ pub fn gather(run_dir: &Path) -> Result<Facts> {
         e.1 += clean as u64;
     }
     f.quality = ledger.quality()?.into_iter().map(|q| (q.tool, q.benchmark, q.successes, q.trials, q.round)).collect();
-    f.skills = state.skills.iter().map(|(k, v)| (k.clone(), (v.rounds, v.improving, format!("{:?}", v.lifecycle).to_lowercase()))).collect();
+    f.skills = state.skills.iter().map(|(k, v)| (k.clone(), (v.rounds, v.improving, v.lifecycle.as_str().to_string()))).collect();
     Ok(f)
 }
 

@@ -487,12 +487,7 @@ pub struct ActError {
 
 impl ActError {
     fn of(e: &anyhow::Error) -> ActError {
-        let class = e
-            .chain()
-            .find_map(|c| c.downcast_ref::<crate::skills::runtime::Failure>())
-            .and_then(|f| serde_json::to_value(f).ok())
-            .and_then(|v| v["class"].as_str().map(str::to_owned))
-            .unwrap_or_else(|| "backend".into());
+        let class = e.chain().find_map(|c| c.downcast_ref::<crate::skills::runtime::Failure>()).map_or("backend", |f| f.class()).to_string();
         ActError { class, message: format!("{e:#}") }
     }
 }

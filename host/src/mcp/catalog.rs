@@ -13,29 +13,10 @@ use anyhow::Result;
 use serde_json::{Map, Value, json};
 
 use super::Server;
+pub use super::reply::{CallError, structured, tool_error};
 use crate::invoke::{self, CallContext, Cancel};
 use crate::ledger::{Counter, EventKind};
 use crate::registry::{Tool, reliability};
-
-/// Why a `tools/call` produced no result: a protocol error (unknown tool, malformed params) or a
-/// failure of the host itself.
-#[derive(Debug)]
-pub enum CallError {
-    Protocol(i64, String),
-    Internal(anyhow::Error),
-}
-
-impl From<anyhow::Error> for CallError {
-    fn from(e: anyhow::Error) -> Self {
-        CallError::Internal(e)
-    }
-}
-
-impl From<crate::ledger::LedgerError> for CallError {
-    fn from(e: crate::ledger::LedgerError) -> Self {
-        CallError::Internal(e.into())
-    }
-}
 
 /// What only the host does. Calls by these names are refused with the reason (and logged), so an
 /// agent that tries learns why instead of finding nothing.
@@ -127,16 +108,6 @@ pub fn list(server: &Server) -> Result<Vec<Value>> {
 fn quality(server: &Server, tool: &Tool, benchmark: &str) -> Result<crate::registry::Quality> {
     let record = server.ledger.quality_of(tool.name(), benchmark)?;
     Ok(server.registry.quality(tool, benchmark, record.as_ref(), server.loaded.objective.quality_threshold()))
-}
-
-/// A successful tool result: `structured` as `structuredContent` and as its text block.
-pub fn structured(value: Value) -> Value {
-    json!({ "content": [{ "type": "text", "text": value.to_string() }], "structuredContent": value, "isError": false })
-}
-
-/// A tool-level failure the agent should read (bad arguments, a refusal, a failed run).
-pub fn tool_error(text: &str) -> Value {
-    json!({ "content": [{ "type": "text", "text": text }], "isError": true })
 }
 
 /// A call context for work the agent asks for, bound to the run (allowlist, holdout), its
@@ -290,7 +261,7 @@ fn skills_run(server: &Server, args: &Value) -> Result<Value, CallError> {
     Ok(match report.outcome {
         Ok(output) => structured(json!({ "outcome": "ok", "caller": caller, "output": output, "fuel": report.fuel_used, "attempts": attempts, "wall_ms": report.wall_ms })),
         Err(f) => {
-            let class = serde_json::to_value(&f).ok().and_then(|v| v["class"].as_str().map(str::to_owned)).unwrap_or_default();
+            let class = f.class().to_string();
             tool_error(&format!("skill {caller} failed ({class}): {f}"))
         }
     })

@@ -11,7 +11,7 @@ use anyhow::Result;
 use serde_json::{Value, json};
 
 use super::Server;
-use super::catalog::{CallError, structured, tool_error};
+use super::reply::{CallError, structured, tool_error};
 use crate::campaign::{self, EVALUATE_TOOL};
 use crate::gate::{self, Counts};
 use crate::invoke::Cancel;
@@ -135,7 +135,7 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
     let mut backend = server.backend.lock().expect("backend lock");
     let state = server.ledger.state()?;
     if let Some(exit) = &state.exit {
-        return Ok(tool_error(&format!("the run has exited ({:?}: {}); nothing more runs in it", exit.reason, exit.detail)));
+        return Ok(tool_error(&format!("the run has exited ({}: {}); nothing more runs in it", exit.reason.as_str(), exit.detail)));
     }
     if !matches!(state.next_phase(), Some(Phase::Bind | Phase::Analyze)) {
         let phase = state.next_phase().map_or("-", Phase::as_str);

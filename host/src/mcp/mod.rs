@@ -32,6 +32,7 @@
 pub mod catalog;
 pub mod controller;
 pub mod jsonrpc;
+pub mod reply;
 
 use std::collections::HashMap;
 use std::io::Write;

@@ -219,7 +219,7 @@ fn call(name: &str, args: &str, dir: Option<&Path>, scope: &Scope) -> Result<i32
     if let Some(l) = &r.ledger {
         let state = l.state()?;
         if let Some(exit) = state.exit {
-            bail!("run {} has exited ({:?}); its ledger is sealed", run_dir.display(), exit.reason);
+            bail!("run {} has exited ({}); its ledger is sealed", run_dir.display(), exit.reason.as_str());
         }
         ctx.generation = l.high_water(crate::ledger::Counter::Generation)?;
         ctx.round = state.round.round;

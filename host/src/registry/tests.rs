@@ -183,3 +183,10 @@ fn entry_points_names_and_path_arguments_are_the_descriptors_own() {
         vec![("args_schema.properties.resume".into(), "looks like a path: declare \"x-run-path\": true so values must stay inside the run directory (or false to say it is not a path)".into())]
     );
 }
+
+#[test]
+fn kind_names_are_the_stored_forms() {
+    for k in [Kind::Policy, Kind::Trainer, Kind::Evaluator, Kind::Recorder, Kind::DatasetEditor, Kind::Calibrator, Kind::Other] {
+        assert_eq!(serde_json::to_value(k).unwrap(), k.as_str());
+    }
+}

@@ -123,7 +123,7 @@ pub fn run(cmd: SkillCommand) -> Result<i32> {
                 println!("{:<20} {:<8} {:<10} {:<18} allowed tools", "skill", "version", "lifecycle", "strategy class");
                 for e in l.entries.values() {
                     let m = &e.manifest;
-                    println!("{:<20} {:<8} {:<10} {:<18} {}", m.name, m.metadata.version, format!("{:?}", m.metadata.lifecycle).to_lowercase(), m.metadata.strategy_class, m.allowed_tools.join(" "));
+                    println!("{:<20} {:<8} {:<10} {:<18} {}", m.name, m.metadata.version, m.metadata.lifecycle.as_str(), m.metadata.strategy_class, m.allowed_tools.join(" "));
                 }
                 for p in &l.problems {
                     eprintln!("problem: {p}");
@@ -315,7 +315,7 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
             }
             (Ok(out), Some(class)) => why.push(format!("succeeded with {out}, expected failure {class}")),
             (Err(f), Some(class)) => {
-                let got = serde_json::to_value(f)?["class"].as_str().unwrap_or("").to_string();
+                let got = f.class().to_string();
                 if got != *class {
                     why.push(format!("failed with {got} ({f}), expected {class}"));
                 }

@@ -135,7 +135,7 @@ pub fn record_run(ledger: &Ledger, ctx: &CallContext, report: &super::runtime::R
         }
         let (outcome, message) = match &report.outcome {
             Ok(_) => ("ok".to_string(), String::new()),
-            Err(f) => (serde_json::to_value(f).ok().and_then(|v| v["class"].as_str().map(str::to_owned)).unwrap_or_default(), f.to_string()),
+            Err(f) => (f.class().to_string(), f.to_string()),
         };
         w.append(ctx.round, EventKind::SkillRan { caller: ctx.caller.clone(), outcome, message, fuel: report.fuel_used, attempts: report.attempts.len() as u64 })?;
         Ok(())

@@ -32,6 +32,17 @@ pub enum Lifecycle {
     Deprecated,
 }
 
+impl Lifecycle {
+    /// The name a SKILL.md and every report use (its serde form).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Lifecycle::Candidate => "candidate",
+            Lifecycle::Validated => "validated",
+            Lifecycle::Deprecated => "deprecated",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Safety {
@@ -273,6 +284,13 @@ pub fn next_lifecycle(current: Lifecycle, rounds: u64, improving: u64) -> Lifecy
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lifecycle_names_are_the_stored_forms() {
+        for l in [Lifecycle::Candidate, Lifecycle::Validated, Lifecycle::Deprecated] {
+            assert_eq!(serde_json::to_value(l).unwrap(), l.as_str());
+        }
+    }
 
     #[test]
     fn lifecycle_moves_only_on_evidence() {

@@ -121,6 +121,22 @@ pub enum Failure {
     Trap(String),
 }
 
+impl Failure {
+    /// The failure's class as the ledger and every report name it (its serde tag).
+    pub fn class(&self) -> &'static str {
+        match self {
+            Failure::OutOfFuel => "out_of_fuel",
+            Failure::Deadline => "deadline",
+            Failure::Memory => "memory",
+            Failure::CallBudget(_) => "call_budget",
+            Failure::OutputTooLarge(_) => "output_too_large",
+            Failure::InvalidOutput(_) => "invalid_output",
+            Failure::Skill(_) => "skill",
+            Failure::Trap(_) => "trap",
+        }
+    }
+}
+
 /// Why a component was refused at admission.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum AdmissionError {
@@ -469,6 +485,23 @@ fn classify(e: wasmtime::Error, store: &Store<State>) -> Failure {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn failure_classes_are_the_stored_tags() {
+        let all = [
+            Failure::OutOfFuel,
+            Failure::Deadline,
+            Failure::Memory,
+            Failure::CallBudget(String::new()),
+            Failure::OutputTooLarge(String::new()),
+            Failure::InvalidOutput(String::new()),
+            Failure::Skill(String::new()),
+            Failure::Trap(String::new()),
+        ];
+        for f in all {
+            assert_eq!(serde_json::to_value(&f).unwrap()["class"], f.class());
+        }
+    }
     use super::*;
 
     #[test]
