@@ -447,6 +447,7 @@ impl Ledger {
                         objective: objective.clone(),
                     },
                 )?;
+                w.witness();
                 w.put_state(initial)
             })?;
         }
@@ -500,7 +501,7 @@ impl Ledger {
             let events = txn.open_table(EVENTS).map_err(LedgerError::storage)?;
             events.last().map_err(LedgerError::storage)?.map_or(0, |(k, _)| k.value() + 1)
         };
-        let mut writer = Writer { txn, first_seq: next_seq, next_seq, generation, tip: None };
+        let mut writer = Writer { txn, first_seq: next_seq, next_seq, generation, last: None, tip: None };
         let out = f(&mut writer)?;
         let Writer { txn, tip, .. } = writer;
         crash::boundary("ledger.before_commit");
@@ -630,6 +631,8 @@ pub struct Writer {
     first_seq: u64,
     next_seq: u64,
     generation: u64,
+    /// The last event appended in this transaction, and the one [`Writer::witness`] chose.
+    last: Option<Tip>,
     tip: Option<Tip>,
 }
 
@@ -637,15 +640,20 @@ impl Writer {
     /// Appends an event and returns its sequence number.
     pub fn append(&mut self, round: u64, kind: EventKind) -> Result<u64> {
         let seq = self.next_seq;
-        let witnessed = matches!(&kind, EventKind::RunCreated { .. } | EventKind::Exited { .. } | EventKind::PhaseCompleted { receipt: Receipt { phase: Phase::RoundAdvanced, .. } });
         let event = Event { seq, txn: self.first_seq, at_us: now_us(), generation: self.generation, round, kind };
         let bytes = serde_json::to_vec(&event).expect("events serialize");
         self.txn.open_table(EVENTS).map_err(LedgerError::storage)?.insert(seq, bytes.as_slice()).map_err(LedgerError::storage)?;
-        if witnessed {
-            self.tip = Some(Tip { seq, event_digest: digest::sha256(&bytes) });
-        }
+        self.last = Some(Tip { seq, event_digest: digest::sha256(&bytes) });
         self.next_seq += 1;
         Ok(seq)
+    }
+
+    /// Makes the last event appended so far the tip witness, written beside the ledger once
+    /// this transaction commits. The caller says which transactions are boundaries worth
+    /// witnessing (the run's creation, each round's end, the exit); the ledger does not
+    /// interpret events.
+    pub fn witness(&mut self) {
+        self.tip = self.last.clone();
     }
 
     /// Writes a phase receipt and its `PhaseCompleted` event; refuses an existing receipt.

@@ -618,6 +618,7 @@ impl<'a> Engine<'a> {
                 let mut s = w.state()?;
                 s.exit = Some(exit.clone());
                 w.append(round, EventKind::Exited { reason: exit.reason, detail: exit.detail.clone() })?;
+                w.witness();
                 w.put_state(&s)
             })?;
             return Ok(Step::Exited(exit));
@@ -1194,6 +1195,8 @@ impl<'a> Engine<'a> {
                 generation,
                 effect: json!({ "next_round": next, "open_waits": finished.waits.len() }),
             })?;
+            // A round's end is a boundary the tip witness records (see `ledger`).
+            w.witness();
             w.put_state(&fresh)
         })?;
         Ok(())
