@@ -16,9 +16,6 @@
 
 use std::collections::BTreeSet;
 
-use serde::{Deserialize, Serialize};
-
-use crate::digest::Sha256Hex;
 use crate::gate::{Counts, GateError, wilson};
 use crate::measure::EpisodeId;
 use crate::objective::{Acceptance, Comparison, ExitCriterion, Objective};
@@ -59,50 +56,7 @@ pub fn redacted(objective: &Objective) -> Objective {
     Objective { acceptance: None, ..objective.clone() }
 }
 
-/// The outcome of one exit read (the holdout, or a fresh evaluation block), kept in the run state.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct AcceptanceResult {
-    /// The champion it tested: its round and candidate digest.
-    pub champion_round: u64,
-    pub candidate_digest: Sha256Hex,
-    /// The signed host measurement of the read.
-    pub measurement: u64,
-    /// Where its episodes came from: `the acceptance holdout` or `fresh block N`.
-    #[serde(default)]
-    pub source: String,
-    /// Which exit read of the campaign this is (1-based; it sets the read's share of alpha).
-    #[serde(default)]
-    pub read: u64,
-    pub successes: u64,
-    pub episodes: u64,
-    pub value: f64,
-    /// Wilson 95% interval of `value` (for people; the criterion uses `bound`).
-    pub lower: f64,
-    pub upper: f64,
-    pub target: f64,
-    #[serde(default)]
-    pub criterion: ExitCriterion,
-    /// The share of alpha this read spends on the criterion, and the figure the criterion tested:
-    /// the one-sided Wilson bound at level `1 - alpha` (`lower-bound`) or the point estimate.
-    #[serde(default)]
-    pub alpha: f64,
-    #[serde(default)]
-    pub bound: f64,
-    /// `bound <comparison> target`.
-    pub passed: bool,
-}
-
-impl AcceptanceResult {
-    /// `0.540 (27/50) [0.404, 0.670]; lower-bound 0.421 at alpha 0.0304 against 0.75: failed`.
-    pub fn figure(&self) -> String {
-        let criterion = match self.criterion {
-            ExitCriterion::LowerBound => format!("one-sided Wilson bound {:.3} at alpha {:.4}", self.bound, self.alpha),
-            ExitCriterion::Point => format!("point {:.3}", self.bound),
-        };
-        let outcome = if self.passed { "passed" } else { "failed" };
-        format!("{:.3} ({}/{}) [{:.3}, {:.3}]; {criterion} against {}: {outcome}", self.value, self.successes, self.episodes, self.lower, self.upper, self.target)
-    }
-}
+pub use crate::ledger::schema::AcceptanceResult;
 
 /// Judges an exit read of `k` successes in `n` under `criterion`, spending `alpha` (this read's
 /// share): `point` compares `k/n` with the target; `lower-bound` compares the one-sided Wilson

@@ -11,10 +11,9 @@ use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
 use hmac::{KeyInit, Mac};
-use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::digest::{self, Sha256Hex};
+use crate::digest;
 
 /// Overrides the key's location (a file path).
 pub const KEY_ENV: &str = "AGENTIC_ROBOTICS_KEY";
@@ -22,42 +21,7 @@ const KEY_LEN: usize = 32;
 
 type HmacSha256 = hmac::Hmac<Sha256>;
 
-/// The evaluator a measurement came from.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
-pub struct EvaluatorProvenance {
-    /// sha256 of the evaluator descriptor's bytes (or of the built-in evaluator's name).
-    pub descriptor_digest: Sha256Hex,
-    /// The argv the host rendered to run it.
-    pub argv: Vec<String>,
-}
-
-/// Exactly what is signed; serialised as canonical JSON.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Signed<'a> {
-    pub objective_digest: &'a str,
-    pub run_id: &'a str,
-    pub round: u64,
-    pub generation: u64,
-    pub checkpoint_digest: &'a str,
-    pub evaluator: &'a EvaluatorProvenance,
-    pub outcomes_digest: &'a str,
-    pub metric: Metric<'a>,
-    /// For an acceptance measurement, the champion round it tested (absent otherwise, so the
-    /// byte form of selection measurements is unchanged).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub acceptance_of: Option<u64>,
-    /// The evaluation block the episodes came from (absent for the holdout).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub block: Option<u64>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Metric<'a> {
-    pub name: &'a str,
-    pub successes: u64,
-    pub episodes: u64,
-    pub value: f64,
-}
+pub use crate::ledger::schema::{EvaluatorProvenance, Metric, Signed};
 
 #[derive(Debug, thiserror::Error)]
 pub enum KeyError {

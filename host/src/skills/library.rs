@@ -24,24 +24,7 @@ pub fn archived(root: &Path, digest: &str) -> PathBuf {
     root.join(ARCHIVE).join(format!("{}.wasm", digest.strip_prefix(digest::PREFIX).unwrap_or(digest)))
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Lifecycle {
-    Candidate,
-    Validated,
-    Deprecated,
-}
-
-impl Lifecycle {
-    /// The name a SKILL.md and every report use (its serde form).
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Lifecycle::Candidate => "candidate",
-            Lifecycle::Validated => "validated",
-            Lifecycle::Deprecated => "deprecated",
-        }
-    }
-}
+pub use crate::ledger::schema::Lifecycle;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

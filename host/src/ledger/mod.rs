@@ -24,8 +24,11 @@ use serde_json::Value;
 use crate::artifacts::write_atomic;
 use crate::crash;
 use crate::digest::{self, Sha256Hex};
-use crate::measure::signing::{EvaluatorProvenance, Metric, Signed};
-use crate::round::{Phase, RunState};
+use schema::{EvaluatorProvenance, Metric, Signed};
+pub mod schema;
+
+pub use schema::{AcceptanceVerdict, ExitReason};
+use schema::{Phase, RunState};
 
 /// Version of the table layout below; stored in `meta` and checked on open.
 pub const FORMAT_VERSION: u64 = 1;
@@ -155,8 +158,8 @@ pub enum EventKind {
     /// A skill's lifecycle moved on the evidence of committed rounds (REGISTRATION_COMMITTED).
     SkillLifecycleChanged {
         skill: String,
-        from: crate::skills::library::Lifecycle,
-        to: crate::skills::library::Lifecycle,
+        from: schema::Lifecycle,
+        to: schema::Lifecycle,
         rounds: u64,
         improving: u64,
     },
@@ -200,43 +203,6 @@ pub enum EventKind {
     NeedsPerson {
         reason: String,
     },
-}
-
-/// Why a run ended. Interruption is never an exit.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
-pub enum ExitReason {
-    ExitTargetMet,
-    ExitBudgetSpent,
-}
-
-impl ExitReason {
-    /// The name the ledger and every report use (its serde form).
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ExitReason::ExitTargetMet => "EXIT_TARGET_MET",
-            ExitReason::ExitBudgetSpent => "EXIT_BUDGET_SPENT",
-        }
-    }
-}
-
-/// How an acceptance evaluation of a champion came out (the `acceptance_measured` event).
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
-pub enum AcceptanceVerdict {
-    AcceptancePassed,
-    /// The run continues; the holdout is read again only for a new champion.
-    AcceptanceFailed,
-}
-
-impl AcceptanceVerdict {
-    /// The name the ledger and every report use (its serde form).
-    pub fn as_str(self) -> &'static str {
-        match self {
-            AcceptanceVerdict::AcceptancePassed => "ACCEPTANCE_PASSED",
-            AcceptanceVerdict::AcceptanceFailed => "ACCEPTANCE_FAILED",
-        }
-    }
 }
 
 /// Proof that a phase's effect was applied, keyed by the round's commit key (or, before the commit
