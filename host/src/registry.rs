@@ -12,8 +12,6 @@
 //!   artifact digest with the digest its last measurement was taken on. Nothing has to remember
 //!   to invalidate anything.
 
-pub mod cli;
-
 use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};

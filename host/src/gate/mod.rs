@@ -5,7 +5,6 @@
 //! are errors, never a silent verdict.
 
 pub mod bootstrap;
-pub mod cli;
 pub mod config;
 pub mod procedure;
 pub mod sequential;

@@ -5,7 +5,6 @@
 //! file (malformed line, an episode missing, duplicated or outside the declared set) makes the
 //! measurement an error, never a number.
 
-pub mod cli;
 pub mod signing;
 pub mod verify;
 

@@ -4,7 +4,6 @@
 //! host `skill test` uses (a registry snapshot and canned tool replies); `componentize` wraps a
 //! core module built for `wasm32-unknown-unknown` into a component.
 
-pub mod cli;
 pub mod fixture;
 pub mod host;
 pub mod library;

@@ -1,7 +1,13 @@
 //! The `agentic-robot` command line. Results go to stdout (JSON behind `--json`), diagnostics
 //! and errors to stderr. Exit status: 0 success, 1 problems found (invalid objective, replay
 //! violation, failed run), 2 input that cannot be read or parsed, 3 run halted (objective changed)
-//! or locked by another controller.
+//! or locked by another controller, 4 the run needs a person. Each command family with options of
+//! its own has a submodule here, so no domain module depends on the command line.
+
+pub mod gate;
+pub mod measure;
+pub mod skill;
+pub mod tools;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -89,16 +95,16 @@ enum Command {
         out: Option<PathBuf>,
     },
     /// Measure a checkpoint the way the host does: the objective's evaluator on its episodes.
-    Measure(crate::measure::cli::MeasureArgs),
+    Measure(measure::MeasureArgs),
     /// The skill library: list, show, check, build, test.
     #[command(subcommand)]
-    Skill(crate::skills::cli::SkillCommand),
+    Skill(skill::SkillCommand),
     /// The tool registry: list, show, call, quality, check.
     #[command(subcommand)]
-    Tools(crate::registry::cli::ToolsCommand),
+    Tools(tools::ToolsCommand),
     /// The promotion gate's statistics: compare, mcnemar, wilson, eprocess, study.
     #[command(subcommand)]
-    Gate(crate::gate::cli::GateCommand),
+    Gate(gate::GateCommand),
     /// Serve Python backend calls over stdio (started by the host itself; not for people).
     #[command(hide = true)]
     BackendWorker {
@@ -205,8 +211,8 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Status { run, json } => status(&run, json),
         Command::Export { run, out, .. } => export(&run, out.as_deref()),
         Command::Replay { run, json } => replay_cmd(&run, json),
-        Command::Verify { run, tools, json } => crate::measure::cli::verify(&run, tools.as_deref(), json),
-        Command::Measure(m) => crate::measure::cli::measure(&m),
+        Command::Verify { run, tools, json } => measure::verify(&run, tools.as_deref(), json),
+        Command::Measure(m) => measure::measure(&m),
         Command::Mcp { run } => {
             crate::mcp::serve(&run)?;
             Ok(0)
@@ -221,9 +227,9 @@ fn dispatch(command: Command) -> Result<i32> {
             Ok(0)
         }
         Command::Bench(b) => crate::bench::run(b),
-        Command::Gate(g) => crate::gate::cli::run(g),
-        Command::Tools(t) => crate::registry::cli::run(t),
-        Command::Skill(s) => crate::skills::cli::run(s),
+        Command::Gate(g) => gate::run(g),
+        Command::Tools(t) => tools::run(t),
+        Command::Skill(s) => skill::run(s),
     }
 }
 

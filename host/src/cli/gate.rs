@@ -5,9 +5,9 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use serde_json::json;
 
-use super::sequential::{Rule, State};
-use super::study::{self, Noise};
-use super::{Counts, compare, mcnemar, wilson};
+use crate::gate::sequential::{Rule, State};
+use crate::gate::study::{self, Noise};
+use crate::gate::{Counts, compare, mcnemar, wilson};
 use crate::measure::{self, EpisodeId, EpisodeOutcome};
 use crate::objective::Comparison;
 

@@ -7,10 +7,10 @@ use anyhow::{Context, Result, bail};
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use super::fixture::{Fixture, FixtureHost};
-use super::library::{self, Entry, LOCK_FILE, Library, Lock};
-use super::runtime::Runtime;
 use crate::digest;
+use crate::skills::fixture::{Fixture, FixtureHost};
+use crate::skills::library::{self, Entry, LOCK_FILE, Library, Lock};
+use crate::skills::runtime::Runtime;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct LibraryArg {
@@ -198,7 +198,7 @@ fn build(root: &Path, sources: &Path) -> Result<i32> {
         let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let core = sources.join("target/wasm32-unknown-unknown/release").join(format!("{}.wasm", name.replace('-', "_")));
         let core = std::fs::read(&core).with_context(|| format!("{name}: no core module at {}", core.display()))?;
-        let component = super::componentize(&core).with_context(|| format!("{name}: wrapping into a component"))?;
+        let component = crate::skills::componentize(&core).with_context(|| format!("{name}: wrapping into a component"))?;
         println!("{}", install(root, &dir, &component, &mut lock)?);
     }
     write_lock(root, &lock)?;
@@ -243,7 +243,7 @@ fn read_manifest(dir: &Path) -> Result<(library::Manifest, String)> {
 
 /// The sandbox with the per-user compile cache, as every skill command uses it.
 fn runtime() -> Result<Runtime> {
-    Runtime::new(super::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))
+    Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))
 }
 
 /// Makes `component` the skill's current version: refuses a changed component under an already
@@ -371,7 +371,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     {
         bail!("{}: its bytes no longer hash to {d}", component.display());
     }
-    let run = super::host::SkillRun { runtime: &rt, registry: std::sync::Arc::new(registry), ledger: ledger.as_ref(), objective: objective.as_ref() };
+    let run = crate::skills::host::SkillRun { runtime: &rt, registry: std::sync::Arc::new(registry), ledger: ledger.as_ref(), objective: objective.as_ref() };
     let report = run.run(e, &bytes, &ctx, &input)?;
     drop(scratch);
     println!("{}", serde_json::to_string_pretty(&report)?);

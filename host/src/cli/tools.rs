@@ -5,10 +5,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 
-use super::{Registry, Tool, reliability};
 use crate::invoke::{self, CallContext};
 use crate::ledger::Ledger;
 use crate::objective;
+use crate::registry::{Registry, Tool, reliability};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct Scope {
