@@ -16,8 +16,8 @@
 
 use std::collections::BTreeSet;
 
+use crate::episodes::{EpisodeId, episode_set};
 use crate::gate::{Counts, GateError, wilson};
-use crate::measure::EpisodeId;
 use crate::objective::{Acceptance, Comparison, ExitCriterion, Objective};
 
 /// The holdout's (task, seed) episodes.
@@ -39,12 +39,12 @@ impl Holdout {
 
     /// The episodes the acceptance evaluation runs, in declared order.
     pub fn episodes(&self) -> Vec<EpisodeId> {
-        crate::measure::episode_set(&self.tasks, &self.seeds.iter().copied().collect::<Vec<_>>())
+        episode_set(&self.tasks, &self.seeds.iter().copied().collect::<Vec<_>>())
     }
 
     /// Why a call naming `spans` of seeds on `tasks` (`None`: it names none, so any) would read
     /// the holdout, if it would.
-    pub fn reads(&self, tasks: Option<&[String]>, spans: &[crate::episode_args::Span]) -> Option<String> {
+    pub fn reads(&self, tasks: Option<&[String]>, spans: &[(u64, u64)]) -> Option<String> {
         let task = self.tasks.iter().find(|t| tasks.is_none_or(|ts| ts.contains(t)))?;
         let first = spans.iter().find_map(|&(start, count)| self.seeds.range(start..start.saturating_add(count.max(1))).next().copied())?;
         Some(format!("seed {first} of task {task} is in the acceptance holdout, which is read only in the acceptance phase"))

@@ -14,6 +14,7 @@ pub mod crash;
 pub mod digest;
 pub mod document;
 pub mod episode_args;
+pub mod episodes;
 pub mod gate;
 pub mod invoke;
 pub mod ledger;

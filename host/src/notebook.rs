@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 
-use crate::round::RunState;
+use crate::ledger::schema::{RunState, pooled};
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct NotebookRow {
@@ -39,7 +39,7 @@ impl NotebookRow {
             .as_ref()
             .map_or_else(|| "nothing".to_string(), |a| format!("{}: {}", a.strategy_class, a.actions.iter().map(|x| format!("{}({})", x.skill, x.tool)).collect::<Vec<_>>().join(" + ")));
         // The candidate's reads pooled over the round's looks, as the verdict saw them.
-        let pooled = crate::round::pooled(r.looks.iter().map(|l| &l.candidate)).filter(|_| r.measure_error.is_none());
+        let pooled = pooled(r.looks.iter().map(|l| &l.candidate)).filter(|_| r.measure_error.is_none());
         let learned = match (&r.score, pooled) {
             (Some(s), Some((k, n))) => {
                 let champion = s.champion_value.map_or("none".to_string(), |v| format!("{v:.3}"));

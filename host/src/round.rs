@@ -88,11 +88,7 @@ pub struct ActOutput {
     pub measures_tool: Option<String>,
 }
 
-/// An evaluator's raw per-episode lines and which evaluator (and argv) produced them.
-pub struct Evaluation {
-    pub raw: Vec<u8>,
-    pub evaluator: EvaluatorProvenance,
-}
+pub use crate::measure::Evaluation;
 
 /// Executes actions and evaluations. Implementations must not decide anything the host owns:
 /// `evaluate` returns raw per-episode lines; the host parses, signs and scores them.

@@ -10,36 +10,14 @@ pub mod verify;
 
 use std::collections::BTreeSet;
 
-use serde::{Deserialize, Serialize};
+use crate::ledger::schema::EvaluatorProvenance;
 
-/// One episode of an evaluation, identified by (task, seed).
-#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-pub struct EpisodeId {
-    pub task: String,
-    pub seed: u64,
-}
+pub use crate::episodes::{EpisodeId, EpisodeOutcome, episode_set};
 
-/// One parsed episode outcome.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeOutcome {
-    pub task: String,
-    pub seed: u64,
-    pub success: bool,
-    #[serde(default)]
-    pub steps: Option<u64>,
-    #[serde(default, rename = "return")]
-    pub episode_return: Option<f64>,
-}
-
-impl EpisodeOutcome {
-    pub fn id(&self) -> EpisodeId {
-        EpisodeId { task: self.task.clone(), seed: self.seed }
-    }
-}
-
-/// The episodes an evaluation must contain: every (task, seed) pair, tasks outer.
-pub fn episode_set(tasks: &[String], seeds: &[u64]) -> Vec<EpisodeId> {
-    tasks.iter().flat_map(|t| seeds.iter().map(move |&s| EpisodeId { task: t.clone(), seed: s })).collect()
+/// An evaluator's raw per-episode lines and which evaluator (and argv) produced them.
+pub struct Evaluation {
+    pub raw: Vec<u8>,
+    pub evaluator: EvaluatorProvenance,
 }
 
 /// The episodes of evaluation block `block` (tasks x the block's seeds), in declared order;
@@ -120,7 +98,7 @@ pub fn run_evaluator(
     eval_dir: &std::path::Path,
     episodes: &[EpisodeId],
     ctx: &crate::invoke::CallContext,
-) -> anyhow::Result<(crate::round::Evaluation, crate::invoke::Envelope)> {
+) -> anyhow::Result<(Evaluation, crate::invoke::Envelope)> {
     let mut tasks: Vec<&str> = Vec::new();
     let mut seeds: Vec<u64> = Vec::new();
     for e in episodes {
@@ -141,7 +119,7 @@ pub fn run_evaluator(
     let mut argv = envelope.argv.clone();
     argv.push(String::from_utf8(crate::digest::canonical_json(&envelope.args)).expect("JSON is UTF-8"));
     let evaluator = signing::EvaluatorProvenance { descriptor_digest: tool.descriptor_digest.clone(), argv };
-    Ok((crate::round::Evaluation { raw, evaluator }, envelope))
+    Ok((Evaluation { raw, evaluator }, envelope))
 }
 
 /// Canonical sha256 of parsed outcomes: what a signature binds, independent of line order or

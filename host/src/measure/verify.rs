@@ -21,9 +21,9 @@ use serde::Serialize;
 
 use super::{block_episodes, look_order, outcomes_digest, parse_episodes, signing::Key, successes};
 use crate::artifacts::ArtifactStore;
+use crate::ledger::schema::Phase;
 use crate::ledger::{EventKind, Ledger, MeasurementRecord};
 use crate::objective::{Evaluator, Objective};
-use crate::round::Phase;
 
 /// One measurement that failed a check, and why.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -145,7 +145,7 @@ fn look_pairs(objective: &Objective, run_id: &str, store: &ArtifactStore, measur
     let champ = champion.map(outcomes).transpose()?.unwrap_or_else(|| vec![false; cand.len()]);
     let order = look_order(run_id, block, episodes.len());
     let pick = |v: &[bool]| order.iter().map(|&i| v[i]).collect::<Vec<bool>>();
-    Ok(crate::round::encode_pairs(&pick(&champ), &pick(&cand)))
+    Ok(crate::ledger::schema::encode_pairs(&pick(&champ), &pick(&cand)))
 }
 
 fn check_evidence(m: &MeasurementRecord, store: &ArtifactStore, episodes: &[super::EpisodeId], fail: &mut impl FnMut(&'static str, String)) {
