@@ -63,6 +63,38 @@ fn the_module_graph_has_no_circle() {
     }
 }
 
+/// The floors of ARCHITECTURE.md's module graph, top first: a module imports only modules on
+/// floors below its own.
+const FLOORS: &[&[&str]] = &[
+    &["cli"],
+    &["bench", "mcp"],
+    &["campaign"],
+    &["replay", "report", "metaworld", "scripted"],
+    &["round"],
+    &["skills", "measure", "notebook"],
+    &["invoke"],
+    &["registry"],
+    &["episode_args"],
+    &["acceptance", "backend"],
+    &["ledger"],
+    &["objective"],
+    &["gate", "episodes", "document", "artifacts"],
+    &["digest", "crash"],
+];
+
+#[test]
+fn every_module_imports_only_floors_below_its_own() {
+    let g = graph();
+    let floor = |m: &str| FLOORS.iter().position(|f| f.contains(&m));
+    for (module, uses) in &g {
+        let own = floor(module).unwrap_or_else(|| panic!("{module} is on no floor of ARCHITECTURE.md's module graph"));
+        for u in uses.iter().filter(|u| g.contains_key(*u)) {
+            let theirs = floor(u).unwrap_or_else(|| panic!("{u} is on no floor"));
+            assert!(theirs > own, "{module} (floor {own}) imports {u} (floor {theirs}): an edge that does not run down");
+        }
+    }
+}
+
 #[test]
 fn the_lower_floors_import_only_what_their_docs_allow() {
     let g = graph();
