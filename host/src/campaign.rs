@@ -53,7 +53,7 @@ impl Controller for Autopilot {
             });
         }
         let o = ctx.objective;
-        let must_switch = o.stagnation_rounds > 0 && s.stagnation >= o.stagnation_rounds;
+        let must_switch = o.must_switch(s.stagnation);
         let banned = if must_switch { s.last_strategy.as_deref() } else { None };
         // Laplace-smoothed promotion rate; ties keep the listed order.
         let rate = |class: &str| s.strategy_stats.get(class).map_or(0.5, |st| (st.promoted as f64 + 1.0) / (st.tried as f64 + 2.0));

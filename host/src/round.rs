@@ -704,7 +704,7 @@ impl<'a> Engine<'a> {
         let value = pooled_rate(r.looks.iter().map(|l| &l.candidate));
         let champion_value = pooled_rate(r.looks.iter().filter_map(|l| l.champion.as_ref())).or(state.champion.as_ref().map(|c| c.value));
         let after = verdict.next_stagnation(state.stagnation);
-        let must_switch = o.stagnation_rounds > 0 && after >= o.stagnation_rounds;
+        let must_switch = o.must_switch(after);
         let score = Score { verdict, value, champion_value, detail, must_switch_strategy: must_switch };
         let effect = json!({ "score": score });
         state.round.score = Some(score);

@@ -71,7 +71,7 @@ pub fn context(server: &Server) -> Result<Value> {
         "exited": state.exit,
         "champion": champion,
         "stagnation": state.stagnation,
-        "must_switch_strategy": o.stagnation_rounds > 0 && state.stagnation >= o.stagnation_rounds,
+        "must_switch_strategy": o.must_switch(state.stagnation),
         "last_strategy": state.last_strategy,
         "strategy_stats": state.strategy_stats,
         "classes": classes,
@@ -91,7 +91,7 @@ fn check(server: &Server, state: &RunState, tools: &[ToolStanding], p: &ActionSe
     if !classes.contains(&p.strategy_class.as_str()) {
         return Err(format!("strategy_class: `{}` is not a class this backend carries out (known: {})", p.strategy_class, classes.join(", ")));
     }
-    if o.stagnation_rounds > 0 && state.stagnation >= o.stagnation_rounds && state.last_strategy.as_deref() == Some(p.strategy_class.as_str()) {
+    if o.must_switch(state.stagnation) && state.last_strategy.as_deref() == Some(p.strategy_class.as_str()) {
         return Err(format!("strategy_class: after {} non-improving round(s) the gate requires switching away from {}", state.stagnation, p.strategy_class));
     }
     if p.strategy_class == EVALUATE_TOOL && state.champion.is_none() {

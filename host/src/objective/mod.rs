@@ -84,6 +84,12 @@ pub struct Objective {
 }
 
 impl Objective {
+    /// The stagnation rule, the one place it is written: after `stagnation` non-improving rounds
+    /// in a row the next round must switch strategy class (never, with `stagnation_rounds: 0`).
+    pub fn must_switch(&self, stagnation: u32) -> bool {
+        self.stagnation_rounds > 0 && stagnation >= self.stagnation_rounds
+    }
+
     /// The skill library for an objective loaded from `objective_path`.
     pub fn skills_dir(&self, objective_path: &Path) -> PathBuf {
         beside(objective_path, self.skills.as_deref(), "skills")

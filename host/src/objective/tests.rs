@@ -232,3 +232,12 @@ fn the_example_in_every_format_is_the_same_objective() {
     }
     assert!(example_for(Path::new("x.toml")).starts_with("# "));
 }
+
+#[test]
+fn the_stagnation_rule_switches_after_n_non_improving_rounds_and_never_at_zero() {
+    let mut o = yaml(MINIMAL).unwrap().objective;
+    assert_eq!(o.stagnation_rounds, 2);
+    assert_eq!([0, 1, 2, 3].map(|s| o.must_switch(s)), [false, false, true, true]);
+    o.stagnation_rounds = 0;
+    assert!(!o.must_switch(100));
+}
