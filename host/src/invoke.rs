@@ -507,6 +507,7 @@ pub fn record(ledger: &Ledger, envelope: &mut Envelope) -> crate::ledger::Result
             launch_error: envelope.launch_error.clone(),
             stdout_digest: envelope.stdout.digest.clone(),
             stderr_digest: envelope.stderr.digest.clone(),
+            clean: Some(envelope.clean()),
         })?;
         w.append(envelope.round, EventKind::ToolCalled { call: id, tool: envelope.tool.clone(), caller: envelope.caller.clone(), clean: envelope.clean() })?;
         Ok(id)

@@ -463,7 +463,7 @@ pub fn rank<T>(candidates: &mut [T], of: impl Fn(&T) -> (&str, &Quality)) {
 pub fn reliability<'a>(calls: impl IntoIterator<Item = &'a crate::ledger::CallRecord>) -> Option<(u64, u64, f64)> {
     let counted: Vec<_> = calls.into_iter().filter(|c| !c.cancelled).collect();
     let n = counted.len() as u64;
-    let ok = counted.iter().filter(|c| c.exit_code == Some(0) && !c.timed_out && c.launch_error.is_none()).count() as u64;
+    let ok = counted.iter().filter(|c| c.clean()).count() as u64;
     let c = Counts::new("calls", ok, n).ok()?;
     Some((ok, n, gate::wilson(c, 0.95).ok()?.0))
 }

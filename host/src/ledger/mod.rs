@@ -289,6 +289,18 @@ pub struct CallRecord {
     pub launch_error: Option<String>,
     pub stdout_digest: Sha256Hex,
     pub stderr_digest: Sha256Hex,
+    /// Whether the call was clean as its envelope judged it (`invoke::Envelope::clean`: an
+    /// output-schema failure or a worker error is not clean); absent in records written before
+    /// it was stored, which `CallRecord::clean` then judges from the fields above.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clean: Option<bool>,
+}
+
+impl CallRecord {
+    /// The one definition of a clean call, as the envelope recorded it.
+    pub fn clean(&self) -> bool {
+        self.clean.unwrap_or(self.exit_code == Some(0) && !self.timed_out && !self.cancelled && self.launch_error.is_none())
+    }
 }
 
 /// A tool's measured quality on one benchmark (the `tool_quality` table, keyed `(tool, benchmark)`).

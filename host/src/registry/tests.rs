@@ -190,3 +190,30 @@ fn kind_names_are_the_stored_forms() {
         assert_eq!(serde_json::to_value(k).unwrap(), k.as_str());
     }
 }
+
+/// Reliability counts a call clean exactly when its envelope did: an exit-0 call whose output
+/// failed the output schema was counted clean by reliability and not by the envelope.
+#[test]
+fn reliability_uses_the_envelopes_definition_of_clean() {
+    let call = |exit: i32, clean: Option<bool>| crate::ledger::CallRecord {
+        call_id: 1,
+        tool: "t".into(),
+        caller: "cli".into(),
+        generation: 1,
+        round: 0,
+        args_digest: "sha256:a".into(),
+        argv: vec![],
+        started_us: 0,
+        ended_us: 1,
+        exit_code: Some(exit),
+        timed_out: false,
+        cancelled: false,
+        launch_error: None,
+        stdout_digest: "sha256:o".into(),
+        stderr_digest: "sha256:e".into(),
+        clean,
+    };
+    let calls = [call(0, Some(true)), call(0, Some(false)), call(1, Some(false)), call(0, None), call(2, None)];
+    let (ok, n, _) = reliability(&calls).unwrap();
+    assert_eq!((ok, n), (2, 5), "the schema failure is not clean; old records are judged by their fields");
+}
