@@ -86,3 +86,28 @@ fn the_trainers_resume_must_stay_inside_the_run() {
             .stderr(predicate::str::contains(format!("argument resume = {resume:?} is outside the run directory")));
     }
 }
+
+/// A call record's `clean` repeats its `tool_called` event's; replay refuses a record edited to
+/// disagree (reliability reads the record).
+#[test]
+fn a_call_record_that_disagrees_with_its_event_fails_replay() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = common::paused_run_allowing_python3(dir.path(), 2);
+    let run_s = run.to_str().unwrap();
+    bin().args(["tools", "call", "echo", "--tools", &path("tests/fixtures/tools"), "--run", run_s, "--args", r#"{"value": "x"}"#]).assert().success();
+    bin().args(["replay", run_s]).assert().success();
+    {
+        use redb::ReadableTable;
+        let db = redb::Database::create(run.join("ledger.redb")).unwrap();
+        let txn = db.begin_write().unwrap();
+        {
+            let mut t = txn.open_table(redb::TableDefinition::<u64, &[u8]>::new("calls")).unwrap();
+            let mut record: Value = serde_json::from_slice(t.get(1).unwrap().unwrap().value()).unwrap();
+            assert_eq!(record["clean"], true);
+            record["clean"] = false.into();
+            t.insert(1, serde_json::to_vec(&record).unwrap().as_slice()).unwrap();
+        }
+        txn.commit().unwrap();
+    }
+    bin().args(["replay", run_s]).assert().code(1).stdout(predicate::str::contains("call 1 in the calls table differs from its log entry"));
+}

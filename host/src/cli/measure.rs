@@ -7,7 +7,7 @@ use serde_json::json;
 
 use crate::gate::{Counts, wilson};
 use crate::invoke::CallContext;
-use crate::measure::{episode_set, parse_episodes, run_evaluator, signing, successes, verify as verify_run};
+use crate::measure::{episode_set, parse_episodes, run_evaluator, successes, verify as verify_run};
 use crate::objective::{self, Evaluator};
 use crate::registry::Registry;
 
@@ -95,9 +95,7 @@ fn copy_tree(from: &Path, to: &Path) -> std::io::Result<()> {
 
 /// Verifies a run's measurements; exit 1 listing every failure.
 pub fn verify(run: &Path, tools: Option<&Path>, json: bool) -> Result<i32> {
-    let fingerprint = crate::ledger::Ledger::open_read_only(run)?.header()?.key_fingerprint;
-    let key = signing::Key::for_run(run, fingerprint.as_deref())?;
-    let report = verify_run::verify(run, &key, tools)?;
+    let report = verify_run::verify(run, tools)?;
     if json {
         println!("{}", serde_json::to_string(&json!({ "ok": report.ok(), "report": report }))?);
     } else if report.ok() {

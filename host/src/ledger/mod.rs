@@ -24,11 +24,11 @@ use serde_json::Value;
 use crate::artifacts::write_atomic;
 use crate::crash;
 use crate::digest::{self, Sha256Hex};
-use schema::{EvaluatorProvenance, Metric, Signed};
+
 pub mod schema;
 
 pub use schema::{AcceptanceVerdict, ExitReason};
-use schema::{Phase, RunState};
+use schema::{EvaluatorProvenance, Metric, Phase, RunState, Signed};
 
 /// Version of the table layout below; stored in `meta` and checked on open.
 pub const FORMAT_VERSION: u64 = 1;

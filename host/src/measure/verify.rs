@@ -48,11 +48,13 @@ impl Report {
     }
 }
 
-/// Verifies every measurement of the run at `run_dir` with `key`. `tools_dir` is where a
+/// Verifies every measurement of the run at `run_dir` with this installation's key, which must be the one the run recorded. `tools_dir` is where a
 /// registry evaluator's descriptor is looked up (the objective's own folder by default).
-pub fn verify(run_dir: &Path, key: &Key, tools_dir: Option<&Path>) -> anyhow::Result<Report> {
+pub fn verify(run_dir: &Path, tools_dir: Option<&Path>) -> anyhow::Result<Report> {
     let ledger = Ledger::open_read_only(run_dir)?;
     let header = ledger.header()?;
+    // The installation's key, which must be the one the run recorded (never created here).
+    let key = Key::for_run(run_dir, header.key_fingerprint.as_deref())?;
     let store = ArtifactStore::open(run_dir.join("artifacts"))?;
     let events = ledger.events()?;
     let objective: Objective = events

@@ -241,3 +241,28 @@ fn the_stagnation_rule_switches_after_n_non_improving_rounds_and_never_at_zero()
     o.stagnation_rounds = 0;
     assert!(!o.must_switch(100));
 }
+
+/// The schema repeats bounds the code relies on; they must be the same numbers.
+#[test]
+fn the_schemas_bounds_are_the_codes() {
+    let schema: Value = serde_json::from_str(SCHEMA).unwrap();
+    let range = &schema["$defs"]["seeds"]["oneOf"][1]["properties"];
+    assert_eq!(range["count"]["maximum"].as_u64(), Some(MAX_SEEDS));
+    assert_eq!(range["start"]["maximum"].as_u64(), Some(SEED_SPACE - 1));
+    assert_eq!(schema["$defs"]["seeds"]["oneOf"][0]["maxItems"].as_u64(), Some(MAX_SEEDS));
+    assert_eq!(schema["$defs"]["seeds"]["oneOf"][0]["items"]["maximum"].as_u64(), Some(SEED_SPACE - 1));
+    let limits = &schema["properties"]["skill_limits"]["properties"];
+    let max = crate::skills::runtime::Limits::MAX;
+    for (field, value) in [
+        ("fuel", max.fuel),
+        ("deadline_ms", max.deadline_ms),
+        ("memory_bytes", max.memory_bytes as u64),
+        ("instances", max.instances as u64),
+        ("tables", max.tables as u64),
+        ("memories", max.memories as u64),
+        ("output_bytes", max.output_bytes as u64),
+        ("tool_calls", u64::from(max.tool_calls)),
+    ] {
+        assert_eq!(limits[field]["maximum"].as_u64(), Some(value), "skill_limits.{field}");
+    }
+}

@@ -309,13 +309,14 @@ impl<'s> Replay<'s> {
                 Ok(())
             }
             EventKind::PhaseCompleted { receipt } => self.phase(e, receipt),
-            EventKind::ToolCalled { call, tool, caller, .. } => {
+            EventKind::ToolCalled { call, tool, caller, clean } => {
                 if *call <= self.max_call {
                     return Err(v(Invariant::LogBeforeAdvance, at(e), format!("call id {call} reused or decreased (previous {})", self.max_call)));
                 }
                 self.max_call = *call;
                 match self.call_rows.get(call) {
-                    Some(c) if c.tool == *tool && c.caller == *caller && c.generation == e.generation => Ok(()),
+                    // The record's `clean` repeats the event's (reliability reads the record).
+                    Some(c) if c.tool == *tool && c.caller == *caller && c.generation == e.generation && c.clean.is_none_or(|k| k == *clean) => Ok(()),
                     Some(_) => Err(v(Invariant::LogBeforeAdvance, at(e), format!("call {call} in the calls table differs from its log entry"))),
                     None => Err(v(Invariant::LogBeforeAdvance, at(e), format!("call {call} is logged but not in the calls table"))),
                 }
