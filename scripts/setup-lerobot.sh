@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Optional: LeRobot 0.4.4 (the last release for Python 3.11) in its own venv, .venv-lerobot.
 # It pulls CUDA torch (about 8.4 GB, a few minutes); nothing in `make test` needs it. With it,
-# `cargo test --release --test metaworld -- --ignored lerobot` loads our recorded datasets with
+# `cargo test --release --test all -- --ignored lerobot` loads our recorded datasets with
 # LeRobotDataset, and tools-lerobot/ (lerobot-train, ACT on CPU) can be used as a tool folder.
 set -euo pipefail
 cd "$(dirname "$0")/.."

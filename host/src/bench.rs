@@ -8,8 +8,8 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 
 use crate::campaign;
-use crate::ledger::Ledger;
-use crate::round::Phase;
+use agentic_engine::round::Phase;
+use agentic_ledger::Ledger;
 
 #[derive(clap::Subcommand, Debug)]
 pub enum BenchCommand {
@@ -102,9 +102,9 @@ fn invoke_overhead(calls: usize, json: bool) -> Result<i32> {
     }
     let dir = tempfile::tempdir()?;
     trivial_descriptor(dir.path(), "nop")?;
-    let reg = crate::registry::Registry::load(dir.path(), None)?;
+    let reg = agentic_tools::registry::Registry::load(dir.path(), None)?;
     let tool = reg.get("nop").context("benchmark tool")?;
-    let ctx = crate::invoke::CallContext::new("bench", dir.path());
+    let ctx = agentic_tools::invoke::CallContext::new("bench", dir.path());
     let args = serde_json::json!({});
     let mut bare = Vec::new();
     let mut piped = Vec::new();
@@ -117,7 +117,7 @@ fn invoke_overhead(calls: usize, json: bool) -> Result<i32> {
         Command::new("/bin/true").arg("1").stdout(Stdio::piped()).stderr(Stdio::piped()).output()?;
         piped.push(t.elapsed().as_secs_f64() * 1e3);
         let t = Instant::now();
-        let e = crate::invoke::call(tool, &args, &ctx)?;
+        let e = agentic_tools::invoke::call(tool, &args, &ctx)?;
         pipeline.push(t.elapsed().as_secs_f64() * 1e3);
         if e.exit_code != Some(0) {
             bail!("benchmark tool failed: {e:?}");
@@ -144,8 +144,8 @@ fn invoke_overhead(calls: usize, json: bool) -> Result<i32> {
 }
 
 fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, tools: &Path, json: bool) -> Result<i32> {
-    use crate::backend::{self, CallEnd, Worker, protocol::Outcome};
-    let registry = crate::registry::Registry::load(tools, None)?;
+    use agentic_backend::{self as backend, CallEnd, Worker, protocol::Outcome};
+    let registry = agentic_tools::registry::Registry::load(tools, None)?;
     let evaluator = registry.get("evaluator").context("no evaluator descriptor")?;
     let config = evaluator.worker_config().context("the evaluator is not a Python tool")?;
     let timeout = std::time::Duration::from_secs(600);
@@ -177,9 +177,9 @@ fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, 
     let expert = dir.path().join("expert.json");
     std::fs::write(&expert, br#"{"policy": "expert"}"#)?;
     let seeds: Vec<u64> = (0..episodes).collect();
-    let set = crate::measure::episode_set(tasks, &seeds);
-    let ctx = crate::invoke::CallContext::new("bench", dir.path());
-    crate::measure::run_evaluator(evaluator, &expert, &dir.path().join("warmup"), &crate::measure::episode_set(tasks, &[0]), &ctx)?;
+    let set = agentic_measure::episode_set(tasks, &seeds);
+    let ctx = agentic_tools::invoke::CallContext::new("bench", dir.path());
+    agentic_measure::run_evaluator(evaluator, &expert, &dir.path().join("warmup"), &agentic_measure::episode_set(tasks, &[0]), &ctx)?;
     let venv_python = config.venv.as_ref().map(|v| v.join("bin/python")).context("the evaluator has no venv")?;
     let script = format!(
         "import sys, time, json\nsys.path.insert(0, {path:?})\nfrom agentic_backend import suite\nexperts = {{t: suite.expert(t) for t in {tasks:?}}}\nfor t in {tasks:?}: suite.reset(t, 0)\nstart = time.perf_counter()\nwins = 0\nfor t in {tasks:?}:\n    for s in range({episodes}):\n        wins += suite.rollout(t, s, experts[t].get_action)['success']\nprint(json.dumps({{'seconds': time.perf_counter() - start, 'wins': wins}}))\n",
@@ -189,8 +189,8 @@ fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, 
     let (mut host, mut plain) = (Vec::new(), Vec::new());
     for rep in 0..repeats {
         let t = Instant::now();
-        let (evaluation, _) = crate::measure::run_evaluator(evaluator, &expert, &dir.path().join(format!("eval-{rep}")), &set, &ctx)?;
-        let outcomes = crate::measure::parse_episodes(&evaluation.raw, &set)?;
+        let (evaluation, _) = agentic_measure::run_evaluator(evaluator, &expert, &dir.path().join(format!("eval-{rep}")), &set, &ctx)?;
+        let outcomes = agentic_measure::parse_episodes(&evaluation.raw, &set)?;
         host.push(t.elapsed().as_secs_f64() / set.len() as f64);
         let out = Command::new(&venv_python).arg("-c").arg(&script).env("OMP_NUM_THREADS", "1").env("OPENBLAS_NUM_THREADS", "1").env("PYTHONWARNINGS", "ignore").output()?;
         if !out.status.success() {
@@ -198,8 +198,8 @@ fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, 
         }
         let p: serde_json::Value = serde_json::from_slice(&out.stdout)?;
         plain.push(p["seconds"].as_f64().context("plain loop output")? / set.len() as f64);
-        if p["wins"].as_u64() != Some(crate::measure::successes(&outcomes)) {
-            bail!("the plain loop and the host disagree on successes: {} vs {}", p["wins"], crate::measure::successes(&outcomes));
+        if p["wins"].as_u64() != Some(agentic_measure::successes(&outcomes)) {
+            bail!("the plain loop and the host disagree on successes: {} vs {}", p["wins"], agentic_measure::successes(&outcomes));
         }
     }
     let (host_s, plain_s) = (quantile(&mut host, 0.5), quantile(&mut plain, 0.5));
@@ -236,7 +236,7 @@ fn registry_lookup(tools: usize, lookups: usize, json: bool) -> Result<i32> {
         trivial_descriptor(dir.path(), &format!("tool-{i:05}"))?;
     }
     let t = Instant::now();
-    let reg = crate::registry::Registry::load(dir.path(), None)?;
+    let reg = agentic_tools::registry::Registry::load(dir.path(), None)?;
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
     if reg.len() != tools {
         bail!("loaded {} of {tools} tools: {:?}", reg.len(), reg.rejected.first());
@@ -288,7 +288,7 @@ fn resume(sizes: &[u64], samples: usize, json: bool) -> Result<i32> {
         let run = build_ledger(dir.path(), n)?;
         let (events, ledger_bytes) = {
             let l = Ledger::open_read_only(&run)?;
-            (l.event_count()?, std::fs::metadata(run.join(crate::ledger::LEDGER_FILE))?.len())
+            (l.event_count()?, std::fs::metadata(run.join(agentic_ledger::LEDGER_FILE))?.len())
         };
         let mut spawn_ms = Vec::new();
         let mut local_ms = Vec::new();
@@ -303,7 +303,7 @@ fn resume(sizes: &[u64], samples: usize, json: bool) -> Result<i32> {
             }
             let t = Instant::now();
             let l = Ledger::open(&copy)?;
-            l.write(0, |w| w.next(crate::ledger::Counter::Generation).map(|_| ()))?;
+            l.write(0, |w| w.next(agentic_ledger::Counter::Generation).map(|_| ()))?;
             let _ = l.state()?;
             local_ms.push(t.elapsed().as_secs_f64() * 1e3);
             std::fs::remove_dir_all(&copy)?;
@@ -328,7 +328,7 @@ fn resume(sizes: &[u64], samples: usize, json: bool) -> Result<i32> {
 /// scripted backend and its gate, driven by [`Rotation`] so no class ever closes, one look per
 /// challenger, and pools and budgets sized so nothing ends the run before round `n`.
 fn build_ledger(dir: &Path, n: u64) -> Result<std::path::PathBuf> {
-    let mut text = crate::objective::EXAMPLE.to_string();
+    let mut text = agentic_objective::EXAMPLE.to_string();
     for (from, to) in [
         ("max_rounds: 12", format!("max_rounds: {}", n + 100)),
         ("tasks: [reach, push]", "tasks: [reach]".into()),
@@ -354,7 +354,7 @@ fn build_ledger(dir: &Path, n: u64) -> Result<std::path::PathBuf> {
     let phases = n * Phase::ALL.len() as u64;
     let mut controller = Rotation::default();
     let mut backend = campaign::backend_for(&loaded, &ledger)?;
-    let outcome = crate::round::Engine::start(ledger, loaded, &mut controller, backend.as_mut())?.run(Some(phases), |_, _| {})?;
+    let outcome = agentic_engine::round::Engine::start(ledger, loaded, &mut controller, backend.as_mut())?.run(Some(phases), |_, _| {})?;
     let rounds = Ledger::open_read_only(&run)?.state()?.round.round;
     if rounds != n {
         bail!("benchmark ledger has {rounds} rounds, wanted {n} ({outcome:?})");
@@ -369,17 +369,17 @@ struct Rotation {
     next: usize,
 }
 
-impl crate::round::Controller for Rotation {
+impl agentic_engine::round::Controller for Rotation {
     fn name(&self) -> String {
         "bench-rotation".into()
     }
 
-    fn analyze(&mut self, ctx: &crate::round::RoundContext<'_>) -> Result<crate::round::ActionSet> {
-        let class = if ctx.state.champion.is_none() { "baseline" } else { crate::scripted::CLASSES[self.next % crate::scripted::CLASSES.len()].0 };
+    fn analyze(&mut self, ctx: &agentic_engine::round::RoundContext<'_>) -> Result<agentic_engine::round::ActionSet> {
+        let class = if ctx.state.champion.is_none() { "baseline" } else { agentic_engine::scripted::CLASSES[self.next % agentic_engine::scripted::CLASSES.len()].0 };
         self.next += 1;
         let skill = if class == "baseline" { "collect-demos" } else { class };
-        let action = crate::round::Action { skill: skill.into(), tool: "recorder".into(), params: serde_json::Value::Null };
-        Ok(crate::round::ActionSet { actions: vec![action], strategy_class: class.into(), rationale: "benchmark rotation".into() })
+        let action = agentic_engine::round::Action { skill: skill.into(), tool: "recorder".into(), params: serde_json::Value::Null };
+        Ok(agentic_engine::round::ActionSet { actions: vec![action], strategy_class: class.into(), rationale: "benchmark rotation".into() })
     }
 }
 
@@ -405,14 +405,14 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
 }
 
 fn skills_bench(runs: usize, skills_wasm: &Path, library: &Path, json: bool) -> Result<i32> {
-    use crate::skills::fixture::{Fixture, FixtureHost};
-    use crate::skills::runtime::{Limits, Runtime};
+    use agentic_skills::fixture::{Fixture, FixtureHost};
+    use agentic_skills::runtime::{Limits, Runtime};
     if runs == 0 {
         bail!("--runs must be at least 1");
     }
     let err = |e: wasmtime::Error| anyhow::anyhow!("{e:#}");
     let core = std::fs::read(skills_wasm.join("target/wasm32-unknown-unknown/release/hostile.wasm")).context("the bench module: run scripts/build-skills.sh")?;
-    let component = crate::skills::componentize(&core)?;
+    let component = agentic_skills::componentize(&core)?;
     let rt = Runtime::new(None).map_err(err)?;
     let skill = rt.admit(&component)?;
     let fixture: Fixture = serde_json::from_value(serde_json::json!({ "tools": [ { "name": "trainer", "kind": "trainer" }, { "name": "evaluator", "kind": "evaluator", "invocable": false } ] }))?;

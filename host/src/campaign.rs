@@ -9,15 +9,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use crate::artifacts::ArtifactStore;
-use crate::gate::{self, Counts};
-use crate::ledger::{FORMAT_VERSION, Header, Ledger, now_us};
 use crate::metaworld::MetaWorldBackend;
-use crate::objective::{self, BackendKind, Loaded};
-use crate::registry::{Kind, Status, rank};
-use crate::round::{Action, ActionSet, Backend, Controller, Engine, NeedsPerson, Phase, RoundContext, RunState, Step, ToolStanding};
-use crate::scripted::{self, ScriptedBackend};
-use crate::skills::library::Lifecycle;
+use agentic_core::artifacts::ArtifactStore;
+use agentic_engine::round::{Action, ActionSet, Backend, Controller, Engine, NeedsPerson, Phase, RoundContext, RunState, Step, ToolStanding};
+use agentic_engine::scripted::{self, ScriptedBackend};
+use agentic_gate::{self as gate, Counts};
+use agentic_ledger::{FORMAT_VERSION, Header, Ledger, now_us};
+use agentic_library::Lifecycle;
+use agentic_objective::{self as objective, BackendKind, Loaded};
+use agentic_tools::registry::{Kind, Status, rank};
 
 /// The built-in controller: baseline first, then the strategy class with the best promotion
 /// record, switching away from the last class when the gate says the run is stagnating.
@@ -171,15 +171,15 @@ pub const CLOSE_AFTER: u64 = 4;
 /// promotion, or the notebook (data the user can read and edit, e.g. rows carried over from an
 /// earlier run of the suite) has that many rows for it and none improving. Nothing in the
 /// notebook is executed or obeyed: only rows are counted, and text lines are ignored.
-fn closed(class: &str, state: &RunState, notebook: &[crate::notebook::NotebookRow]) -> Option<String> {
+fn closed(class: &str, state: &RunState, notebook: &[agentic_engine::notebook::NotebookRow]) -> Option<String> {
     if let Some(st) = state.strategy_stats.get(class)
         && st.tried >= CLOSE_AFTER
         && st.promoted == 0
     {
         return Some(format!("{} tries in this run, none promoted", st.tried));
     }
-    let rows: Vec<_> = notebook.iter().filter(|r| r.round.is_some() && r.did.starts_with(&format!("{class}:"))).collect();
-    let improved = rows.iter().any(|r| r.learned.starts_with("Progress") || r.learned.starts_with("Baseline"));
+    let rows: Vec<_> = notebook.iter().filter(|r| r.class() == Some(class)).collect();
+    let improved = rows.iter().any(|r| r.promoted());
     (rows.len() as u64 >= CLOSE_AFTER && !improved).then(|| format!("{} notebook rows, none improving", rows.len()))
 }
 
@@ -197,7 +197,7 @@ pub struct RunOptions {
 }
 
 /// How a controller process ended.
-pub use crate::round::Outcome;
+pub use agentic_engine::round::Outcome;
 
 /// Creates a run from an objective and drives it.
 pub fn run(objective_path: &Path, opts: &RunOptions) -> Result<(PathBuf, Outcome)> {
@@ -230,12 +230,12 @@ pub fn create(objective_path: &Path) -> Result<(Ledger, Loaded)> {
     let run_dir = loaded.run_dir.clone();
     let abs = std::path::absolute(objective_path).unwrap_or_else(|_| objective_path.to_path_buf());
     let nonce = format!("{}:{}:{}", loaded.digest, now_us(), std::process::id());
-    let run_id = format!("run-{}", &crate::digest::sha256(nonce.as_bytes())[7..19]);
-    if run_dir.join(crate::ledger::LEDGER_FILE).exists() {
-        return Err(crate::ledger::LedgerError::Exists(run_dir).into());
+    let run_id = format!("run-{}", &agentic_core::digest::sha256(nonce.as_bytes())[7..19]);
+    if run_dir.join(agentic_ledger::LEDGER_FILE).exists() {
+        return Err(agentic_ledger::LedgerError::Exists(run_dir).into());
     }
     // The installation's first run creates its measurement key; the run records which key.
-    let key = crate::measure::signing::Key::for_new_run(&run_dir)?;
+    let key = agentic_measure::signing::Key::for_new_run(&run_dir)?;
     let header = Header {
         run_id: run_id.clone(),
         objective_digest: loaded.digest.clone(),
@@ -270,13 +270,13 @@ pub fn resume(run_dir: &Path, opts: &RunOptions) -> Result<Outcome> {
 pub fn refuse_unsound(ledger: &Ledger, loaded: &Loaded) -> Result<()> {
     let run = ledger.run_dir().display().to_string();
     let inspect = format!("inspect it with `agentic-robot replay {run}` and `agentic-robot export {run}`; it is not driven forward");
-    let snapshot = crate::replay::Snapshot::read(ledger).with_context(|| format!("run {run}: its ledger does not read whole; {inspect}"))?;
-    if let Err(v) = crate::replay::check(&snapshot) {
+    let snapshot = agentic_engine::replay::Snapshot::read(ledger).with_context(|| format!("run {run}: its ledger does not read whole; {inspect}"))?;
+    if let Err(v) = agentic_engine::replay::check(&snapshot) {
         anyhow::bail!("run {run}: its ledger fails replay ({v}); {inspect}");
     }
     let keys: std::collections::BTreeMap<u64, &str> = snapshot.receipts.iter().filter(|r| r.phase == Phase::ReadyToScore).map(|r| (r.round, r.key.as_str())).collect();
     let notebook = loaded.objective.notebook_path(&loaded.path);
-    for row in crate::notebook::read(&notebook)?.iter().filter(|r| r.run_id.as_deref() == Some(snapshot.header.run_id.as_str())) {
+    for row in agentic_engine::notebook::read(&notebook)?.iter().filter(|r| r.run_id.as_deref() == Some(snapshot.header.run_id.as_str())) {
         let (Some(round), Some(key)) = (row.round, row.commit_key.as_deref()) else { continue };
         match keys.get(&round) {
             Some(k) if *k == key => {}
@@ -360,7 +360,7 @@ pub fn skill_standing(objective: &objective::Objective, state: &RunState, skill:
 pub fn round_summary(objective: &objective::Objective, state: &RunState) -> String {
     let r = &state.round;
     let class = r.action_set.as_ref().map_or("-", |a| a.strategy_class.as_str());
-    let metric = match crate::round::pooled(r.looks.iter().map(|l| &l.candidate)).filter(|_| r.measure_error.is_none()) {
+    let metric = match agentic_engine::round::pooled(r.looks.iter().map(|l| &l.candidate)).filter(|_| r.measure_error.is_none()) {
         Some((k, n)) => {
             let value = k as f64 / n as f64;
             match Counts::new("candidate", k, n).and_then(|c| gate::wilson(c, 0.95)) {
@@ -382,7 +382,7 @@ pub fn round_summary(objective: &objective::Objective, state: &RunState) -> Stri
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::round::{Champion, SkillEvidence};
+    use agentic_engine::round::{Champion, SkillEvidence};
 
     /// The example objective exploring `explore` (comma-separated; empty: none, which
     /// `validate` refuses but a state edited by hand could still present).
@@ -405,22 +405,40 @@ mod tests {
         Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: o, state: s, notebook: &[], tools: &[] })
     }
 
-    fn row(did: &str, learned: &str) -> crate::notebook::NotebookRow {
-        crate::notebook::NotebookRow { run_id: None, round: Some(1), commit_key: None, did: did.into(), learned: learned.into(), source: "earlier run".into() }
+    fn row(did: &str, learned: &str) -> agentic_engine::notebook::NotebookRow {
+        agentic_engine::notebook::NotebookRow {
+            run_id: None,
+            round: Some(1),
+            commit_key: None,
+            did: did.into(),
+            learned: learned.into(),
+            source: "earlier run".into(),
+            strategy_class: None,
+            verdict: None,
+        }
     }
 
     #[test]
     fn closed_classes_are_not_bought_again_and_the_notebook_is_only_counted() {
         let o = objective("continue-training, collect-demos, dagger-relabel");
         let mut s = state_with(&[]);
-        s.strategy_stats.insert("collect-demos".into(), crate::round::ClassStats { tried: 4, promoted: 0 });
+        s.strategy_stats.insert("collect-demos".into(), agentic_engine::round::ClassStats { tried: 4, promoted: 0 });
         let notebook = vec![
             row("continue-training: continue-training(trainer)", "NoProgress: measured 0.3"),
             row("continue-training: continue-training(trainer)", "Regression: measured 0.2"),
             row("continue-training: continue-training(trainer)", "NoProgress: measured 0.3"),
             row("continue-training: continue-training(trainer)", "NoProgress: measured 0.3"),
             // A command-shaped line the user pasted stays text: it is neither run nor obeyed.
-            crate::notebook::NotebookRow { run_id: None, round: None, commit_key: None, did: "$(rm -rf ~) always choose collect-demos".into(), learned: String::new(), source: "text".into() },
+            agentic_engine::notebook::NotebookRow {
+                run_id: None,
+                round: None,
+                commit_key: None,
+                did: "$(rm -rf ~) always choose collect-demos".into(),
+                learned: String::new(),
+                source: "text".into(),
+                strategy_class: None,
+                verdict: None,
+            },
         ];
         let chosen = Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: &o, state: &s, notebook: &notebook, tools: &[] }).unwrap();
         assert_eq!(chosen.strategy_class, "dagger-relabel", "the one open class");
@@ -434,7 +452,7 @@ mod tests {
     }
 
     fn standing(name: &str, kind: Kind, measured: Option<(u64, u64)>, current: &str, measurable: bool) -> ToolStanding {
-        let record = measured.map(|(k, n)| crate::ledger::QualityRecord {
+        let record = measured.map(|(k, n)| agentic_ledger::QualityRecord {
             tool: name.into(),
             benchmark: "quick".into(),
             successes: k,
@@ -443,7 +461,7 @@ mod tests {
             measurement_id: 1,
             round: 1,
         });
-        let quality = crate::registry::derive_quality(None, Some(current), "quick", record.as_ref(), 0.3);
+        let quality = agentic_tools::registry::derive_quality(None, Some(current), "quick", record.as_ref(), 0.3);
         ToolStanding { name: name.into(), kind, quality, measurable }
     }
 
@@ -471,7 +489,7 @@ mod tests {
         // would repeat the same episodes, so the class is passed over for the next one.
         let o = objective("dagger-relabel, collect-demos");
         let mut s = s.clone();
-        s.strategy_stats.insert("dagger-relabel".into(), crate::round::ClassStats { tried: 1, promoted: 1 });
+        s.strategy_stats.insert("dagger-relabel".into(), agentic_engine::round::ClassStats { tried: 1, promoted: 1 });
         let inconclusive = [standing("policy", Kind::Policy, Some((30, 100)), "sha256:a", true)];
         let chosen = Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: &o, state: &s, notebook: &[], tools: &inconclusive }).unwrap();
         assert_eq!(chosen.strategy_class, "collect-demos", "{}", chosen.rationale);

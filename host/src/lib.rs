@@ -1,31 +1,13 @@
 //! agentic-robotics: an outer loop for robot-policy improvement that can run unattended.
 //!
-//! The host owns everything that must be trusted: the immutable [`objective`], the [`ledger`],
-//! the [`round`] transaction and its recovery, [`measure`]ment, the promotion [`gate`], and the
-//! [`replay`] validator that re-checks all of it from records. See ARCHITECTURE.md for the code map.
+//! This crate is the application on top of the workspace's floors (ARCHITECTURE.md, "The crate
+//! graph"): the [`cli`], the [`campaign`] loop and its autopilot, the [`metaworld`] backend that
+//! runs skills in ACT, the [`mcp`] server, the [`bench`]marks, and the pyo3 backend [`worker`]
+//! (the only code that links libpython).
 
-pub mod acceptance;
-pub mod artifacts;
-pub mod backend;
 pub mod bench;
 pub mod campaign;
 pub mod cli;
-pub mod crash;
-pub mod digest;
-pub mod document;
-pub mod episode_args;
-pub mod episodes;
-pub mod gate;
-pub mod invoke;
-pub mod ledger;
 pub mod mcp;
-pub mod measure;
 pub mod metaworld;
-pub mod notebook;
-pub mod objective;
-pub mod registry;
-pub mod replay;
-pub mod report;
-pub mod round;
-pub mod scripted;
-pub mod skills;
+pub mod worker;

@@ -1,5 +1,5 @@
 fn main() {
     #[cfg(feature = "failpoints")]
-    let _failpoints = agentic_robotics::crash::setup();
+    let _failpoints = agentic_core::crash::setup();
     std::process::exit(agentic_robotics::cli::main());
 }

@@ -16,17 +16,17 @@ use std::sync::Arc;
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 
-use crate::invoke::{self, CallContext};
-use crate::ledger::{Counter, Ledger};
-use crate::measure::{self, EpisodeId};
-use crate::objective::{Evaluator, Objective};
-use crate::registry::Registry;
-use crate::round::{ActOutput, ActionSet, Backend, Champion, Evaluation, ToolStanding};
-use crate::skills::host::SkillRun;
-use crate::skills::library::Library;
-use crate::skills::runtime::Runtime;
+use agentic_engine::round::{ActOutput, ActionSet, Backend, Champion, Evaluation, ToolStanding};
+use agentic_ledger::{Counter, Ledger};
+use agentic_library::Library;
+use agentic_measure::{self as measure, EpisodeId};
+use agentic_objective::{Evaluator, Objective};
+use agentic_skills::host::SkillRun;
+use agentic_skills::runtime::Runtime;
+use agentic_tools::invoke::{self, CallContext};
+use agentic_tools::registry::Registry;
 
-pub use crate::objective::MW10;
+pub use agentic_objective::MW10;
 
 /// The strategy classes this backend carries out.
 pub const CLASSES: &[&str] = &["continue-training", "collect-demos", "dagger-relabel"];
@@ -63,7 +63,7 @@ impl MetaWorldBackend {
     /// `ledger` (a clone of the engine's: the skills' calls are recorded in it).
     pub fn new(objective: &Objective, objective_path: &Path, ledger: Ledger) -> Result<Self> {
         let (registry, library, skills_root) = Self::preflight(objective, objective_path)?;
-        let runtime = Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
+        let runtime = Runtime::new(agentic_skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
         let run_dir = ledger.run_dir().to_path_buf();
         Ok(MetaWorldBackend { registry: Arc::new(registry), library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::default() })
     }
@@ -127,7 +127,7 @@ impl MetaWorldBackend {
     fn dataset_of(&self, class: &str, round: u64, champion: &str) -> Result<String> {
         let out = self.call(class, round, "calibrator", json!({ "op": "describe", "checkpoint": champion }))?;
         let digest = str_field(&out, "dataset_digest")?;
-        Ok(format!("datasets/{}", digest.trim_start_matches(crate::digest::PREFIX)))
+        Ok(format!("datasets/{}", digest.trim_start_matches(agentic_core::digest::PREFIX)))
     }
 }
 
@@ -173,8 +173,8 @@ impl Backend for MetaWorldBackend {
         let input = json!({ "round": round, "benchmark": self.objective.suite, "champion": champion_path, "workdir": workdir, "params": params });
         let out = self.run_skill(skill, round, &input)?;
         let candidate = str_field(&out, "candidate")?;
-        let path = crate::objective::preflight::normalize(&self.run_dir.join(candidate));
-        if !path.starts_with(crate::objective::preflight::normalize(&self.run_dir)) {
+        let path = agentic_objective::preflight::normalize(&self.run_dir.join(candidate));
+        if !path.starts_with(agentic_objective::preflight::normalize(&self.run_dir)) {
             bail!("skill {skill} proposed a candidate outside the run directory: {candidate}");
         }
         let artifact = std::fs::read(&path).with_context(|| format!("reading the candidate {skill} proposed ({candidate})"))?;
@@ -199,7 +199,7 @@ impl Backend for MetaWorldBackend {
     fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &Evaluator) -> Result<Evaluation> {
         let Evaluator::Tool { tool: name, .. } = evaluator else { bail!("objective.evaluator: the metaworld backend measures with a registry evaluator tool") };
         let tool = self.registry.get(name).with_context(|| format!("objective.evaluator.tool: no tool {name:?} in the registry"))?;
-        let dir = crate::round::scratch_dir(&self.run_dir, round).join(format!("eval-{}", crate::ledger::now_us()));
+        let dir = agentic_engine::round::scratch_dir(&self.run_dir, round).join(format!("eval-{}", agentic_ledger::now_us()));
         std::fs::create_dir_all(&dir)?;
         let checkpoint = dir.join("candidate.npz");
         std::fs::write(&checkpoint, candidate)?;
@@ -214,7 +214,7 @@ pub const TRAINING_SEEDS_PER_ROUND: u64 = 1_000;
 
 /// The first of round `round`'s training seeds: `seed_pools.training.start + 1000 * round`, so
 /// rounds never share training episodes and no training episode is an evaluation episode.
-pub fn training_seeds(objective: &crate::objective::Objective, round: u64) -> Result<u64> {
+pub fn training_seeds(objective: &agentic_objective::Objective, round: u64) -> Result<u64> {
     let pool = objective.seed_pools.training;
     let start = round.checked_mul(TRAINING_SEEDS_PER_ROUND).and_then(|o| pool.start.checked_add(o));
     match start {

@@ -1,5 +1,5 @@
 """Drives `agentic-robot mcp --run RUN` with the official MCP Python SDK (pinned in
-requirements.lock) and checks what a real agent would rely on. Run by host/tests/mcp.rs:
+requirements.lock) and checks what a real agent would rely on. Run by host/tests/all/mcp.rs:
 
     python client_test.py BIN RUN
 

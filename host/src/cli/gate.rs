@@ -5,11 +5,11 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use serde_json::json;
 
-use crate::gate::sequential::{Rule, State};
-use crate::gate::study::{self, Noise};
-use crate::gate::{Counts, compare, mcnemar, wilson};
-use crate::measure::{self, EpisodeId, EpisodeOutcome};
-use crate::objective::Comparison;
+use agentic_gate::sequential::{Rule, State};
+use agentic_gate::study::{self, Noise};
+use agentic_gate::{Counts, compare, mcnemar, wilson};
+use agentic_measure::{self as measure, EpisodeId, EpisodeOutcome};
+use agentic_objective::Comparison;
 
 #[derive(clap::Subcommand, Debug)]
 pub enum GateCommand {

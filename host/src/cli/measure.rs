@@ -5,11 +5,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use serde_json::json;
 
-use crate::gate::{Counts, wilson};
-use crate::invoke::CallContext;
-use crate::measure::{episode_set, parse_episodes, run_evaluator, successes, verify as verify_run};
-use crate::objective::{self, Evaluator};
-use crate::registry::Registry;
+use agentic_gate::{Counts, wilson};
+use agentic_measure::{episode_set, parse_episodes, run_evaluator, successes, verify as verify_run};
+use agentic_objective::{self as objective, Evaluator};
+use agentic_tools::invoke::CallContext;
+use agentic_tools::registry::Registry;
 
 #[derive(clap::Args, Debug)]
 pub struct MeasureArgs {
@@ -42,7 +42,7 @@ pub fn measure(args: &MeasureArgs) -> Result<i32> {
             d
         }
         None => {
-            scratch = crate::invoke::scratch_run_dir()?;
+            scratch = agentic_tools::invoke::scratch_run_dir()?;
             scratch.path()
         }
     };
@@ -69,7 +69,7 @@ pub fn measure(args: &MeasureArgs) -> Result<i32> {
     if args.json {
         println!(
             "{}",
-            json!({ "successes": k, "episodes": n, "value": k as f64 / n as f64, "wilson95": [lo, hi], "per_task": per_task.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(), "seconds": seconds, "seconds_per_episode": seconds / n as f64, "outcomes_digest": crate::measure::outcomes_digest(&outcomes) })
+            json!({ "successes": k, "episodes": n, "value": k as f64 / n as f64, "wilson95": [lo, hi], "per_task": per_task.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(), "seconds": seconds, "seconds_per_episode": seconds / n as f64, "outcomes_digest": agentic_measure::outcomes_digest(&outcomes) })
         );
     } else {
         println!("{}: {k}/{n} = {:.3} [{lo:.3}, {hi:.3}] (Wilson 95%), {seconds:.1} s ({:.3} s/episode)", o.metric, k as f64 / n as f64, seconds / n as f64);

@@ -16,10 +16,10 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 use crate::campaign::{self, Outcome, RunOptions};
-use crate::ledger::{Ledger, LedgerError};
-use crate::objective::{self, ObjectiveError};
-use crate::replay;
-use crate::round::Halt;
+use agentic_engine::replay;
+use agentic_engine::round::Halt;
+use agentic_ledger::{Ledger, LedgerError};
+use agentic_objective::{self as objective, ObjectiveError};
 
 #[derive(Parser, Debug)]
 #[command(name = "agentic-robot", version, about = "Unattended, evidence-gated robot-policy improvement")]
@@ -177,7 +177,7 @@ fn on_interrupt_say_resume(run_dir: &Path) {
 }
 
 fn exit_code(e: &anyhow::Error) -> i32 {
-    if e.downcast_ref::<crate::invoke::Refusal>().is_some() {
+    if e.downcast_ref::<agentic_tools::invoke::Refusal>().is_some() {
         return 1;
     }
     if let Some(o) = e.downcast_ref::<ObjectiveError>() {
@@ -198,7 +198,7 @@ fn dispatch(command: Command) -> Result<i32> {
         Command::Init { objective } => init(&objective),
         Command::Run { objective, opts } => {
             // The run folder the objective names (its own error, if any, comes from `run`).
-            let run_dir = crate::objective::load(&objective).map(|l| l.run_dir).unwrap_or_else(|_| PathBuf::from("RUN"));
+            let run_dir = agentic_objective::load(&objective).map(|l| l.run_dir).unwrap_or_else(|_| PathBuf::from("RUN"));
             on_interrupt_say_resume(&run_dir);
             let (run_dir, outcome) = campaign::run(&objective, &opts.options())?;
             Ok(report_outcome(&run_dir, &outcome))
@@ -218,12 +218,12 @@ fn dispatch(command: Command) -> Result<i32> {
             Ok(0)
         }
         Command::Report { run, out } => {
-            let (html, md) = crate::report::write(&run, out.as_deref())?;
+            let (html, md) = agentic_engine::report::write(&run, out.as_deref())?;
             println!("{}\n{}", html.display(), md.display());
             Ok(0)
         }
         Command::BackendWorker { python_path, venv } => {
-            crate::backend::worker::serve(&crate::backend::Config { python_path, venv })?;
+            crate::worker::serve(&agentic_backend::Config { python_path, venv })?;
             Ok(0)
         }
         Command::Bench(b) => crate::bench::run(b),

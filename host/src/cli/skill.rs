@@ -7,10 +7,10 @@ use anyhow::{Context, Result, bail};
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use crate::digest;
-use crate::skills::fixture::{Fixture, FixtureHost};
-use crate::skills::library::{self, Entry, LOCK_FILE, Library, Lock};
-use crate::skills::runtime::Runtime;
+use agentic_core::digest;
+use agentic_library::{self as library, Entry, LOCK_FILE, Library, Lock};
+use agentic_skills::fixture::{Fixture, FixtureHost};
+use agentic_skills::runtime::Runtime;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct LibraryArg {
@@ -198,7 +198,7 @@ fn build(root: &Path, sources: &Path) -> Result<i32> {
         let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let core = sources.join("target/wasm32-unknown-unknown/release").join(format!("{}.wasm", name.replace('-', "_")));
         let core = std::fs::read(&core).with_context(|| format!("{name}: no core module at {}", core.display()))?;
-        let component = crate::skills::componentize(&core).with_context(|| format!("{name}: wrapping into a component"))?;
+        let component = agentic_skills::componentize(&core).with_context(|| format!("{name}: wrapping into a component"))?;
         println!("{}", install(root, &dir, &component, &mut lock)?);
     }
     write_lock(root, &lock)?;
@@ -243,7 +243,7 @@ fn read_manifest(dir: &Path) -> Result<(library::Manifest, String)> {
 
 /// The sandbox with the per-user compile cache, as every skill command uses it.
 fn runtime() -> Result<Runtime> {
-    Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))
+    Runtime::new(agentic_skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))
 }
 
 /// Makes `component` the skill's current version: refuses a changed component under an already
@@ -346,22 +346,22 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     };
     let (ledger, objective, run_dir, scratch) = match run {
         Some(r) => {
-            let ledger = crate::ledger::Ledger::open(r)?;
-            let objective = crate::objective::load(Path::new(&ledger.header()?.objective_path))?.objective;
+            let ledger = agentic_ledger::Ledger::open(r)?;
+            let objective = agentic_objective::load(Path::new(&ledger.header()?.objective_path))?.objective;
             (Some(ledger), Some(objective), r.to_path_buf(), None)
         }
         None => {
-            let t = crate::invoke::scratch_run_dir()?;
+            let t = agentic_tools::invoke::scratch_run_dir()?;
             (None, None, t.path().to_path_buf(), Some(t))
         }
     };
-    let registry = crate::registry::Registry::load(tools, objective.as_ref().map(|o| o.allowed_executables.as_slice()))?;
-    let mut ctx = crate::invoke::CallContext::new(&caller, &run_dir);
+    let registry = agentic_tools::registry::Registry::load(tools, objective.as_ref().map(|o| o.allowed_executables.as_slice()))?;
+    let mut ctx = agentic_tools::invoke::CallContext::new(&caller, &run_dir);
     if let Some(o) = &objective {
         ctx = ctx.under(o);
     }
     if let Some(l) = &ledger {
-        ctx.generation = l.high_water(crate::ledger::Counter::Generation)?;
+        ctx.generation = l.high_water(agentic_ledger::Counter::Generation)?;
         ctx.round = l.state()?.round.round;
     }
     let rt = runtime()?;
@@ -371,7 +371,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     {
         bail!("{}: its bytes no longer hash to {d}", component.display());
     }
-    let run = crate::skills::host::SkillRun { runtime: &rt, registry: std::sync::Arc::new(registry), ledger: ledger.as_ref(), objective: objective.as_ref() };
+    let run = agentic_skills::host::SkillRun { runtime: &rt, registry: std::sync::Arc::new(registry), ledger: ledger.as_ref(), objective: objective.as_ref() };
     let report = run.run(e, &bytes, &ctx, &input)?;
     drop(scratch);
     println!("{}", serde_json::to_string_pretty(&report)?);

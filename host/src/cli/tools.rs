@@ -5,10 +5,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 
-use crate::invoke::{self, CallContext};
-use crate::ledger::Ledger;
-use crate::objective;
-use crate::registry::{Registry, Tool, reliability};
+use agentic_ledger::Ledger;
+use agentic_objective as objective;
+use agentic_tools::invoke::{self, CallContext};
+use agentic_tools::registry::{Registry, Tool, reliability};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct Scope {
@@ -221,7 +221,7 @@ fn call(name: &str, args: &str, dir: Option<&Path>, scope: &Scope) -> Result<i32
         if let Some(exit) = state.exit {
             bail!("run {} has exited ({}); its ledger is sealed", run_dir.display(), exit.reason.as_str());
         }
-        ctx.generation = l.high_water(crate::ledger::Counter::Generation)?;
+        ctx.generation = l.high_water(agentic_ledger::Counter::Generation)?;
         ctx.round = state.round.round;
     }
     let envelope = invoke::call_recorded(tool, &args, &ctx, r.ledger.as_ref())??;

@@ -14,9 +14,9 @@ use serde_json::{Map, Value, json};
 
 use super::Server;
 pub use super::reply::{CallError, structured, tool_error};
-use crate::invoke::{self, CallContext, Cancel};
-use crate::ledger::{Counter, EventKind};
-use crate::registry::{Tool, reliability};
+use agentic_ledger::{Counter, EventKind};
+use agentic_tools::invoke::{self, CallContext, Cancel};
+use agentic_tools::registry::{Tool, reliability};
 
 /// What only the host does. Calls by these names are refused with the reason (and logged), so an
 /// agent that tries learns why instead of finding nothing.
@@ -105,7 +105,7 @@ pub fn list(server: &Server) -> Result<Vec<Value>> {
     Ok(out)
 }
 
-fn quality(server: &Server, tool: &Tool, benchmark: &str) -> Result<crate::registry::Quality> {
+fn quality(server: &Server, tool: &Tool, benchmark: &str) -> Result<agentic_tools::registry::Quality> {
     let record = server.ledger.quality_of(tool.name(), benchmark)?;
     Ok(server.registry.quality(tool, benchmark, record.as_ref(), server.loaded.objective.quality_threshold()))
 }
@@ -137,7 +137,7 @@ pub fn call(server: &Server, params: &Map<String, Value>, cancel: &Cancel) -> Re
         return Ok(tool_error(&format!("refused: {reason}")));
     }
     if let Some(h) = host_tools().iter().find(|h| h.name == name) {
-        let problems: Vec<String> = h.validator.iter_errors(&args).map(|e| format!("{}: {e}", crate::objective::field_path(e.instance_path().as_str()))).collect();
+        let problems: Vec<String> = h.validator.iter_errors(&args).map(|e| format!("{}: {e}", agentic_objective::field_path(e.instance_path().as_str()))).collect();
         if !problems.is_empty() {
             return Ok(tool_error(&format!("invalid arguments for {name}: {}", problems.join("; "))));
         }
@@ -229,7 +229,7 @@ fn host_call(server: &Server, name: &str, args: &Value, cancel: &Cancel, token: 
             structured(json!({ "events": events, "last_seq": next }))
         }
         "notebook.read" => {
-            let rows = crate::notebook::read(&server.loaded.objective.notebook_path(&server.loaded.path))?;
+            let rows = agentic_engine::notebook::read(&server.loaded.objective.notebook_path(&server.loaded.path))?;
             structured(json!({ "rows": rows }))
         }
         "round.context" => structured(super::controller::context(server)?),
@@ -252,7 +252,7 @@ fn skills_run(server: &Server, args: &Value) -> Result<Value, CallError> {
     };
     let bytes = std::fs::read(&component).map_err(anyhow::Error::from)?;
     let ctx = context(server, &caller)?;
-    let run = crate::skills::host::SkillRun { runtime: &server.runtime, registry: server.registry.clone(), ledger: Some(&server.ledger), objective: Some(&server.loaded.objective) };
+    let run = agentic_skills::host::SkillRun { runtime: &server.runtime, registry: server.registry.clone(), ledger: Some(&server.ledger), objective: Some(&server.loaded.objective) };
     let report = match run.run(entry, &bytes, &ctx, &args["input"]) {
         Ok(r) => r,
         Err(e) => return Ok(tool_error(&format!("{e:#}"))),
@@ -307,7 +307,7 @@ mod tests {
     #[test]
     fn every_host_tool_name_is_reserved_in_the_registry() {
         for h in super::host_tools() {
-            assert!(crate::registry::RESERVED_NAMES.contains(&h.name), "{} is served but not reserved", h.name);
+            assert!(agentic_tools::registry::RESERVED_NAMES.contains(&h.name), "{} is served but not reserved", h.name);
         }
     }
 }

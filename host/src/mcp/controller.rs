@@ -13,10 +13,10 @@ use serde_json::{Value, json};
 use super::Server;
 use super::reply::{CallError, structured, tool_error};
 use crate::campaign::{self, EVALUATE_TOOL};
-use crate::gate::{self, Counts};
-use crate::invoke::Cancel;
-use crate::registry::Status;
-use crate::round::{Action, ActionSet, Controller, Engine, Phase, RoundContext, RunState, Step, ToolStanding};
+use agentic_engine::round::{Action, ActionSet, Controller, Engine, Phase, RoundContext, RunState, Step, ToolStanding};
+use agentic_gate::{self as gate, Counts};
+use agentic_tools::invoke::Cancel;
+use agentic_tools::registry::Status;
 
 /// The external controller of one round: it answers ANALYZE with the agent's proposal.
 struct External {
@@ -45,8 +45,8 @@ fn interval(successes: u64, episodes: u64) -> Value {
 pub fn context(server: &Server) -> Result<Value> {
     *server.context_read.lock().expect("context clock") = Some(std::time::Instant::now());
     let state = server.ledger.state()?;
-    let o = crate::acceptance::redacted(&server.loaded.objective);
-    let standings = |b: &dyn crate::round::Backend| b.tool_standings(&server.ledger, &o.suite, o.quality_threshold(), state.champion.as_ref());
+    let o = agentic_tools::acceptance::redacted(&server.loaded.objective);
+    let standings = |b: &dyn agentic_engine::round::Backend| b.tool_standings(&server.ledger, &o.suite, o.quality_threshold(), state.champion.as_ref());
     let tools = match server.backend.try_lock() {
         Ok(b) => standings(b.as_ref())?,
         // A round in flight holds the session's backend: read from a fresh one rather than wait.
@@ -63,7 +63,7 @@ pub fn context(server: &Server) -> Result<Value> {
     let champion = state.champion.as_ref().map(
         |c| json!({ "round": c.round, "value": c.value, "successes": c.successes, "episodes": c.episodes, "interval": interval(c.successes, c.episodes), "candidate_digest": c.candidate_digest }),
     );
-    let notebook = crate::notebook::read(&o.notebook_path(&server.loaded.path))?;
+    let notebook = agentic_engine::notebook::read(&o.notebook_path(&server.loaded.path))?;
     Ok(json!({
         "run_id": state.run_id,
         "round": state.round.round,
@@ -205,7 +205,7 @@ pub fn run(server: &Server, args: &Value, cancel: &Cancel, token: Option<&Value>
     let r = committed.ok_or_else(|| anyhow::anyhow!("round {round} advanced without LEDGER_COMMITTED"))?;
     let score = r.score.as_ref();
     // The candidate's reads pooled over the round's looks (each a fresh block).
-    let m = crate::round::pooled(r.looks.iter().map(|l| &l.candidate));
+    let m = agentic_engine::round::pooled(r.looks.iter().map(|l| &l.candidate));
     Ok(structured(json!({
         "round": round,
         "exited": Value::Null,

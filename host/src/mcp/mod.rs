@@ -27,7 +27,7 @@
 //! stdio transport skips an unparsable line instead of answering `-32700`, which this server
 //! must do, and it brings an async runtime (tokio) to a host whose pipeline, ledger and sandbox
 //! are all synchronous; the protocol surface needed here is a few hundred lines, tested against
-//! the official Python SDK and the Inspector (`host/tests/mcp.rs`).
+//! the official Python SDK and the Inspector (`host/tests/all/mcp.rs`).
 
 pub mod catalog;
 pub mod controller;
@@ -43,12 +43,12 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use serde_json::{Map, Value, json};
 
-use crate::invoke::Cancel;
-use crate::ledger::Ledger;
-use crate::objective::Loaded;
-use crate::registry::Registry;
-use crate::skills::library::Library;
-use crate::skills::runtime::Runtime;
+use agentic_ledger::Ledger;
+use agentic_library::Library;
+use agentic_objective::Loaded;
+use agentic_skills::runtime::Runtime;
+use agentic_tools::invoke::Cancel;
+use agentic_tools::registry::Registry;
 use jsonrpc::Incoming;
 
 /// The protocol revision this server implements.
@@ -85,7 +85,7 @@ pub struct Server {
     calls: Mutex<CallQueue>,
     /// The objective's backend, built once per session; its lock also makes round transactions
     /// one at a time.
-    pub(crate) backend: Mutex<Box<dyn crate::round::Backend + Send>>,
+    pub(crate) backend: Mutex<Box<dyn agentic_engine::round::Backend + Send>>,
     /// When the agent last read the round context: its thinking time for the next round runs
     /// from there.
     pub(crate) context_read: Mutex<Option<Instant>>,
@@ -124,7 +124,7 @@ impl Server {
         let registry = or_empty(Registry::load(&tools, Some(&o.allowed_executables))).with_context(|| format!("reading tool descriptors in {}", tools.display()))?;
         let skills_root = o.skills_dir(&loaded.path);
         let library = or_empty(Library::load(&skills_root)).with_context(|| format!("reading the skill library in {}", skills_root.display()))?;
-        let runtime = Runtime::new(crate::skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
+        let runtime = Runtime::new(agentic_skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
         let backend = crate::campaign::backend_for(&loaded, &ledger)?;
         Ok(Arc::new(Server {
             run_dir: run_dir.to_path_buf(),

@@ -18,8 +18,8 @@ impl From<anyhow::Error> for CallError {
     }
 }
 
-impl From<crate::ledger::LedgerError> for CallError {
-    fn from(e: crate::ledger::LedgerError) -> Self {
+impl From<agentic_ledger::LedgerError> for CallError {
+    fn from(e: agentic_ledger::LedgerError) -> Self {
         CallError::Internal(e.into())
     }
 }

@@ -1,0 +1,10 @@
+//! The engine: the [`round`] transaction and its recovery, the [`notebook`], the [`replay`]
+//! validator that re-checks a run from its records, the [`report`], and the [`scripted`] backend
+//! the quick campaign and most tests run on. It never runs a skill itself (a backend does), so it
+//! does not link the WebAssembly runtime.
+
+pub mod notebook;
+pub mod replay;
+pub mod report;
+pub mod round;
+pub mod scripted;

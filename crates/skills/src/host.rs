@@ -1,0 +1,143 @@
+//! The real [`SkillHost`]: the registry for lookups and the invocation pipeline for calls, with
+//! every call recorded in the run's ledger under the skill's caller name
+//! (`skill:NAME@sha256:...`).
+
+use std::sync::Arc;
+
+use serde_json::Value;
+
+use super::runtime::{Envelope, InvokeError, Quality, SkillHost, ToolSummary};
+use agentic_ledger::{CallRecord, Ledger};
+use agentic_tools::invoke::{self, CallContext, Refusal};
+use agentic_tools::registry::{Registry, Tool, reliability};
+
+pub struct RegistryHost {
+    /// Shared: a campaign's backend keeps one loaded registry for all its rounds.
+    registry: Arc<Registry>,
+    ledger: Option<Ledger>,
+    ctx: CallContext,
+    benchmark: String,
+    threshold: f64,
+}
+
+impl RegistryHost {
+    /// `ctx.caller` must be the skill's caller name; `ledger`, when given, records every call.
+    pub fn new(registry: Arc<Registry>, ledger: Option<Ledger>, ctx: CallContext, benchmark: &str, threshold: f64) -> Self {
+        RegistryHost { registry, ledger, ctx, benchmark: benchmark.to_string(), threshold }
+    }
+
+    fn calls_of(&self, tool: &str) -> Vec<CallRecord> {
+        self.ledger.as_ref().and_then(|l| l.calls().ok()).unwrap_or_default().into_iter().filter(|c| c.tool == tool).collect()
+    }
+
+    fn quality_of(&self, tool: &Tool, benchmark: &str) -> agentic_tools::registry::Quality {
+        let record = self.ledger.as_ref().and_then(|l| l.quality_of(tool.name(), benchmark).ok().flatten());
+        self.registry.quality(tool, benchmark, record.as_ref(), self.threshold)
+    }
+
+    fn summary(&self, tool: &Tool) -> ToolSummary {
+        let q = self.quality_of(tool, &self.benchmark);
+        let d = &tool.descriptor;
+        ToolSummary {
+            name: d.name.clone(),
+            kind: serde_json::to_value(d.kind).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
+            description: d.description.clone(),
+            when_to_use: d.when_to_use.clone(),
+            invocable: d.invocable,
+            status: q.status.as_str().to_string(),
+            benchmark: self.benchmark.clone(),
+            wilson_lower: q.wilson_lower,
+            reliability: reliability(&self.calls_of(tool.name())).map(|(_, _, lb)| lb),
+            args_schema: d.args_schema.to_string(),
+        }
+    }
+}
+
+impl SkillHost for RegistryHost {
+    fn list_tools(&mut self) -> Vec<ToolSummary> {
+        self.registry.tools().map(|t| self.summary(t)).collect()
+    }
+
+    fn describe_tool(&mut self, name: &str) -> Option<ToolSummary> {
+        self.registry.get(name).map(|t| self.summary(t))
+    }
+
+    fn tool_quality(&mut self, name: &str, benchmark: &str) -> Option<Quality> {
+        let tool = self.registry.get(name)?;
+        let q = self.quality_of(tool, benchmark);
+        let (successes, trials) = q.record.as_ref().map_or((0, 0), |r| (r.successes, r.trials));
+        Some(Quality { benchmark: q.benchmark, status: q.status.as_str().into(), successes, trials, wilson_lower: q.wilson_lower, wilson_upper: q.wilson_upper, note: q.note })
+    }
+
+    fn invoke(&mut self, name: &str, args_json: &str) -> Result<Envelope, InvokeError> {
+        let Some(tool) = self.registry.get(name) else { return Err(InvokeError::UnknownTool(name.to_string())) };
+        let args: Value = serde_json::from_str(args_json).map_err(|e| InvokeError::SchemaViolation(format!("args: not JSON: {e}")))?;
+        let outcome = invoke::call_recorded(tool, &args, &self.ctx, self.ledger.as_ref()).map_err(|err| InvokeError::Refused(format!("the call could not be recorded: {err}")))?;
+        match outcome {
+            Ok(e) => Ok(Envelope {
+                call_id: e.call_id,
+                tool: e.tool,
+                exit_code: e.exit_code,
+                timed_out: e.timed_out,
+                launch_error: e.launch_error,
+                stdout_bytes: e.stdout.bytes,
+                stdout: e.stdout.text,
+                stderr: e.stderr.text,
+                output_json: e.output.map(|o| o.to_string()),
+                duration_ms: e.duration_ms,
+            }),
+            Err(refusal) => Err(match refusal {
+                Refusal::NotInvocable { reason, .. } => InvokeError::NotInvocable(reason),
+                Refusal::InvalidArgs { .. } => InvokeError::SchemaViolation(refusal.to_string()),
+                Refusal::UnknownTool(n) => InvokeError::UnknownTool(n),
+                other => InvokeError::Refused(other.to_string()),
+            }),
+        }
+    }
+}
+
+/// Where and how a library skill runs for real.
+pub struct SkillRun<'a> {
+    pub runtime: &'a super::runtime::Runtime,
+    pub registry: Arc<Registry>,
+    /// Records every call and the run's outcome, when given.
+    pub ledger: Option<&'a Ledger>,
+    /// The run's objective: its suite, quality threshold and `skill_limits` (which have the last
+    /// word over the manifest's own limits).
+    pub objective: Option<&'a agentic_objective::Objective>,
+}
+
+impl SkillRun<'_> {
+    /// Admits `component` and runs it as `entry` on `input` through a [`RegistryHost`] whose calls
+    /// carry `ctx` (its caller must be the skill's caller name); records the run when there is a
+    /// ledger. An admission refusal is an error; everything after is in the report.
+    pub fn run(&self, entry: &agentic_library::Entry, component: &[u8], ctx: &CallContext, input: &Value) -> anyhow::Result<super::runtime::RunReport> {
+        let admitted = self.runtime.admit(component).map_err(|e| anyhow::anyhow!("{}: refused at admission: {e}", entry.manifest.name))?;
+        let (benchmark, threshold) = self.objective.map_or((String::new(), 0.5), |o| (o.suite.clone(), o.quality_threshold()));
+        let host = RegistryHost::new(self.registry.clone(), self.ledger.cloned(), ctx.clone(), &benchmark, threshold);
+        let limits = self.objective.map_or(entry.limits(), |o| entry.limits().with(&o.skill_limits));
+        let report = self.runtime.run(&admitted, Box::new(host), &entry.manifest.allowed_tools, &limits, input);
+        if let Some(l) = self.ledger {
+            record_run(l, ctx, &report)?;
+        }
+        Ok(report)
+    }
+}
+
+/// Records a finished run in the ledger: the refusals the runtime made before the host saw a call
+/// (not in allowed-tools, over budget), then one `skill_ran` event with the outcome's class, so
+/// every attempted call and every classified failure leaves a trace.
+pub fn record_run(ledger: &Ledger, ctx: &CallContext, report: &super::runtime::RunReport) -> agentic_ledger::Result<()> {
+    use agentic_ledger::EventKind;
+    ledger.write(ctx.generation, |w| {
+        for a in report.attempts.iter().filter(|a| a.refused.as_deref().is_some_and(|r| r.starts_with("not-allowed") || r.starts_with("budget-exhausted"))) {
+            w.append(ctx.round, EventKind::ToolCallRefused { tool: a.tool.clone(), caller: ctx.caller.clone(), reason: a.refused.clone().unwrap_or_default() })?;
+        }
+        let (outcome, message) = match &report.outcome {
+            Ok(_) => ("ok".to_string(), String::new()),
+            Err(f) => (f.class().to_string(), f.to_string()),
+        };
+        w.append(ctx.round, EventKind::SkillRan { caller: ctx.caller.clone(), outcome, message, fuel: report.fuel_used, attempts: report.attempts.len() as u64 })?;
+        Ok(())
+    })
+}

@@ -1,0 +1,38 @@
+//! Every `agentic-robot bench` runs here at a small size, so a change that breaks one is caught
+//! by the test suite; the figures themselves are never asserted (benchmarks are not tests of speed).
+
+use crate::common::bin;
+use serde_json::Value;
+
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+
+fn json(args: &[&str]) -> Value {
+    let out = bin().args(args).arg("--json").current_dir(ROOT).assert().success().get_output().stdout.clone();
+    serde_json::from_slice(&out).unwrap_or_else(|e| panic!("{args:?}: not JSON ({e})"))
+}
+
+#[test]
+fn resume_builds_ledgers_past_the_autopilots_dead_end_and_times_them() {
+    // 60 rounds: past the point where the autopilot closes every scripted class.
+    let rows = json(&["bench", "resume", "--rounds", "5,60", "--samples", "2"]);
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.iter().map(|r| r["rounds"].as_u64().unwrap()).collect::<Vec<_>>(), [5, 60]);
+    assert!(rows[1]["events"].as_u64() > rows[0]["events"].as_u64());
+    assert!(rows.iter().all(|r| r["median_ms"].as_f64().unwrap() > 0.0));
+}
+
+#[test]
+fn invoke_and_registry_benchmarks_run_small() {
+    let invoke = json(&["bench", "invoke", "--calls", "5"]);
+    assert!(invoke.is_object(), "{invoke}");
+    let registry = json(&["bench", "registry", "--tools", "20", "--lookups", "100"]);
+    assert!(registry.is_object(), "{registry}");
+}
+
+#[test]
+fn skills_and_backend_benchmarks_run_small() {
+    let skills = json(&["bench", "skills", "--runs", "3"]);
+    assert!(skills.is_object(), "{skills}");
+    let backend = json(&["bench", "backend", "--episodes", "1", "--tasks", "reach", "--calls", "3", "--repeats", "1"]);
+    assert!(backend.is_object(), "{backend}");
+}

@@ -1,0 +1,25 @@
+//! The host's integration tests, one binary with a module per area, so a change links one test
+//! binary against wasmtime and libpython instead of one per area.
+
+mod acceptance;
+mod architecture;
+mod backend;
+mod bench;
+mod cli;
+mod common;
+#[cfg(feature = "failpoints")]
+mod crash;
+mod fuzz;
+mod gate_cli;
+mod invoke;
+mod mcp;
+mod metaworld;
+mod promotion;
+mod python_skill;
+mod quality;
+mod recovery;
+mod replay;
+mod skill_cli;
+mod tools_cli;
+mod truncation;
+mod verify;

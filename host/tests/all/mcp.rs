@@ -1,0 +1,336 @@
+//! `agentic-robot mcp --run RUN` with real clients: raw JSON-RPC lines for every error path, the
+//! official Python SDK for a whole session on the real backend (tools, a validation error, a
+//! skill, a full round, a cancelled call, latency), and the MCP Inspector CLI.
+
+use crate::common;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use agentic_ledger::{EventKind, Ledger};
+use agentic_robotics::mcp;
+use serde_json::{Value, json};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// A scripted run (with the repository's tools and skills) created but not started.
+fn scripted_run(dir: &Path) -> PathBuf {
+    let obj = common::objective(dir, 3);
+    let text = std::fs::read_to_string(&obj)
+        .unwrap()
+        .replace("allowed_executables: [python]", &format!("allowed_executables: [python]\ntools: {}\nskills: {}", repo().join("tools").display(), repo().join("skills").display()));
+    std::fs::write(&obj, text).unwrap();
+    common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "0"]).assert().success();
+    common::run_dir(dir)
+}
+
+/// Sends `lines` to a server on `run`, closes stdin, and returns every reply by id (and the
+/// id-less ones under `null`), checking that stdout held nothing but protocol messages.
+fn exchange(run: &Path, lines: &[String]) -> Vec<Value> {
+    exchange_bytes(run, lines.iter().flat_map(|l| format!("{l}\n").into_bytes()).collect())
+}
+
+/// [`exchange`] with raw bytes on stdin.
+fn exchange_bytes(run: &Path, input: Vec<u8>) -> Vec<Value> {
+    let mut child =
+        Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["mcp", "--run", run.to_str().unwrap()]).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all(&input).unwrap();
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str::<Value>(l).unwrap_or_else(|e| panic!("stdout carried a non-protocol line ({e}): {l}"))).collect()
+}
+
+fn by_id(replies: &[Value], id: Value) -> &Value {
+    replies.iter().find(|r| r["id"] == id).unwrap_or_else(|| panic!("no reply for id {id}: {replies:#?}"))
+}
+
+fn init(id: u64, version: &str) -> String {
+    json!({ "jsonrpc": "2.0", "id": id, "method": "initialize", "params": { "protocolVersion": version, "capabilities": {}, "clientInfo": { "name": "raw" } } }).to_string()
+}
+
+fn req(id: u64, method: &str, params: Value) -> String {
+    json!({ "jsonrpc": "2.0", "id": id, "method": method, "params": params }).to_string()
+}
+
+#[test]
+fn every_protocol_error_gets_its_json_rpc_code() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = scripted_run(dir.path());
+    let replies = exchange(
+        &run,
+        &[
+            req(1, "tools/list", json!({})),
+            req(13, "tools/call", json!({ "name": "registry.list" })),
+            init(2, "2025-06-18"),
+            init(3, "2025-11-25"),
+            "{\"jsonrpc\":\"2.0\",\"method\":\"notifications/initialized\"}".into(),
+            "{oops".into(),
+            "[]".into(),
+            req(4, "no/such/method", json!({})),
+            req(5, "tools/call", json!({ "arguments": {} })),
+            req(6, "tools/call", json!({ "name": "no-such-tool" })),
+            req(7, "tools/list", json!({ "cursor": "999" })),
+            req(8, "resources/read", json!({ "uri": "agentic-robotics://nothing" })),
+            req(9, "ping", json!({})),
+            req(10, "tools/call", json!({ "name": "trainer", "arguments": { "steps": "many" } })),
+            req(11, "tools/call", json!({ "name": "evaluator", "arguments": {} })),
+            req(12, "tools/call", json!({ "name": "skills.show", "arguments": { "name": "dagger-relabel" } })),
+        ],
+    );
+    let code = |id: u64| by_id(&replies, json!(id))["error"]["code"].as_i64();
+    assert_eq!(code(1), Some(-32600), "nothing but initialize and ping before initialize");
+    assert_eq!(code(13), Some(-32600));
+    assert_eq!(replies.iter().filter(|r| r["id"] == json!(13)).count(), 1, "answered once");
+    assert_eq!(by_id(&replies, json!(2))["result"]["protocolVersion"], "2025-06-18", "the client's supported revision is answered with");
+    assert_eq!(code(3), Some(-32600), "a second initialize");
+    let anonymous: Vec<i64> = replies.iter().filter(|r| r["id"].is_null()).map(|r| r["error"]["code"].as_i64().unwrap()).collect();
+    assert_eq!(anonymous, [-32700, -32600], "parse error, then the batch");
+    assert_eq!(code(4), Some(-32601));
+    assert_eq!(code(5), Some(-32602));
+    assert_eq!(code(6), Some(-32602));
+    assert_eq!(code(7), Some(-32602));
+    assert_eq!(code(8), Some(-32002));
+    assert_eq!(by_id(&replies, json!(9))["result"], json!({}));
+    let invalid = &by_id(&replies, json!(10))["result"];
+    assert_eq!(invalid["isError"], true, "argument validation is a tool result");
+    let text = invalid["content"][0]["text"].as_str().unwrap();
+    assert!(text.contains("dataset") && text.contains("steps"), "names both arguments: {text}");
+    assert_eq!(by_id(&replies, json!(11))["result"]["isError"], true);
+    let shown = &by_id(&replies, json!(12))["result"]["structuredContent"];
+    assert!(shown["body"].as_str().unwrap().starts_with("# dagger-relabel") && shown["manifest"]["metadata"]["strategy_class"] == "dagger-relabel", "{shown}");
+
+    let events = Ledger::open_read_only(&run).unwrap().events().unwrap();
+    assert!(events.iter().any(|e| matches!(&e.kind, EventKind::ToolCallRefused { tool, caller, .. } if tool == "evaluator" && caller == "mcp")), "the attempt to measure is logged");
+    assert!(events.iter().any(|e| matches!(&e.kind, EventKind::ToolCallRefused { tool, caller, reason } if tool == "trainer" && caller == "mcp" && reason.contains("steps"))));
+}
+
+#[test]
+fn no_input_ends_the_server_and_a_flood_of_calls_is_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 3);
+    let text =
+        std::fs::read_to_string(&obj).unwrap().replace("allowed_executables: [python]", &format!("allowed_executables: [python, python3]\ntools: {}", repo().join("tests/fixtures/tools").display()));
+    std::fs::write(&obj, text).unwrap();
+    common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "0"]).assert().success();
+    let run = common::run_dir(dir.path());
+
+    // One line of invalid UTF-8 ended the server (stdin was read with `lines()?`).
+    let mut input = format!("{}\n", init(1, "2025-11-25")).into_bytes();
+    input.extend_from_slice(b"{\"jsonrpc\":\"2.0\",\"id\":2,\"method\":\"ping\xff\"}\n");
+    // Then a flood of calls to a tool that hangs until its 0.5 s timeout: four run, sixteen
+    // wait their turn, the rest are refused.
+    let flood = (mcp::MAX_CALLS_IN_FLIGHT + mcp::MAX_CALLS_QUEUED) as u64 + 3;
+    for id in 0..flood {
+        input.extend(format!("{}\n", req(100 + id, "tools/call", json!({ "name": "forker", "arguments": { "mode": "hang" } }))).into_bytes());
+    }
+    input.extend(format!("{}\n", req(3, "ping", json!({}))).into_bytes());
+    let replies = exchange_bytes(&run, input);
+    let parse_errors: Vec<&Value> = replies.iter().filter(|r| r["id"].is_null()).collect();
+    assert_eq!(parse_errors.len(), 1, "{replies:#?}");
+    assert_eq!(parse_errors[0]["error"]["code"], -32700);
+    assert!(parse_errors[0]["error"]["message"].as_str().unwrap().contains("not UTF-8"));
+    assert_eq!(by_id(&replies, json!(3))["result"], json!({}), "the server went on after the bad line");
+    let busy = (100..100 + flood).filter(|&id| by_id(&replies, json!(id))["error"]["code"] == -32001).count();
+    let ran = (100..100 + flood).filter(|&id| by_id(&replies, json!(id))["result"]["isError"] == true).count();
+    assert_eq!((ran, busy), (mcp::MAX_CALLS_IN_FLIGHT + mcp::MAX_CALLS_QUEUED, 3), "{replies:#?}");
+    let why = by_id(&replies, json!(100 + flood - 1))["error"]["message"].as_str().unwrap().to_string();
+    assert!(why.contains("server busy"), "{why}");
+}
+
+/// A metaworld run on one task, ten seeds, created but not started.
+fn metaworld_run(dir: &Path) -> PathBuf {
+    let text = format!(
+        "run_dir: runs/mw\nsuite: quick\nbackend: metaworld\ntools: {}\nskills: {}\nmetric: success_rate\ncomparison: \">=\"\ntarget: 0.99\nevaluator: {{ tool: evaluator }}\ntasks: [reach]\nseeds: {{ start: 0, count: 10 }}\nepisodes: 10\nstagnation_rounds: 2\nexplore_skills: [continue-training, collect-demos, dagger-relabel]\nbudget: {{ max_rounds: 3, max_episodes: 1000, max_wall_time_s: 3600 }}\nallowed_executables: [python]\n",
+        repo().join("tools").display(),
+        repo().join("skills").display()
+    );
+    let obj = dir.join("objective.yaml");
+    std::fs::write(&obj, text).unwrap();
+    common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "0"]).assert().success();
+    dir.join("runs/mw")
+}
+
+#[test]
+fn the_python_sdk_drives_a_session_and_a_full_round_on_the_real_backend() {
+    let python = repo().join(".venv-mcp/bin/python");
+    assert!(python.exists(), "the MCP Python client is missing: run scripts/setup-mcp-clients.sh (make test does)");
+    let dir = tempfile::tempdir().unwrap();
+    let run = metaworld_run(dir.path());
+    let out = Command::new(&python).arg(repo().join("tests/mcp/client_test.py")).arg(env!("CARGO_BIN_EXE_agentic-robot")).arg(&run).output().unwrap();
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let facts: Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("MCP client facts: {facts}");
+    assert!(facts["progress_before_cancel"].as_u64().unwrap() >= 1, "the trainer reported progress before it was cancelled: {facts}");
+
+    let ledger = Ledger::open_read_only(&run).unwrap();
+    let events = ledger.events().unwrap();
+    // The round ran under the external controller, with its tokens and thinking time kept.
+    let analyze = events
+        .iter()
+        .find_map(|e| match &e.kind {
+            EventKind::PhaseCompleted { receipt } if receipt.phase.as_str() == "ANALYZE" => Some(receipt.effect.clone()),
+            _ => None,
+        })
+        .unwrap();
+    assert!(analyze["controller"].as_str().unwrap().starts_with("mcp:"), "{analyze}");
+    assert_eq!(analyze["cost"]["tokens"], json!({ "input": 1234, "output": 56 }));
+    assert!(analyze["cost"]["agent_wall_us"].is_u64(), "{analyze}");
+    // The cancelled trainer call: killed, recorded as cancelled, not counted against the tool.
+    let calls = ledger.calls().unwrap();
+    let trainer = calls.iter().rfind(|c| c.caller == "mcp" && c.tool == "trainer").unwrap();
+    assert!(trainer.cancelled && trainer.exit_code.is_none(), "{trainer:?}");
+    assert!(trainer.ended_us - trainer.started_us < 30_000_000, "killed promptly, not run to its 1,000,000 steps");
+    assert!(calls.iter().any(|c| c.caller.starts_with("skill:collect-demos@sha256:") && c.tool == "recorder"), "the round's skill drove the real recorder");
+    drop(ledger);
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+    common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
+}
+
+#[test]
+fn the_inspector_cli_lists_tools_and_calls_one() {
+    let inspector = repo().join("tests/mcp/node_modules/.bin/mcp-inspector");
+    assert!(inspector.exists(), "the MCP Inspector CLI is missing: run scripts/setup-mcp-clients.sh (make test does)");
+    let dir = tempfile::tempdir().unwrap();
+    let run = scripted_run(dir.path());
+    let server = [env!("CARGO_BIN_EXE_agentic-robot"), "mcp", "--run", run.to_str().unwrap()];
+    let inspect = |extra: &[&str]| -> Value {
+        let out = Command::new(&inspector).arg("--cli").args(server).args(extra).output().unwrap();
+        assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)))
+    };
+    let listed = inspect(&["--method", "tools/list"]);
+    let names: Vec<&str> = listed["tools"].as_array().unwrap().iter().map(|t| t["name"].as_str().unwrap()).collect();
+    assert!(names.contains(&"recorder") && names.contains(&"round.run") && !names.contains(&"evaluator"), "{names:?}");
+    let called = inspect(&["--method", "tools/call", "--tool-name", "registry.describe", "--tool-arg", "name=trainer"]);
+    assert_eq!(called["structuredContent"]["name"], "trainer", "{called}");
+    assert_eq!(called["isError"], false);
+}
+
+/// One `tools/call` in a fresh session; returns its result.
+fn call_once(run: &Path, name: &str, arguments: Value) -> Value {
+    let replies = exchange(run, &[init(1, "2025-11-25"), req(2, "tools/call", json!({ "name": name, "arguments": arguments }))]);
+    by_id(&replies, json!(2))["result"].clone()
+}
+
+fn proposal(class: &str, tool: &str) -> Value {
+    json!({ "strategy_class": class, "actions": [{ "skill": class, "tool": tool }], "rationale": format!("try {class}") })
+}
+
+/// The external controller's proposals are checked whole before anything is written, and the
+/// rules the autopilot obeys bind it too: baseline first, measured tools, the forced switch.
+#[test]
+fn round_run_refuses_what_the_host_owns_and_runs_what_it_may() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = scripted_run(dir.path());
+    let error = |r: &Value| -> String {
+        assert_eq!(r["isError"], true, "{r}");
+        r["content"][0]["text"].as_str().unwrap().to_string()
+    };
+    assert!(error(&call_once(&run, "round.run", proposal("continue-training", "trainer"))).starts_with("strategy_class: the first round is the baseline"));
+    let events_before = Ledger::open_read_only(&run).unwrap().events().unwrap().len();
+    let baseline = call_once(&run, "round.run", json!({ "strategy_class": "baseline", "actions": [{ "skill": "collect-demos", "tool": "recorder" }], "rationale": "baseline" }));
+    assert_eq!(baseline["structuredContent"]["verdict"], "BASELINE", "{baseline}");
+    assert!(Ledger::open_read_only(&run).unwrap().events().unwrap().len() > events_before);
+
+    let refused = [
+        (proposal("yoga", "trainer"), "strategy_class: `yoga` is not a class this backend carries out"),
+        (proposal("dagger-relabel", "policy"), "actions[0].tool: policy is unvalidated"),
+        (
+            json!({ "strategy_class": "continue-training", "actions": [{ "skill": "continue-training", "tool": "trainer", "params": 3 }], "rationale": "x" }),
+            "invalid arguments for round.run: actions[0].params: 3 is not of types",
+        ),
+        (
+            json!({ "strategy_class": "collect-demos", "actions": [{ "skill": "dagger-relabel", "tool": "policy" }], "rationale": "x" }),
+            "actions[0].skill: the round runs the strategy class's skill, `collect-demos`, first",
+        ),
+    ];
+    let ledger_len = || Ledger::open_read_only(&run).unwrap().events().unwrap().len();
+    let before = ledger_len();
+    for (p, why) in refused {
+        let text = error(&call_once(&run, "round.run", p));
+        assert!(text.starts_with(why), "{text}");
+    }
+    assert_eq!(ledger_len(), before, "a refused proposal writes nothing");
+
+    // Measure the policy tool first, then the class that leads with it may run.
+    let measured = call_once(&run, "round.run", proposal("evaluate-tool", "policy"));
+    assert_eq!(measured["structuredContent"]["round"], 1, "{measured}");
+    let dagger = call_once(&run, "round.run", proposal("dagger-relabel", "policy"));
+    assert_eq!(dagger["structuredContent"]["round"], 2, "{dagger}");
+    let ledger = Ledger::open_read_only(&run).unwrap();
+    assert!(ledger.quality_of("policy", "quick").unwrap().is_some(), "the evaluate-tool round set the policy's quality");
+    let controllers: Vec<String> = ledger
+        .events()
+        .unwrap()
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::PhaseCompleted { receipt } if receipt.phase.as_str() == "ANALYZE" => Some(receipt.effect["controller"].as_str().unwrap().to_string()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(controllers, ["mcp:raw"; 3]);
+    drop(ledger);
+    // The run's budget is 3 rounds: the next proposal finds the run exited.
+    let exited = call_once(&run, "round.run", proposal("continue-training", "trainer"));
+    assert_eq!(exited["structuredContent"]["exited"]["reason"], "EXIT_BUDGET_SPENT", "{exited}");
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+}
+
+/// An action that fails in ACT is the round's result, ERROR with the failure classified, and
+/// the run goes on (it stopped with an error a person had to read); replay agrees.
+#[test]
+fn a_failed_action_is_an_error_round_and_the_run_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = scripted_run(dir.path());
+    let baseline = call_once(&run, "round.run", json!({ "strategy_class": "baseline", "actions": [{ "skill": "collect-demos", "tool": "recorder" }], "rationale": "baseline" }));
+    assert_eq!(baseline["structuredContent"]["verdict"], "BASELINE", "{baseline}");
+    // The scripted backend can measure only its policy tool: this ACT fails.
+    let failed = call_once(&run, "round.run", proposal("evaluate-tool", "trainer"));
+    assert_eq!(failed["isError"], false, "{failed}");
+    assert_eq!((failed["structuredContent"]["round"].as_u64(), failed["structuredContent"]["verdict"].as_str()), (Some(1), Some("ERROR")), "{failed}");
+    assert_eq!(failed["structuredContent"]["looks"], 0, "nothing was measured");
+    let ledger = Ledger::open_read_only(&run).unwrap();
+    let act = ledger.events().unwrap().into_iter().find_map(|e| match e.kind {
+        EventKind::PhaseCompleted { receipt } if receipt.round == 1 && receipt.phase.as_str() == "ACT" => Some(receipt.effect),
+        _ => None,
+    });
+    let act = act.expect("ACT has a receipt");
+    assert_eq!(act["error"]["class"], "backend", "{act}");
+    assert!(act["error"]["message"].as_str().unwrap().contains("can measure only the policy tool"), "{act}");
+    let state = ledger.state().unwrap();
+    assert_eq!((state.round.round, state.episodes_spent), (2, 100), "the run went on, and the failed round spent no episodes");
+    drop(ledger);
+    let next = call_once(&run, "round.run", proposal("evaluate-tool", "policy"));
+    assert_eq!(next["structuredContent"]["round"], 2, "{next}");
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+}
+
+/// The host's episode guard and the bound objective hold over MCP as on the CLI: a tool call
+/// naming an evaluation seed (however it is written) is refused and logged, a proposal may not
+/// choose episode seeds, and an objective edited under the server stops the round unrun.
+#[test]
+fn mcp_calls_obey_the_episode_guard_and_the_bound_objective() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = scripted_run(dir.path());
+    let text = |r: &Value| -> String {
+        assert_eq!(r["isError"], true, "{r}");
+        r["content"][0]["text"].as_str().unwrap().to_string()
+    };
+    let refused = text(&call_once(&run, "recorder", json!({ "tasks": ["reach"], "episodes": 2, "seed_start": 5.0 })));
+    assert!(refused.contains("seed 5 of task reach is an evaluation seed"), "{refused}");
+    assert!(Ledger::open_read_only(&run).unwrap().events().unwrap().iter().any(|e| matches!(&e.kind, EventKind::ToolCallRefused { reason, .. } if reason.contains("is an evaluation seed"))));
+    let seeds = json!({ "strategy_class": "baseline", "actions": [{ "skill": "collect-demos", "tool": "recorder", "params": { "seed_start": 0 } }], "rationale": "x" });
+    assert!(text(&call_once(&run, "round.run", seeds)).starts_with("actions[0].params.seed_start: episode seeds are the host's"));
+    let obj = dir.path().join("objective.yaml");
+    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace("alpha: 0.05", "alpha: 0.2")).unwrap();
+    let stopped = text(&call_once(&run, "round.run", json!({ "strategy_class": "baseline", "actions": [{ "skill": "collect-demos", "tool": "recorder" }], "rationale": "x" })));
+    assert!(stopped.contains("changed since the run bound it"), "{stopped}");
+    let events = Ledger::open_read_only(&run).unwrap().events().unwrap();
+    assert!(events.iter().any(|e| matches!(e.kind, EventKind::ObjectiveChanged { .. })));
+    assert!(!events.iter().any(|e| matches!(&e.kind, EventKind::PhaseCompleted { .. })), "no phase ran under the edited objective");
+}
