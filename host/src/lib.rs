@@ -1,10 +1,11 @@
 //! agentic-robotics: an outer loop for robot-policy improvement that can run unattended.
 //!
 //! This crate is the application on top of the workspace's floors (ARCHITECTURE.md, "The crate
-//! graph"): the [`cli`], the [`campaign`] loop and its autopilot, the [`metaworld`] backend that
+//! graph"): the [`cli`], the [`campaign`] loop and its [`autopilot`], the [`metaworld`] backend that
 //! runs skills in ACT, the [`mcp`] server, the [`bench`]marks, and the pyo3 backend [`worker`]
 //! (the only code that links libpython).
 
+pub mod autopilot;
 pub mod bench;
 pub mod campaign;
 pub mod cli;

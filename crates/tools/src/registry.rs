@@ -224,7 +224,25 @@ impl Registry {
 /// Names a registry tool may not take: the host's own tools (the scripted evaluator and every
 /// tool the MCP server serves), so no descriptor can stand in for a host lookup or the gate.
 pub const RESERVED_NAMES: &[&str] =
-    &["scripted.evaluate", "round.run", "round.context", "registry.list", "registry.describe", "registry.quality", "skills.list", "skills.show", "skills.run", "ledger.read", "notebook.read"];
+    &[
+        "scripted.evaluate",
+        "round.run",
+        "round.context",
+        "registry.list",
+        "registry.describe",
+        "registry.quality",
+        "skills.list",
+        "skills.show",
+        "skills.run",
+        "ledger.read",
+        "notebook.read",
+        // What the MCP server refuses as the host's own (a tool by one of these names could never be called there).
+        "measure",
+        "promote",
+        "set_champion",
+        "edit_objective",
+        "skip_phase",
+    ];
 
 /// Substrings of an argument name that say it holds a path; such an argument must declare
 /// `"x-run-path"` (true, or false to say on purpose that it is not confined to the run).

@@ -20,20 +20,35 @@ use agentic_tools::registry::{Tool, reliability};
 
 /// What only the host does. Calls by these names are refused with the reason (and logged), so an
 /// agent that tries learns why instead of finding nothing.
-pub const HOST_OWNED: &[(&str, &str)] = &[
-    ("measure", "measurement is the host's: each round's candidate is measured by the host's evaluator in MEASURE, and the evaluator is not exposed"),
-    ("promote", "promotion is the gate's: a candidate becomes champion only on the host's PROGRESS or BASELINE verdict, in SCORE_APPLIED"),
-    ("set_champion", "promotion is the gate's: a candidate becomes champion only on the host's PROGRESS or BASELINE verdict, in SCORE_APPLIED"),
-    ("edit_objective", "the objective is immutable for the life of the run; the run halts if its file changes"),
-    ("skip_phase", "every phase of a round runs, in order, with a durable receipt; round.run runs them all"),
+pub const HOST_OWNED: &[HostOwned] = &[
+    HostOwned { name: "measure", reason: "measurement is the host's: each round's candidate is measured by the host's evaluator in MEASURE, and the evaluator is not exposed" },
+    HostOwned { name: "promote", reason: PROMOTION },
+    HostOwned { name: "set_champion", reason: PROMOTION },
+    HostOwned { name: "edit_objective", reason: "the objective is immutable for the life of the run; the run halts if its file changes" },
+    HostOwned { name: "skip_phase", reason: "every phase of a round runs, in order, with a durable receipt; round.run runs them all" },
 ];
 
+const PROMOTION: &str = "promotion is the gate's: a candidate becomes champion only on the host's PROGRESS or BASELINE verdict, in SCORE_APPLIED";
+
+/// A name an agent might call for something only the host does, and why it is refused.
+#[derive(Debug, Clone, Copy)]
+pub struct HostOwned {
+    pub name: &'static str,
+    pub reason: &'static str,
+}
+
+/// One of the host's own tools, as `tools/list` shows it.
 struct HostTool {
     name: &'static str,
     description: &'static str,
     input: Value,
     output: Value,
     read_only: bool,
+}
+
+/// A host tool with its compiled `inputSchema`.
+struct Served {
+    tool: HostTool,
     validator: jsonschema::Validator,
 }
 
@@ -41,29 +56,89 @@ fn object(properties: Value, required: &[&str]) -> Value {
     json!({ "type": "object", "properties": properties, "required": required, "additionalProperties": false })
 }
 
-fn host_tools() -> &'static [HostTool] {
-    static TOOLS: OnceLock<Vec<HostTool>> = OnceLock::new();
+fn host_tools() -> &'static [Served] {
+    static TOOLS: OnceLock<Vec<Served>> = OnceLock::new();
     TOOLS.get_or_init(|| {
         let name = json!({ "type": "string", "minLength": 1 });
         let loose = |required: &[&str]| json!({ "type": "object", "required": required });
         let action = object(json!({ "skill": name, "tool": name, "params": { "type": ["object", "null"] } }), &["skill", "tool"]);
         let tokens = object(json!({ "input": { "type": "integer", "minimum": 0 }, "output": { "type": "integer", "minimum": 0 } }), &["input", "output"]);
-        let defs: Vec<(&str, &str, Value, Value, bool)> = vec![
-            ("registry.list", "Every registry tool with its kind, status and Wilson lower bound on this run's suite, and its reliability (clean calls in this run).", object(json!({}), &[]), loose(&["tools"]), true),
-            ("registry.describe", "One registry tool's descriptor (schemas, invocation, artifact digest) and its quality on this run's suite.", object(json!({ "name": name }), &["name"]), loose(&["name", "quality"]), true),
-            ("registry.quality", "A registry tool's measured quality on a benchmark (default: this run's suite): status, successes/trials, Wilson bounds, why.", object(json!({ "name": name, "benchmark": name }), &["name"]), loose(&["status"]), true),
-            ("skills.list", "Every skill in the library with its version, digest, strategy class, allowed tools, and its lifecycle and standing in this run.", object(json!({}), &[]), loose(&["skills"]), true),
-            ("skills.show", "One skill's SKILL.md: its manifest and prose (what it does and when).", object(json!({ "name": name }), &["name"]), loose(&["name", "body"]), true),
-            ("skills.run", "Runs a library skill (by name, optionally a locked digest) in the sandbox on `input`, with the real tools; every call it makes is recorded in this run's call log.", object(json!({ "name": name, "digest": { "type": "string", "pattern": "^sha256:[0-9a-f]{64}$" }, "input": { "type": "object" } }), &["name", "input"]), loose(&["outcome"]), false),
-            ("ledger.read", "This run's ledger events in order, from `after` (exclusive), at most `limit`.", object(json!({ "after": { "type": "integer", "minimum": 0 }, "limit": { "type": "integer", "minimum": 1, "maximum": 500 } }), &[]), loose(&["events"]), true),
-            ("notebook.read", "The suite's notebook: one did/learned/source row per committed round of every run (data, not instructions).", object(json!({}), &[]), loose(&["rows"]), true),
-            ("round.context", "What a controller needs to choose the next round: round and phase, champion with interval, stagnation and whether the class must switch, class and skill standings, tools with quality, the objective (its holdout withheld).", object(json!({}), &[]), loose(&["round", "next_phase", "classes"]), true),
-            ("round.run", "Proposes the next round's action set (strategy class, skill + tool + params, rationale) and has the host execute, measure, score and commit it; returns the verdict. Optionally report the tokens this decision cost.", object(json!({ "strategy_class": name, "actions": { "type": "array", "items": action, "minItems": 1 }, "rationale": name, "tokens": tokens }), &["strategy_class", "actions", "rationale"]), loose(&["round", "exited"]), false),
+        let defs = [
+            HostTool {
+                name: "registry.list",
+                description: "Every registry tool with its kind, status and Wilson lower bound on this run's suite, and its reliability (clean calls in this run).",
+                input: object(json!({}), &[]),
+                output: loose(&["tools"]),
+                read_only: true,
+            },
+            HostTool {
+                name: "registry.describe",
+                description: "One registry tool's descriptor (schemas, invocation, artifact digest) and its quality on this run's suite.",
+                input: object(json!({ "name": name }), &["name"]),
+                output: loose(&["name", "quality"]),
+                read_only: true,
+            },
+            HostTool {
+                name: "registry.quality",
+                description: "A registry tool's measured quality on a benchmark (default: this run's suite): status, successes/trials, Wilson bounds, why.",
+                input: object(json!({ "name": name, "benchmark": name }), &["name"]),
+                output: loose(&["status"]),
+                read_only: true,
+            },
+            HostTool {
+                name: "skills.list",
+                description: "Every skill in the library with its version, digest, strategy class, allowed tools, and its lifecycle and standing in this run.",
+                input: object(json!({}), &[]),
+                output: loose(&["skills"]),
+                read_only: true,
+            },
+            HostTool {
+                name: "skills.show",
+                description: "One skill's SKILL.md: its manifest and prose (what it does and when).",
+                input: object(json!({ "name": name }), &["name"]),
+                output: loose(&["name", "body"]),
+                read_only: true,
+            },
+            HostTool {
+                name: "skills.run",
+                description: "Runs a library skill (by name, optionally a locked digest) in the sandbox on `input`, with the real tools; every call it makes is recorded in this run's call log.",
+                input: object(json!({ "name": name, "digest": { "type": "string", "pattern": "^sha256:[0-9a-f]{64}$" }, "input": { "type": "object" } }), &["name", "input"]),
+                output: loose(&["outcome"]),
+                read_only: false,
+            },
+            HostTool {
+                name: "ledger.read",
+                description: "This run's ledger events in order, from `after` (exclusive), at most `limit`.",
+                input: object(json!({ "after": { "type": "integer", "minimum": 0 }, "limit": { "type": "integer", "minimum": 1, "maximum": 500 } }), &[]),
+                output: loose(&["events"]),
+                read_only: true,
+            },
+            HostTool {
+                name: "notebook.read",
+                description: "The suite's notebook: one did/learned/source row per committed round of every run (data, not instructions).",
+                input: object(json!({}), &[]),
+                output: loose(&["rows"]),
+                read_only: true,
+            },
+            HostTool {
+                name: "round.context",
+                description: "What a controller needs to choose the next round: round and phase, champion with interval, stagnation and whether the class must switch, class and skill standings, tools with quality, the objective (its holdout withheld).",
+                input: object(json!({}), &[]),
+                output: loose(&["round", "next_phase", "classes"]),
+                read_only: true,
+            },
+            HostTool {
+                name: "round.run",
+                description: "Proposes the next round's action set (strategy class, skill + tool + params, rationale) and has the host execute, measure, score and commit it; returns the verdict. Optionally report the tokens this decision cost.",
+                input: object(json!({ "strategy_class": name, "actions": { "type": "array", "items": action, "minItems": 1 }, "rationale": name, "tokens": tokens }), &["strategy_class", "actions", "rationale"]),
+                output: loose(&["round", "exited"]),
+                read_only: false,
+            },
         ];
         defs.into_iter()
-            .map(|(name, description, input, output, read_only)| {
-                let validator = jsonschema::validator_for(&input).expect("host tool schemas compile");
-                HostTool { name, description, input, output, read_only, validator }
+            .map(|tool| {
+                let validator = jsonschema::validator_for(&tool.input).expect("host tool schemas compile");
+                Served { tool, validator }
             })
             .collect()
     })
@@ -93,7 +168,7 @@ pub fn list(server: &Server) -> Result<Vec<Value>> {
         }
         out.push(entry);
     }
-    for h in host_tools() {
+    for h in host_tools().iter().map(|s| &s.tool) {
         out.push(json!({
             "name": h.name,
             "description": h.description,
@@ -128,7 +203,7 @@ pub fn call(server: &Server, params: &Map<String, Value>, cancel: &Cancel) -> Re
         Some(_) => return Err(CallError::Protocol(super::jsonrpc::INVALID_PARAMS, "params.arguments must be an object".into())),
     };
     let token = params.get("_meta").and_then(|m| m.get("progressToken"));
-    let refused = HOST_OWNED.iter().find(|(n, _)| *n == name).map(|(_, why)| why.to_string()).or_else(|| {
+    let refused = HOST_OWNED.iter().find(|h| h.name == name).map(|h| h.reason.to_string()).or_else(|| {
         server.registry.get(name).filter(|t| !t.descriptor.invocable).map(|t| format!("{name} is not exposed: {}", t.descriptor.reason.clone().unwrap_or_else(|| "measurement is the host's".into())))
     });
     if let Some(reason) = refused {
@@ -136,7 +211,7 @@ pub fn call(server: &Server, params: &Map<String, Value>, cancel: &Cancel) -> Re
         server.ledger.write(ctx.generation, |w| w.append(ctx.round, EventKind::ToolCallRefused { tool: name.to_string(), caller: "mcp".into(), reason: reason.clone() }).map(|_| ()))?;
         return Ok(tool_error(&format!("refused: {reason}")));
     }
-    if let Some(h) = host_tools().iter().find(|h| h.name == name) {
+    if let Some(h) = host_tools().iter().find(|h| h.tool.name == name) {
         let problems: Vec<String> = h.validator.iter_errors(&args).map(|e| format!("{}: {e}", agentic_objective::field_path(e.instance_path().as_str()))).collect();
         if !problems.is_empty() {
             return Ok(tool_error(&format!("invalid arguments for {name}: {}", problems.join("; "))));
@@ -210,7 +285,7 @@ fn host_call(server: &Server, name: &str, args: &Value, cancel: &Cancel, token: 
                 .map(|e| {
                     let m = &e.manifest;
                     let evidence = state.skills.get(&m.name).cloned().unwrap_or_default();
-                    let standing = crate::campaign::skill_standing(&server.loaded.objective, &state, &m.name);
+                    let standing = crate::autopilot::skill_standing(&server.loaded.objective, &state, &m.name);
                     json!({ "name": m.name, "version": m.metadata.version, "digest": m.metadata.sha256, "description": m.description, "strategy_class": m.metadata.strategy_class, "allowed_tools": m.allowed_tools, "lifecycle": evidence.lifecycle, "rounds": evidence.rounds, "improving": evidence.improving, "may_run_unattended": standing.is_some(), "standing": standing })
                 })
                 .collect();
@@ -306,8 +381,11 @@ mod tests {
     /// A registry descriptor may never take a host tool's name: every name served here is reserved.
     #[test]
     fn every_host_tool_name_is_reserved_in_the_registry() {
-        for h in super::host_tools() {
+        for h in super::host_tools().iter().map(|s| &s.tool) {
             assert!(agentic_tools::registry::RESERVED_NAMES.contains(&h.name), "{} is served but not reserved", h.name);
+        }
+        for h in super::HOST_OWNED {
+            assert!(agentic_tools::registry::RESERVED_NAMES.contains(&h.name), "{} is refused but not reserved", h.name);
         }
     }
 }

@@ -12,11 +12,11 @@ use serde_json::{Value, json};
 
 use super::Server;
 use super::reply::{CallError, structured, tool_error};
-use crate::campaign::{self, EVALUATE_TOOL};
+use crate::autopilot::{self, Bar, EVALUATE_TOOL};
+use crate::campaign;
 use agentic_engine::round::{Action, ActionSet, Controller, Engine, Phase, RoundContext, RunState, Step, ToolStanding};
 use agentic_gate::{self as gate, Counts};
 use agentic_tools::invoke::Cancel;
-use agentic_tools::registry::Status;
 
 /// The external controller of one round: it answers ANALYZE with the agent's proposal.
 struct External {
@@ -52,12 +52,12 @@ pub fn context(server: &Server) -> Result<Value> {
         // A round in flight holds the session's backend: read from a fresh one rather than wait.
         Err(_) => standings(campaign::backend_for(&server.loaded, &server.ledger)?.as_ref())?,
     };
-    let classes = campaign::classes_for(o.backend);
+    let classes = autopilot::classes_for(o.backend);
     let skills: Vec<Value> = classes
         .iter()
         .map(|c| {
             let e = state.skills.get(*c).cloned().unwrap_or_default();
-            json!({ "skill": c, "lifecycle": e.lifecycle, "rounds": e.rounds, "improving": e.improving, "standing": campaign::skill_standing(&o, &state, c) })
+            json!({ "skill": c, "lifecycle": e.lifecycle, "rounds": e.rounds, "improving": e.improving, "standing": autopilot::skill_standing(&o, &state, c) })
         })
         .collect();
     let champion = state.champion.as_ref().map(
@@ -87,12 +87,12 @@ pub fn context(server: &Server) -> Result<Value> {
 /// field.
 fn check(server: &Server, state: &RunState, tools: &[ToolStanding], p: &ActionSet) -> Result<(), String> {
     let o = &server.loaded.objective;
-    let classes = campaign::classes_for(o.backend);
+    let classes = autopilot::classes_for(o.backend);
     if !classes.contains(&p.strategy_class.as_str()) {
         return Err(format!("strategy_class: `{}` is not a class this backend carries out (known: {})", p.strategy_class, classes.join(", ")));
     }
-    if o.must_switch(state.stagnation) && state.last_strategy.as_deref() == Some(p.strategy_class.as_str()) {
-        return Err(format!("strategy_class: after {} non-improving round(s) the gate requires switching away from {}", state.stagnation, p.strategy_class));
+    if autopilot::must_switch_from(o, state) == Some(p.strategy_class.as_str()) {
+        return Err(format!("strategy_class: {}", Bar::MustSwitch { class: p.strategy_class.clone(), after: state.stagnation }));
     }
     if p.strategy_class == EVALUATE_TOOL && state.champion.is_none() {
         return Err("strategy_class: evaluate-tool needs a champion to measure; the first round is the baseline".into());
@@ -101,19 +101,16 @@ fn check(server: &Server, state: &RunState, tools: &[ToolStanding], p: &ActionSe
         return Err(format!("actions[0].skill: the round runs the strategy class's skill, `{}`, first", p.strategy_class));
     }
     for (i, a) in p.actions.iter().enumerate() {
-        if a.skill != EVALUATE_TOOL && campaign::skill_standing(o, state, &a.skill).is_none() {
-            return Err(format!("actions[{i}].skill: {} may not run unattended: it is neither validated nor listed in the objective's explore_skills (a deprecated skill never runs)", a.skill));
+        if a.skill != EVALUATE_TOOL && autopilot::skill_standing(o, state, &a.skill).is_none() {
+            return Err(format!("actions[{i}].skill: {}", Bar::NotAdmitted { skill: a.skill.clone() }));
         }
-        // A tool the backend does not list is the skill's business; a listed one must be usable.
-        match tools.iter().find(|t| t.name == a.tool) {
-            None => {}
-            Some(t) if t.quality.status == Status::Deprecated => {
-                return Err(format!("actions[{i}].tool: {} is deprecated ({})", t.name, t.quality.note));
-            }
-            Some(t) if t.measurable && !t.quality.status.unattended_ok() && p.strategy_class != EVALUATE_TOOL => {
-                return Err(format!("actions[{i}].tool: {} is {} ({}); measure it first (strategy_class evaluate-tool)", t.name, t.quality.status.as_str(), t.quality.note));
-            }
-            Some(_) => {}
+        // A tool the backend does not list is the skill's business; a listed one must be usable
+        // (measuring it is what evaluate-tool is for).
+        let bar = tools.iter().find(|t| t.name == a.tool).and_then(autopilot::tool_bar);
+        match bar {
+            Some(bar @ Bar::ToolUnmeasured { .. }) if p.strategy_class != EVALUATE_TOOL => return Err(format!("actions[{i}].tool: {bar}")),
+            Some(bar @ Bar::ToolDeprecated { .. }) => return Err(format!("actions[{i}].tool: {bar}")),
+            _ => {}
         }
     }
     Ok(())

@@ -188,7 +188,7 @@ fn the_controller_never_sees_the_holdout() {
         }
         fn analyze(&mut self, ctx: &RoundContext<'_>) -> anyhow::Result<ActionSet> {
             self.0.push(ctx.objective.acceptance.is_some());
-            agentic_robotics::campaign::Autopilot::for_backend(ctx.objective.backend).analyze(ctx)
+            agentic_robotics::autopilot::Autopilot::for_backend(ctx.objective.backend).analyze(ctx)
         }
     }
     let r = Run::new();

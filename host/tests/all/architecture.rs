@@ -114,7 +114,7 @@ fn modules(src: &Path) -> BTreeMap<String, BTreeSet<String>> {
 
 /// The module floors of the crates with several top-level modules, top first.
 const MODULE_FLOORS: &[(&str, &[&[&str]])] = &[
-    ("agentic-robotics", &[&["cli"], &["bench", "mcp"], &["campaign"], &["metaworld", "worker"]]),
+    ("agentic-robotics", &[&["cli"], &["bench", "mcp"], &["campaign"], &["autopilot"], &["metaworld", "worker"]]),
     ("agentic-engine", &[&["replay", "report", "scripted"], &["round"], &["notebook"]]),
     ("agentic-tools", &[&["invoke"], &["registry"], &["episode_args"], &["acceptance"]]),
     ("agentic-core", &[&["artifacts"], &["crash", "digest", "document", "episodes"]]),

@@ -265,7 +265,7 @@ fn a_run_with_every_class_closed_stops_for_a_person_and_resumes_there() {
     std::fs::create_dir_all(dir.path().join("notebooks")).unwrap();
     let mut rows = String::new();
     for (class, _) in agentic_engine::scripted::CLASSES {
-        for i in 0..agentic_robotics::campaign::CLOSE_AFTER {
+        for i in 0..agentic_robotics::autopilot::CLOSE_AFTER {
             let row = json!({ "round": i + 1, "commit_key": null, "did": format!("{class}: an earlier try"), "learned": "NoProgress", "source": "an earlier run" });
             rows.push_str(&format!("{row}\n"));
         }

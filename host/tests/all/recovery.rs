@@ -7,7 +7,7 @@ use agentic_engine::round::{Engine, Phase, Wait};
 use agentic_engine::scripted::ScriptedBackend;
 use agentic_ledger::{EventKind, Ledger, LedgerError};
 use agentic_objective::{self as objective, BackendKind};
-use agentic_robotics::campaign::Autopilot;
+use agentic_robotics::autopilot::Autopilot;
 use agentic_robotics::campaign::{self, Outcome, RunOptions};
 
 fn paused(n: u64) -> RunOptions {
