@@ -220,8 +220,7 @@ pub fn decide<'a>(classes: &[&'static str], ctx: &RoundContext<'a>) -> Decision<
         }
     }
     let is_closed = |c: &str| passed_over.iter().any(|(k, b)| k == c && matches!(b, Bar::Closed(_)));
-    let mut open: Vec<&'static str> =
-        classes.iter().copied().filter(|c| banned != Some(*c) && skill_standing(o, s, c).is_some() && !is_closed(c)).collect();
+    let mut open: Vec<&'static str> = classes.iter().copied().filter(|c| banned != Some(*c) && skill_standing(o, s, c).is_some() && !is_closed(c)).collect();
     // Best promotion record first; the sort is stable, so ties keep the listed order.
     open.sort_by(|a, b| rate(s, b).total_cmp(&rate(s, a)));
     for class in open {
@@ -464,10 +463,7 @@ mod tests {
         let decision = decide(&classes, &ctx);
         let Decision::Run { class, passed_over, tool, .. } = &decision else { panic!("{decision:?}") };
         assert_eq!((*class, tool), ("dagger-relabel", &ToolChoice::Unlisted("policy")));
-        assert_eq!(
-            passed_over,
-            &[("continue-training".to_string(), Bar::Closed(Closure::Notebook { rows: 4 })), ("collect-demos".to_string(), Bar::Closed(Closure::Run { tried: 4 }))]
-        );
+        assert_eq!(passed_over, &[("continue-training".to_string(), Bar::Closed(Closure::Notebook { rows: 4 })), ("collect-demos".to_string(), Bar::Closed(Closure::Run { tried: 4 }))]);
         assert_eq!(decision, decide(&classes, &ctx), "the choice is a pure function of its context");
         // Stagnating after a class the autopilot does not list: it is still named, and banned.
         s.last_strategy = Some(EVALUATE_TOOL.into());

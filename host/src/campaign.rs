@@ -61,7 +61,7 @@ pub fn create(objective_path: &Path) -> Result<(Ledger, Loaded)> {
     let run_dir = loaded.run_dir.clone();
     let abs = std::path::absolute(objective_path).unwrap_or_else(|_| objective_path.to_path_buf());
     let nonce = format!("{}:{}:{}", loaded.digest, now_us(), std::process::id());
-    let run_id = format!("run-{}", &agentic_core::digest::sha256(nonce.as_bytes())[7..19]);
+    let run_id = format!("run-{}", agentic_core::digest::sha256(nonce.as_bytes()).short(12));
     if run_dir.join(agentic_ledger::LEDGER_FILE).exists() {
         return Err(agentic_ledger::LedgerError::Exists(run_dir).into());
     }

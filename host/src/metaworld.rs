@@ -127,7 +127,7 @@ impl MetaWorldBackend {
     fn dataset_of(&self, class: &str, round: u64, champion: &str) -> Result<String> {
         let out = self.call(class, round, "calibrator", json!({ "op": "describe", "checkpoint": champion }))?;
         let digest = str_field(&out, "dataset_digest")?;
-        Ok(format!("datasets/{}", digest.trim_start_matches(agentic_core::digest::PREFIX)))
+        Ok(format!("datasets/{}", agentic_core::digest::hex_of(digest)))
     }
 }
 

@@ -35,7 +35,7 @@ impl ArtifactStore {
         if path.exists() {
             return Ok(digest);
         }
-        let tmp = self.root.join(format!(".tmp-{}-{}", std::process::id(), &digest[7..23]));
+        let tmp = self.root.join(format!(".tmp-{}-{}", std::process::id(), digest.short(16)));
         {
             let mut f = File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
             f.write_all(bytes)?;
@@ -61,7 +61,7 @@ impl ArtifactStore {
 
     /// Where an artifact lives (whether or not it exists).
     pub fn path_of(&self, digest: &str) -> PathBuf {
-        self.root.join(digest.strip_prefix(digest::PREFIX).unwrap_or(digest))
+        self.root.join(digest::hex_of(digest))
     }
 }
 

@@ -56,7 +56,7 @@ impl NotebookRow {
             (Some(s), None) => format!("{}: measurement failed", s.verdict.as_str()),
             _ => "no verdict".into(),
         };
-        let key = r.commit_key.clone();
+        let key = r.commit_key.clone().map(String::from);
         NotebookRow {
             run_id: Some(state.run_id.clone()),
             round: Some(r.round),

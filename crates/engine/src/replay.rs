@@ -14,6 +14,7 @@ use serde::Serialize;
 use serde_json::Value;
 
 use crate::round::{CommitKeyMaterial, Look, Phase, Reading, RunState, Score, decode_pairs, look_cost, looks_evidence, pooled_rate, round_key};
+use agentic_core::digest::Digest;
 use agentic_gate::Verdict;
 use agentic_gate::procedure::{Procedure, Progress, spending};
 use agentic_ledger::{CallRecord, Counter, Event, EventKind, ExitReason, Header, Ledger, LedgerError, MeasurementRecord, QualityRecord, Receipt};
@@ -117,13 +118,13 @@ pub fn check(s: &Snapshot) -> Result<Report, Violation> {
 struct Replay<'s> {
     s: &'s Snapshot,
     objective: Option<Objective>,
-    digest: String,
+    digest: Digest,
     generation: u64,
     halted_generation: Option<u64>,
     round: u64,
     completed: Option<Phase>,
-    commit_key: Option<String>,
-    commit_keys: BTreeSet<String>,
+    commit_key: Option<Digest>,
+    commit_keys: BTreeSet<Digest>,
     open_waits: BTreeMap<u64, u64>,
     max_wait: u64,
     max_measurement: u64,
@@ -133,7 +134,7 @@ struct Replay<'s> {
     round_actions: Vec<String>,
     round_measurement: Option<&'s MeasurementRecord>,
     /// The round's ACT candidate, its looks so far and the comparison after them.
-    round_candidate: Option<String>,
+    round_candidate: Option<Digest>,
     round_looks: Vec<Look>,
     round_progress: Option<Progress>,
     /// Measurements logged since the last look (a look's transaction writes them first).
@@ -144,18 +145,18 @@ struct Replay<'s> {
     comparisons: u64,
     alpha_spent: f64,
     /// Champions (artifact digests) that have had their one exit read.
-    exit_read: BTreeSet<String>,
+    exit_read: BTreeSet<Digest>,
     /// The round's MEASURE ended in an error (so its SCORE must be ERROR, and only then).
     round_measure_error: bool,
     /// ACT of the current round failed: MEASURE must skip, and SCORE must say ERROR.
     round_act_error: bool,
-    champion: Option<String>,
+    champion: Option<Digest>,
     champion_value: Option<f64>,
     stagnation: u32,
     episodes: u64,
     exited: Option<ExitReason>,
     /// The champion digest the last acceptance evaluation tested, and whether it passed.
-    accepted: Option<(String, bool)>,
+    accepted: Option<(Digest, bool)>,
     rounds: u64,
     generations: u64,
     receipts_seen: BTreeSet<(String, Phase)>,
@@ -176,7 +177,7 @@ impl<'s> Replay<'s> {
         Replay {
             s,
             objective: None,
-            digest: String::new(),
+            digest: Digest::default(),
             generation: 0,
             halted_generation: None,
             round: 0,
@@ -511,7 +512,7 @@ impl<'s> Replay<'s> {
         let expected_key = if r.phase == Phase::ReadyToScore {
             self.ready_to_score(e, r)?
         } else if r.phase.is_commit() {
-            self.commit_key.clone().unwrap_or_default()
+            self.commit_key.clone().map(String::from).unwrap_or_default()
         } else {
             round_key(self.round)
         };
@@ -541,7 +542,7 @@ impl<'s> Replay<'s> {
             }
             // A round that measures a tool is evidence about the tool, not about a skill.
             Phase::Act => {
-                self.round_candidate = r.effect.pointer("/candidate/digest").and_then(Value::as_str).map(str::to_owned);
+                self.round_candidate = r.effect.pointer("/candidate/digest").and_then(Value::as_str).map(Digest::from);
                 self.round_act_error = r.effect.get("error").is_some();
                 // A round that measures a tool is evidence about the tool, not about a skill.
                 if !r.effect.get("measures_tool").is_none_or(Value::is_null) {
@@ -686,12 +687,12 @@ impl<'s> Replay<'s> {
             return Err(v(Invariant::CommitKeyedEffects, at(e), format!("commit key {key} was already used by an earlier round")));
         }
         self.commit_key = Some(key.clone());
-        Ok(key)
+        Ok(key.into())
     }
 
     fn score_applied(&mut self, e: &Event, r: &Receipt) -> Result<(), Violation> {
         let score = self.round_score.clone().expect("phase order puts SCORE first");
-        let str_of = |k: &str| r.effect.get(k).and_then(Value::as_str).map(str::to_owned);
+        let str_of = |k: &str| r.effect.get(k).and_then(Value::as_str).map(Digest::from);
         let after = str_of("champion_after");
         let expected_after = if score.verdict.promotes() { self.round_measurement.map(|m| m.candidate_digest.clone()) } else { self.champion.clone() };
         if str_of("champion_before") != self.champion || after != expected_after {

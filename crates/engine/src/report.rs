@@ -84,7 +84,7 @@ pub fn gather(run_dir: &Path) -> Result<Facts> {
     let header = ledger.header()?;
     let state = ledger.state()?;
     let events = ledger.events()?;
-    let mut f = Facts { run_id: header.run_id, objective_digest: header.objective_digest, comparisons: state.comparisons, alpha_spent: state.alpha_spent, ..Facts::default() };
+    let mut f = Facts { run_id: header.run_id, objective_digest: header.objective_digest.to_string(), comparisons: state.comparisons, alpha_spent: state.alpha_spent, ..Facts::default() };
     let counts: BTreeMap<u64, (u64, u64)> = ledger.measurements()?.into_iter().map(|m| (m.id, (m.successes, m.episodes))).collect();
     let mut rows: BTreeMap<u64, RoundRow> = BTreeMap::new();
     let mut last_at: Option<u64> = None;

@@ -199,14 +199,14 @@ impl<'a> Engine<'a> {
     fn check_objective(&self, state: &RunState) -> Result<()> {
         let path = self.objective.path.clone();
         let found = match std::fs::read(&path) {
-            Ok(bytes) => digest::sha256(&bytes),
+            Ok(bytes) => String::from(digest::sha256(&bytes)),
             Err(e) => format!("unreadable ({e})"),
         };
         let held = &self.objective.digest;
         if found == state.objective_digest && *held == state.objective_digest {
             return Ok(());
         }
-        let found = if *held == state.objective_digest { found } else { held.clone() };
+        let found = if *held == state.objective_digest { found } else { held.to_string() };
         let (round, expected) = (state.round.round, state.objective_digest.clone());
         self.ledger.write(self.generation, |w| w.append(round, EventKind::ObjectiveChanged { expected: expected.clone(), found: found.clone() }))?;
         Err(Halt::ObjectiveChanged { path, expected, found }.into())
@@ -411,7 +411,7 @@ impl<'a> Engine<'a> {
     /// the same transaction and may add fields to the effect.
     fn commit(&self, mut state: RunState, phase: Phase, mut effect: Value, extra: impl FnOnce(&mut Writer, &mut RunState) -> LedgerResult<Value>) -> Result<()> {
         let round = state.round.round;
-        let key = if phase.is_commit() { state.round.commit_key.clone().ok_or_else(|| anyhow!("round {round}: {} has no commit key", phase.as_str()))? } else { round_key(round) };
+        let key = if phase.is_commit() { state.round.commit_key.clone().map(String::from).ok_or_else(|| anyhow!("round {round}: {} has no commit key", phase.as_str()))? } else { round_key(round) };
         state.round.completed = Some(phase);
         let generation = self.generation;
         self.ledger.write(generation, |w| {
@@ -843,7 +843,7 @@ impl<'a> Engine<'a> {
         let generation = self.generation;
         self.ledger.write(generation, |w| {
             w.complete_phase(Receipt {
-                key: key.clone().unwrap_or_default(),
+                key: key.clone().map(String::from).unwrap_or_default(),
                 round,
                 phase: Phase::RoundAdvanced,
                 generation,
@@ -893,8 +893,8 @@ impl Observation<'_> {
             owner: "host".into(),
             suite: o.suite.clone(),
             metric: o.metric.clone(),
-            candidate_digest: self.candidate_digest.to_string(),
-            evidence_digest: self.evidence_digest.to_string(),
+            candidate_digest: self.candidate_digest.into(),
+            evidence_digest: self.evidence_digest.into(),
             value: k as f64 / n as f64,
             successes: k,
             episodes: n,

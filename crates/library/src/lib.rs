@@ -25,7 +25,7 @@ pub const ARCHIVE: &str = ".archive";
 
 /// The archived path of a component digest.
 pub fn archived(root: &Path, digest: &str) -> PathBuf {
-    root.join(ARCHIVE).join(format!("{}.wasm", digest.strip_prefix(digest::PREFIX).unwrap_or(digest)))
+    root.join(ARCHIVE).join(format!("{}.wasm", digest::hex_of(digest)))
 }
 
 pub use agentic_ledger::schema::Lifecycle;

@@ -186,7 +186,7 @@ fn check_checkpoint(m: &MeasurementRecord, store: &ArtifactStore, round: u64, ac
 
 /// The current digest of a registry evaluator's descriptor in `dir`, when the evaluator is one
 /// that lives in a descriptor file (`None` for the built-in scripted evaluator or a command).
-fn registry_evaluator_digest(evaluator: &Evaluator, dir: &Path) -> Option<Result<String, String>> {
+fn registry_evaluator_digest(evaluator: &Evaluator, dir: &Path) -> Option<Result<agentic_core::digest::Digest, String>> {
     let Evaluator::Tool { tool, .. } = evaluator else {
         return None;
     };

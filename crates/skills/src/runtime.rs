@@ -261,7 +261,7 @@ impl Runtime {
     fn cache_key(&self, digest: &str) -> String {
         let mut h = std::collections::hash_map::DefaultHasher::new();
         self.engine.precompile_compatibility_hash().hash(&mut h);
-        format!("{}-{:016x}.cwasm", &digest[digest::PREFIX.len()..], h.finish())
+        format!("{}-{:016x}.cwasm", digest::hex_of(digest), h.finish())
     }
 
     fn compile(&self, bytes: &[u8], digest: &str) -> Result<Component, AdmissionError> {

@@ -171,7 +171,7 @@ fn compiled_code_is_cached_by_digest_and_engine() {
     let a = rt.admit(&component).unwrap();
     let cached: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
     assert_eq!(cached.len(), 1);
-    assert!(cached[0].starts_with(&a.digest["sha256:".len()..]) && cached[0].ends_with(".cwasm"), "{cached:?}");
+    assert!(cached[0].starts_with(agentic_core::digest::hex_of(&a.digest)) && cached[0].ends_with(".cwasm"), "{cached:?}");
     // A second runtime loads it from the cache and runs it the same way.
     let rt2 = Runtime::new(Some(dir.path())).unwrap();
     let b = rt2.admit(&component).unwrap();

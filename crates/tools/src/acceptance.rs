@@ -77,7 +77,7 @@ pub fn judge(criterion: ExitCriterion, comparison: Comparison, k: u64, n: u64, t
     };
     Ok(AcceptanceResult {
         champion_round: 0,
-        candidate_digest: String::new(),
+        candidate_digest: Default::default(),
         measurement: 0,
         source: String::new(),
         read: 0,

@@ -466,7 +466,7 @@ fn capture(mut r: impl Read + Send + 'static, cap: usize) -> std::thread::JoinHa
                 }
             }
         }
-        Stream { text: String::from_utf8_lossy(&kept).into_owned(), bytes: total, digest: format!("{}{}", digest::PREFIX, hex::encode(hasher.finalize())), truncated: total as usize > kept.len() }
+        Stream { text: String::from_utf8_lossy(&kept).into_owned(), bytes: total, digest: digest::finish(hasher.finalize().into()), truncated: total as usize > kept.len() }
     })
 }
 

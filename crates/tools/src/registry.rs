@@ -223,26 +223,25 @@ impl Registry {
 
 /// Names a registry tool may not take: the host's own tools (the scripted evaluator and every
 /// tool the MCP server serves), so no descriptor can stand in for a host lookup or the gate.
-pub const RESERVED_NAMES: &[&str] =
-    &[
-        "scripted.evaluate",
-        "round.run",
-        "round.context",
-        "registry.list",
-        "registry.describe",
-        "registry.quality",
-        "skills.list",
-        "skills.show",
-        "skills.run",
-        "ledger.read",
-        "notebook.read",
-        // What the MCP server refuses as the host's own (a tool by one of these names could never be called there).
-        "measure",
-        "promote",
-        "set_champion",
-        "edit_objective",
-        "skip_phase",
-    ];
+pub const RESERVED_NAMES: &[&str] = &[
+    "scripted.evaluate",
+    "round.run",
+    "round.context",
+    "registry.list",
+    "registry.describe",
+    "registry.quality",
+    "skills.list",
+    "skills.show",
+    "skills.run",
+    "ledger.read",
+    "notebook.read",
+    // What the MCP server refuses as the host's own (a tool by one of these names could never be called there).
+    "measure",
+    "promote",
+    "set_champion",
+    "edit_objective",
+    "skip_phase",
+];
 
 /// Substrings of an argument name that say it holds a path; such an argument must declare
 /// `"x-run-path"` (true, or false to say on purpose that it is not confined to the run).
@@ -368,7 +367,7 @@ pub fn artifact_digest(path: &Path) -> Option<Sha256Hex> {
         h.update(digest::sha256(&bytes).as_bytes());
         h.update(b"\n");
     }
-    Some(format!("{}{}", digest::PREFIX, hex::encode(h.finalize())))
+    Some(digest::finish(h.finalize().into()))
 }
 
 fn collect_files(root: &Path, dir: &Path, out: &mut Vec<String>) -> std::io::Result<()> {
@@ -444,8 +443,8 @@ pub fn derive_quality(deprecated: Option<&str>, current: Option<&str>, benchmark
     Quality { benchmark: benchmark.to_string(), status, wilson_lower: bounds.0, wilson_upper: bounds.1, note, record: record.cloned() }
 }
 
-fn short(d: &str) -> &str {
-    &d[..d.len().min(19)]
+fn short(d: &str) -> String {
+    format!("{}{}", digest::PREFIX, digest::short_of(d, 12))
 }
 
 /// The only way to make a quality record: from a host measurement of the tool's artifact.
@@ -454,15 +453,7 @@ pub fn quality_from_measurement(tool: &str, artifact_digest: &str, m: &Measureme
     if m.owner != "host" {
         return Err(format!("measurement {} is owned by {:?}; only host measurements set quality", m.id, m.owner));
     }
-    Ok(QualityRecord {
-        tool: tool.to_string(),
-        benchmark: m.suite.clone(),
-        successes: m.successes,
-        trials: m.episodes,
-        artifact_digest: artifact_digest.to_string(),
-        measurement_id: m.id,
-        round: m.round,
-    })
+    Ok(QualityRecord { tool: tool.to_string(), benchmark: m.suite.clone(), successes: m.successes, trials: m.episodes, artifact_digest: artifact_digest.into(), measurement_id: m.id, round: m.round })
 }
 
 /// Orders candidate tools for an action by the Wilson lower bound of their quality (highest

@@ -117,10 +117,10 @@ fn outcome_of(snap: &Snapshot) -> Outcome {
         let measure = snap.receipts.iter().find(|m| m.round == r.round && m.phase == Phase::Measure).expect("a MEASURE per round");
         let id = measure.effect["measurement"].as_u64().expect("the deciding look's reading");
         let m = snap.measurements.iter().find(|m| m.id == id).expect("the reading is recorded");
-        rounds.push((r.round, r.effect["verdict"].as_str().unwrap().to_string(), m.candidate_digest.clone(), m.successes));
+        rounds.push((r.round, r.effect["verdict"].as_str().unwrap().to_string(), m.candidate_digest.to_string(), m.successes));
     }
     rounds.sort();
-    Outcome { rounds, champion: snap.state.champion.as_ref().map(|c| c.candidate_digest.clone()), episodes_spent: snap.state.episodes_spent, measurements: snap.measurements.len() as u64 }
+    Outcome { rounds, champion: snap.state.champion.as_ref().map(|c| c.candidate_digest.to_string()), episodes_spent: snap.state.episodes_spent, measurements: snap.measurements.len() as u64 }
 }
 
 fn golden(rounds: u64, seed_start: u64) -> Outcome {

@@ -84,7 +84,7 @@ impl Fixture {
         let mut lines: Vec<String> = String::from_utf8(raw).unwrap().lines().map(str::to_string).collect();
         edit(&mut lines);
         let digest = self.store().put((lines.join("\n") + "\n").as_bytes()).unwrap();
-        self.edit_measurement(id, |m| m["evidence_digest"] = digest.into());
+        self.edit_measurement(id, |m| m["evidence_digest"] = digest.to_string().into());
     }
 }
 
