@@ -99,7 +99,7 @@ impl fmt::Display for Bar {
                 write!(f, "{skill} may not run unattended: it is neither validated nor listed in the objective's explore_skills (a deprecated skill never runs)")
             }
             Bar::Closed(why) => write!(f, "{why}"),
-            Bar::ToolInconclusive { kind, tool, note } => write!(f, "its {} tool {tool} is {note}", kind.as_str()),
+            Bar::ToolInconclusive { kind, tool, note } => write!(f, "its {} tool {tool}: {note}", kind.as_str()),
             Bar::ToolDeprecated { tool, note } => write!(f, "{tool} is deprecated ({note})"),
             Bar::ToolUnmeasured { tool, status, note } => write!(f, "{tool} is {} ({note}); measure it first (strategy_class {EVALUATE_TOOL})", status.as_str()),
         }
@@ -201,8 +201,9 @@ pub enum Decision<'a> {
 }
 
 /// The autopilot's choice among `classes`. Pure: the same context gives the same decision.
-/// `passed_over` lists, in order, the stagnation bar, the closed classes (in listed order), and
-/// the open classes passed over for an inconclusive tool (in the order they were considered).
+/// `passed_over` lists, in order, the stagnation bar, the closed classes, the classes whose skill
+/// is not admitted (both in listed order), and the open classes passed over for an inconclusive
+/// tool (in the order they were considered).
 pub fn decide<'a>(classes: &[&'static str], ctx: &RoundContext<'a>) -> Decision<'a> {
     let (o, s) = (ctx.objective, ctx.state);
     if s.champion.is_none() {
@@ -219,8 +220,13 @@ pub fn decide<'a>(classes: &[&'static str], ctx: &RoundContext<'a>) -> Decision<
             passed_over.push((c.to_string(), Bar::Closed(why)));
         }
     }
-    let is_closed = |c: &str| passed_over.iter().any(|(k, b)| k == c && matches!(b, Bar::Closed(_)));
-    let mut open: Vec<&'static str> = classes.iter().copied().filter(|c| banned != Some(*c) && skill_standing(o, s, c).is_some() && !is_closed(c)).collect();
+    for c in classes {
+        if skill_standing(o, s, c).is_none() {
+            passed_over.push((c.to_string(), Bar::NotAdmitted { skill: c.to_string() }));
+        }
+    }
+    let barred = |c: &str| passed_over.iter().any(|(k, _)| k == c);
+    let mut open: Vec<&'static str> = classes.iter().copied().filter(|c| !barred(c)).collect();
     // Best promotion record first; the sort is stable, so ties keep the listed order.
     open.sort_by(|a, b| rate(s, b).total_cmp(&rate(s, a)));
     for class in open {
@@ -244,39 +250,20 @@ impl Decision<'_> {
     /// The action set this decision records, its rationale rendered from the reasons; a
     /// [`NeedsPerson`] error when no class may run.
     pub fn action_set(&self, classes: &[&'static str]) -> Result<ActionSet> {
-        let reasons = |passed_over: &[(String, Bar)]| {
-            passed_over
-                .iter()
-                .map(|(c, bar)| match bar {
-                    Bar::MustSwitch { after, .. } => format!("; switched away from {c} after {after} non-improving round(s)"),
-                    Bar::Closed(why) => format!("; not re-buying {c}: {why}"),
-                    bar => format!("; passing over {c}: {bar}"),
-                })
-                .collect::<String>()
-        };
         match self {
             Decision::Baseline => Ok(ActionSet {
                 actions: vec![action("collect-demos", "recorder")],
                 strategy_class: "baseline".into(),
                 rationale: "no champion yet: collect demonstrations, train, and measure a baseline".into(),
             }),
-            Decision::NeedsPerson { passed_over } => {
-                let why = passed_over
-                    .iter()
-                    .map(|(c, bar)| match bar {
-                        Bar::MustSwitch { .. } => format!("; {c} must be switched away from"),
-                        Bar::Closed(why) => format!("; {c} is closed ({why})"),
-                        bar => format!("; passing over {c}: {bar}"),
-                    })
-                    .collect::<String>();
-                Err(NeedsPerson(format!(
-                    "no strategy class may run unattended: none of {} is validated or listed in explore_skills, open, and served by a usable tool (deprecated skills never run){why}",
-                    classes.join(", ")
-                ))
-                .into())
-            }
+            Decision::NeedsPerson { passed_over } => Err(NeedsPerson(format!(
+                "no strategy class may run unattended: none of {} is validated or listed in explore_skills, open, and served by a usable tool (deprecated skills never run){}",
+                classes.join(", "),
+                render(passed_over, Style::NeedsPerson)
+            ))
+            .into()),
             Decision::Run { class, standing, rate, tool, passed_over } => {
-                let rationale = format!("{class} ({standing}): best promotion record ({rate:.2} smoothed){}", reasons(passed_over));
+                let rationale = format!("{class} ({standing}): best promotion record ({rate:.2} smoothed){}", render(passed_over, Style::Rationale));
                 Ok(match tool {
                     ToolChoice::Unlisted(name) => ActionSet { actions: vec![action(class, name)], strategy_class: class.to_string(), rationale },
                     ToolChoice::Use(t, why) => ActionSet { actions: vec![action(class, &t.name)], strategy_class: class.to_string(), rationale: format!("{rationale}; {why}") },
@@ -295,6 +282,29 @@ impl Decision<'_> {
             }
         }
     }
+}
+
+/// Where the reasons are rendered: a chosen round's rationale, or the stop for a person.
+#[derive(Clone, Copy, PartialEq)]
+enum Style {
+    Rationale,
+    NeedsPerson,
+}
+
+/// The reasons as `; ...` clauses. A class whose skill is not admitted is not listed one by one:
+/// both texts already say that only validated or explored skills run.
+fn render(passed_over: &[(String, Bar)], style: Style) -> String {
+    passed_over
+        .iter()
+        .filter_map(|(c, bar)| match (bar, style) {
+            (Bar::NotAdmitted { .. }, _) => None,
+            (Bar::MustSwitch { after, .. }, Style::Rationale) => Some(format!("; switched away from {c} after {after} non-improving round(s)")),
+            (Bar::MustSwitch { .. }, Style::NeedsPerson) => Some(format!("; {c} must be switched away from")),
+            (Bar::Closed(why), Style::Rationale) => Some(format!("; not re-buying {c}: {why}")),
+            (Bar::Closed(why), Style::NeedsPerson) => Some(format!("; {c} is closed ({why})")),
+            (bar, _) => Some(format!("; passing over {c}: {bar}")),
+        })
+        .collect()
 }
 
 impl Controller for Autopilot {
@@ -427,7 +437,7 @@ mod tests {
         let inconclusive = [standing("policy", Kind::Policy, Some((30, 100)), "sha256:a", true)];
         let chosen = Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: &o, state: &s, notebook: &[], tools: &inconclusive }).unwrap();
         assert_eq!(chosen.strategy_class, "collect-demos", "{}", chosen.rationale);
-        assert!(chosen.rationale.contains("passing over dagger-relabel: its policy tool policy is 0.300 (30/100) is inconclusive against 0.3"), "{}", chosen.rationale);
+        assert!(chosen.rationale.contains("passing over dagger-relabel: its policy tool policy: 0.300 (30/100) is inconclusive against 0.3"), "{}", chosen.rationale);
         let only_dagger = objective("dagger-relabel");
         let err = Autopilot::for_backend(BackendKind::Scripted).analyze(&RoundContext { objective: &only_dagger, state: &s, notebook: &[], tools: &inconclusive }).unwrap_err().to_string();
         assert!(err.contains("served by a usable tool") && err.contains("passing over dagger-relabel"), "{err}");
@@ -443,6 +453,11 @@ mod tests {
         let explored = choose(&objective("dagger-relabel, continue-training"), &state_with(&[("continue-training", Lifecycle::Deprecated)])).unwrap();
         assert_eq!(explored.strategy_class, "dagger-relabel");
         assert!(explored.rationale.contains("allowed for exploration by the objective"), "{}", explored.rationale);
+        let classes = Autopilot::for_backend(BackendKind::Scripted).classes;
+        let (o, s) = (objective(""), state_with(&[]));
+        let Decision::NeedsPerson { passed_over } = decide(&classes, &RoundContext { objective: &o, state: &s, notebook: &[], tools: &[] }) else { panic!() };
+        assert_eq!(passed_over.iter().map(|(c, _)| c.as_str()).collect::<Vec<_>>(), classes, "every class is named with its bar");
+        assert!(passed_over.iter().all(|(c, b)| *b == Bar::NotAdmitted { skill: c.clone() }));
         let none = choose(&objective(""), &state_with(&[])).unwrap_err();
         let NeedsPerson(why) = none.downcast_ref::<NeedsPerson>().expect("a named stop, not a failure");
         assert!(why.contains("none of continue-training, collect-demos, dagger-relabel is validated or listed in explore_skills"), "{why}");

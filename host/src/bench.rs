@@ -410,7 +410,7 @@ fn skills_bench(runs: usize, skills_wasm: &Path, library: &Path, json: bool) -> 
     if runs == 0 {
         bail!("--runs must be at least 1");
     }
-    let err = |e: wasmtime::Error| anyhow::anyhow!("{e:#}");
+    let err = |e: agentic_skills::runtime::RuntimeError| anyhow::anyhow!("{e:#}");
     let core = std::fs::read(skills_wasm.join("target/wasm32-unknown-unknown/release/hostile.wasm")).context("the bench module: run scripts/build-skills.sh")?;
     let component = agentic_skills::componentize(&core)?;
     let rt = Runtime::new(None).map_err(err)?;

@@ -12,7 +12,7 @@
 //! - The commit key is fixed at `READY_TO_SCORE` and every later receipt of the round is keyed by
 //!   it; an effect outside the ledger (the notebook row) is applied idempotently under that key.
 //! - Measurement is the host's: the backend returns raw per-episode lines; the host parses them
-//!   (`measure.rs`) and records the measurement itself.
+//!   (the agentic-measure crate) and records the measurement itself.
 //! - MEASURE is look by look: each look is its own wait on the next evaluation block, reads the
 //!   candidate and the champion there, and folds the pairs into the comparison read back from the
 //!   state (`gate::procedure`); the look, both readings and the new state share one transaction,

@@ -3,7 +3,7 @@
 //!
 //! Every look is a fresh block of paired episodes (the engine allocates it and re-reads the
 //! champion on it), folded in the look's committed order. The engine (`round.rs`), replay (which
-//! re-derives every verdict from the recorded pairs) and the campaign study (`study.rs`) all call
+//! re-derives every verdict from the recorded pairs) and the campaign study (`study/mod.rs`) all call
 //! [`Procedure::look`], so the study measures the code that decides.
 //!
 //! - `fixed`: look 1 is the margin screen (`compare`): REGRESSION or NO_PROGRESS end it; a

@@ -1,7 +1,7 @@
 //! Every type the ledger stores, with its serde form: the run state and the in-flight round,
 //! their parts, the lifecycle of a skill, and the exit read. `docs/ledger-format.md` documents
 //! them field by field. Behaviour stays with the modules that own it (`round`, `acceptance`,
-//! `skills`); what is here only names, builds and reads the stored values, so the on-disk format
+//! the skill library); what is here only names, builds and reads the stored values, so the on-disk format
 //! changes only by changing this file.
 
 use std::collections::BTreeMap;
@@ -354,7 +354,7 @@ impl CommitKeyMaterial {
     }
 }
 
-/// Why ACT produced no candidate: the failure's class (a skill's: `fuel`, `deadline`,
+/// Why ACT produced no candidate: the failure's class (a skill's: `out_of_fuel`, `deadline`,
 /// `memory`, `trap`, `skill`, ...; anything else: `backend`) and the whole message.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct ActError {

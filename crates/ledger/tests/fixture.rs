@@ -5,15 +5,20 @@
 
 use std::path::{Path, PathBuf};
 
-use agentic_ledger::schema::{ExitReason, Phase};
-use agentic_ledger::{Counter, EventKind, FORMAT_VERSION, Ledger};
+use agentic_ledger::schema::{ExitReason, Phase, RunState};
+use agentic_ledger::{Counter, Event, EventKind, Ledger, MeasurementRecord, Receipt};
+use redb::{ReadableDatabase, ReadableTable, TableDefinition};
+use serde::de::DeserializeOwned;
 
-fn fixture() -> PathBuf {
-    // Opened read-only, but on a copy: a test never risks the committed bytes.
-    let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/ledgers/format-1-quick");
-    let dir = tempfile::tempdir().unwrap().keep();
+fn from() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/ledgers/format-1-quick")
+}
+
+/// A copy of the fixture's run folder: a test never risks the committed bytes.
+fn fixture() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
     for name in ["ledger.redb", "ledger.tip"] {
-        std::fs::copy(from.join(name), dir.join(name)).unwrap();
+        std::fs::copy(from().join(name), dir.path().join(name)).unwrap();
     }
     dir
 }
@@ -21,11 +26,11 @@ fn fixture() -> PathBuf {
 #[test]
 fn a_format_1_ledger_written_before_the_split_reads_value_for_value() {
     let dir = fixture();
-    let ledger = Ledger::open_read_only(&dir).unwrap();
+    let ledger = Ledger::open_read_only(dir.path()).unwrap();
     assert!(!ledger.is_recovered_copy(), "the fixture was closed cleanly");
 
     let header = ledger.header().unwrap();
-    assert_eq!(header.format_version, FORMAT_VERSION);
+    assert_eq!(header.format_version, 1, "the format this fixture was written in");
     assert_eq!(header.run_id, "run-3c5790972f56");
     assert_eq!(header.objective_digest, "sha256:c8e901e37bb8cb6da9eeb62f6bb37da14b6ae13611ce5476849d4500b4caa72c");
 
@@ -59,18 +64,29 @@ fn a_format_1_ledger_written_before_the_split_reads_value_for_value() {
     assert!(ledger.calls().unwrap().is_empty(), "the scripted backend calls no registry tool");
 }
 
-#[test]
-fn every_event_of_the_fixture_reencodes_to_the_bytes_it_was_read_from() {
-    // Decoding and encoding again is the identity on every stored event: no field was renamed,
-    // dropped or defaulted by the move.
-    let ledger = Ledger::open_read_only(&fixture()).unwrap();
-    let exported = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/ledgers/format-1-quick/export.jsonl")).unwrap();
-    let events = ledger.events().unwrap();
-    assert_eq!(exported.lines().count(), events.len());
-    for (line, event) in exported.lines().zip(&events) {
-        assert_eq!(serde_json::to_string(event).unwrap(), line, "event {}", event.seq);
+/// Every stored value of a table as (key, bytes), read with redb itself, not the ledger's code.
+fn raw<K: redb::Key + 'static>(db: &redb::Database, table: TableDefinition<K, &[u8]>) -> Vec<Vec<u8>> {
+    let txn = db.begin_read().unwrap();
+    let t = txn.open_table(table).unwrap();
+    t.iter().unwrap().map(|row| row.unwrap().1.value().to_vec()).collect()
+}
+
+/// Decoding each stored value into today's type and encoding it again gives back the exact bytes.
+fn reencodes<T: DeserializeOwned + serde::Serialize>(what: &str, stored: &[Vec<u8>]) {
+    assert!(!stored.is_empty(), "{what}: the fixture has values");
+    for (i, bytes) in stored.iter().enumerate() {
+        let value: T = serde_json::from_slice(bytes).unwrap_or_else(|e| panic!("{what} #{i} no longer decodes: {e}"));
+        assert_eq!(String::from_utf8(serde_json::to_vec(&value).unwrap()).unwrap(), String::from_utf8(bytes.clone()).unwrap(), "{what} #{i}");
     }
-    let state = ledger.state().unwrap();
-    let again: agentic_ledger::schema::RunState = serde_json::from_str(&serde_json::to_string(&state).unwrap()).unwrap();
-    assert_eq!(again, state);
+}
+
+#[test]
+fn every_stored_value_reencodes_to_the_bytes_it_was_written_as() {
+    // A renamed, dropped or newly defaulted field in any stored type changes these bytes.
+    let dir = fixture();
+    let db = redb::Database::open(dir.path().join("ledger.redb")).unwrap();
+    reencodes::<Event>("event", &raw(&db, TableDefinition::<u64, &[u8]>::new("events")));
+    reencodes::<RunState>("state", &raw(&db, TableDefinition::<&str, &[u8]>::new("state")));
+    reencodes::<Receipt>("receipt", &raw(&db, TableDefinition::<(&str, &str), &[u8]>::new("receipts")));
+    reencodes::<MeasurementRecord>("measurement", &raw(&db, TableDefinition::<u64, &[u8]>::new("measurements")));
 }

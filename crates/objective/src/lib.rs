@@ -153,7 +153,7 @@ pub enum Evaluator {
     },
 }
 
-/// Overrides of a skill run's sandbox limits (`skills::runtime::Limits`), from an objective's
+/// Overrides of a skill run's sandbox limits (`agentic_library::bounds::Limits`), from an objective's
 /// `skill_limits` or a SKILL.md's `metadata.limits`; unset fields keep the default.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -37,6 +37,8 @@ const INTERFACES: [&str; 3] = ["types", "registry", "tools"];
 const TICK: Duration = Duration::from_millis(5);
 
 pub use agentic_library::bounds::{Failure, LimitOverrides, Limits};
+/// The runtime's own error type (setting up the engine, compiling), so callers need not name wasmtime.
+pub use wasmtime::Error as RuntimeError;
 
 /// Why a component was refused at admission.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -81,8 +81,32 @@ fn only_the_sandbox_links_wasmtime_and_only_the_binary_links_python() {
     assert!(gate.iter().all(|d| !d.starts_with("agentic-")), "the gate must be usable alone; it depends on {gate:?}");
 }
 
-/// Inside a crate: top-level module -> the top-level modules it names through `crate::`
-/// (test code, `tests.rs` files and `#[cfg(test)]` modules, is not counted).
+/// The top-level modules a source file names: `crate::m`, `crate::{m, n}`, and, in a file at
+/// the crate's top level, `super::m` (its parent is the crate root). Comments are skipped, and so
+/// is test code (everything after the file's first `#[cfg(test)]`).
+fn names_in(text: &str, top_level: bool) -> BTreeSet<String> {
+    let code: String = text.split("#[cfg(test)]").next().unwrap().lines().map(|l| l.split("//").next().unwrap()).collect::<Vec<_>>().join("\n");
+    let mut names = BTreeSet::new();
+    let prefixes: &[&str] = if top_level { &["crate::", "super::"] } else { &["crate::"] };
+    for prefix in prefixes {
+        for (i, _) in code.match_indices(prefix) {
+            let rest = &code[i + prefix.len()..];
+            let group = if let Some(inner) = rest.strip_prefix('{') { &inner[..inner.find('}').unwrap_or(inner.len())] } else { rest };
+            for part in group.split(',') {
+                let name: String = part.trim_start().chars().take_while(|c| c.is_ascii_lowercase() || *c == '_').collect();
+                if !name.is_empty() {
+                    names.insert(name);
+                }
+                if !rest.starts_with('{') {
+                    break;
+                }
+            }
+        }
+    }
+    names
+}
+
+/// Inside a crate: top-level module -> the top-level modules of the crate it names.
 fn modules(src: &Path) -> BTreeMap<String, BTreeSet<String>> {
     let mut g: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     let mut stack = vec![src.to_path_buf()];
@@ -98,62 +122,83 @@ fn modules(src: &Path) -> BTreeMap<String, BTreeSet<String>> {
                 continue;
             }
             let module = rel.split('/').next().unwrap().trim_end_matches(".rs").to_string();
-            let text = std::fs::read_to_string(&path).unwrap();
-            let code = text.split("#[cfg(test)]").next().unwrap();
-            let uses = g.entry(module.clone()).or_default();
-            for (i, _) in code.match_indices("crate::") {
-                let name: String = code[i + 7..].chars().take_while(|c| c.is_ascii_lowercase() || *c == '_').collect();
-                if !name.is_empty() && name != module {
-                    uses.insert(name);
-                }
+            let names = names_in(&std::fs::read_to_string(&path).unwrap(), !rel.contains('/'));
+            g.entry(module.clone()).or_default().extend(names.into_iter().filter(|n| *n != module));
+        }
+    }
+    let known: BTreeSet<String> = g.keys().cloned().collect();
+    g.values_mut().for_each(|uses| uses.retain(|u| known.contains(u)));
+    g
+}
+
+/// Every import in `g` that does not run down `floors` (a module on no floor is one too).
+fn violations(g: &BTreeMap<String, BTreeSet<String>>, floors: &[&[&str]]) -> Vec<String> {
+    let floor = |m: &str| floors.iter().position(|f| f.contains(&m));
+    let mut found = Vec::new();
+    for (module, uses) in g {
+        let Some(own) = floor(module) else {
+            found.push(format!("{module} is on no floor"));
+            continue;
+        };
+        for u in uses {
+            match floor(u) {
+                Some(theirs) if theirs > own => {}
+                theirs => found.push(format!("{module} (floor {own}) imports {u} (floor {theirs:?})")),
             }
         }
     }
-    g
+    found
 }
 
 /// The module floors of the crates with several top-level modules, top first.
 const MODULE_FLOORS: &[(&str, &[&[&str]])] = &[
     ("agentic-robotics", &[&["cli"], &["bench", "mcp"], &["campaign"], &["autopilot"], &["metaworld", "worker"]]),
     ("agentic-engine", &[&["replay", "report", "scripted"], &["round"], &["notebook"]]),
+    ("agentic-skills", &[&["fixture", "host"], &["runtime"]]),
+    ("agentic-measure", &[&["verify"], &["signing"]]),
     ("agentic-tools", &[&["invoke"], &["registry"], &["episode_args"], &["acceptance"]]),
+    ("agentic-gate", &[&["study"], &["procedure"], &["bootstrap", "config", "sequential"]]),
     ("agentic-core", &[&["artifacts"], &["crash", "digest", "document", "episodes"]]),
 ];
 
 #[test]
 fn inside_each_crate_every_module_imports_only_floors_below_its_own() {
     let crates = crates();
-    for (name, floors) in MODULE_FLOORS {
-        let g = modules(&crates[*name].0.join("src"));
-        assert!(g.len() >= 2, "{name}: found the modules {:?}", g.keys());
-        for (module, uses) in &g {
-            let own = floor_of(floors, module);
-            for u in uses.iter().filter(|u| g.contains_key(*u)) {
-                let theirs = floor_of(floors, u);
-                assert!(theirs > own, "{name}: {module} (floor {own}) imports {u} (floor {theirs}): an edge that does not run down");
-            }
+    for (name, (dir, _)) in &crates {
+        let g = modules(&dir.join("src"));
+        match MODULE_FLOORS.iter().find(|(c, _)| c == name) {
+            Some((_, floors)) => assert_eq!(violations(&g, floors), Vec::<String>::new(), "{name}"),
+            None => assert!(g.len() <= 1, "{name} has the modules {:?} but no floors in ARCHITECTURE.md", g.keys()),
         }
     }
 }
 
 #[test]
-fn the_check_sees_an_edge_that_runs_up() {
-    // The floors above are only as good as the parser that reads the imports.
+fn the_import_check_sees_an_edge_that_runs_up() {
+    // The checks above are only as good as the parser and the floor rule: both must catch a
+    // back edge written in each of the ways an import can be written.
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("notebook.rs"), "use crate::round::Engine;\n#[cfg(test)]\nuse crate::replay;\n").unwrap();
-    std::fs::write(dir.path().join("round.rs"), "pub struct Engine;\n").unwrap();
+    let write = |name: &str, text: &str| std::fs::write(dir.path().join(name), text).unwrap();
+    write("round.rs", "use crate::{notebook, replay::Snapshot};\n// crate::report in a comment is no import\n");
+    write("notebook.rs", "use super::round::Engine;\n#[cfg(test)]\nuse crate::report;\n");
+    write("replay.rs", "pub struct Snapshot;\n");
+    write("report.rs", "pub fn html() {}\n");
     let g = modules(dir.path());
-    assert_eq!(g["notebook"], BTreeSet::from(["round".to_string()]));
-    let floors: &[&[&str]] = &[&["round"], &["notebook"]];
-    assert!(floor_of(floors, "round") < floor_of(floors, "notebook"));
+    assert_eq!(g["round"], BTreeSet::from(["notebook".to_string(), "replay".to_string()]));
+    assert_eq!(g["notebook"], BTreeSet::from(["round".to_string()]), "super:: at the top level counts; test code does not");
+    let floors: &[&[&str]] = &[&["replay", "report"], &["round"], &["notebook"]];
+    assert_eq!(violations(&g, floors), ["notebook (floor 2) imports round (floor Some(1))", "round (floor 1) imports replay (floor Some(0))"]);
+    assert_eq!(violations(&g, &[&["round", "notebook", "replay", "report"]]).len(), 3, "an edge inside one floor runs down nothing");
+    // Three modules on no floor, and round's two imports of them.
+    assert_eq!(violations(&g, &[&["round"]]).len(), 5, "modules on no floor are reported");
 }
 
 #[test]
 fn only_measurement_runs_an_evaluator() {
-    // `execute_for_host` skips the invocability check; outside the pipeline itself, only the
-    // host's measurement may name it.
-    let mut callers = BTreeSet::new();
-    for (name, (dir, _)) in crates() {
+    // `execute_for_host` skips the invocability check: it is defined in the pipeline and called
+    // only by the host's measurement.
+    let mut files = BTreeSet::new();
+    for (dir, _) in crates().values() {
         let mut stack = vec![dir.join("src")];
         while let Some(at) = stack.pop() {
             for entry in std::fs::read_dir(&at).unwrap() {
@@ -161,10 +206,10 @@ fn only_measurement_runs_an_evaluator() {
                 if path.is_dir() {
                     stack.push(path);
                 } else if std::fs::read_to_string(&path).unwrap().contains("execute_for_host(") {
-                    callers.insert(name.clone());
+                    files.insert(path.strip_prefix(root()).unwrap().to_string_lossy().into_owned());
                 }
             }
         }
     }
-    assert_eq!(callers, BTreeSet::from(["agentic-measure".to_string(), "agentic-tools".to_string()]));
+    assert_eq!(files, BTreeSet::from(["crates/measure/src/lib.rs".to_string(), "crates/tools/src/invoke.rs".to_string()]));
 }

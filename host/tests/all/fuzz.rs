@@ -5,7 +5,7 @@
 //! often than random bytes alone.
 //!
 //! `make test` runs each target with proptest's default 256 cases. A release run goes longer:
-//! `PROPTEST_CASES=20000 cargo test --release --test fuzz` (see tests/README.md).
+//! `PROPTEST_CASES=20000 cargo test --release --test all fuzz::` (see tests/README.md).
 
 use crate::common;
 

@@ -230,7 +230,7 @@ fn the_host_and_the_python_package_agree_on_the_suite() {
 }
 
 /// Needs `scripts/setup-lerobot.sh` (lerobot 0.4.4 in `.venv-lerobot`, about 8.4 GB): run with
-/// `cargo test --release --test metaworld -- --ignored lerobot`. Without that venv it says so and
+/// `cargo test --release --test all -- --ignored lerobot`. Without that venv it says so and
 /// passes; `make test` does not run it.
 #[test]
 #[ignore = "needs the optional LeRobot venv (scripts/setup-lerobot.sh)"]
