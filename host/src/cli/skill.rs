@@ -347,8 +347,10 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
     let (ledger, objective, run_dir, scratch) = match run {
         Some(r) => {
             let ledger = agentic_ledger::Ledger::open(r)?;
-            let objective = agentic_objective::load(Path::new(&ledger.header()?.objective_path))?.objective;
-            (Some(ledger), Some(objective), r.to_path_buf(), None)
+            // As `tools call --run`: the objective the run bound, and a ledger that is sound.
+            let loaded = crate::campaign::bound_objective(&ledger)?;
+            crate::campaign::refuse_unsound(&ledger, &loaded)?;
+            (Some(ledger), Some(loaded.objective), r.to_path_buf(), None)
         }
         None => {
             let t = agentic_tools::invoke::scratch_run_dir()?;

@@ -75,15 +75,19 @@ struct Resolved {
 
 impl Scope {
     fn resolve(&self, write: bool) -> Result<Resolved> {
-        let (ledger, objective_path, run_dir) = match &self.run {
+        let (ledger, objective, run_dir) = match &self.run {
             Some(run) => {
                 let ledger = if write { Ledger::open(run)? } else { Ledger::open_read_only(run)? };
-                let path = PathBuf::from(ledger.header()?.objective_path);
-                (Some(ledger), Some(path), Some(run.clone()))
+                // The run's own objective (the bytes it bound), never the file as edited since:
+                // the guard must protect the holdout and pool the run was created with.
+                let loaded = crate::campaign::bound_objective(&ledger)?;
+                if write {
+                    crate::campaign::refuse_unsound(&ledger, &loaded)?;
+                }
+                (Some(ledger), Some(loaded.objective), Some(run.clone()))
             }
-            None => (None, self.objective.clone(), None),
+            None => (None, self.objective.as_deref().map(objective::load).transpose()?.map(|l| l.objective), None),
         };
-        let objective = objective_path.map(|p| objective::load(&p)).transpose()?.map(|l| l.objective);
         let allow = objective.as_ref().map(|o| o.allowed_executables.clone());
         let registry = Registry::load(&self.tools, allow.as_deref()).with_context(|| format!("reading tool descriptors in {}", self.tools.display()))?;
         Ok(Resolved { registry, ledger, run_dir, objective })

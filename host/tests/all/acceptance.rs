@@ -177,6 +177,35 @@ fn reads_of_the_holdout_outside_acceptance_are_refused_and_logged() {
     r.replay_and_verify();
 }
 
+/// Editing the objective file after the run was created does not move the guard: `tools call
+/// --run` and `skill run --run` guard by the objective the run bound (the run itself halts at its
+/// next boundary when its file changed).
+#[test]
+fn an_edited_objective_file_does_not_unlock_the_holdout() {
+    let r = Run::new();
+    let obj = objective(r.dir.path(), 6, 0.05);
+    r.bin().args(["run", obj.to_str().unwrap(), "--max-phases", "3"]).assert().success();
+    let run = r.run_dir();
+    let run_s = run.to_str().unwrap();
+    let text = std::fs::read_to_string(&obj).unwrap();
+    // Drop the `acceptance:` block (the example's commented-out one stays).
+    let (head, rest) = text.split_once("\nacceptance:\n").unwrap();
+    let tail = &rest[rest.find("  target: ").unwrap()..];
+    let edited = format!("{head}\n{}", &tail[tail.find('\n').unwrap() + 1..]);
+    assert!(!edited.contains("\nacceptance:\n") && edited.len() < text.len());
+    std::fs::write(&obj, edited).unwrap();
+    r.bin().args(["validate", obj.to_str().unwrap()]).assert().success();
+    r.bin()
+        .args(["tools", "call", "recorder", "--tools", TOOLS, "--run", run_s, "--args", r#"{"tasks": ["push"], "episodes": 3, "seed_start": 2000010}"#])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("seed 2000010 of task push is in the acceptance holdout"));
+    let input = r#"{"round": 1, "benchmark": "quick", "champion": null, "workdir": "scratch/round-1", "params": {"tasks": ["reach"], "episodes": 2, "steps": 10, "seed_start": 1999999}}"#;
+    r.bin().args(["skill", "run", "collect-demos", "--skills", SKILLS, "--tools", TOOLS, "--run", run_s, "--input", input]).assert().code(1);
+    let refused = r.events().into_iter().filter(|e| matches!(e, EventKind::ToolCallRefused { reason, .. } if reason.contains("acceptance holdout"))).count();
+    assert_eq!(refused, 2, "both reads were refused against the bound holdout");
+}
+
 /// The controller is handed the objective without its holdout.
 #[test]
 fn the_controller_never_sees_the_holdout() {

@@ -154,6 +154,19 @@ fn a_ledger_replay_rejects_is_never_driven_forward() {
         *b = serde_json::to_vec(&v).unwrap();
     });
     bin().args(["resume", run_s]).assert().code(1).stderr(predicate::str::contains("fails replay (controller-owned-measurement"));
+    // The entry points that write call records onto a run refuse it the same way.
+    let tools = format!("{}/../tests/fixtures/tools", env!("CARGO_MANIFEST_DIR"));
+    let skills = format!("{}/../skills", env!("CARGO_MANIFEST_DIR"));
+    bin()
+        .args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", r#"{"value": "x"}"#])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("fails replay (controller-owned-measurement"));
+    bin()
+        .args(["skill", "run", "continue-training", "--skills", &skills, "--tools", &tools, "--run", run_s, "--input", "{}"])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("fails replay (controller-owned-measurement"));
 }
 
 /// A run folder restored from an older copy, with `ledger.tip` deleted too, is caught by the
