@@ -354,14 +354,44 @@ pub enum LedgerError {
     Format { found: String },
     #[error("receipt for ({key}, {phase:?}) already exists; receipts are frozen")]
     ReceiptExists { key: String, phase: Phase },
+    #[error(
+        "ledger {path} ran out of space ({reason}): the disk is full, or a quota or file-size limit was hit; that transaction was not committed and the run is at its last committed state: free space, then `agentic-robot resume` it"
+    )]
+    NoSpace { path: PathBuf, reason: String },
+    #[error("no space to create the run's ledger {path} ({reason}): the disk is full, or a quota or file-size limit was hit; nothing was created: free space and run it again")]
+    NoSpaceAtCreation { path: PathBuf, reason: String },
     #[error("ledger storage error: {0}")]
     Storage(String),
 }
 
 impl LedgerError {
+    /// A storage failure, or [`LedgerError::NoSpace`] when the disk is full. (redb's errors
+    /// expose no `source`, so the OS error is recognised by the code `std::io::Error` prints.)
     fn storage(e: impl std::fmt::Display) -> Self {
-        LedgerError::Storage(e.to_string())
+        let reason = e.to_string();
+        if out_of_space(&reason) { LedgerError::NoSpace { path: PathBuf::new(), reason } } else { LedgerError::Storage(reason) }
     }
+
+    /// The same error, naming the ledger file when it is about space.
+    fn at(self, run_dir: &Path) -> Self {
+        match self {
+            LedgerError::NoSpace { reason, .. } => LedgerError::NoSpace { path: run_dir.join(LEDGER_FILE), reason },
+            other => other,
+        }
+    }
+
+    /// Whether the disk (or a quota or file-size limit) is what failed.
+    pub fn is_out_of_space(&self) -> bool {
+        matches!(self, LedgerError::NoSpace { .. } | LedgerError::NoSpaceAtCreation { .. })
+    }
+}
+
+/// ENOSPC, EFBIG and EDQUOT on Linux: no space on the device, a file over the size limit, the
+/// quota spent. Each means "free space and go on", never "the file is damaged".
+const OUT_OF_SPACE: [i32; 3] = [28, 27, 122];
+
+fn out_of_space(reason: &str) -> bool {
+    OUT_OF_SPACE.iter().any(|code| reason.contains(&format!("(os error {code})")))
 }
 
 pub type Result<T, E = LedgerError> = std::result::Result<T, E>;
@@ -401,8 +431,26 @@ impl Ledger {
         std::fs::create_dir_all(run_dir).map_err(LedgerError::storage)?;
         let staging = run_dir.join(format!("{LEDGER_FILE}.creating"));
         let _ = std::fs::remove_file(&staging); // a leftover of a crashed creation
+        let built = Self::build(run_dir, &staging, header, objective, initial);
+        if let Err(e) = built {
+            // A creation that failed leaves nothing behind, so the disk it filled is freed.
+            let _ = std::fs::remove_file(&staging);
+            return Err(match e {
+                LedgerError::NoSpace { reason, .. } => LedgerError::NoSpaceAtCreation { path, reason },
+                LedgerError::Damaged { reason, .. } if out_of_space(&reason) => LedgerError::NoSpaceAtCreation { path, reason },
+                other => other,
+            });
+        }
+        std::fs::rename(&staging, &path).map_err(LedgerError::storage)?;
+        agentic_core::artifacts::sync_dir(run_dir).map_err(LedgerError::storage)?;
+        Ledger::open(run_dir)
+    }
+
+    /// The staged ledger of [`Ledger::create`]: header, tables, the creation event and state,
+    /// in one durable transaction.
+    fn build(run_dir: &Path, staging: &Path, header: &Header, objective: &Value, initial: &RunState) -> Result<()> {
         {
-            let db = builder().create(&staging).map_err(|e| open_error(run_dir, e))?;
+            let db = builder().create(staging).map_err(|e| open_error(run_dir, e))?;
             let ledger = Ledger { db: std::sync::Arc::new(Db::Write(db)), run_dir: absolute(run_dir) };
             ledger.write(0, |w| {
                 let mut meta = w.txn.open_table(META).map_err(LedgerError::storage)?;
@@ -429,9 +477,7 @@ impl Ledger {
                 w.put_state(initial)
             })?;
         }
-        std::fs::rename(&staging, &path).map_err(LedgerError::storage)?;
-        agentic_core::artifacts::sync_dir(run_dir).map_err(LedgerError::storage)?;
-        Ledger::open(run_dir)
+        Ok(())
     }
 
     /// Opens an existing run for writing; fails with [`LedgerError::Locked`] if another process has it.
@@ -469,8 +515,13 @@ impl Ledger {
         &self.run_dir
     }
 
-    /// Runs `f` in one write transaction on behalf of `generation` and commits it.
+    /// Runs `f` in one write transaction on behalf of `generation` and commits it. A full disk
+    /// fails it with [`LedgerError::NoSpace`]: nothing of the transaction is committed.
     pub fn write<T>(&self, generation: u64, f: impl FnOnce(&mut Writer) -> Result<T>) -> Result<T> {
+        self.write_txn(generation, f).map_err(|e| e.at(&self.run_dir))
+    }
+
+    fn write_txn<T>(&self, generation: u64, f: impl FnOnce(&mut Writer) -> Result<T>) -> Result<T> {
         let Db::Write(db) = &*self.db else {
             return Err(LedgerError::Storage("ledger is open read-only".into()));
         };
@@ -722,8 +773,8 @@ fn existing(run_dir: &Path) -> Result<PathBuf> {
 /// Copies the ledger file to a private temporary file and opens that copy for writing, which
 /// lets the storage engine roll it back to its last committed transaction.
 fn recovered_copy(run_dir: &Path, path: &Path) -> Result<Db> {
-    let copy = tempfile::Builder::new().prefix("agentic-robotics-ledger-").tempfile().map_err(LedgerError::storage)?.into_temp_path();
-    std::fs::copy(path, &copy).map_err(LedgerError::storage)?;
+    let copy = tempfile::Builder::new().prefix("agentic-robotics-ledger-").tempfile().map_err(|e| LedgerError::storage(e).at(run_dir))?.into_temp_path();
+    std::fs::copy(path, &copy).map_err(|e| LedgerError::storage(e).at(run_dir))?;
     let db = guarded(run_dir, || builder().open(&copy))?;
     Ok(Db::Recovered(db, copy))
 }
@@ -733,6 +784,8 @@ fn open_error(run_dir: &Path, e: redb::DatabaseError) -> LedgerError {
         redb::DatabaseError::DatabaseAlreadyOpen => LedgerError::Locked(run_dir.to_path_buf()),
         // A read-only open of a file whose writer died: it needs the recovery a writer does.
         redb::DatabaseError::RepairAborted => LedgerError::NotClosedCleanly(run_dir.join(LEDGER_FILE)),
+        // Opening for writing can need space too (redb recovers a file a writer left open).
+        other if out_of_space(&other.to_string()) => LedgerError::NoSpace { path: run_dir.join(LEDGER_FILE), reason: other.to_string() },
         other => LedgerError::Damaged { path: run_dir.join(LEDGER_FILE), reason: other.to_string() },
     }
 }
@@ -759,6 +812,17 @@ fn absolute(path: &Path) -> std::path::PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_full_disk_is_told_apart_from_damage() {
+        for code in [28, 27, 122] {
+            let e = LedgerError::storage(redb::StorageError::Io(std::io::Error::from_raw_os_error(code))).at(Path::new("/runs/r"));
+            assert!(e.is_out_of_space(), "os error {code}: {e}");
+            assert!(e.to_string().starts_with("ledger /runs/r/ledger.redb ran out of space (I/O error: "), "{e}");
+        }
+        let io = LedgerError::storage(redb::StorageError::Io(std::io::Error::from_raw_os_error(5)));
+        assert!(!io.is_out_of_space() && matches!(io, LedgerError::Storage(_)), "{io}");
+    }
 
     #[test]
     fn names_are_the_stored_forms() {

@@ -226,3 +226,57 @@ fn sigkill_at_random_instants_loses_and_duplicates_nothing() {
     assert!(landed > 0, "no kill landed inside a run");
     assert_eq!((tally.lost, tally.duplicated), (0, 0));
 }
+
+/// Runs `args` with every file the process writes limited to `limit` bytes: past it a write
+/// fails with EFBIG (SIGXFSZ is ignored), which is how a full disk reaches the host.
+fn run_with_file_limit(args: &[&str], limit: u64) -> std::process::Output {
+    use std::os::unix::process::CommandExt;
+    let mut c = Command::new(BIN);
+    c.args(args).arg("--quiet").env_remove("FAILPOINTS");
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        c.pre_exec(move || {
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            let lim = libc::rlimit { rlim_cur: limit, rlim_max: limit };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) == 0 { Ok(()) } else { Err(std::io::Error::last_os_error()) }
+        });
+    }
+    c.output().unwrap()
+}
+
+/// A full disk at any point of a campaign: the host stops with an error that says so (never a
+/// panic or an abort, never "damaged"), a run that could not be created leaves nothing behind,
+/// read-only commands still read it, and once there is space `resume` finishes it exactly as
+/// the uninterrupted run, nothing lost or duplicated.
+#[test]
+fn a_full_disk_stops_the_run_cleanly_and_resume_loses_nothing() {
+    let golden = golden(3, 0);
+    let mut tally = Tally::default();
+    let (mut at_creation, mut mid_run) = (0, 0);
+    for limit in (8u64..).step_by(8).map(|k| k << 10) {
+        let dir = tempfile::tempdir().unwrap();
+        let obj = write_objective(dir.path(), 3, 0);
+        let run = common::run_dir(dir.path());
+        let out = run_with_file_limit(&["run", obj.to_str().unwrap()], limit);
+        if out.status.success() {
+            break; // the whole campaign fits under this limit
+        }
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "limit {limit}: {stderr}");
+        assert!(!stderr.contains("panicked") && !stderr.contains("damaged"), "limit {limit}: {stderr}");
+        if stderr.contains("no space to create the run's ledger") {
+            at_creation += 1;
+            assert!(!run.join("ledger.redb").exists() && !run.join("ledger.redb.creating").exists(), "limit {limit}: a failed creation left a file");
+        } else {
+            assert!(stderr.contains("ran out of space") && stderr.contains("agentic-robot resume"), "limit {limit}: {stderr}");
+            mid_run += 1;
+            Command::new(BIN).args(["status", run.to_str().unwrap()]).output().unwrap().status.success().then_some(()).expect("status reads a run stopped by a full disk");
+        }
+        tally.injections += 1;
+        finish(&run, &obj);
+        audit(&run, &golden, &mut tally, &format!("file limit {limit}"));
+    }
+    eprintln!("full disk: {} limits ({at_creation} at creation, {mid_run} mid-run), {} lost, {} duplicated", tally.injections, tally.lost, tally.duplicated);
+    assert!(at_creation > 0 && mid_run > 5, "the sweep must hit creation and the run ({at_creation}, {mid_run})");
+    assert_eq!((tally.lost, tally.duplicated), (0, 0));
+}
