@@ -123,6 +123,25 @@ pub fn refuse_unsound(ledger: &Ledger, loaded: &Loaded) -> Result<()> {
     Ok(())
 }
 
+/// The tool descriptors a call on a run uses: the folder its bound objective names (`tools`,
+/// default `tools` beside it). `--tools` may name that folder again, never another: a copied
+/// descriptor without its `x-episode-seeds` marks would slip past the guard on the holdout and
+/// the evaluation pool. A run whose objective names no existing folder (the scripted quick
+/// campaign has none) takes `given`, or `./tools`.
+pub fn tools_for_run(loaded: &Loaded, given: Option<&Path>) -> Result<PathBuf> {
+    let bound = loaded.objective.tools_dir(&loaded.path);
+    if !bound.is_dir() {
+        return Ok(given.unwrap_or(Path::new("tools")).to_path_buf());
+    }
+    let same = |a: &Path, b: &Path| matches!((std::fs::canonicalize(a), std::fs::canonicalize(b)), (Ok(x), Ok(y)) if x == y);
+    match given {
+        Some(g) if !same(g, &bound) => {
+            anyhow::bail!("--tools {}: a call on this run uses the run's own tool descriptors ({}); leave --tools out or name that folder", g.display(), bound.display())
+        }
+        _ => Ok(bound),
+    }
+}
+
 /// The objective a run is bound to, parsed from the exact bytes it stored at creation
 /// (`artifacts/`, by the bound digest, re-hashed on read), never from the file as it is now.
 /// Whether the file still matches is the engine's check, made before any decision.

@@ -391,8 +391,8 @@ pub fn write(run_dir: &Path, out: Option<&Path>) -> Result<(PathBuf, PathBuf)> {
     let dir = out.unwrap_or(run_dir);
     std::fs::create_dir_all(dir)?;
     let (h, m) = (dir.join("report.html"), dir.join("report.md"));
-    std::fs::write(&h, html(&f))?;
-    std::fs::write(&m, markdown(&f))?;
+    agentic_core::artifacts::write_atomic(&h, html(&f).as_bytes())?;
+    agentic_core::artifacts::write_atomic(&m, markdown(&f).as_bytes())?;
     Ok((h, m))
 }
 

@@ -140,6 +140,15 @@ impl DriveArgs {
 pub fn main() -> i32 {
     tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(tracing_subscriber::EnvFilter::from_env("AGENTIC_ROBOT_LOG")).init();
     let cli = Cli::parse();
+    if only_prints(&cli.command) {
+        // `status RUN | head -1`: a reader whose pipe closes ends quietly, like any Unix tool.
+        // (Commands that drive backend workers keep SIGPIPE ignored: a worker that dies while
+        // the host writes to it is an error the host handles, never the host's death.)
+        // SAFETY: restores the default disposition of one signal before any thread starts.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     match dispatch(cli.command) {
         Ok(code) => code,
         Err(e) => {
@@ -176,9 +185,31 @@ fn on_interrupt_say_resume(run_dir: &Path) {
     }
 }
 
+/// Whether a command only reads and prints (no backend worker, no ledger write).
+fn only_prints(command: &Command) -> bool {
+    matches!(command, Command::Validate { .. } | Command::Status { .. } | Command::Export { .. } | Command::Replay { .. } | Command::Verify { .. } | Command::Gate(_))
+        || matches!(command, Command::Tools(t) if !matches!(t, tools::ToolsCommand::Call { .. }))
+        || matches!(command, Command::Skill(s) if matches!(s, skill::SkillCommand::List { .. } | skill::SkillCommand::Show { .. } | skill::SkillCommand::Check { .. }))
+}
+
+/// Input on the command line that cannot be parsed (`--args`, `--input`): exit 2, naming the flag.
+#[derive(Debug)]
+pub struct BadInput(pub String);
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
 fn exit_code(e: &anyhow::Error) -> i32 {
     if e.downcast_ref::<agentic_tools::invoke::Refusal>().is_some() {
         return 1;
+    }
+    if e.downcast_ref::<BadInput>().is_some() {
+        return 2;
     }
     if let Some(o) = e.downcast_ref::<ObjectiveError>() {
         return o.exit_code();

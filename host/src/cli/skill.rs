@@ -67,8 +67,9 @@ pub enum SkillCommand {
         #[arg(long, default_value = "{}")]
         input: String,
         /// The tool descriptor folder.
-        #[arg(long, default_value = "tools")]
-        tools: PathBuf,
+        /// The descriptor folder (default: with --run, the run's own; else ./tools).
+        #[arg(long)]
+        tools: Option<PathBuf>,
         #[arg(long)]
         run: Option<PathBuf>,
         /// Run the locked version with this component digest (current or archived) instead of
@@ -142,7 +143,7 @@ pub fn run(cmd: SkillCommand) -> Result<i32> {
         SkillCommand::Build { lib, sources } => build(&lib.skills, &sources),
         SkillCommand::Admit { name, component, lib } => admit(&lib.skills, &name, &component),
         SkillCommand::Test { name, fixture, lib } => test(&lib.skills, &name, &fixture),
-        SkillCommand::Run { name, input, tools, run, digest, lib } => run_skill(&lib.skills, &name, &input, &tools, run.as_deref(), digest.as_deref()),
+        SkillCommand::Run { name, input, tools, run, digest, lib } => run_skill(&lib.skills, &name, &input, tools.as_deref(), run.as_deref(), digest.as_deref()),
     }
 }
 
@@ -333,8 +334,11 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
     Ok(if failed == 0 { 0 } else { 1 })
 }
 
-fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Path>, digest: Option<&str>) -> Result<i32> {
-    let input: Value = serde_json::from_str(input).map_err(|e| anyhow::anyhow!("--input is not JSON: {e}"))?;
+fn run_skill(root: &Path, name: &str, input: &str, tools: Option<&Path>, run: Option<&Path>, digest: Option<&str>) -> Result<i32> {
+    let input: Value = serde_json::from_str(input).map_err(|e| super::BadInput(format!("--input is not JSON: {e}")))?;
+    if !input.is_object() {
+        return Err(super::BadInput(format!("--input must be a JSON object, not {input}")).into());
+    }
     let l = Library::load(root)?;
     let e = entry(&l, name)?;
     let (component, caller) = match digest {
@@ -344,20 +348,23 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: &Path, run: Option<&Pa
             None => bail!("--digest {d}: no locked version of {name} has that digest with its component present (see {}/LIBRARY.lock)", root.display()),
         },
     };
-    let (ledger, objective, run_dir, scratch) = match run {
+    let (ledger, objective, run_dir, scratch, tools) = match run {
         Some(r) => {
             let ledger = agentic_ledger::Ledger::open(r)?;
             // As `tools call --run`: the objective the run bound, and a ledger that is sound.
             let loaded = crate::campaign::bound_objective(&ledger)?;
             crate::campaign::refuse_unsound(&ledger, &loaded)?;
-            (Some(ledger), Some(loaded.objective), r.to_path_buf(), None)
+            let tools = crate::campaign::tools_for_run(&loaded, tools)?;
+            let run_dir = ledger.run_dir().to_path_buf();
+            (Some(ledger), Some(loaded.objective), run_dir, None, tools)
         }
         None => {
             let t = agentic_tools::invoke::scratch_run_dir()?;
-            (None, None, t.path().to_path_buf(), Some(t))
+            (None, None, t.path().to_path_buf(), Some(t), tools.unwrap_or(Path::new("tools")).to_path_buf())
         }
     };
-    let registry = agentic_tools::registry::Registry::load(tools, objective.as_ref().map(|o| o.allowed_executables.as_slice()))?;
+    let registry = agentic_tools::registry::Registry::load(&tools, objective.as_ref().map(|o| o.allowed_executables.as_slice()))
+        .with_context(|| format!("--tools {}: cannot read the tool descriptors", tools.display()))?;
     let mut ctx = agentic_tools::invoke::CallContext::new(&caller, &run_dir);
     if let Some(o) = &objective {
         ctx = ctx.under(o);

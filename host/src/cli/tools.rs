@@ -12,9 +12,9 @@ use agentic_tools::registry::{Registry, Tool, reliability};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct Scope {
-    /// The descriptor folder.
-    #[arg(long, default_value = "tools")]
-    tools: PathBuf,
+    /// The descriptor folder (default: with --run, the run's own; else ./tools).
+    #[arg(long)]
+    tools: Option<PathBuf>,
     /// A run: its objective gives the allowlist, benchmark and threshold; its ledger the quality
     /// records and call log.
     #[arg(long)]
@@ -75,7 +75,7 @@ struct Resolved {
 
 impl Scope {
     fn resolve(&self, write: bool) -> Result<Resolved> {
-        let (ledger, objective, run_dir) = match &self.run {
+        let (ledger, objective, run_dir, tools) = match &self.run {
             Some(run) => {
                 let ledger = if write { Ledger::open(run)? } else { Ledger::open_read_only(run)? };
                 // The run's own objective (the bytes it bound), never the file as edited since:
@@ -84,12 +84,14 @@ impl Scope {
                 if write {
                     crate::campaign::refuse_unsound(&ledger, &loaded)?;
                 }
-                (Some(ledger), Some(loaded.objective), Some(run.clone()))
+                let tools = crate::campaign::tools_for_run(&loaded, self.tools.as_deref())?;
+                let run_dir = ledger.run_dir().to_path_buf();
+                (Some(ledger), Some(loaded.objective), Some(run_dir), tools)
             }
-            None => (None, self.objective.as_deref().map(objective::load).transpose()?.map(|l| l.objective), None),
+            None => (None, self.objective.as_deref().map(objective::load).transpose()?.map(|l| l.objective), None, self.tools.clone().unwrap_or_else(|| PathBuf::from("tools"))),
         };
         let allow = objective.as_ref().map(|o| o.allowed_executables.clone());
-        let registry = Registry::load(&self.tools, allow.as_deref()).with_context(|| format!("reading tool descriptors in {}", self.tools.display()))?;
+        let registry = Registry::load(&tools, allow.as_deref()).with_context(|| format!("--tools {}: cannot read the tool descriptors", tools.display()))?;
         Ok(Resolved { registry, ledger, run_dir, objective })
     }
 }
@@ -205,7 +207,10 @@ pub fn run(cmd: ToolsCommand) -> Result<i32> {
 }
 
 fn call(name: &str, args: &str, dir: Option<&Path>, scope: &Scope) -> Result<i32> {
-    let args: Value = serde_json::from_str(args).map_err(|e| anyhow::anyhow!("--args is not JSON: {e}"))?;
+    let args: Value = serde_json::from_str(args).map_err(|e| super::BadInput(format!("--args is not JSON: {e}")))?;
+    if !args.is_object() {
+        return Err(super::BadInput(format!("--args must be a JSON object of the tool's arguments, not {args}")).into());
+    }
     let r = scope.resolve(true)?;
     let tool = r.tool(name)?;
     let scratch;

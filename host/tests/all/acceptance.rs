@@ -204,6 +204,24 @@ fn an_edited_objective_file_does_not_unlock_the_holdout() {
     r.bin().args(["skill", "run", "collect-demos", "--skills", SKILLS, "--tools", TOOLS, "--run", run_s, "--input", input]).assert().code(1);
     let refused = r.events().into_iter().filter(|e| matches!(e, EventKind::ToolCallRefused { reason, .. } if reason.contains("acceptance holdout"))).count();
     assert_eq!(refused, 2, "both reads were refused against the bound holdout");
+    // Nor does a copy of the descriptors (one whose episode-seed marks could be edited out): a
+    // call on the run uses the run's own tools folder.
+    let copy = r.dir.path().join("my-tools");
+    std::fs::create_dir_all(&copy).unwrap();
+    std::fs::copy(Path::new(TOOLS).join("recorder.toml"), copy.join("recorder.toml")).unwrap();
+    let elsewhere = copy.to_str().unwrap();
+    r.bin()
+        .args(["tools", "call", "recorder", "--tools", elsewhere, "--run", run_s, "--args", r#"{"tasks": ["push"], "episodes": 1, "seed_start": 100000}"#])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("uses the run's own tool descriptors"));
+    r.bin()
+        .args(["skill", "run", "collect-demos", "--skills", SKILLS, "--tools", elsewhere, "--run", run_s, "--input", input])
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("uses the run's own tool descriptors"));
+    // Leaving --tools out takes the run's folder.
+    r.bin().args(["tools", "list", "--run", run_s]).assert().success().stdout(predicate::str::contains("recorder"));
 }
 
 /// The controller is handed the objective without its holdout.

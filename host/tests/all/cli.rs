@@ -333,3 +333,25 @@ fn a_run_written_before_the_split_reads_as_it_did() {
     assert_eq!(said(&["replay"]), then("replay.txt"));
     common::bin().arg("report").arg(&run).assert().success();
 }
+
+/// A reader whose pipe closes (`status RUN | head -1`) ends quietly, never with a panic.
+#[test]
+fn a_closed_pipe_ends_a_reader_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 1);
+    bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    let run = common::run_dir(dir.path());
+    for command in ["status", "export", "replay"] {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot"))
+            .args(if command == "export" { vec![command, "--jsonl"] } else { vec![command] })
+            .arg(&run)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked") && out.status.code() != Some(101), "{command}: {stderr}");
+    }
+}

@@ -232,7 +232,7 @@ fn sigkill_at_random_instants_loses_and_duplicates_nothing() {
 fn run_with_file_limit(args: &[&str], limit: u64) -> std::process::Output {
     use std::os::unix::process::CommandExt;
     let mut c = Command::new(BIN);
-    c.args(args).arg("--quiet").env_remove("FAILPOINTS");
+    c.args(args).env_remove("FAILPOINTS");
     // SAFETY: only async-signal-safe calls between fork and exec.
     unsafe {
         c.pre_exec(move || {
@@ -257,7 +257,7 @@ fn a_full_disk_stops_the_run_cleanly_and_resume_loses_nothing() {
         let dir = tempfile::tempdir().unwrap();
         let obj = write_objective(dir.path(), 3, 0);
         let run = common::run_dir(dir.path());
-        let out = run_with_file_limit(&["run", obj.to_str().unwrap()], limit);
+        let out = run_with_file_limit(&["run", obj.to_str().unwrap(), "--quiet"], limit);
         if out.status.success() {
             break; // the whole campaign fits under this limit
         }
@@ -277,6 +277,17 @@ fn a_full_disk_stops_the_run_cleanly_and_resume_loses_nothing() {
         audit(&run, &golden, &mut tally, &format!("file limit {limit}"));
     }
     eprintln!("full disk: {} limits ({at_creation} at creation, {mid_run} mid-run), {} lost, {} duplicated", tally.injections, tally.lost, tally.duplicated);
+    // A report that cannot be written leaves the last one whole and no temporary behind.
+    let dir = tempfile::tempdir().unwrap();
+    let obj = write_objective(dir.path(), 1, 0);
+    let run = common::run_dir(dir.path());
+    assert!(run_cmd(&["run", obj.to_str().unwrap()], None).success());
+    assert!(Command::new(BIN).args(["report", run.to_str().unwrap()]).output().unwrap().status.success());
+    let report = std::fs::read(run.join("report.html")).unwrap();
+    let out = run_with_file_limit(&["report", run.to_str().unwrap()], 1024);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("report.html"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read(run.join("report.html")).unwrap(), report);
+    assert!(!run.join(".report.html.tmp").exists());
     assert!(at_creation > 0 && mid_run > 5, "the sweep must hit creation and the run ({at_creation}, {mid_run})");
     assert_eq!((tally.lost, tally.duplicated), (0, 0));
 }

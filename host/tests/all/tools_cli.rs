@@ -55,7 +55,9 @@ fn calls_into_a_run_are_recorded_and_refusals_logged() {
         .assert()
         .code(1)
         .stderr(predicate::str::contains("argument path = \"../../outside\" is outside the run directory"));
-    bin().args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", "{not json"]).assert().code(1).stderr(predicate::str::contains("--args is not JSON"));
+    // Input that does not parse is exit 2 (README's table), naming the flag.
+    bin().args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", "{not json"]).assert().code(2).stderr(predicate::str::contains("--args is not JSON"));
+    bin().args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", "[1]"]).assert().code(2).stderr(predicate::str::contains("--args must be a JSON object"));
     let list = bin().args(["tools", "list", "--json", "--tools", &tools, "--run", run_s]).assert().success().get_output().stdout.clone();
     let list: Value = serde_json::from_slice(&list).unwrap();
     let echo = list["tools"].as_array().unwrap().iter().find(|t| t["name"] == "echo").unwrap().clone();
@@ -65,6 +67,18 @@ fn calls_into_a_run_are_recorded_and_refusals_logged() {
     let events = String::from_utf8(events).unwrap();
     assert_eq!(events.lines().filter(|l| l.contains("\"event\":\"tool_called\"")).count(), 1);
     assert_eq!(events.lines().filter(|l| l.contains("\"event\":\"tool_call_refused\"")).count(), 1);
+    // A run named by a relative path: run-path arguments still resolve inside the run, as an
+    // absolute path the tool (which runs in the run folder) can open.
+    let out = bin()
+        .current_dir(dir.path())
+        .args(["tools", "call", "echo", "--tools", &tools, "--run", "runs/quick", "--args", r#"{"value": "x", "path": "sub/f"}"#])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let env: Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!(env["output"]["argv"][1], format!("--path={}", std::fs::canonicalize(&run).unwrap().join("sub/f").display()), "{env}");
     // The run continues to its exit and still replays.
     bin().args(["resume", run_s, "--quiet"]).assert().success();
     bin().args(["replay", run_s]).assert().success();
