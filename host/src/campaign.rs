@@ -165,14 +165,21 @@ pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcom
             return;
         }
         match step {
-            Step::Phase { phase: Phase::LedgerCommitted, .. } => println!("{}", round_summary(&objective, state)),
+            Step::Phase { phase: Phase::LedgerCommitted, .. } => say(&round_summary(&objective, state)),
             Step::Acceptance(a) => {
                 let verdict = if a.passed { "ACCEPTANCE_PASSED" } else { "ACCEPTANCE_FAILED (the campaign continues)" };
-                println!("exit read of the round-{} champion on {}: {} {}: {verdict}", a.champion_round, a.source, objective.metric, a.figure());
+                say(&format!("exit read of the round-{} champion on {}: {} {}: {verdict}", a.champion_round, a.source, objective.metric, a.figure()));
             }
             _ => {}
         }
     })
+}
+
+/// A line on stdout for the person watching. A closed stdout (`run | head`) ends the lines, never
+/// the campaign: an unattended run does not stop because nobody reads it any more.
+pub fn say(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stdout().lock(), "{line}");
 }
 
 /// The backend the objective names, for a run whose ledger is `ledger`.

@@ -271,12 +271,12 @@ pub const NEEDS_PERSON: i32 = 4;
 fn report_outcome(run_dir: &Path, outcome: &Outcome) -> i32 {
     let run = run_dir.display();
     match outcome {
-        Outcome::Exited(exit) => println!("{run}: {} ({})", exit.reason.as_str(), exit.detail),
-        Outcome::Paused => println!("{run}: paused; continue with `agentic-robot resume {run}`"),
+        Outcome::Exited(exit) => campaign::say(&format!("{run}: {} ({})", exit.reason.as_str(), exit.detail)),
+        Outcome::Paused => campaign::say(&format!("{run}: paused; continue with `agentic-robot resume {run}`")),
         Outcome::NeedsPerson(why) => {
-            println!(
+            campaign::say(&format!(
                 "{run}: NEEDS_PERSON: {why}.\nAdd a skill to the library (a new objective may list it in explore_skills), or propose the next round yourself over MCP (`agentic-robot mcp --run {run}`, tool round.run); then `agentic-robot resume {run}`."
-            );
+            ));
             return NEEDS_PERSON;
         }
     }

@@ -334,13 +334,18 @@ fn a_run_written_before_the_split_reads_as_it_did() {
     common::bin().arg("report").arg(&run).assert().success();
 }
 
-/// A reader whose pipe closes (`status RUN | head -1`) ends quietly, never with a panic.
+/// A reader whose pipe closes (`status RUN | head -1`) ends quietly, never with a panic; a
+/// campaign whose stdout closes (`run | head`) stops printing, not running.
 #[test]
-fn a_closed_pipe_ends_a_reader_quietly() {
+fn a_closed_pipe_ends_a_reader_quietly_and_never_stops_a_campaign() {
     let dir = tempfile::tempdir().unwrap();
-    let obj = common::objective(dir.path(), 1);
-    bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    let obj = common::objective(dir.path(), 3);
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot")).arg("run").arg(&obj).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let run = common::run_dir(dir.path());
+    bin().arg("status").arg(&run).assert().success().stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
     for command in ["status", "export", "replay"] {
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot"))
             .args(if command == "export" { vec![command, "--jsonl"] } else { vec![command] })
