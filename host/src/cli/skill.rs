@@ -116,7 +116,7 @@ struct Expect {
 pub fn run(cmd: SkillCommand) -> Result<i32> {
     match cmd {
         SkillCommand::List { lib, json } => {
-            let l = Library::load(&lib.skills)?;
+            let l = library(&lib.skills)?;
             if json {
                 let rows: Vec<Value> = l.entries.values().map(|e| json!({ "name": e.manifest.name, "manifest": e.manifest, "caller": e.caller() })).collect();
                 println!("{}", serde_json::to_string_pretty(&json!({ "skills": rows, "problems": l.problems }))?);
@@ -133,7 +133,7 @@ pub fn run(cmd: SkillCommand) -> Result<i32> {
             Ok(0)
         }
         SkillCommand::Show { name, lib } => {
-            let l = Library::load(&lib.skills)?;
+            let l = library(&lib.skills)?;
             let e = entry(&l, &name)?;
             println!("{}", serde_json::to_string_pretty(&json!({ "manifest": e.manifest, "caller": e.caller(), "component": e.component_path }))?);
             println!("{}", e.body);
@@ -155,7 +155,7 @@ fn entry<'a>(l: &'a Library, name: &str) -> Result<&'a Entry> {
 }
 
 fn check(root: &Path) -> Result<i32> {
-    let l = Library::load(root)?;
+    let l = library(root)?;
     let rt = runtime()?;
     let mut problems: Vec<String> = l.problems.iter().map(ToString::to_string).collect();
     for e in l.entries.values() {
@@ -280,7 +280,7 @@ fn install(root: &Path, dir: &Path, component: &[u8], lock: &mut Lock) -> Result
 }
 
 fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
-    let l = Library::load(root)?;
+    let l = library(root)?;
     let e = entry(&l, name)?;
     let files: Vec<PathBuf> = if fixtures.is_empty() {
         let mut f: Vec<PathBuf> =
@@ -334,12 +334,17 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
     Ok(if failed == 0 { 0 } else { 1 })
 }
 
+/// The skill library at `--skills`; a folder that cannot be read is input error (exit 2).
+fn library(root: &Path) -> Result<Library> {
+    Library::load(root).map_err(|e| super::BadInput(format!("--skills {}: cannot read the skill library: {e}", root.display())).into())
+}
+
 fn run_skill(root: &Path, name: &str, input: &str, tools: Option<&Path>, run: Option<&Path>, digest: Option<&str>) -> Result<i32> {
     let input: Value = serde_json::from_str(input).map_err(|e| super::BadInput(format!("--input is not JSON: {e}")))?;
     if !input.is_object() {
         return Err(super::BadInput(format!("--input must be a JSON object, not {input}")).into());
     }
-    let l = Library::load(root)?;
+    let l = library(root)?;
     let e = entry(&l, name)?;
     let (component, caller) = match digest {
         None => (e.component_path.clone(), e.caller()),
@@ -364,7 +369,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: Option<&Path>, run: Op
         }
     };
     let registry = agentic_tools::registry::Registry::load(&tools, objective.as_ref().map(|o| o.allowed_executables.as_slice()))
-        .with_context(|| format!("--tools {}: cannot read the tool descriptors", tools.display()))?;
+        .map_err(|e| super::BadInput(format!("--tools {}: cannot read the tool descriptors: {e}", tools.display())))?;
     let mut ctx = agentic_tools::invoke::CallContext::new(&caller, &run_dir);
     if let Some(o) = &objective {
         ctx = ctx.under(o);

@@ -91,7 +91,7 @@ impl Scope {
             None => (None, self.objective.as_deref().map(objective::load).transpose()?.map(|l| l.objective), None, self.tools.clone().unwrap_or_else(|| PathBuf::from("tools"))),
         };
         let allow = objective.as_ref().map(|o| o.allowed_executables.clone());
-        let registry = Registry::load(&tools, allow.as_deref()).with_context(|| format!("--tools {}: cannot read the tool descriptors", tools.display()))?;
+        let registry = Registry::load(&tools, allow.as_deref()).map_err(|e| super::BadInput(format!("--tools {}: cannot read the tool descriptors: {e}", tools.display())))?;
         Ok(Resolved { registry, ledger, run_dir, objective })
     }
 }

@@ -125,3 +125,11 @@ fn a_call_record_that_disagrees_with_its_event_fails_replay() {
     }
     bin().args(["replay", run_s]).assert().code(1).stdout(predicate::str::contains("call 1 in the calls table differs from its log entry"));
 }
+
+/// A folder named on the command line that cannot be read is input error (exit 2), naming the flag.
+#[test]
+fn a_missing_tools_or_skills_folder_names_its_flag() {
+    bin().args(["tools", "list", "--tools", "/nonexistent/tools"]).assert().code(2).stderr(predicate::str::contains("--tools /nonexistent/tools: cannot read the tool descriptors"));
+    bin().args(["skill", "list", "--skills", "/nonexistent/skills"]).assert().code(2).stderr(predicate::str::contains("--skills /nonexistent/skills: cannot read the skill library"));
+    bin().args(["skill", "run", "x", "--skills", "/nonexistent/skills", "--input", "{}"]).assert().code(2).stderr(predicate::str::contains("--skills /nonexistent/skills"));
+}
