@@ -251,10 +251,30 @@ fn crashed(reason: String) -> CallEnd {
     CallEnd::Crashed { exit_code: None, signal: None, reason }
 }
 
-/// Warm workers, one per config, shared by every call in this process.
-fn pool() -> &'static Mutex<HashMap<Config, Worker>> {
-    static POOL: OnceLock<Mutex<HashMap<Config, Worker>>> = OnceLock::new();
+/// Idle warm workers per config, shared by every call in this process. Calls that overlap (MCP
+/// runs several at once) each take one, so each keeps its warm imports for the next call.
+fn pool() -> &'static Mutex<HashMap<Config, Vec<Worker>>> {
+    static POOL: OnceLock<Mutex<HashMap<Config, Vec<Worker>>>> = OnceLock::new();
     POOL.get_or_init(Default::default)
+}
+
+/// How many idle workers a config keeps: one per core (at least two). Each holds a Python
+/// process with its imports; a worker beyond this is stopped when its call returns.
+fn max_idle() -> usize {
+    std::thread::available_parallelism().map_or(2, |n| n.get().max(2))
+}
+
+/// An idle worker for `config` that is still alive (one killed from outside while idle is
+/// dropped, not reused).
+fn take_idle(config: &Config) -> Option<Worker> {
+    let mut pool = pool().lock().expect("worker pool lock");
+    let idle = pool.get_mut(config)?;
+    while let Some(mut w) = idle.pop() {
+        if w.alive() {
+            return Some(w);
+        }
+    }
+    None
 }
 
 /// Runs `entry` in a warm worker for `config` (starting one if needed) within `timeout`, which
@@ -269,8 +289,7 @@ pub struct Hooks<'a> {
 
 pub fn call(config: &Config, entry: &str, args: &Value, cwd: &std::path::Path, timeout: Duration, hooks: &mut Hooks<'_>) -> Finished {
     let began = Instant::now();
-    // A pooled worker that died while idle (killed from outside) is replaced, not reused.
-    let warm = pool().lock().expect("worker pool lock").remove(config).and_then(|mut w| w.alive().then_some(w));
+    let warm = take_idle(config);
     let (mut worker, start) = match warm {
         Some(w) => (w, Duration::ZERO),
         None => match Worker::start(config, timeout) {
@@ -282,7 +301,11 @@ pub fn call(config: &Config, entry: &str, args: &Value, cwd: &std::path::Path, t
     let answered = matches!(end, CallEnd::Answered(_));
     let stderr = worker.take_stderr(answered.then_some(id));
     if answered {
-        pool().lock().expect("worker pool lock").insert(config.clone(), worker);
+        let mut pool = pool().lock().expect("worker pool lock");
+        let idle = pool.entry(config.clone()).or_default();
+        if idle.len() < max_idle() {
+            idle.push(worker);
+        }
     }
     Finished { end, stderr, start, elapsed: began.elapsed() }
 }

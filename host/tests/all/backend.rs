@@ -20,8 +20,33 @@ fn config() -> Config {
 }
 
 fn call(entry: &str, args: Value, timeout_s: f64) -> backend::Finished {
+    call_on(&config(), entry, args, timeout_s)
+}
+
+fn call_on(config: &Config, entry: &str, args: Value, timeout_s: f64) -> backend::Finished {
     let cwd = tempfile::tempdir().unwrap();
-    backend::call(&config(), entry, &args, cwd.path(), Duration::from_secs_f64(timeout_s), &mut backend::Hooks { on_progress: &mut |_| {}, stop: &|| false })
+    backend::call(config, entry, &args, cwd.path(), Duration::from_secs_f64(timeout_s), &mut backend::Hooks { on_progress: &mut |_| {}, stop: &|| false })
+}
+
+#[test]
+fn overlapping_calls_each_keep_a_warm_worker() {
+    // A config of its own (the package through a link), so no other test shares its workers.
+    let dir = tempfile::tempdir().unwrap();
+    std::os::unix::fs::symlink(fixtures().join("python/faulty"), dir.path().join("faulty")).unwrap();
+    common::serve_workers_from_the_binary();
+    let own = Config { python_path: dir.path().to_path_buf(), venv: None };
+    let overlapping = || {
+        std::thread::scope(|s| {
+            let calls: Vec<_> = (0..2).map(|_| s.spawn(|| call_on(&own, "faulty:hang", json!({"seconds": 0.5}), 30.0))).collect();
+            calls.into_iter().map(|c| c.join().unwrap()).collect::<Vec<_>>()
+        })
+    };
+    let first = overlapping();
+    assert!(first.iter().all(|f| ok(f) == json!("woke")));
+    // Both workers were kept: the next two overlapping calls start none.
+    let second = overlapping();
+    assert!(second.iter().all(|f| ok(f) == json!("woke")));
+    assert_eq!(second.iter().map(|f| f.start).collect::<Vec<_>>(), [Duration::ZERO; 2], "both calls found a warm worker");
 }
 
 fn ok(f: &backend::Finished) -> Value {
