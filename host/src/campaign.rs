@@ -123,15 +123,40 @@ pub fn refuse_unsound(ledger: &Ledger, loaded: &Loaded) -> Result<()> {
     Ok(())
 }
 
+/// The descriptor folder a command uses when it names none and no run names one.
+pub const DEFAULT_TOOLS: &str = "tools";
+
+/// A run opened for tool or skill calls on it (`tools ... --run`, `skill run --run`).
+pub struct CallScope {
+    pub ledger: Ledger,
+    /// The objective the run bound (its stored bytes), never the file as edited since, so the
+    /// guard protects the holdout and the pool the run was created with.
+    pub loaded: Loaded,
+    /// The tool descriptors calls on the run use ([`tools_for_run`]).
+    pub tools: PathBuf,
+}
+
+/// Opens `run_dir` for calls. With `write` (a call adds records to the ledger) the ledger is
+/// opened for writing and refused unless it is sound ([`refuse_unsound`]), as `resume` does.
+pub fn open_for_calls(run_dir: &Path, tools: Option<&Path>, write: bool) -> Result<CallScope> {
+    let ledger = if write { Ledger::open(run_dir)? } else { Ledger::open_read_only(run_dir)? };
+    let loaded = bound_objective(&ledger)?;
+    if write {
+        refuse_unsound(&ledger, &loaded)?;
+    }
+    let tools = tools_for_run(&loaded, tools)?;
+    Ok(CallScope { ledger, loaded, tools })
+}
+
 /// The tool descriptors a call on a run uses: the folder its bound objective names (`tools`,
 /// default `tools` beside it). `--tools` may name that folder again, never another: a copied
 /// descriptor without its `x-episode-seeds` marks would slip past the guard on the holdout and
 /// the evaluation pool. A run whose objective names no existing folder (the scripted quick
-/// campaign has none) takes `given`, or `./tools`.
+/// campaign has none) takes `given`, or [`DEFAULT_TOOLS`].
 pub fn tools_for_run(loaded: &Loaded, given: Option<&Path>) -> Result<PathBuf> {
     let bound = loaded.objective.tools_dir(&loaded.path);
     if !bound.is_dir() {
-        return Ok(given.unwrap_or(Path::new("tools")).to_path_buf());
+        return Ok(given.unwrap_or(Path::new(DEFAULT_TOOLS)).to_path_buf());
     }
     let same = |a: &Path, b: &Path| matches!((std::fs::canonicalize(a), std::fs::canonicalize(b)), (Ok(x), Ok(y)) if x == y);
     match given {

@@ -355,21 +355,16 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: Option<&Path>, run: Op
     };
     let (ledger, objective, run_dir, scratch, tools) = match run {
         Some(r) => {
-            let ledger = agentic_ledger::Ledger::open(r)?;
-            // As `tools call --run`: the objective the run bound, and a ledger that is sound.
-            let loaded = crate::campaign::bound_objective(&ledger)?;
-            crate::campaign::refuse_unsound(&ledger, &loaded)?;
-            let tools = crate::campaign::tools_for_run(&loaded, tools)?;
-            let run_dir = ledger.run_dir().to_path_buf();
-            (Some(ledger), Some(loaded.objective), run_dir, None, tools)
+            let scope = crate::campaign::open_for_calls(r, tools, true)?;
+            let run_dir = scope.ledger.run_dir().to_path_buf();
+            (Some(scope.ledger), Some(scope.loaded.objective), run_dir, None, scope.tools)
         }
         None => {
             let t = agentic_tools::invoke::scratch_run_dir()?;
-            (None, None, t.path().to_path_buf(), Some(t), tools.unwrap_or(Path::new("tools")).to_path_buf())
+            (None, None, t.path().to_path_buf(), Some(t), tools.unwrap_or(Path::new(crate::campaign::DEFAULT_TOOLS)).to_path_buf())
         }
     };
-    let registry = agentic_tools::registry::Registry::load(&tools, objective.as_ref().map(|o| o.allowed_executables.as_slice()))
-        .map_err(|e| super::BadInput(format!("--tools {}: cannot read the tool descriptors: {e}", tools.display())))?;
+    let registry = super::tools::load_registry(&tools, objective.as_ref())?;
     let mut ctx = agentic_tools::invoke::CallContext::new(&caller, &run_dir);
     if let Some(o) = &objective {
         ctx = ctx.under(o);

@@ -77,23 +77,21 @@ impl Scope {
     fn resolve(&self, write: bool) -> Result<Resolved> {
         let (ledger, objective, run_dir, tools) = match &self.run {
             Some(run) => {
-                let ledger = if write { Ledger::open(run)? } else { Ledger::open_read_only(run)? };
-                // The run's own objective (the bytes it bound), never the file as edited since:
-                // the guard must protect the holdout and pool the run was created with.
-                let loaded = crate::campaign::bound_objective(&ledger)?;
-                if write {
-                    crate::campaign::refuse_unsound(&ledger, &loaded)?;
-                }
-                let tools = crate::campaign::tools_for_run(&loaded, self.tools.as_deref())?;
-                let run_dir = ledger.run_dir().to_path_buf();
-                (Some(ledger), Some(loaded.objective), Some(run_dir), tools)
+                let scope = crate::campaign::open_for_calls(run, self.tools.as_deref(), write)?;
+                let run_dir = scope.ledger.run_dir().to_path_buf();
+                (Some(scope.ledger), Some(scope.loaded.objective), Some(run_dir), scope.tools)
             }
-            None => (None, self.objective.as_deref().map(objective::load).transpose()?.map(|l| l.objective), None, self.tools.clone().unwrap_or_else(|| PathBuf::from("tools"))),
+            None => (None, self.objective.as_deref().map(objective::load).transpose()?.map(|l| l.objective), None, self.tools.clone().unwrap_or_else(|| PathBuf::from(crate::campaign::DEFAULT_TOOLS))),
         };
-        let allow = objective.as_ref().map(|o| o.allowed_executables.clone());
-        let registry = Registry::load(&tools, allow.as_deref()).map_err(|e| super::BadInput(format!("--tools {}: cannot read the tool descriptors: {e}", tools.display())))?;
+        let registry = load_registry(&tools, objective.as_ref())?;
         Ok(Resolved { registry, ledger, run_dir, objective })
     }
+}
+
+/// The descriptors at `--tools` under the objective's allowlist (if any); a folder that cannot
+/// be read is input error (exit 2).
+pub(super) fn load_registry(tools: &Path, objective: Option<&objective::Objective>) -> Result<Registry> {
+    Registry::load(tools, objective.map(|o| o.allowed_executables.as_slice())).map_err(|e| super::BadInput(format!("--tools {}: cannot read the tool descriptors: {e}", tools.display())).into())
 }
 
 impl Resolved {
