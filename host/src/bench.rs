@@ -66,6 +66,26 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Evaluation fan-out: seconds for one evaluation block of an objective (every task x the
+    /// block's seeds, the expert policy) through the engine's fenced fan-out on each executor,
+    /// the fan-out's own cost against one unsharded evaluator call, and the aggregator's cost
+    /// per accepted partial (its ledger transaction with fsync).
+    Measure {
+        /// The objective whose block, evaluator and tools are used.
+        #[arg(long, default_value = "examples/mw10/objective.yaml")]
+        objective: std::path::PathBuf,
+        /// Seeds per task (default: the objective's own block).
+        #[arg(long)]
+        seeds: Option<u64>,
+        /// Executors to time, `local:WORKERS` or `ray:WORKERS`.
+        #[arg(long, value_delimiter = ',', default_value = "local:1,local:2,ray:2")]
+        executors: Vec<String>,
+        /// Partials offered to time the aggregator.
+        #[arg(long, default_value_t = 200)]
+        partials: usize,
+        #[arg(long)]
+        json: bool,
+    },
     /// Registry load and lookup latency for many tools.
     Registry {
         #[arg(long, default_value_t = 1000)]
@@ -84,6 +104,7 @@ pub fn run(cmd: BenchCommand) -> Result<i32> {
         BenchCommand::Registry { tools, lookups, json } => registry_lookup(tools, lookups, json),
         BenchCommand::Backend { episodes, tasks, calls, repeats, tools, json } => backend_bench(episodes, &tasks, calls, repeats.max(1), &tools, json),
         BenchCommand::Skills { runs, skills_wasm, skills, json } => skills_bench(runs, &skills_wasm, &skills, json),
+        BenchCommand::Measure { objective, seeds, executors, partials, json } => measure_bench(&objective, seeds, &executors, partials.max(1), json),
     }
 }
 
@@ -481,4 +502,172 @@ fn skills_bench(runs: usize, skills_wasm: &Path, library: &Path, json: bool) -> 
         );
     }
     Ok(0)
+}
+
+/// One executor's timing in `bench measure`.
+#[derive(serde::Serialize)]
+struct FanoutTiming {
+    executor: String,
+    workers: usize,
+    shards: usize,
+    /// The first evaluation: worker (and cluster) start-up included.
+    cold_s: f64,
+    /// The block, with warm workers.
+    seconds: f64,
+    outcomes_digest: String,
+    ran_on: Vec<String>,
+}
+
+/// An objective `base` adjusted for one benchmark configuration, written beside `dir`.
+fn bench_objective(base: &Path, dir: &Path, name: &str, kind: &str, workers: usize, seeds: Option<u64>) -> Result<std::path::PathBuf> {
+    let text = std::fs::read_to_string(base).with_context(|| format!("reading {}", base.display()))?;
+    let mut v = agentic_core::document::parse_yaml(&text).map_err(|e| anyhow::anyhow!("parsing {}: {e:?}", base.display()))?;
+    let folder = std::path::absolute(base)?.parent().map(Path::to_path_buf).unwrap_or_default();
+    let o = v.as_object_mut().context("the objective is not a mapping")?;
+    o.insert("run_dir".into(), serde_json::json!(dir.join(name)));
+    for (field, default) in [("tools", "tools"), ("skills", "skills")] {
+        let given = o.get(field).and_then(|t| t.as_str()).unwrap_or(default).to_string();
+        o.insert(field.into(), serde_json::json!(folder.join(given)));
+    }
+    o.insert("executor".into(), serde_json::json!({ "kind": kind, "workers": workers }));
+    if let Some(n) = seeds {
+        let tasks = o.get("tasks").and_then(|t| t.as_array()).map_or(1, Vec::len) as u64;
+        o.insert("seeds".into(), serde_json::json!({ "start": 0, "count": n }));
+        o.insert("episodes".into(), serde_json::json!(tasks * n));
+        o.insert("budget".into(), serde_json::json!({ "max_rounds": 1 }));
+    }
+    let path = dir.join(format!("{name}.yaml"));
+    std::fs::write(&path, serde_json::to_vec_pretty(&v)?)?;
+    Ok(path)
+}
+
+/// Evaluates `bytes` on `episodes` through the engine's fan-out under a fresh wait of `ledger`.
+fn fan_out_once(ledger: &Ledger, backend: &crate::metaworld::MetaWorldBackend, objective: &agentic_objective::Objective, bytes: &[u8], episodes: &[agentic_measure::EpisodeId], subject: &str) -> Result<(f64, Vec<u8>, Vec<String>)> {
+    use agentic_engine::fanout::{self, Fanned, Plan};
+    use agentic_engine::round::Backend as _;
+    let store = agentic_core::artifacts::ArtifactStore::open(ledger.run_dir().join("artifacts"))?;
+    let digest = store.put(bytes)?;
+    let generation = agentic_engine::round::begin_generation(ledger, "bench")?;
+    let plan = Plan::new(subject, vec![digest], episodes, objective.executor.shards());
+    let wait = fanout::launch(ledger, generation, subject, Some(&plan))?;
+    let run = fanout::Run { ledger, store: &store, generation, round: 0, wait, evaluator: &objective.evaluator, workers: objective.executor.workers() };
+    let t = Instant::now();
+    let fanned = fanout::evaluate(&run, &plan, &[bytes.to_vec()], &|job| backend.evaluate(job))?;
+    let seconds = t.elapsed().as_secs_f64();
+    match fanned {
+        Fanned::Done { mut readings, shards } => Ok((seconds, readings.remove(0).evaluation.raw, shards.into_iter().map(|p| format!("shard {}: {} ({} ms)", p.token.shard, p.ran_on, p.wall_ms)).collect())),
+        Fanned::Invalid { error, .. } => bail!("the evaluation's lines failed the host's check: {error}"),
+    }
+}
+
+fn measure_bench(objective: &Path, seeds: Option<u64>, executors: &[String], partials: usize, json: bool) -> Result<i32> {
+    let dir = tempfile::Builder::new().prefix("bench-measure-").tempdir()?;
+    let expert = serde_json::to_vec(&serde_json::json!({ "policy": "expert" }))?;
+    let mut rows: Vec<FanoutTiming> = Vec::new();
+    let mut direct_s = None;
+    for (i, spec) in executors.iter().enumerate() {
+        let (kind, workers) = spec.split_once(':').with_context(|| format!("--executors: {spec:?} is not KIND:WORKERS"))?;
+        let workers: usize = workers.parse().with_context(|| format!("--executors: {spec:?}: WORKERS is not a number"))?;
+        if !matches!(kind, "local" | "ray") || workers == 0 {
+            bail!("--executors: {spec:?}: expected local:N or ray:N with N >= 1");
+        }
+        let path = bench_objective(objective, dir.path(), &format!("run{i}"), kind, workers, seeds)?;
+        let (ledger, loaded) = campaign::create(&path)?;
+        let o = &loaded.objective;
+        let backend = crate::metaworld::MetaWorldBackend::new(o, &loaded.path, ledger.clone())?;
+        let episodes = agentic_measure::block_episodes(o, 0).context("the objective has no evaluation block")?;
+        agentic_backend::shutdown();
+        let warmup = agentic_measure::episode_set(&o.tasks, &o.block_seeds(1).context("no second block")?[..workers.min(o.block_seeds(1).map_or(1, |s| s.len()))]);
+        let (cold_s, _, _) = fan_out_once(&ledger, &backend, o, &expert, &warmup, "warm-up")?;
+        let (seconds, raw, ran_on) = fan_out_once(&ledger, &backend, o, &expert, &episodes, "look 1")?;
+        let outcomes = agentic_measure::parse_episodes(&raw, &episodes)?;
+        if kind == "local" && workers == 1 {
+            // The same block in one evaluator call, no fan-out: the fan-out's own cost is the difference.
+            let agentic_objective::Evaluator::Tool { tool, .. } = &o.evaluator else { bail!("the objective's evaluator is not a registry tool") };
+            let registry = agentic_tools::registry::Registry::load(&o.tools_dir(&loaded.path), None)?;
+            let evaluator = registry.get(tool).context("no evaluator descriptor")?;
+            let scratch = dir.path().join("direct");
+            std::fs::create_dir_all(&scratch)?;
+            std::fs::write(scratch.join("expert.json"), &expert)?;
+            let ctx = agentic_tools::invoke::CallContext::new("bench", &scratch);
+            let t = Instant::now();
+            let (evaluation, _) = agentic_measure::run_evaluator(evaluator, &scratch.join("expert.json"), &scratch.join("eval"), &episodes, &ctx)?;
+            direct_s = Some(t.elapsed().as_secs_f64());
+            if agentic_measure::parse_episodes(&evaluation.raw, &episodes)? != outcomes {
+                bail!("the unsharded evaluation and the fan-out disagree on the outcomes");
+            }
+        }
+        rows.push(FanoutTiming {
+            executor: kind.into(),
+            workers,
+            shards: o.executor.shards(),
+            cold_s,
+            seconds,
+            outcomes_digest: agentic_measure::outcomes_digest(&outcomes).to_string(),
+            ran_on,
+        });
+        drop(backend);
+        agentic_backend::shutdown();
+    }
+    if let Some(first) = rows.first()
+        && let Some(other) = rows.iter().find(|r| r.outcomes_digest != first.outcomes_digest)
+    {
+        bail!("{}:{} and {}:{} gave different outcomes ({} vs {})", first.executor, first.workers, other.executor, other.workers, first.outcomes_digest, other.outcomes_digest);
+    }
+    let aggregator_us = aggregator_cost(dir.path(), partials)?;
+    let one = rows.iter().find(|r| r.executor == "local" && r.workers == 1).map(|r| r.seconds);
+    let result = serde_json::json!({
+        "episodes": agentic_measure::block_episodes(&agentic_objective::load(&bench_objective(objective, dir.path(), "check", "local", 1, seeds)?)?.objective, 0).map_or(0, |e| e.len()),
+        "executors": rows,
+        "unsharded_s": direct_s,
+        "fanout_cost_pct_at_1_worker": direct_s.zip(one).map(|(d, f)| 100.0 * (f / d - 1.0)),
+        "aggregator_us_per_partial": aggregator_us,
+    });
+    if json {
+        println!("{result}");
+    } else {
+        println!("{} episodes per evaluation, identical outcomes on every executor", result["episodes"]);
+        for r in &rows {
+            let speedup = one.map_or(String::new(), |o| format!(", {:.2}x local:1", o / r.seconds));
+            println!("  {}:{} ({} shards): {:.2} s warm{speedup}; first evaluation (start-up included) {:.2} s", r.executor, r.workers, r.shards, r.seconds, r.cold_s);
+        }
+        if let (Some(d), Some(pct)) = (direct_s, result["fanout_cost_pct_at_1_worker"].as_f64()) {
+            println!("  unsharded, one evaluator call: {d:.2} s; the fan-out's own cost at 1 worker {pct:+.1}%");
+        }
+        println!("  aggregator: {aggregator_us:.0} us per accepted partial (one ledger transaction with fsync)");
+    }
+    Ok(0)
+}
+
+/// Microseconds per partial the fenced aggregator accepts, each in its own durable transaction,
+/// on a scratch ledger in `dir` (the filesystem runs live on).
+fn aggregator_cost(dir: &Path, partials: usize) -> Result<f64> {
+    use agentic_engine::fanout::{self, Aggregator, Offer, Plan};
+    use agentic_ledger::schema::{Partial, Token};
+    let run = dir.join("aggregator");
+    let header = agentic_ledger::Header { run_id: "bench".into(), objective_digest: Default::default(), objective_path: String::new(), format_version: agentic_ledger::FORMAT_VERSION, key_fingerprint: None };
+    let ledger = Ledger::create(&run, &header, &serde_json::Value::Null, &agentic_engine::round::RunState::new("bench".into(), Default::default()))?;
+    let seeds: Vec<u64> = (0..partials as u64).collect();
+    let plan = Plan::new("look 1", vec![agentic_core::digest::sha256(b"bench")], &agentic_measure::episode_set(&["reach".into()], &seeds), partials);
+    let generation = agentic_engine::round::begin_generation(&ledger, "bench")?;
+    let wait = fanout::launch(&ledger, generation, "bench", Some(&plan))?;
+    let aggregator = Aggregator::new(&ledger, generation);
+    let t = Instant::now();
+    for shard in 0..plan.len() as u32 {
+        let token = Token { run_id: "bench".into(), round: 0, subject: "look 1".into(), wait, generation, shard, attempt: 1 };
+        let partial = Partial {
+            plan: plan.digest.clone(),
+            token,
+            evidence_digest: agentic_core::digest::sha256(&shard.to_le_bytes()),
+            successes: 1,
+            episodes: 1,
+            ran_on: "bench".into(),
+            wall_ms: 1,
+            evaluator: agentic_measure::signing::EvaluatorProvenance { descriptor_digest: Default::default(), argv: vec!["bench".into()] },
+        };
+        if !matches!(aggregator.offer(partial)?, Offer::Accepted { .. }) {
+            bail!("the aggregator refused a valid partial");
+        }
+    }
+    Ok(t.elapsed().as_secs_f64() * 1e6 / plan.len() as f64)
 }

@@ -16,11 +16,12 @@ use std::sync::Arc;
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 
+use agentic_engine::fanout::ShardJob;
 use agentic_engine::round::{ActOutput, ActionSet, Backend, Champion, Evaluation, ToolStanding};
 use agentic_ledger::{Counter, Ledger};
 use agentic_library::Library;
-use agentic_measure::{self as measure, EpisodeId};
-use agentic_objective::{Evaluator, Objective};
+use agentic_measure as measure;
+use agentic_objective::{Evaluator, ExecutorKind, Objective};
 use agentic_skills::host::SkillRun;
 use agentic_skills::runtime::Runtime;
 use agentic_tools::invoke::{self, CallContext};
@@ -56,6 +57,14 @@ pub struct MetaWorldBackend {
     run_dir: PathBuf,
     objective: Objective,
     pub sizes: WorkSizes,
+    /// The `ray` executor's cluster, connected (or started) on the first evaluation.
+    cluster: std::sync::OnceLock<std::result::Result<Cluster, String>>,
+}
+
+/// The cluster shards run on, and the local head this run started, if it started one.
+struct Cluster {
+    ray: agentic_backend::Ray,
+    _local: Option<crate::ray::LocalCluster>,
 }
 
 impl MetaWorldBackend {
@@ -65,7 +74,8 @@ impl MetaWorldBackend {
         let (registry, library, skills_root) = Self::preflight(objective, objective_path)?;
         let runtime = Runtime::new(agentic_skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
         let run_dir = ledger.run_dir().to_path_buf();
-        Ok(MetaWorldBackend { registry: Arc::new(registry), library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::default() })
+        agentic_backend::keep_warm(objective.executor.workers());
+        Ok(MetaWorldBackend { registry: Arc::new(registry), library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::default(), cluster: Default::default() })
     }
 
     /// What the backend needs before any run of `objective` exists: its tool descriptors (with
@@ -78,6 +88,14 @@ impl MetaWorldBackend {
                 Evaluator::Tool { tool, .. } if registry.get(tool).is_some() => {}
                 Evaluator::Tool { tool, .. } => bail!("{field}: no tool {tool:?} in {}", tools.display()),
                 Evaluator::Command { .. } => bail!("{field}: the metaworld backend measures with a registry evaluator tool"),
+            }
+            if let (ExecutorKind::Ray, Evaluator::Tool { tool, .. }) = (objective.executor.kind, evaluator) {
+                let venv = registry.get(tool).and_then(|t| t.worker_config()).and_then(|c| c.venv);
+                match venv {
+                    Some(v) if v.join("bin/ray").is_file() => {}
+                    Some(v) => bail!("executor.kind: ray, but the evaluator's venv {} has no Ray (scripts/setup-python.sh installs it)", v.display()),
+                    None => bail!("executor.kind: ray needs {field} to be a Python tool with a venv; {tool:?} has none"),
+                }
             }
         }
         let skills_root = objective.skills_dir(objective_path);
@@ -121,6 +139,21 @@ impl MetaWorldBackend {
         let path = scratch.join(name);
         std::fs::write(&path, bytes)?;
         Ok(path.strip_prefix(&self.run_dir).unwrap_or(&path).to_string_lossy().into_owned())
+    }
+
+    /// The Ray cluster of `executor`: the one it names, or a local head of `workers` CPUs from
+    /// the evaluator's venv, started once and stopped with the backend.
+    fn cluster(&self, evaluator: &agentic_tools::registry::Tool) -> Result<&agentic_backend::Ray> {
+        let cluster = self.cluster.get_or_init(|| {
+            let executor = &self.objective.executor;
+            if let Some(address) = &executor.address {
+                return Ok(Cluster { ray: agentic_backend::Ray { address: address.clone(), token: None }, _local: None });
+            }
+            let venv = evaluator.worker_config().and_then(|c| c.venv).ok_or_else(|| format!("executor.kind: ray: evaluator {} names no venv to start Ray from", evaluator.name()))?;
+            let local = crate::ray::LocalCluster::start(&venv, executor.workers()).map_err(|e| format!("{e:#}"))?;
+            Ok(Cluster { ray: local.ray.clone(), _local: Some(local) })
+        });
+        cluster.as_ref().map(|c| &c.ray).map_err(|e| anyhow::anyhow!("{e}"))
     }
 
     /// The dataset a checkpoint was trained on, from its `config.dataset_digest`.
@@ -196,15 +229,19 @@ impl Backend for MetaWorldBackend {
             .collect()
     }
 
-    fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &Evaluator) -> Result<Evaluation> {
-        let Evaluator::Tool { tool: name, .. } = evaluator else { bail!("objective.evaluator: the metaworld backend measures with a registry evaluator tool") };
+    fn evaluate(&self, job: &ShardJob<'_>) -> Result<Evaluation> {
+        let Evaluator::Tool { tool: name, .. } = job.evaluator else { bail!("objective.evaluator: the metaworld backend measures with a registry evaluator tool") };
         let tool = self.registry.get(name).with_context(|| format!("objective.evaluator.tool: no tool {name:?} in the registry"))?;
-        let dir = agentic_engine::round::scratch_dir(&self.run_dir, round).join(format!("eval-{}", agentic_ledger::now_us()));
+        let dir = agentic_engine::round::scratch_dir(&self.run_dir, job.round).join(format!("eval-{}-{}", job.label, agentic_ledger::now_us()));
         std::fs::create_dir_all(&dir)?;
         let checkpoint = dir.join("candidate.npz");
-        std::fs::write(&checkpoint, candidate)?;
-        let ctx = self.context("host", round)?;
-        let (evaluation, _) = measure::run_evaluator(tool, &checkpoint, &dir.join("eval"), episodes, &ctx)?;
+        std::fs::write(&checkpoint, job.candidate)?;
+        let mut ctx = self.context("host", job.round)?;
+        ctx.cancel = Some(job.cancel.clone());
+        if self.objective.executor.kind == ExecutorKind::Ray {
+            ctx.ray = Some(self.cluster(tool)?.clone());
+        }
+        let (evaluation, _) = measure::run_evaluator(tool, &checkpoint, &dir.join("eval"), job.episodes, &ctx)?;
         Ok(evaluation)
     }
 }

@@ -31,6 +31,41 @@ pub struct Config {
     pub venv: Option<PathBuf>,
 }
 
+/// A Ray cluster that runs Python calls as tasks: the call goes to [`RAY_DRIVER`] in an ordinary
+/// worker, which submits the entry point to the cluster and returns its value.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Ray {
+    /// `HOST:PORT` of the cluster, or `auto`.
+    pub address: String,
+    /// The cluster's auth token when the run started the cluster; otherwise Ray's own
+    /// (`RAY_AUTH_TOKEN` or `~/.ray/auth_token`).
+    pub token: Option<String>,
+}
+
+impl std::fmt::Debug for Ray {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ray").field("address", &self.address).field("token", &self.token.as_ref().map(|_| "(set)")).finish()
+    }
+}
+
+/// The driver entry point of the backend package that runs a call as a Ray task.
+pub const RAY_DRIVER: &str = "agentic_backend.ray_executor:run";
+
+impl Ray {
+    /// The driver's arguments for running `entry(args)` in `cwd` on the cluster, importing the
+    /// backend package from `config`'s `python_path` on the node.
+    pub fn wrap(&self, config: &Config, entry: &str, args: &Value, cwd: &std::path::Path) -> Value {
+        serde_json::json!({
+            "entry": entry,
+            "args": args,
+            "cwd": cwd,
+            "address": self.address,
+            "token": self.token,
+            "python_path": config.python_path,
+        })
+    }
+}
+
 /// Environment variable naming the binary that serves `backend-worker` (default: this one).
 pub const WORKER_BIN_ENV: &str = "AGENTIC_ROBOT_BIN";
 
@@ -258,10 +293,21 @@ fn pool() -> &'static Mutex<HashMap<Config, Vec<Worker>>> {
     POOL.get_or_init(Default::default)
 }
 
-/// How many idle workers a config keeps: one per core (at least two). Each holds a Python
-/// process with its imports; a worker beyond this is stopped when its call returns.
+/// Idle workers a fan-out asked to keep per config (see [`keep_warm`]).
+static KEEP_WARM: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// Keeps at least `n` idle workers per config from now on: a fan-out that runs `n` shards at
+/// once reuses all of them on its next evaluation instead of restarting the extra ones.
+pub fn keep_warm(n: usize) {
+    KEEP_WARM.fetch_max(n, std::sync::atomic::Ordering::SeqCst);
+}
+
+/// How many idle workers a config keeps: one per core (at least two), or what [`keep_warm`]
+/// asked for. Each holds a Python process with its imports; a worker beyond this is stopped
+/// when its call returns.
 fn max_idle() -> usize {
-    std::thread::available_parallelism().map_or(2, |n| n.get().max(2))
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get().max(2));
+    cores.max(KEEP_WARM.load(std::sync::atomic::Ordering::SeqCst))
 }
 
 /// An idle worker for `config` that is still alive (one killed from outside while idle is

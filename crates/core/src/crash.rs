@@ -14,6 +14,7 @@ pub const BOUNDARIES: &[&str] = &[
     "round.before_phase",
     "round.after_launch",
     "round.after_effect",
+    "fanout.before_offer",
     "notebook.after_append",
     "tip.before_write",
 ];

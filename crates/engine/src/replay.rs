@@ -17,6 +17,7 @@ use crate::round::{CommitKeyMaterial, Look, Phase, Reading, RunState, Score, dec
 use agentic_core::digest::Digest;
 use agentic_gate::Verdict;
 use agentic_gate::procedure::{Procedure, Progress, spending};
+use agentic_ledger::schema::{Fanout, Partial};
 use agentic_ledger::{CallRecord, Counter, Event, EventKind, ExitReason, Header, Ledger, LedgerError, MeasurementRecord, QualityRecord, Receipt};
 use agentic_objective::Objective;
 
@@ -126,6 +127,11 @@ struct Replay<'s> {
     commit_key: Option<Digest>,
     commit_keys: BTreeSet<Digest>,
     open_waits: BTreeMap<u64, u64>,
+    /// The fan-out of each open evaluation wait, the partials accepted per plan (by shard), and
+    /// the partials the last completed evaluation wait counted, for its measurements to match.
+    fanouts: BTreeMap<u64, Fanout>,
+    partials: BTreeMap<Digest, BTreeMap<u32, &'s Partial>>,
+    counted: Option<Vec<&'s Partial>>,
     max_wait: u64,
     max_measurement: u64,
     max_call: u64,
@@ -185,6 +191,9 @@ impl<'s> Replay<'s> {
             commit_key: None,
             commit_keys: BTreeSet::new(),
             open_waits: BTreeMap::new(),
+            fanouts: BTreeMap::new(),
+            partials: BTreeMap::new(),
+            counted: None,
             max_wait: 0,
             max_measurement: 0,
             max_call: 0,
@@ -281,21 +290,44 @@ impl<'s> Replay<'s> {
             _ if e.generation != self.generation => {
                 Err(v(Invariant::GenerationScopedWakeups, at(e), format!("written by generation {} while generation {} is current", e.generation, self.generation)))
             }
-            EventKind::WaitLaunched { wait, .. } => {
+            EventKind::WaitLaunched { wait, fanout, .. } => {
                 if *wait <= self.max_wait {
                     return Err(v(Invariant::GenerationScopedWakeups, at(e), format!("wait id {wait} reused (high-water {})", self.max_wait)));
                 }
                 self.max_wait = *wait;
                 self.open_waits.insert(*wait, e.generation);
+                if let Some(f) = fanout {
+                    // Partials of another plan no longer count; this plan's (from before a kill) do.
+                    self.partials.retain(|plan, _| *plan == f.plan);
+                    self.fanouts.insert(*wait, f.clone());
+                }
+                Ok(())
+            }
+            EventKind::PartialAccepted { partial } => match self.fence(e, partial) {
+                Some(why) => Err(v(Invariant::GenerationScopedWakeups, at(e), format!("a partial was counted that the fence refuses: {why}"))),
+                None => {
+                    self.partials.entry(partial.plan.clone()).or_default().insert(partial.token.shard, partial);
+                    Ok(())
+                }
+            },
+            EventKind::PartialRefused { token, .. } => {
+                let open = self.open_waits.get(&token.wait) == Some(&e.generation) && token.generation == e.generation;
+                let fits = self.fanouts.get(&token.wait).is_some_and(|f| f.subject == token.subject && token.shard < f.shards && !self.partials.get(&f.plan).is_some_and(|p| p.contains_key(&token.shard)));
+                if open && fits {
+                    return Err(v(Invariant::GenerationScopedWakeups, at(e), format!("a partial for open shard {} of wait {} was refused although it carried that wait's token", token.shard, token.wait)));
+                }
                 Ok(())
             }
             EventKind::WaitCompleted { wait, wait_generation } => match self.open_waits.remove(wait) {
-                Some(g) if g == e.generation && g == *wait_generation => Ok(()),
+                Some(g) if g == e.generation && g == *wait_generation => self.complete_fanout(e, *wait),
                 Some(g) => Err(v(Invariant::GenerationScopedWakeups, at(e), format!("wait {wait} of generation {g} completed by generation {}", e.generation))),
                 None => Err(v(Invariant::GenerationScopedWakeups, at(e), format!("completion of wait {wait}, which is not open"))),
             },
             EventKind::WaitAbandoned { wait, wait_generation } => match self.open_waits.remove(wait) {
-                Some(g) if g == *wait_generation && g < e.generation => Ok(()),
+                Some(g) if g == *wait_generation && g < e.generation => {
+                    self.fanouts.remove(wait);
+                    Ok(())
+                }
                 _ => Err(v(Invariant::GenerationScopedWakeups, at(e), format!("wait {wait} abandoned but it was not open under an older generation"))),
             },
             EventKind::StaleCompletionRefused { wait, .. } => {
@@ -349,6 +381,55 @@ impl<'s> Replay<'s> {
         }
     }
 
+    /// Why the fence must have refused `partial` when it was accepted, or `None`: its token names
+    /// an open wait of the writing generation, that wait's subject and plan, and a shard the plan
+    /// has that nobody had filled.
+    fn fence(&self, e: &Event, partial: &Partial) -> Option<String> {
+        let t = &partial.token;
+        let filled = |f: &Fanout| self.partials.get(&f.plan).is_some_and(|p| p.contains_key(&t.shard));
+        match self.fanouts.get(&t.wait) {
+            _ if self.open_waits.get(&t.wait) != Some(&t.generation) || t.generation != e.generation => Some(format!("wait {} of generation {} is not open under generation {}", t.wait, t.generation, e.generation)),
+            _ if t.round != e.round || t.run_id != self.s.header.run_id => Some(format!("the token is for run {} round {}", t.run_id, t.round)),
+            None => Some(format!("wait {} evaluates no shards", t.wait)),
+            Some(f) if f.subject != t.subject || f.plan != partial.plan || t.shard >= f.shards => Some(format!("the token (subject {}, shard {}) is not of wait {}'s plan", t.subject, t.shard, t.wait)),
+            Some(f) if filled(f) => Some(format!("shard {} was already filled", t.shard)),
+            Some(_) => None,
+        }
+    }
+
+    /// An evaluation wait completes with every shard of its plan in, unless its MEASURE records
+    /// an error instead of a look (a shard's lines failed the host's check); the partials it
+    /// counted are kept for the measurements of the same transaction to match.
+    fn complete_fanout(&mut self, e: &Event, wait: u64) -> Result<(), Violation> {
+        let Some(f) = self.fanouts.remove(&wait) else {
+            return Ok(());
+        };
+        let counted: Vec<&Partial> = self.partials.remove(&f.plan).map(|p| p.into_values().collect()).unwrap_or_default();
+        let records = self.in_txn(e, |k| matches!(k, EventKind::LookRecorded { .. } | EventKind::AcceptanceMeasured { .. }));
+        if records && counted.len() as u32 != f.shards {
+            return Err(v(Invariant::ControllerOwnedMeasurement, at(e), format!("wait {wait} ({}) recorded a measurement from {} of its {} shards", f.subject, counted.len(), f.shards)));
+        }
+        self.partials.clear();
+        self.counted = records.then_some(counted);
+        Ok(())
+    }
+
+    /// The readings a fanned-out evaluation recorded hold exactly the episodes and successes
+    /// of the partials it counted (reading `r` is the `r`-th equal share of the shards).
+    fn check_counted(counted: Option<Vec<&Partial>>, e: &Event, readings: &[&MeasurementRecord]) -> Result<(), Violation> {
+        let Some(counted) = counted else {
+            return Ok(());
+        };
+        let per = counted.len() / readings.len().max(1);
+        for (r, m) in readings.iter().enumerate() {
+            let (k, n) = counted.iter().skip(r * per).take(per).fold((0, 0), |(k, n), p| (k + p.successes, n + p.episodes));
+            if (k, n) != (m.successes, m.episodes) {
+                return Err(v(Invariant::ControllerOwnedMeasurement, at(e), format!("measurement {} says {}/{}, its {per} counted shards hold {k}/{n}", m.id, m.successes, m.episodes)));
+            }
+        }
+        Ok(())
+    }
+
     /// An exit read happens at a round boundary, of the current champion, once its selection
     /// reads meet the target: on the holdout, or on the next fresh block; its verdict is the exit
     /// criterion re-applied at this read's share of alpha.
@@ -386,6 +467,7 @@ impl<'s> Replay<'s> {
         if !self.in_txn(e, |k| matches!(k, EventKind::WaitCompleted { .. })) {
             return fail("an exit read committed without its wait's completion in the same transaction".into());
         }
+        Self::check_counted(self.counted.take(), e, &[m])?;
         if o.budget.max_episodes.is_some_and(|max| self.episodes + m.episodes > max) {
             return fail(format!("an exit read of {} episodes past budget.max_episodes", m.episodes));
         }
@@ -426,6 +508,7 @@ impl<'s> Replay<'s> {
             return fail(format!("look {look}: the candidate reading is not of this round's candidate on block {block}"));
         }
         let champ = pending.get(1).copied();
+        Self::check_counted(self.counted.take(), e, &pending)?;
         if champ.map(|m| &m.candidate_digest) != rival.as_ref() {
             return fail(format!("look {look}: the champion reading is {:?}, the champion to compare with is {rival:?}", champ.map(|m| &m.candidate_digest)));
         }
@@ -464,7 +547,7 @@ impl<'s> Replay<'s> {
         }
         self.blocks += 1;
         self.episodes += cost;
-        self.round_looks.push(Look { block, candidate: Reading::of(cand), champion: champ.map(Reading::of), pairs: pairs.to_string() });
+        self.round_looks.push(Look { block, candidate: Reading::of(cand), champion: champ.map(Reading::of), pairs: pairs.to_string(), shards: Vec::new() });
         self.round_progress = derived;
         self.round_measurement = Some(cand);
         Ok(())

@@ -73,6 +73,10 @@ pub struct Facts {
     pub phase_time: BTreeMap<String, (u64, f64)>,
     /// Exit reads (holdout or fresh block): (verdict, figure with its Wilson interval and bound).
     pub acceptance: Vec<(String, String)>,
+    /// Every accepted shard of every evaluation: (round, subject, shard, attempt, where it ran,
+    /// wall ms), and how many partials the fence refused.
+    pub shards: Vec<(u64, String, u32, u32, String, u64)>,
+    pub refused_partials: u64,
     /// Comparisons that could promote, and the alpha they spent (of `alpha`).
     pub comparisons: u64,
     pub alpha_spent: f64,
@@ -140,6 +144,8 @@ pub fn gather(run_dir: &Path) -> Result<Facts> {
                     row.e_values.push(e);
                 }
             }
+            EventKind::PartialAccepted { partial: p } => f.shards.push((e.round, p.token.subject.clone(), p.token.shard, p.token.attempt, p.ran_on.clone(), p.wall_ms)),
+            EventKind::PartialRefused { .. } => f.refused_partials += 1,
             EventKind::AcceptanceMeasured { verdict, detail, champion_round, .. } => {
                 f.acceptance.push((serde_json::to_value(verdict).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(), format!("round-{champion_round} champion: {detail}")));
             }
@@ -356,6 +362,19 @@ pub fn html(f: &Facts) -> String {
     s.push_str(&table(&["skill", "rounds", "improving", "lifecycle"], f.skills.iter().map(|(k, (r, i, l))| vec![k.clone(), r.to_string(), i.to_string(), l.clone()])));
     s.push_str("<h2>Calls per tool</h2>");
     s.push_str(&table(&["tool", "calls", "clean", "failed"], f.calls.iter().map(|(t, (n, ok))| vec![t.clone(), n.to_string(), ok.to_string(), (n - ok).to_string()])));
+    if !f.shards.is_empty() {
+        let _ = write!(
+            s,
+            "<h2>Where shards ran</h2><p>Every evaluation is split into shards evaluated at once; a shard counts only once the fence accepts it under its wait ({} partial(s) refused: stale, duplicate or for another evaluation).</p><details><summary>{} shard(s)</summary>",
+            f.refused_partials,
+            f.shards.len()
+        );
+        s.push_str(&table(
+            &["round", "evaluation", "shard", "attempt", "ran on", "seconds"],
+            f.shards.iter().map(|(r, subject, shard, attempt, on, ms)| vec![r.to_string(), subject.clone(), shard.to_string(), attempt.to_string(), on.clone(), format!("{:.2}", *ms as f64 / 1e3)]),
+        ));
+        s.push_str("</details>");
+    }
     s.push_str("<h2>Time per phase</h2>");
     s.push_str(&table(&["phase", "count", "total s", "mean s"], f.phase_time.iter().map(|(p, (n, t))| vec![p.clone(), n.to_string(), format!("{t:.2}"), format!("{:.2}", t / *n as f64)])));
     s.push_str("</body></html>\n");

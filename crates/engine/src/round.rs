@@ -25,6 +25,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
+use crate::fanout::{self, Fanned, Plan, ShardJob};
 use crate::notebook::{self, NotebookRow};
 use agentic_core::artifacts::ArtifactStore;
 use agentic_core::crash;
@@ -33,7 +34,7 @@ use agentic_gate::Verdict;
 use agentic_gate::procedure::{Procedure, spending};
 use agentic_ledger::{AcceptanceVerdict, Counter, EventKind, ExitReason, Ledger, MeasurementRecord, Receipt, Result as LedgerResult, Writer, now_us};
 use agentic_measure::signing::{self, EvaluatorProvenance};
-use agentic_measure::{self as measure, EpisodeId, EpisodeOutcome};
+use agentic_measure::{self as measure, EpisodeOutcome};
 use agentic_objective::{self as objective, Objective};
 use agentic_tools::acceptance::{AcceptanceResult, Holdout};
 
@@ -91,16 +92,19 @@ pub struct ActOutput {
 pub use agentic_measure::Evaluation;
 
 /// Executes actions and evaluations. Implementations must not decide anything the host owns:
-/// `evaluate` returns raw per-episode lines; the host parses, signs and scores them.
-pub trait Backend {
+/// `evaluate` returns raw per-episode lines; the host parses, signs and scores them. A backend is
+/// shared by the fan-out's threads, which evaluate several shards at once.
+pub trait Backend: Sync {
     fn act(&mut self, round: u64, champion: Option<&[u8]>, actions: &ActionSet, scratch: &std::path::Path) -> Result<ActOutput>;
     /// The tools a controller may put in an action set, with their quality on `suite` (`ledger`
     /// holds the quality records; `champion` is the current one). None by default.
     fn tool_standings(&self, _ledger: &Ledger, _suite: &str, _threshold: f64, _champion: Option<&Champion>) -> Result<Vec<ToolStanding>> {
         Ok(Vec::new())
     }
-    /// Runs `evaluator` (the objective's, or its acceptance holdout's) on `episodes`.
-    fn evaluate(&mut self, round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &objective::Evaluator) -> Result<Evaluation>;
+    /// Runs the job's evaluator (the objective's, or its acceptance holdout's) on one shard's
+    /// episodes, stopping early when the job's cancel flag is raised. Called from several
+    /// threads at once; the provenance it returns names the evaluator without the episodes.
+    fn evaluate(&self, job: &ShardJob<'_>) -> Result<Evaluation>;
 }
 
 /// How a `step` ended.
@@ -166,25 +170,30 @@ pub enum Halt {
     ObjectiveChanged { path: PathBuf, expected: Sha256Hex, found: String },
 }
 
+/// Takes the next controller generation from the durable high-water mark and abandons the waits
+/// older generations left open, in one transaction (the first thing every [`Engine::start`] does).
+pub fn begin_generation(ledger: &Ledger, controller: &str) -> Result<u64> {
+    Ok(ledger.write(0, |w| {
+        let generation = w.next(Counter::Generation)?;
+        w.set_generation(generation);
+        let mut state = w.state()?;
+        let round = state.round.round;
+        let stale: Vec<Wait> = std::mem::take(&mut state.round.waits).into_values().collect();
+        w.append(round, EventKind::ControllerStarted { controller: controller.to_string() })?;
+        for wait in stale {
+            w.append(round, EventKind::WaitAbandoned { wait: wait.id, wait_generation: wait.generation })?;
+        }
+        w.put_state(&state)?;
+        Ok(generation)
+    })?)
+}
+
 impl<'a> Engine<'a> {
     /// Starts a controller generation on an open ledger: takes the next generation from the
     /// durable high-water mark and abandons waits older generations left open, in one transaction.
     pub fn start(ledger: Ledger, objective: objective::Loaded, controller: &'a mut dyn Controller, backend: &'a mut dyn Backend) -> Result<Self> {
         let store = ArtifactStore::open(ledger.run_dir().join("artifacts"))?;
-        let name = controller.name();
-        let generation = ledger.write(0, |w| {
-            let generation = w.next(Counter::Generation)?;
-            w.set_generation(generation);
-            let mut state = w.state()?;
-            let round = state.round.round;
-            let stale: Vec<Wait> = std::mem::take(&mut state.round.waits).into_values().collect();
-            w.append(round, EventKind::ControllerStarted { controller: name.clone() })?;
-            for wait in stale {
-                w.append(round, EventKind::WaitAbandoned { wait: wait.id, wait_generation: wait.generation })?;
-            }
-            w.put_state(&state)?;
-            Ok(generation)
-        })?;
+        let generation = begin_generation(&ledger, &controller.name())?;
         let key = signing::Key::for_run(ledger.run_dir(), ledger.header()?.key_fingerprint.as_deref())?;
         let engine = Engine { ledger, store, objective, generation, controller, backend, notebook: Vec::new(), key };
         // Before any decision of this generation: the objective it holds must be the one the run
@@ -356,7 +365,6 @@ impl<'a> Engine<'a> {
     /// A kill before that leaves the wait open; the next start abandons it and the read runs again.
     fn accept_champion(&mut self, champion: Champion) -> Result<AcceptanceResult> {
         let o = self.objective.objective.clone();
-        let wait = self.launch("acceptance")?;
         let state = self.ledger.state()?;
         let round = state.round.round;
         let block = state.blocks_used;
@@ -364,9 +372,13 @@ impl<'a> Engine<'a> {
             Some(spec) => (Holdout::new(spec).episodes(), &spec.evaluator, spec.target, "the acceptance holdout".to_string()),
             None => (measure::block_episodes(&o, block).context("no fresh evaluation block for the exit read")?, &o.evaluator, o.target, format!("fresh block {block}")),
         };
-        let bytes = self.store.get(&champion.candidate_digest)?;
-        let Evaluation { raw, evaluator } = self.backend.evaluate(round, &bytes, &episodes, evaluator).context("exit-read evaluator failed")?;
-        let evidence_digest = self.store.put(&raw)?;
+        let plan = Plan::new("acceptance", vec![champion.candidate_digest.clone()], &episodes, o.executor.shards());
+        let wait = self.launch_fanout("acceptance", &plan)?;
+        let (Evaluation { raw, evaluator, .. }, evidence_digest) = match self.fan_out(round, wait, &plan, evaluator).context("exit read")? {
+            Fanned::Done { readings, .. } => readings.into_iter().next().map(|a| (a.evaluation, a.evidence)).context("the fan-out returned no reading")?,
+            Fanned::Invalid { error, .. } => return Err(anyhow::Error::new(error).context("the exit read's episode lines")),
+        };
+        let state = self.ledger.state()?;
         let outcomes = measure::parse_episodes(&raw, &episodes).context("the exit read's episode lines")?;
         let (k, n) = (measure::successes(&outcomes), outcomes.len() as u64);
         let index = state.exit_read.len() as u64 + 1;
@@ -392,6 +404,7 @@ impl<'a> Engine<'a> {
             let verdict = if result.passed { AcceptanceVerdict::AcceptancePassed } else { AcceptanceVerdict::AcceptanceFailed };
             let mut s = w.state()?;
             s.round.waits.remove(&wait);
+            s.round.partials.clear();
             w.append(round, EventKind::WaitCompleted { wait, wait_generation: generation })?;
             w.append(round, EventKind::AcceptanceMeasured { measurement: id, champion_round: champion.round, evidence_digest: evidence_digest.clone(), verdict, detail: result.figure() })?;
             s.acceptance = Some(result.clone());
@@ -427,15 +440,14 @@ impl<'a> Engine<'a> {
     /// Records a wait for work that leaves the transaction (a backend action, an evaluation, a
     /// timer), under this generation; only this generation may complete it.
     pub fn launch(&self, purpose: &str) -> Result<u64> {
-        let round = self.ledger.state()?.round.round;
-        let id = self.ledger.write(self.generation, |w| {
-            let id = w.next(Counter::Wait)?;
-            let mut s = w.state()?;
-            s.round.waits.insert(id, Wait { id, generation: self.generation, purpose: purpose.to_string() });
-            w.append(round, EventKind::WaitLaunched { wait: id, purpose: purpose.to_string() })?;
-            w.put_state(&s)?;
-            Ok(id)
-        })?;
+        let id = fanout::launch(&self.ledger, self.generation, purpose, None)?;
+        crash::boundary("round.after_launch");
+        Ok(id)
+    }
+
+    /// Launches a wait for an evaluation split as `plan` (see [`fanout::launch`]).
+    fn launch_fanout(&self, purpose: &str, plan: &Plan) -> Result<u64> {
+        let id = fanout::launch(&self.ledger, self.generation, purpose, Some(plan))?;
         crash::boundary("round.after_launch");
         Ok(id)
     }
@@ -553,24 +565,29 @@ impl<'a> Engine<'a> {
         }
         let episodes = episodes.context("no fresh evaluation block (seed_pools.evaluation is spent)")?;
         let look = state.round.looks.len() as u32 + 1;
-        let wait = self.launch(&format!("measure look {look}"))?;
-        let state = self.ledger.state()?;
-        let cand = self.read(round, &candidate.digest, &episodes)?;
-        let champ = rival.as_ref().map(|c| self.read(round, &c.candidate_digest, &episodes)).transpose()?;
-        let parse = |e: &(Evaluation, Sha256Hex)| measure::parse_episodes(&e.0.raw, &episodes);
-        let parsed = parse(&cand).and_then(|c| champ.as_ref().map(parse).transpose().map(|h| (c, h)));
-        let (cand_outcomes, champ_outcomes) = match parsed {
-            Ok(p) => p,
-            Err(e) => {
-                let effect = json!({ "evidence_digest": cand.1, "error": e.to_string(), "owner": "host", "looks": state.round.looks.len() });
+        let readings = std::iter::once(candidate.digest.clone()).chain(rival.as_ref().map(|c| c.candidate_digest.clone())).collect();
+        let plan = Plan::new(&format!("look {look}"), readings, &episodes, o.executor.shards());
+        let wait = self.launch_fanout(&format!("measure look {look}"), &plan)?;
+        let (mut read, shards) = match self.fan_out(round, wait, &plan, &o.evaluator)? {
+            Fanned::Done { readings, shards } => (readings.into_iter().map(|a| (a.evaluation, a.evidence)), shards),
+            Fanned::Invalid { evidence, error } => {
+                let state = self.ledger.state()?;
+                let effect = json!({ "evidence_digest": evidence, "error": error.to_string(), "owner": "host", "looks": state.round.looks.len() });
                 self.complete(state, wait, Phase::Measure, effect, |s| {
                     s.episodes_spent += cost;
                     s.blocks_used = block + 1;
-                    s.round.measure_error = Some(e.to_string());
+                    s.round.measure_error = Some(error.to_string());
+                    s.round.partials.clear();
                 })?;
                 return Ok(None);
             }
         };
+        let state = self.ledger.state()?;
+        let cand = read.next().context("the fan-out returned no candidate reading")?;
+        let champ = rival.as_ref().and(read.next());
+        let parse = |e: &(Evaluation, Sha256Hex)| measure::parse_episodes(&e.0.raw, &episodes).context("an assembled reading");
+        let cand_outcomes = parse(&cand)?;
+        let champ_outcomes = champ.as_ref().map(parse).transpose()?;
         let order = measure::look_order(&state.run_id, block, episodes.len());
         let ordered = |outcomes: &[EpisodeOutcome]| order.iter().map(|&i| outcomes[i].success).collect::<Vec<bool>>();
         let challenger = ordered(&cand_outcomes);
@@ -612,7 +629,8 @@ impl<'a> Engine<'a> {
                 round,
                 EventKind::LookRecorded { look, block, candidate: cand_record.id, champion: champ_record.as_ref().map(|m| m.id), pairs: pairs.clone(), progress: next.clone().map(Box::new) },
             )?;
-            s.round.looks.push(Look { block, candidate: Reading::of(&cand_record), champion: champ_record.as_ref().map(Reading::of), pairs: pairs.clone() });
+            s.round.looks.push(Look { block, candidate: Reading::of(&cand_record), champion: champ_record.as_ref().map(Reading::of), pairs: pairs.clone(), shards: shards.clone() });
+            s.round.partials.clear();
             s.blocks_used = block + 1;
             s.episodes_spent += cost;
             s.round.progress = next.clone();
@@ -628,12 +646,13 @@ impl<'a> Engine<'a> {
         Ok((!decided).then_some(look))
     }
 
-    /// Evaluates the artifact `digest` on `episodes` and stores the raw lines as evidence.
-    fn read(&mut self, round: u64, digest: &str, episodes: &[EpisodeId]) -> Result<(Evaluation, Sha256Hex)> {
-        let bytes = self.store.get(digest)?;
-        let evaluation = self.backend.evaluate(round, &bytes, episodes, &self.objective.objective.evaluator).context("evaluator failed")?;
-        let evidence = self.store.put(&evaluation.raw)?;
-        Ok((evaluation, evidence))
+    /// Evaluates every reading of `plan` under wait `wait`: the missing shards on the objective's
+    /// executor, each result counted by the fenced aggregator as it arrives (`fanout`).
+    fn fan_out(&self, round: u64, wait: u64, plan: &Plan, evaluator: &objective::Evaluator) -> Result<Fanned> {
+        let bytes = plan.readings.iter().map(|d| self.store.get(d)).collect::<Result<Vec<_>>>()?;
+        let run = fanout::Run { ledger: &self.ledger, store: &self.store, generation: self.generation, round, wait, evaluator, workers: self.objective.objective.executor.workers() };
+        let backend: &dyn Backend = &*self.backend;
+        fanout::evaluate(&run, plan, &bytes, &|job| backend.evaluate(job)).context("evaluator failed")
     }
 
     fn complete(&self, state: RunState, wait: u64, phase: Phase, effect: Value, apply: impl FnOnce(&mut RunState)) -> Result<()> {

@@ -15,9 +15,9 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use crate::fanout::ShardJob;
 use crate::round::{ActOutput, ActionSet, Backend, Champion, Evaluation, ToolStanding};
 use agentic_ledger::Ledger;
-use agentic_measure::EpisodeId;
 use agentic_measure::signing::EvaluatorProvenance;
 use agentic_objective::Evaluator;
 use agentic_tools::registry::Kind;
@@ -120,8 +120,9 @@ impl Backend for ScriptedBackend {
         Ok(vec![ToolStanding { name: POLICY_TOOL.into(), kind: Kind::Policy, quality, measurable: true }])
     }
 
-    fn evaluate(&mut self, _round: u64, candidate: &[u8], episodes: &[EpisodeId], evaluator: &Evaluator) -> Result<Evaluation> {
-        if !matches!(evaluator, Evaluator::Tool { tool, .. } if tool == agentic_objective::SCRIPTED_EVALUATOR) {
+    fn evaluate(&self, job: &ShardJob<'_>) -> Result<Evaluation> {
+        let (candidate, episodes) = (job.candidate, job.episodes);
+        if !matches!(job.evaluator, Evaluator::Tool { tool, .. } if tool == agentic_objective::SCRIPTED_EVALUATOR) {
             bail!("the scripted backend evaluates only with {}", agentic_objective::SCRIPTED_EVALUATOR);
         }
         let ckpt: Checkpoint = serde_json::from_slice(candidate).context("candidate is not a scripted checkpoint")?;
@@ -137,16 +138,16 @@ impl Backend for ScriptedBackend {
             out.extend(serde_json::to_vec(&line)?);
             out.push(b'\n');
         }
-        Ok(Evaluation { raw: out, evaluator: evaluator_provenance(episodes.len()) })
+        Ok(Evaluation { raw: out, evaluator: evaluator_provenance(), ran_on: format!("in-process {:?}", std::thread::current().id()) })
     }
 }
 
 /// The built-in evaluator's identity: its name and this crate's version stand in for a
-/// descriptor file, and the argv records what it was asked to do.
-pub fn evaluator_provenance(episodes: usize) -> EvaluatorProvenance {
+/// descriptor file (the fan-out adds the episodes a reading was asked for).
+pub fn evaluator_provenance() -> EvaluatorProvenance {
     EvaluatorProvenance {
         descriptor_digest: agentic_core::digest::sha256(format!("{}@{}", agentic_objective::SCRIPTED_EVALUATOR, env!("CARGO_PKG_VERSION")).as_bytes()),
-        argv: vec![agentic_objective::SCRIPTED_EVALUATOR.to_string(), "--episodes".into(), episodes.to_string()],
+        argv: vec![agentic_objective::SCRIPTED_EVALUATOR.to_string()],
     }
 }
 
@@ -171,10 +172,10 @@ mod tests {
         assert_eq!(base, b.act(0, None, &set("baseline"), dir.path()).unwrap().artifact);
         let better = b.act(1, Some(&base), &set("collect-demos"), dir.path()).unwrap().artifact;
         let eps = episode_set(&["reach".into(), "push".into()], &(0..200).collect::<Vec<_>>());
-        let e0 = parse_episodes(&b.evaluate(0, &base, &eps, &ev()).unwrap().raw, &eps).unwrap();
-        let e0b = parse_episodes(&b.evaluate(0, &base, &eps, &ev()).unwrap().raw, &eps).unwrap();
+        let e0 = parse_episodes(&b.evaluate(&ShardJob::whole(0, &base, &eps, &ev())).unwrap().raw, &eps).unwrap();
+        let e0b = parse_episodes(&b.evaluate(&ShardJob::whole(0, &base, &eps, &ev())).unwrap().raw, &eps).unwrap();
         assert_eq!(e0, e0b, "re-evaluation after a crash reproduces the outcomes");
-        let e1 = parse_episodes(&b.evaluate(1, &better, &eps, &ev()).unwrap().raw, &eps).unwrap();
+        let e1 = parse_episodes(&b.evaluate(&ShardJob::whole(1, &better, &eps, &ev())).unwrap().raw, &eps).unwrap();
         let same = e0.iter().zip(&e1).filter(|(a, b)| a.success == b.success).count();
         assert!(same > 260, "paired episodes agree far more often than chance: {same}/400");
         let rate = successes(&e0) as f64 / 400.0;

@@ -112,6 +112,9 @@ pub enum EventKind {
     WaitLaunched {
         wait: u64,
         purpose: String,
+        /// The shards an evaluation wait is split into (absent for other waits).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        fanout: Option<schema::Fanout>,
     },
     WaitCompleted {
         wait: u64,
@@ -126,6 +129,16 @@ pub enum EventKind {
     StaleCompletionRefused {
         wait: u64,
         wait_generation: u64,
+        reason: String,
+    },
+    /// A shard's result passed the open wait's fence and counts toward its evaluation.
+    PartialAccepted {
+        partial: schema::Partial,
+    },
+    /// A shard's result was refused by the fence (stale generation, filled shard, another
+    /// evaluation) and counts toward nothing.
+    PartialRefused {
+        token: schema::Token,
         reason: String,
     },
     MeasurementRecorded {

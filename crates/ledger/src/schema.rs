@@ -207,6 +207,10 @@ pub struct RoundRecord {
     /// champion's own artifact); read back by the next look, never rebuilt.
     #[serde(default)]
     pub progress: Option<Progress>,
+    /// Shards of the open evaluation accepted so far, durable as they arrive: a later generation
+    /// relaunching the same plan keeps them and evaluates only the missing shards.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub partials: Vec<Partial>,
 }
 
 /// One look: an evaluation block, the host's readings of both arms on it, and the pairs the gate
@@ -219,6 +223,9 @@ pub struct Look {
     pub champion: Option<Reading>,
     /// One digit per episode in committed order: `2 * champion + challenger` success (`0`-`3`).
     pub pairs: String,
+    /// The shards both readings were assembled from: where each ran and how long it took.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub shards: Vec<Partial>,
 }
 
 /// A measurement as a look refers to it.
@@ -273,6 +280,7 @@ impl RoundRecord {
             waits: BTreeMap::new(),
             looks: Vec::new(),
             progress: None,
+            partials: Vec::new(),
         }
     }
 }
@@ -282,6 +290,51 @@ pub struct Wait {
     pub id: u64,
     pub generation: u64,
     pub purpose: String,
+    /// The shards this wait's evaluation is split into; absent for work that is not an evaluation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fanout: Option<Fanout>,
+}
+
+/// A wait's fan-out, fixed when the wait is launched.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Fanout {
+    /// What the evaluation is for (`look 2`, `acceptance`); every partial's token must name it.
+    pub subject: String,
+    /// The canonical sha256 of the plan (subject, readings, each shard's episodes): a partial
+    /// counts only toward the plan it was evaluated for.
+    pub plan: Sha256Hex,
+    /// Shards in the plan, over every reading.
+    pub shards: u32,
+}
+
+/// The token a shard's result carries back: which evaluation it belongs to, under which wait and
+/// generation, and which attempt at the shard produced it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq)]
+pub struct Token {
+    pub run_id: String,
+    pub round: u64,
+    pub subject: String,
+    pub wait: u64,
+    pub generation: u64,
+    pub shard: u32,
+    pub attempt: u32,
+}
+
+/// One accepted shard result: its token, its evidence (the raw episode lines, in the artifact
+/// store), the count it holds, and where and how long it ran.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Partial {
+    pub plan: Sha256Hex,
+    pub token: Token,
+    pub evidence_digest: Sha256Hex,
+    pub successes: u64,
+    pub episodes: u64,
+    /// The executor's name for the place it ran (`local pid 4242`, `ray node 8f3a… pid 77`).
+    pub ran_on: String,
+    pub wall_ms: u64,
+    /// The evaluator that produced it, without its episodes (the assembled reading's provenance
+    /// adds the whole episode set); every shard of a reading must agree on it.
+    pub evaluator: EvaluatorProvenance,
 }
 
 /// What the controller chose for a round, with its reasons; logged before anything acts.

@@ -14,10 +14,12 @@ use agentic_ledger::schema::EvaluatorProvenance;
 
 pub use agentic_core::episodes::{EpisodeId, EpisodeOutcome, episode_set};
 
-/// An evaluator's raw per-episode lines and which evaluator (and argv) produced them.
+/// An evaluator's raw per-episode lines, which evaluator (and argv) produced them, and where it
+/// ran (the executor's name for the place: informational, never signed).
 pub struct Evaluation {
     pub raw: Vec<u8>,
     pub evaluator: EvaluatorProvenance,
+    pub ran_on: String,
 }
 
 /// The episodes of evaluation block `block` (tasks x the block's seeds), in declared order;
@@ -90,7 +92,8 @@ pub const EPISODES_FILE: &str = "episodes.jsonl";
 
 /// Runs a registry evaluator the way only the host may: the descriptor is not invocable by
 /// anyone else. The evaluator gets the checkpoint, an eval dir, and the declared episode set
-/// (tasks x seeds); the host then reads `EVAL_DIR/episodes.jsonl` itself. A run that fails or
+/// (tasks x seeds, one shard of a reading); the host then reads `EVAL_DIR/episodes.jsonl`
+/// itself. Where it ran is the `ran_on` its output names. A run that fails or
 /// writes no file is an error; what the file *says* is judged by [`parse_episodes`] later.
 pub fn run_evaluator(
     tool: &agentic_tools::registry::Tool,
@@ -116,10 +119,10 @@ pub fn run_evaluator(
     }
     let file = eval_dir.join(EPISODES_FILE);
     let raw = std::fs::read(&file).map_err(|e| anyhow::anyhow!("evaluator {} wrote no {}: {e}", tool.name(), file.display()))?;
-    let mut argv = envelope.argv.clone();
-    argv.push(String::from_utf8(agentic_core::digest::canonical_json(&envelope.args)).expect("JSON is UTF-8"));
-    let evaluator = signing::EvaluatorProvenance { descriptor_digest: tool.descriptor_digest.clone(), argv };
-    Ok((Evaluation { raw, evaluator }, envelope))
+    // The command, not the episodes: a fanned-out reading's provenance adds the whole set.
+    let evaluator = signing::EvaluatorProvenance { descriptor_digest: tool.descriptor_digest.clone(), argv: envelope.argv.clone() };
+    let ran_on = envelope.output.as_ref().and_then(|o| o.get("ran_on")).and_then(serde_json::Value::as_str).unwrap_or("unknown").to_string();
+    Ok((Evaluation { raw, evaluator, ran_on }, envelope))
 }
 
 /// Canonical sha256 of parsed outcomes: what a signature binds, independent of line order or

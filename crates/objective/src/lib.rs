@@ -81,6 +81,56 @@ pub struct Objective {
     /// Bounds for every skill run in this campaign, applied over each SKILL.md's own limits.
     #[serde(default)]
     pub skill_limits: LimitOverrides,
+    /// Where the host's evaluations run: shards on a local pool of backend workers (the
+    /// default) or as Ray tasks.
+    #[serde(default, skip_serializing_if = "Executor::is_default")]
+    pub executor: Executor,
+}
+
+/// Where an evaluation's shards run. Every evaluation the host runs is split into `shards`
+/// rectangles (all tasks x a share of the seeds) per reading; at most `workers` run at once.
+/// The results do not depend on either: the host assembles the shards in declared order.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq, Default)]
+pub struct Executor {
+    #[serde(default)]
+    pub kind: ExecutorKind,
+    /// Shards evaluated at once (default: this machine's cores).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub workers: Option<u32>,
+    /// Shards per reading (default: `workers`); more shards than workers balance uneven work.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shards: Option<u32>,
+    /// `ray` only: an existing cluster (`HOST:PORT`, or `auto`); without one the run starts a
+    /// local cluster of `workers` CPUs and stops it when the run ends.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub address: Option<String>,
+}
+
+/// Which engine runs the shards.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExecutorKind {
+    /// Backend worker processes on this machine.
+    #[default]
+    Local,
+    /// Ray tasks on a cluster.
+    Ray,
+}
+
+impl Executor {
+    fn is_default(&self) -> bool {
+        *self == Executor::default()
+    }
+
+    /// Shards evaluated at once: `workers`, or this machine's cores.
+    pub fn workers(&self) -> usize {
+        self.workers.map_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()), |w| w as usize)
+    }
+
+    /// Shards per reading: `shards`, or [`Executor::workers`].
+    pub fn shards(&self) -> usize {
+        self.shards.map_or_else(|| self.workers(), |s| s as usize)
+    }
 }
 
 impl Objective {
@@ -462,6 +512,13 @@ fn semantic_problems(value: &Value, base: &Path) -> Vec<Problem> {
     // after the baseline could ever run (each would need a person).
     if value.get("explore_skills").and_then(Value::as_array).is_none_or(Vec::is_empty) {
         problems.push(Problem::new("explore_skills", "lists no skill; every skill starts a run as a candidate, so no round after the baseline could run unattended. List the skills the campaign may explore, e.g. [continue-training, collect-demos, dagger-relabel]"));
+    }
+    let ray = value.pointer("/executor/kind").and_then(Value::as_str) == Some("ray");
+    if !ray && value.pointer("/executor/address").is_some() {
+        problems.push(Problem::new("executor.address", "names a Ray cluster, but executor.kind is not `ray`; give `kind: ray` or drop the address"));
+    }
+    if ray && backend != "metaworld" {
+        problems.push(Problem::new("executor.kind", format!("`ray` runs the evaluator tool's Python shards on a cluster; the {backend} backend evaluates in-process (use `kind: local`)")));
     }
     check_episodes(value, "", &mut problems);
     check_episodes(value, "/acceptance", &mut problems);

@@ -253,3 +253,28 @@ fn the_schemas_bounds_are_the_codes() {
     assert_eq!(schema["$defs"]["seeds"]["oneOf"][0]["maxItems"].as_u64(), Some(MAX_SEEDS));
     assert_eq!(schema["$defs"]["seeds"]["oneOf"][0]["items"]["maximum"].as_u64(), Some(SEED_SPACE - 1));
 }
+
+#[test]
+fn the_executor_defaults_to_a_local_pool_and_is_checked() {
+    let o = yaml(MINIMAL).unwrap().objective;
+    assert_eq!(o.executor, Executor::default());
+    assert_eq!(o.executor.kind, ExecutorKind::Local);
+    assert!(o.executor.workers() >= 1);
+    assert_eq!(o.executor.shards(), o.executor.workers());
+    let two = yaml(&format!("{MINIMAL}executor: {{workers: 2, shards: 6}}\n")).unwrap().objective.executor;
+    assert_eq!((two.workers(), two.shards()), (2, 6));
+    // The default is not serialised, so the stored objective of an older run reads back the same.
+    assert!(serde_json::to_value(&o).unwrap().get("executor").is_none());
+
+    let p = problems(&format!("{MINIMAL}executor: {{workers: 0}}\n"));
+    assert_eq!(p[0].field, "executor.workers", "{p:?}");
+    let p = problems(&format!("{MINIMAL}executor: {{kind: local, address: \"10.0.0.1:6379\"}}\n"));
+    assert_eq!(p, vec![Problem::new("executor.address", "names a Ray cluster, but executor.kind is not `ray`; give `kind: ray` or drop the address")]);
+    let p = problems(&format!("{MINIMAL}executor: {{kind: ray}}\n"));
+    assert_eq!(p[0].field, "executor.kind", "{p:?}");
+    assert!(p[0].message.contains("scripted backend evaluates in-process"), "{p:?}");
+    let p = problems(&format!("{MINIMAL}executor: {{kind: ray, address: \"no port\"}}\n"));
+    assert!(p.iter().any(|p| p.field == "executor.address"), "{p:?}");
+    let p = problems(&format!("{MINIMAL}executor: {{kind: slurm}}\n"));
+    assert_eq!(p[0].field, "executor.kind", "{p:?}");
+}

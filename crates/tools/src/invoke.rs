@@ -48,6 +48,8 @@ pub struct CallContext {
     pub cancel: Option<Cancel>,
     /// Where a Python tool's progress goes besides the terminal bar.
     pub progress: Option<ProgressSink>,
+    /// Run a Python tool as a task on this Ray cluster instead of in the worker itself.
+    pub ray: Option<agentic_backend::Ray>,
 }
 
 /// A flag a caller raises to stop a call in flight (an MCP `notifications/cancelled`): the
@@ -386,7 +388,11 @@ fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolve
         }
     };
     let timeout = Duration::from_secs_f64(tool.descriptor.timeout_s);
-    let finished = agentic_backend::call(&config, entry, resolved, &ctx.run_dir, timeout, &mut agentic_backend::Hooks { on_progress: &mut on_progress, stop: &|| ctx.stopped() });
+    let mut hooks = agentic_backend::Hooks { on_progress: &mut on_progress, stop: &|| ctx.stopped() };
+    let finished = match &ctx.ray {
+        Some(ray) => agentic_backend::call(&config, agentic_backend::RAY_DRIVER, &ray.wrap(&config, entry, resolved, &ctx.run_dir), &ctx.run_dir, timeout, &mut hooks),
+        None => agentic_backend::call(&config, entry, resolved, &ctx.run_dir, timeout, &mut hooks),
+    };
     bar.finish_and_clear();
     let mut e = base_envelope(tool, args, ctx, vec![format!("python:{entry}")], started_us);
     e.ended_us = now_us();
@@ -531,7 +537,7 @@ pub fn scratch_run_dir() -> std::io::Result<tempfile::TempDir> {
 impl CallContext {
     /// A context for a call from `caller` into `run_dir`, outside any controller generation.
     pub fn new(caller: &str, run_dir: &Path) -> Self {
-        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP, guard: None, cancel: None, progress: None }
+        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP, guard: None, cancel: None, progress: None, ray: None }
     }
 
     /// Whether the caller has cancelled this call.

@@ -6,6 +6,8 @@ from ``EVAL_DIR/episodes.jsonl``; this module's return value is provenance only.
 
 import json
 import os
+import socket
+import sys
 import time
 from pathlib import Path
 
@@ -36,4 +38,17 @@ def main(args):
         f.flush()
         os.fsync(f.fileno())
     os.rename(tmp, out_dir / EPISODES_FILE)
-    return {"file": str(out_dir / EPISODES_FILE), "episodes": total}
+    return {"file": str(out_dir / EPISODES_FILE), "episodes": total, "ran_on": ran_on()}
+
+
+def ran_on():
+    """Where this call ran: the host and process, and the Ray node when a Ray worker runs it."""
+    where = f"{socket.gethostname()} pid {os.getpid()}"
+    if "ray" in sys.modules:
+        try:
+            import ray
+            if ray.is_initialized():
+                where += f" ray node {ray.get_runtime_context().get_node_id()[:12]}"
+        except Exception:  # provenance only: never fail an evaluation over it
+            pass
+    return where

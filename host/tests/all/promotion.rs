@@ -7,12 +7,11 @@ use crate::common;
 
 use std::path::Path;
 
+use agentic_engine::fanout::ShardJob;
 use agentic_engine::replay::{self, Snapshot};
 use agentic_engine::round::{ActOutput, ActionSet, Backend, Controller, Engine, Evaluation, RoundContext, Score};
 use agentic_gate::Verdict;
 use agentic_ledger::Ledger;
-use agentic_measure::EpisodeId;
-use agentic_objective::Evaluator;
 use sha2::{Digest, Sha256};
 
 /// True success rates: the baseline and `equal` at 56.5% (the paper's champion), `better` +8.
@@ -36,7 +35,8 @@ impl Backend for KnownRates {
         Ok(ActOutput { artifact, summary: actions.strategy_class.clone(), measures_tool: None })
     }
 
-    fn evaluate(&mut self, _round: u64, candidate: &[u8], episodes: &[EpisodeId], _evaluator: &Evaluator) -> anyhow::Result<Evaluation> {
+    fn evaluate(&self, job: &ShardJob<'_>) -> anyhow::Result<Evaluation> {
+        let (candidate, episodes) = (job.candidate, job.episodes);
         let text = String::from_utf8(candidate.to_vec())?;
         let class = text.split(':').next().unwrap_or_default();
         let mut out = String::new();
@@ -49,7 +49,7 @@ impl Backend for KnownRates {
             let u = u64::from_le_bytes(h.finalize()[..8].try_into().unwrap()) as f64 / u64::MAX as f64;
             out.push_str(&format!("{{\"task\":\"{}\",\"seed\":{},\"success\":{}}}\n", e.task, e.seed, u < rate(class)));
         }
-        Ok(Evaluation { raw: out.into_bytes(), evaluator: agentic_engine::scripted::evaluator_provenance(episodes.len()) })
+        Ok(Evaluation { raw: out.into_bytes(), evaluator: agentic_engine::scripted::evaluator_provenance(), ran_on: "test".into() })
     }
 }
 

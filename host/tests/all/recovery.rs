@@ -39,7 +39,7 @@ fn a_late_completion_from_an_older_generation_is_refused_and_logged() {
     let err = engine.accept(&state, wait).unwrap_err().to_string();
     assert_eq!(err, format!("completion refused: wait {wait} is not open in round 0"));
     // A wait still open under an older generation is refused too.
-    state.round.waits.insert(99, Wait { id: 99, generation: 1, purpose: "timer".into() });
+    state.round.waits.insert(99, Wait { id: 99, generation: 1, purpose: "timer".into(), fanout: None });
     let err = engine.accept(&state, 99).unwrap_err().to_string();
     assert_eq!(err, "completion refused: wait 99 was launched by generation 1, the current generation is 3");
 
