@@ -59,7 +59,9 @@ impl LocalCluster {
                 Ok(())
             });
         }
-        let child = cmd.spawn().with_context(|| format!("starting {}", exe.display()))?;
+        // From the long-lived spawner thread: the death signal follows the forking thread, and the
+        // first shard's thread, which gets here, ends long before the run does.
+        let child = agentic_backend::spawn(cmd).with_context(|| format!("starting {}", exe.display()))?;
         let mut cluster = LocalCluster { child, ray: agentic_backend::Ray { address: format!("127.0.0.1:{port}"), token: Some(token) }, temp };
         let began = Instant::now();
         while std::net::TcpStream::connect_timeout(&([127, 0, 0, 1], port).into(), Duration::from_millis(200)).is_err() {

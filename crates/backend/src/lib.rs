@@ -82,11 +82,11 @@ pub enum CallEnd {
     Crashed { exit_code: Option<i32>, signal: Option<i32>, reason: String },
 }
 
-/// Starts `cmd` from one long-lived thread. A worker's `PR_SET_PDEATHSIG` fires when the
-/// *thread* that forked it exits, so a worker started from a short-lived thread (an MCP
-/// `tools/call`) would be killed as soon as that call returned; the spawner thread lives as long
-/// as the process.
-fn spawn(cmd: Command) -> std::io::Result<Child> {
+/// Starts `cmd` from one long-lived thread. A child's `PR_SET_PDEATHSIG` fires when the
+/// *thread* that forked it exits, so a worker (or a Ray head) started from a short-lived thread
+/// (an MCP `tools/call`, a fan-out's shard thread) would be killed as soon as that thread
+/// returned; the spawner thread lives as long as the process.
+pub fn spawn(cmd: Command) -> std::io::Result<Child> {
     type Job = (Command, std::sync::mpsc::Sender<std::io::Result<Child>>);
     static SPAWNER: OnceLock<Mutex<std::sync::mpsc::Sender<Job>>> = OnceLock::new();
     let spawner = SPAWNER.get_or_init(|| {

@@ -11,9 +11,9 @@
 //!   is refused with a `partial_refused` event and counts toward nothing.
 //! - Accepted partials are durable as they arrive; a later generation relaunching the same plan
 //!   keeps them, so a kill during MEASURE re-evaluates only the missing shards.
-//! - A reading is assembled only when every shard is in, in declared shard order, and parsed
-//!   against the whole episode set, so the outcomes (and the signed metric) are the same however
-//!   the shards were scheduled, retried or split.
+//! - A reading is assembled only when every shard is in, its lines in declared episode order, and
+//!   parsed against the whole episode set, so the evidence, the outcomes and the signed metric
+//!   are the same however the shards were scheduled, retried or split.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -203,7 +203,7 @@ impl<'l> Aggregator<'l> {
             let round = s.round.round;
             if self.fenced {
                 if let Some(reason) = fence(&s, generation, &partial) {
-                    w.append(round, EventKind::PartialRefused { token: partial.token.clone(), reason: reason.clone() })?;
+                    w.append(round, EventKind::PartialRefused { token: partial.token.clone(), plan: partial.plan.clone(), reason: reason.clone() })?;
                     return Ok(Offer::Refused(reason));
                 }
             } else if let Some(f) = s.round.waits.values().find_map(|w| w.fanout.as_ref()) {
@@ -345,69 +345,72 @@ pub fn evaluate(run: &Run<'_>, plan: &Plan, bytes: &[Vec<u8>], evaluate: &(dyn F
             });
         }
         drop(tx);
-        let finish = |outcome| {
-            done.store(true, Ordering::SeqCst);
-            queue.close();
-            for (_, cancel) in running.lock().expect("running lock").values() {
-                cancel.cancel();
-            }
-            outcome
-        };
         let mut attempts: BTreeMap<u32, u32> = (0..total).map(|s| (s, u32::from(!have.contains(&s)))).collect();
         let mut walls: Vec<Duration> = Vec::new();
-        while (have.len() as u32) < total {
-            let arrival = match rx.recv_timeout(POLL) {
-                Ok(a) => a,
-                Err(RecvTimeoutError::Timeout) => {
-                    if let Some(deadline) = straggler_deadline(&walls, total as usize) {
-                        let late: Vec<u32> = running.lock().expect("running lock").iter().filter(|(_, (t, _))| t.elapsed() > deadline).map(|((s, _), _)| *s).collect();
-                        for shard in late {
-                            if !have.contains(&shard) && attempts[&shard] == 1 {
-                                attempts.insert(shard, 2);
-                                queue.push_front((shard, 2));
+        // Every way out of the loop (done, an invalid shard, an error, a full disk) passes the
+        // teardown below, so no thread is left waiting on the queue.
+        let mut aggregate = || -> Result<Option<Fanned>> {
+            while (have.len() as u32) < total {
+                let arrival = match rx.recv_timeout(POLL) {
+                    Ok(a) => a,
+                    Err(RecvTimeoutError::Timeout) => {
+                        if let Some(deadline) = straggler_deadline(&walls, total as usize) {
+                            let late: Vec<u32> = running.lock().expect("running lock").iter().filter(|(_, (t, _))| t.elapsed() > deadline).map(|((s, _), _)| *s).collect();
+                            for shard in late {
+                                if !have.contains(&shard) && attempts[&shard] == 1 {
+                                    attempts.insert(shard, 2);
+                                    queue.push_front((shard, 2));
+                                }
                             }
                         }
+                        continue;
                     }
-                    continue;
+                    Err(RecvTimeoutError::Disconnected) => return Err(anyhow::anyhow!("every fan-out thread ended with shards missing")),
+                };
+                let (_, episodes) = plan.shard(arrival.shard);
+                let evaluation = match arrival.result {
+                    Ok(e) => e,
+                    Err(_) if have.contains(&arrival.shard) => continue,
+                    Err(e) if attempts[&arrival.shard] >= MAX_ATTEMPTS => {
+                        return Err(e.context(format!("{} shard {} failed {MAX_ATTEMPTS} times", plan.subject, arrival.shard)));
+                    }
+                    Err(_) => {
+                        let next = attempts[&arrival.shard] + 1;
+                        attempts.insert(arrival.shard, next);
+                        queue.push_front((arrival.shard, next));
+                        continue;
+                    }
+                };
+                let evidence = run.store.put(&evaluation.raw)?;
+                let outcomes = match measure::parse_episodes(&evaluation.raw, episodes) {
+                    Ok(o) => o,
+                    Err(error) => return Ok(Some(Fanned::Invalid { evidence, error })),
+                };
+                let partial = Partial {
+                    plan: plan.digest.clone(),
+                    token: token(arrival.shard, arrival.attempt),
+                    evidence_digest: evidence,
+                    successes: measure::successes(&outcomes),
+                    episodes: outcomes.len() as u64,
+                    ran_on: evaluation.ran_on.clone(),
+                    evaluator: evaluation.evaluator.clone(),
+                    wall_ms: arrival.wall.as_millis() as u64,
+                };
+                crash::boundary("fanout.before_offer");
+                if let Offer::Accepted { .. } = aggregator.offer(partial)? {
+                    have.insert(arrival.shard);
+                    walls.push(arrival.wall);
                 }
-                Err(RecvTimeoutError::Disconnected) => return finish(Err(anyhow::anyhow!("every fan-out thread ended with shards missing"))),
-            };
-            let (_, episodes) = plan.shard(arrival.shard);
-            let evaluation = match arrival.result {
-                Ok(e) => e,
-                Err(_) if have.contains(&arrival.shard) => continue,
-                Err(e) if attempts[&arrival.shard] >= MAX_ATTEMPTS => {
-                    return finish(Err(e.context(format!("{} shard {} failed {MAX_ATTEMPTS} times", plan.subject, arrival.shard))));
-                }
-                Err(_) => {
-                    let next = attempts[&arrival.shard] + 1;
-                    attempts.insert(arrival.shard, next);
-                    queue.push_front((arrival.shard, next));
-                    continue;
-                }
-            };
-            let evidence = run.store.put(&evaluation.raw)?;
-            let outcomes = match measure::parse_episodes(&evaluation.raw, episodes) {
-                Ok(o) => o,
-                Err(error) => return finish(Ok(Some(Fanned::Invalid { evidence, error }))),
-            };
-            let partial = Partial {
-                plan: plan.digest.clone(),
-                token: token(arrival.shard, arrival.attempt),
-                evidence_digest: evidence,
-                successes: measure::successes(&outcomes),
-                episodes: outcomes.len() as u64,
-                ran_on: evaluation.ran_on.clone(),
-                evaluator: evaluation.evaluator.clone(),
-                wall_ms: arrival.wall.as_millis() as u64,
-            };
-            crash::boundary("fanout.before_offer");
-            if let Offer::Accepted { .. } = aggregator.offer(partial)? {
-                have.insert(arrival.shard);
-                walls.push(arrival.wall);
             }
+            Ok(None)
+        };
+        let outcome = aggregate();
+        done.store(true, Ordering::SeqCst);
+        queue.close();
+        for (_, cancel) in running.lock().expect("running lock").values() {
+            cancel.cancel();
         }
-        finish(Ok(None))
+        outcome
     })?;
     if let Some(invalid) = outcome {
         return Ok(invalid);
@@ -416,7 +419,8 @@ pub fn evaluate(run: &Run<'_>, plan: &Plan, bytes: &[Vec<u8>], evaluate: &(dyn F
 }
 
 /// Assembles every reading of `plan` from the partials in the ledger: each reading's lines are
-/// its shards' lines in shard order, parsed against the whole episode set, and its provenance is
+/// its shards' lines in declared episode order (anything else a shard wrote is kept after them,
+/// so the host's check still sees it), parsed against the whole episode set; its provenance is
 /// the evaluator the shards agree on with the whole reading's episodes (where the shards ran is
 /// in the partials, not in what is signed).
 pub fn assemble(run: &Run<'_>, plan: &Plan) -> Result<Fanned> {
@@ -433,13 +437,26 @@ pub fn assemble(run: &Run<'_>, plan: &Plan) -> Result<Fanned> {
         if let Some(other) = chunk.iter().find(|p| p.evaluator != *first) {
             bail!("{}: shard {} ran evaluator {:?}, shard {} ran {:?}", plan.subject, chunk[0].token.shard, first, other.token.shard, other.evaluator);
         }
-        let mut raw = Vec::new();
+        // Each episode's line as its shard wrote it, emitted in declared order: the evidence is
+        // the same bytes however the reading was split.
+        let mut line_of: BTreeMap<EpisodeId, Vec<u8>> = BTreeMap::new();
+        let mut extra = Vec::new();
         for p in chunk {
             let lines = run.store.get(&p.evidence_digest).with_context(|| format!("{} shard {}: its evidence", plan.subject, p.token.shard))?;
-            raw.extend_from_slice(&lines);
-            if lines.last().is_some_and(|&b| b != b'\n') {
-                raw.push(b'\n');
+            for line in lines.split(|&b| b == b'\n').filter(|l| !l.iter().all(u8::is_ascii_whitespace)) {
+                match serde_json::from_slice::<measure::EpisodeOutcome>(line) {
+                    Ok(o) if !line_of.contains_key(&o.id()) => {
+                        line_of.insert(o.id(), line.to_vec());
+                    }
+                    _ => extra.push(line.to_vec()),
+                }
             }
+        }
+        let mut raw = Vec::new();
+        let declared: Vec<Vec<u8>> = plan.episodes.iter().filter_map(|e| line_of.remove(e)).collect();
+        for line in declared.into_iter().chain(line_of.into_values()).chain(extra) {
+            raw.extend_from_slice(&line);
+            raw.push(b'\n');
         }
         let evidence = run.store.put(&raw)?;
         if let Err(error) = measure::parse_episodes(&raw, &plan.episodes) {

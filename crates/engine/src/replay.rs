@@ -310,9 +310,11 @@ impl<'s> Replay<'s> {
                     Ok(())
                 }
             },
-            EventKind::PartialRefused { token, .. } => {
+            EventKind::PartialRefused { token, plan, .. } => {
                 let open = self.open_waits.get(&token.wait) == Some(&e.generation) && token.generation == e.generation;
-                let fits = self.fanouts.get(&token.wait).is_some_and(|f| f.subject == token.subject && token.shard < f.shards && !self.partials.get(&f.plan).is_some_and(|p| p.contains_key(&token.shard)));
+                let fits = self.fanouts.get(&token.wait).is_some_and(|f| {
+                    f.subject == token.subject && f.plan == *plan && token.shard < f.shards && token.round == e.round && !self.partials.get(&f.plan).is_some_and(|p| p.contains_key(&token.shard))
+                });
                 if open && fits {
                     return Err(v(Invariant::GenerationScopedWakeups, at(e), format!("a partial for open shard {} of wait {} was refused although it carried that wait's token", token.shard, token.wait)));
                 }

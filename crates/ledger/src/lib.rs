@@ -139,6 +139,8 @@ pub enum EventKind {
     /// evaluation) and counts toward nothing.
     PartialRefused {
         token: schema::Token,
+        /// The plan the refused result was evaluated for.
+        plan: Sha256Hex,
         reason: String,
     },
     MeasurementRecorded {

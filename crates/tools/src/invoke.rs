@@ -50,6 +50,9 @@ pub struct CallContext {
     pub progress: Option<ProgressSink>,
     /// Run a Python tool as a task on this Ray cluster instead of in the worker itself.
     pub ray: Option<agentic_backend::Ray>,
+    /// Backend workers the call may use at once (a tool that declares `invoke.split` runs as
+    /// that many parts); 1 outside a run, the objective's `executor.workers` under it.
+    pub workers: usize,
 }
 
 /// A flag a caller raises to stop a call in flight (an MCP `notifications/cancelled`): the
@@ -388,13 +391,26 @@ fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolve
         }
     };
     let timeout = Duration::from_secs_f64(tool.descriptor.timeout_s);
-    let mut hooks = agentic_backend::Hooks { on_progress: &mut on_progress, stop: &|| ctx.stopped() };
-    let finished = match &ctx.ray {
-        Some(ray) => agentic_backend::call(&config, agentic_backend::RAY_DRIVER, &ray.wrap(&config, entry, resolved, &ctx.run_dir), &ctx.run_dir, timeout, &mut hooks),
-        None => agentic_backend::call(&config, entry, resolved, &ctx.run_dir, timeout, &mut hooks),
+    let mut argv = vec![format!("python:{entry}")];
+    let parts = match crate::split::parts(tool, resolved, ctx.workers, &ctx.run_dir) {
+        Ok(parts) => parts,
+        Err(e) => {
+            let mut env = base_envelope(tool, args, ctx, argv, started_us);
+            env.launch_error = Some(format!("cannot make the parts' folders under {}: {e}", ctx.run_dir.display()));
+            return env;
+        }
     };
+    let finished = match (&ctx.ray, &parts) {
+        (Some(ray), _) => agentic_backend::call(&config, agentic_backend::RAY_DRIVER, &ray.wrap(&config, entry, resolved, &ctx.run_dir), &ctx.run_dir, timeout, &mut agentic_backend::Hooks { on_progress: &mut on_progress, stop: &|| ctx.stopped() }),
+        (None, Some(parts)) => {
+            argv.push(format!("split: {} parts over {}, merged by {}", parts.args.len(), parts.split.over, parts.split.merge));
+            crate::split::run(&config, entry, parts, resolved, &ctx.run_dir, timeout, &mut on_progress, &|| ctx.stopped())
+        }
+        (None, None) => agentic_backend::call(&config, entry, resolved, &ctx.run_dir, timeout, &mut agentic_backend::Hooks { on_progress: &mut on_progress, stop: &|| ctx.stopped() }),
+    };
+    drop(parts);
     bar.finish_and_clear();
-    let mut e = base_envelope(tool, args, ctx, vec![format!("python:{entry}")], started_us);
+    let mut e = base_envelope(tool, args, ctx, argv, started_us);
     e.ended_us = now_us();
     e.duration_ms = finished.elapsed.as_secs_f64() * 1e3;
     let mut stderr = finished.stderr;
@@ -537,7 +553,7 @@ pub fn scratch_run_dir() -> std::io::Result<tempfile::TempDir> {
 impl CallContext {
     /// A context for a call from `caller` into `run_dir`, outside any controller generation.
     pub fn new(caller: &str, run_dir: &Path) -> Self {
-        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP, guard: None, cancel: None, progress: None, ray: None }
+        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP, guard: None, cancel: None, progress: None, ray: None, workers: 1 }
     }
 
     /// Whether the caller has cancelled this call.
@@ -549,6 +565,7 @@ impl CallContext {
     pub fn under(mut self, objective: &agentic_objective::Objective) -> Self {
         self.allowlist = Some(objective.allowed_executables.clone());
         self.guard = Some(std::sync::Arc::new(crate::episode_args::Guard::of(objective)));
+        self.workers = objective.executor.workers();
         self
     }
 }

@@ -78,7 +78,24 @@ pub enum Invoke {
         /// The venv whose packages the worker adds, relative to the descriptor.
         #[serde(default)]
         venv: Option<String>,
+        /// How the host may run one call as several parts at once on the worker pool.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        split: Option<Split>,
     },
+}
+
+/// A Python tool whose work is independent across the items of one array argument (episodes
+/// per task): when the caller allows more than one worker, the host runs the call as one part
+/// per share of those items at once, each with `_part_dir` (a fresh folder for what the part
+/// leaves) added to its arguments, and then `merge` on `{args, parts}` (the call's arguments
+/// and the parts' outputs in order), whose output is the call's. A merge must give what the
+/// unsplit call gives, so the split changes only how long the call takes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Split {
+    /// The array argument whose items are shared out (`tasks`).
+    pub over: String,
+    /// `package.module:function` of the merge, in the same package.
+    pub merge: String,
 }
 
 /// A tool descriptor as written in `tools/`.
@@ -263,6 +280,15 @@ fn semantic_rejections(file: &Path, d: &Descriptor) -> Vec<(String, String)> {
                 format!("args_schema.properties.{name}"),
                 "looks like a path: declare \"x-run-path\": true so values must stay inside the run directory (or false to say it is not a path)".to_string(),
             ));
+        }
+    }
+    if let Invoke::Python { split: Some(split), python, .. } = &d.invoke {
+        let over = properties(&d.args_schema).find(|(name, _)| *name == split.over.as_str()).map(|(_, p)| p);
+        if over.is_none_or(|p| p.get("type").and_then(Value::as_str) != Some("array")) {
+            problems.push(("invoke.split.over".to_string(), format!("{:?} is not an array argument of args_schema; a call is split over the items of one", split.over)));
+        }
+        if split.merge.split([':', '.']).next() != python.split([':', '.']).next() {
+            problems.push(("invoke.split.merge".to_string(), format!("{:?} is not in the entry point's package; the merge must ship with the tool", split.merge)));
         }
     }
     if let Invoke::Python { python, path, .. } = &d.invoke {

@@ -15,6 +15,7 @@ writes a new dataset, and writing the same content twice yields the same path.
 
 import hashlib
 import json
+import pickle
 import os
 import shutil
 import tempfile
@@ -152,6 +153,21 @@ def _write_layout(root, episodes, provenance):
         "video_path": None, "features": FEATURES,
     })
     _json(root / "meta/provenance.json", provenance)
+
+
+def leave_part(part_dir, episodes):
+    """Leaves a split call's part's episodes in its folder, exactly (the merge writes the dataset
+    from them, so it is the one the unsplit call writes); returns the file."""
+    path = Path(part_dir) / "episodes.pickle"
+    with open(path, "wb") as f:
+        pickle.dump(episodes, f, protocol=pickle.HIGHEST_PROTOCOL)
+    return str(path)
+
+
+def take_part(path):
+    """The episodes a part left (a file the host made under the run's own folder)."""
+    with open(path, "rb") as f:
+        return pickle.load(f)
 
 
 def _json(path, value):

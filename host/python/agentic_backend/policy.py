@@ -112,8 +112,26 @@ def main(args):
             episodes.append(ep)
             progress(ti * len(seeds) + k + 1, len(tasks) * len(seeds), f"rolling out {task}")
         success[task] = wins / len(seeds)
+    if "_part_dir" in args:
+        return {"part": dataset.leave_part(args["_part_dir"], episodes if relabel else []), "rollout_success": success, "episodes": len(episodes)}
+    return _rollout_output(episodes, success, args)
+
+
+def merge(m):
+    """The split rollout's output: the parts' episodes in order, as the unsplit call returns them."""
+    episodes, success, count = [], {}, 0
+    for part in m["parts"]:
+        episodes.extend(dataset.take_part(part["part"]))
+        success.update(part["rollout_success"])
+        count += part["episodes"]
+    out = _rollout_output(episodes, success, m["args"])
+    out["episodes"] = count
+    return out
+
+
+def _rollout_output(episodes, success, args):
     out = {"rollout_success": success, "episodes": len(episodes)}
-    if relabel:
-        params = {"tasks": tasks, "seeds": seeds, "checkpoint": checkpoint.file_digest(args["checkpoint"])}
+    if bool(args.get("relabel", False)):
+        params = {"tasks": [suite.check_task(t) for t in args["tasks"]], "seeds": seeds_of(args), "checkpoint": checkpoint.file_digest(args["checkpoint"])}
         out.update(dataset.write(episodes, args.get("store", "datasets"), {"tool": "policy.relabel", "params": params}))
     return out

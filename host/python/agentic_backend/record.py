@@ -7,8 +7,9 @@ from . import dataset, progress, suite
 
 
 def main(args):
-    """args: tasks (or suite), episodes (per task), seed_start, store, successful_only."""
-    tasks = [suite.check_task(t) for t in args.get("tasks") or suite.tasks_of(args.get("suite", "quick"))]
+    """args: tasks (or suite), episodes (per task), seed_start, store, successful_only. With
+    `_part_dir` (the host split the call over tasks) the episodes are left there for `merge`."""
+    tasks = _tasks(args)
     per_task = int(args["episodes"])
     seed_start = int(args.get("seed_start", 100000))
     successful_only = bool(args.get("successful_only", False))
@@ -24,7 +25,27 @@ def main(args):
                 episodes.append(ep)
             progress(ti * per_task + k + 1, total, f"recording {task}")
         success[task] = wins / per_task
-    params = {"tasks": tasks, "episodes": per_task, "seed_start": seed_start, "successful_only": successful_only}
+    if "_part_dir" in args:
+        return {"part": dataset.leave_part(args["_part_dir"], episodes), "expert_success": success}
+    return _write(episodes, success, args)
+
+
+def merge(m):
+    """The split call's output: every part's episodes in order, written as the unsplit call writes them."""
+    episodes, success = [], {}
+    for part in m["parts"]:
+        episodes.extend(dataset.take_part(part["part"]))
+        success.update(part["expert_success"])
+    return _write(episodes, success, m["args"])
+
+
+def _tasks(args):
+    return [suite.check_task(t) for t in args.get("tasks") or suite.tasks_of(args.get("suite", "quick"))]
+
+
+def _write(episodes, success, args):
+    params = {"tasks": _tasks(args), "episodes": int(args["episodes"]), "seed_start": int(args.get("seed_start", 100000)),
+              "successful_only": bool(args.get("successful_only", False))}
     out = dataset.write(episodes, args.get("store", "datasets"), {"tool": "recorder", "params": params})
     out["expert_success"] = success
     return out

@@ -152,11 +152,11 @@ fn violations(g: &BTreeMap<String, BTreeSet<String>>, floors: &[&[&str]]) -> Vec
 
 /// The module floors of the crates with several top-level modules, top first.
 const MODULE_FLOORS: &[(&str, &[&[&str]])] = &[
-    ("agentic-robotics", &[&["cli"], &["bench", "mcp"], &["campaign"], &["autopilot"], &["metaworld", "worker"]]),
-    ("agentic-engine", &[&["replay", "report", "scripted"], &["round"], &["notebook"]]),
+    ("agentic-robotics", &[&["cli"], &["bench", "mcp"], &["campaign"], &["autopilot"], &["metaworld", "worker"], &["ray"]]),
+    ("agentic-engine", &[&["replay", "report", "scripted"], &["round"], &["fanout"], &["notebook"]]),
     ("agentic-skills", &[&["fixture", "host"], &["runtime"]]),
     ("agentic-measure", &[&["verify"], &["signing"]]),
-    ("agentic-tools", &[&["invoke"], &["registry"], &["episode_args"], &["acceptance"]]),
+    ("agentic-tools", &[&["invoke"], &["split"], &["registry"], &["episode_args"], &["acceptance"]]),
     ("agentic-gate", &[&["study"], &["procedure"], &["bootstrap", "config", "sequential"]]),
     ("agentic-core", &[&["artifacts"], &["crash", "digest", "document", "episodes"]]),
 ];

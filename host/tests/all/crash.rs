@@ -19,7 +19,7 @@ use agentic_core::crash::BOUNDARIES;
 use agentic_engine::notebook;
 use agentic_engine::replay::{self, Snapshot};
 use agentic_engine::round::Phase;
-use agentic_ledger::Ledger;
+use agentic_ledger::{EventKind, Ledger};
 
 const BIN: &str = env!("CARGO_BIN_EXE_agentic-robot");
 
@@ -290,4 +290,33 @@ fn a_full_disk_stops_the_run_cleanly_and_resume_loses_nothing() {
     assert!(!run.join(".report.html.tmp").exists());
     assert!(at_creation > 0 && mid_run > 5, "the sweep must hit creation and the run ({at_creation}, {mid_run})");
     assert_eq!((tally.lost, tally.duplicated), (0, 0));
+}
+
+/// A kill during MEASURE once two of a reading's four shards are durable (the host aborts as the
+/// third arrives, before its transaction): resume evaluates only the two missing shards, and
+/// replay and verify pass.
+#[test]
+fn a_kill_during_measure_resumes_only_the_missing_shards() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = crate::fanout::objective(dir.path(), 4, "{ workers: 1, shards: 4 }");
+    let run = dir.path().join("runs/mw");
+    let status = run_cmd(&["run", obj.to_str().unwrap()], Some("fanout.before_offer=2*off->return"));
+    assert_eq!(std::os::unix::process::ExitStatusExt::signal(&status), Some(6), "expected the injected abort, got {status}");
+    let before = crate::fanout::accepted(&run);
+    assert_eq!(before.iter().map(|p| p.token.shard).collect::<Vec<_>>(), vec![0, 1], "two shards were durable before the kill");
+    assert!(run_cmd(&["resume", run.to_str().unwrap()], None).success());
+    let events = agentic_ledger::Ledger::open_read_only(&run).unwrap().events().unwrap();
+    let dead = before[0].token.generation;
+    // Every result that arrived after the kill, accepted or refused: each is one evaluation.
+    let arrivals: Vec<(u32, u64)> = events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::PartialAccepted { partial } if partial.token.generation > dead => Some((partial.token.shard, partial.token.generation)),
+            EventKind::PartialRefused { token, .. } if token.generation > dead => Some((token.shard, token.generation)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(arrivals.iter().map(|a| a.0).collect::<Vec<_>>(), vec![2, 3], "resume evaluated only the missing shards: {arrivals:?}");
+    assert!(Command::new(BIN).args(["replay", run.to_str().unwrap()]).status().unwrap().success());
+    assert!(Command::new(BIN).args(["verify", run.to_str().unwrap()]).status().unwrap().success());
 }

@@ -200,7 +200,7 @@ fn copy_artifacts(from: &Path, to: &Path) {
 #[test]
 fn an_edited_evaluator_command_is_detected() {
     let f = Fixture::new();
-    f.edit_measurement(1, |m| m["evaluator"]["argv"][2] = "5".into());
+    f.edit_measurement(1, |m| m["evaluator"]["argv"][1] = "{\"seeds\":[5],\"tasks\":[\"reach\"]}".into());
     assert_eq!(f.verify(), (1, vec!["signature".into()]));
 }
 
