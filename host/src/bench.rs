@@ -80,6 +80,9 @@ pub enum BenchCommand {
         /// Executors to time, `local:WORKERS` or `ray:WORKERS`.
         #[arg(long, value_delimiter = ',', default_value = "local:1,local:2,ray:2")]
         executors: Vec<String>,
+        /// Interleaved repetitions per executor (medians are reported).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
         /// Partials offered to time the aggregator.
         #[arg(long, default_value_t = 200)]
         partials: usize,
@@ -104,7 +107,7 @@ pub fn run(cmd: BenchCommand) -> Result<i32> {
         BenchCommand::Registry { tools, lookups, json } => registry_lookup(tools, lookups, json),
         BenchCommand::Backend { episodes, tasks, calls, repeats, tools, json } => backend_bench(episodes, &tasks, calls, repeats.max(1), &tools, json),
         BenchCommand::Skills { runs, skills_wasm, skills, json } => skills_bench(runs, &skills_wasm, &skills, json),
-        BenchCommand::Measure { objective, seeds, executors, partials, json } => measure_bench(&objective, seeds, &executors, partials.max(1), json),
+        BenchCommand::Measure { objective, seeds, executors, repeats, partials, json } => measure_bench(&objective, seeds, &executors, repeats.max(1), partials.max(1), json),
     }
 }
 
@@ -542,7 +545,14 @@ fn bench_objective(base: &Path, dir: &Path, name: &str, kind: &str, workers: usi
 }
 
 /// Evaluates `bytes` on `episodes` through the engine's fan-out under a fresh wait of `ledger`.
-fn fan_out_once(ledger: &Ledger, backend: &crate::metaworld::MetaWorldBackend, objective: &agentic_objective::Objective, bytes: &[u8], episodes: &[agentic_measure::EpisodeId], subject: &str) -> Result<(f64, Vec<u8>, Vec<String>)> {
+fn fan_out_once(
+    ledger: &Ledger,
+    backend: &crate::metaworld::MetaWorldBackend,
+    objective: &agentic_objective::Objective,
+    bytes: &[u8],
+    episodes: &[agentic_measure::EpisodeId],
+    subject: &str,
+) -> Result<(f64, Vec<u8>, Vec<String>)> {
     use agentic_engine::fanout::{self, Fanned, Plan};
     use agentic_engine::round::Backend as _;
     let store = agentic_core::artifacts::ArtifactStore::open(ledger.run_dir().join("artifacts"))?;
@@ -555,16 +565,20 @@ fn fan_out_once(ledger: &Ledger, backend: &crate::metaworld::MetaWorldBackend, o
     let fanned = fanout::evaluate(&run, &plan, &[bytes.to_vec()], &|job| backend.evaluate(job))?;
     let seconds = t.elapsed().as_secs_f64();
     match fanned {
-        Fanned::Done { mut readings, shards } => Ok((seconds, readings.remove(0).evaluation.raw, shards.into_iter().map(|p| format!("shard {}: {} ({} ms)", p.token.shard, p.ran_on, p.wall_ms)).collect())),
+        Fanned::Done { mut readings, shards } => {
+            Ok((seconds, readings.remove(0).evaluation.raw, shards.into_iter().map(|p| format!("shard {}: {} ({} ms)", p.token.shard, p.ran_on, p.wall_ms)).collect()))
+        }
         Fanned::Invalid { error, .. } => bail!("the evaluation's lines failed the host's check: {error}"),
     }
 }
 
-fn measure_bench(objective: &Path, seeds: Option<u64>, executors: &[String], partials: usize, json: bool) -> Result<i32> {
+fn measure_bench(objective: &Path, seeds: Option<u64>, executors: &[String], repeats: usize, partials: usize, json: bool) -> Result<i32> {
     let dir = tempfile::Builder::new().prefix("bench-measure-").tempdir()?;
     let expert = serde_json::to_vec(&serde_json::json!({ "policy": "expert" }))?;
-    let mut rows: Vec<FanoutTiming> = Vec::new();
-    let mut direct_s = None;
+    // Every configuration's run and backend first (each warmed by a small evaluation), then the
+    // repetitions interleaved across them, medians reported: this machine's noise is larger
+    // than some of the differences measured.
+    let mut configs = Vec::new();
     for (i, spec) in executors.iter().enumerate() {
         let (kind, workers) = spec.split_once(':').with_context(|| format!("--executors: {spec:?} is not KIND:WORKERS"))?;
         let workers: usize = workers.parse().with_context(|| format!("--executors: {spec:?}: WORKERS is not a number"))?;
@@ -573,51 +587,60 @@ fn measure_bench(objective: &Path, seeds: Option<u64>, executors: &[String], par
         }
         let path = bench_objective(objective, dir.path(), &format!("run{i}"), kind, workers, seeds)?;
         let (ledger, loaded) = campaign::create(&path)?;
+        let backend = crate::metaworld::MetaWorldBackend::new(&loaded.objective, &loaded.path, ledger.clone())?;
         let o = &loaded.objective;
-        let backend = crate::metaworld::MetaWorldBackend::new(o, &loaded.path, ledger.clone())?;
-        let episodes = agentic_measure::block_episodes(o, 0).context("the objective has no evaluation block")?;
-        agentic_backend::shutdown();
-        let warmup = agentic_measure::episode_set(&o.tasks, &o.block_seeds(1).context("no second block")?[..workers.min(o.block_seeds(1).map_or(1, |s| s.len()))]);
+        let spare = o.block_seeds(1).context("the objective's pool has no second block")?;
+        let warmup = agentic_measure::episode_set(&o.tasks, &spare[..workers.min(spare.len())]);
         let (cold_s, _, _) = fan_out_once(&ledger, &backend, o, &expert, &warmup, "warm-up")?;
-        let (seconds, raw, ran_on) = fan_out_once(&ledger, &backend, o, &expert, &episodes, "look 1")?;
-        let outcomes = agentic_measure::parse_episodes(&raw, &episodes)?;
-        if kind == "local" && workers == 1 {
-            // The same block in one evaluator call, no fan-out: the fan-out's own cost is the difference.
-            let agentic_objective::Evaluator::Tool { tool, .. } = &o.evaluator else { bail!("the objective's evaluator is not a registry tool") };
-            let registry = agentic_tools::registry::Registry::load(&o.tools_dir(&loaded.path), None)?;
-            let evaluator = registry.get(tool).context("no evaluator descriptor")?;
-            let scratch = dir.path().join("direct");
-            std::fs::create_dir_all(&scratch)?;
-            std::fs::write(scratch.join("expert.json"), &expert)?;
-            let ctx = agentic_tools::invoke::CallContext::new("bench", &scratch);
-            let t = Instant::now();
-            let (evaluation, _) = agentic_measure::run_evaluator(evaluator, &scratch.join("expert.json"), &scratch.join("eval"), &episodes, &ctx)?;
-            direct_s = Some(t.elapsed().as_secs_f64());
-            if agentic_measure::parse_episodes(&evaluation.raw, &episodes)? != outcomes {
-                bail!("the unsharded evaluation and the fan-out disagree on the outcomes");
+        configs.push((kind.to_string(), workers, ledger, loaded, backend, cold_s, Vec::new(), None));
+    }
+    let episodes = match configs.first() {
+        Some((.., loaded, _, _, _, _)) => agentic_measure::block_episodes(&loaded.objective, 0).context("the objective has no evaluation block")?,
+        None => bail!("--executors: name at least one"),
+    };
+    let mut direct = Vec::new();
+    for rep in 0..repeats {
+        for (kind, workers, ledger, loaded, backend, _, times, ran) in configs.iter_mut() {
+            let (seconds, raw, ran_on) = fan_out_once(ledger, backend, &loaded.objective, &expert, &episodes, &format!("look {}", rep + 1))?;
+            times.push(seconds);
+            let outcomes = agentic_measure::parse_episodes(&raw, &episodes)?;
+            *ran = Some((agentic_measure::outcomes_digest(&outcomes).to_string(), ran_on));
+            if kind == "local" && *workers == 1 {
+                // The same block in one evaluator call, no fan-out: the fan-out's own cost is the difference.
+                let o = &loaded.objective;
+                let agentic_objective::Evaluator::Tool { tool, .. } = &o.evaluator else { bail!("the objective's evaluator is not a registry tool") };
+                let registry = agentic_tools::registry::Registry::load(&o.tools_dir(&loaded.path), None)?;
+                let evaluator = registry.get(tool).context("no evaluator descriptor")?;
+                let scratch = dir.path().join(format!("direct-{rep}"));
+                std::fs::create_dir_all(&scratch)?;
+                std::fs::write(scratch.join("expert.json"), &expert)?;
+                let ctx = agentic_tools::invoke::CallContext::new("bench", &scratch);
+                let t = Instant::now();
+                let (evaluation, _) = agentic_measure::run_evaluator(evaluator, &scratch.join("expert.json"), &scratch.join("eval"), &episodes, &ctx)?;
+                direct.push(t.elapsed().as_secs_f64());
+                if agentic_measure::parse_episodes(&evaluation.raw, &episodes)? != outcomes {
+                    bail!("the unsharded evaluation and the fan-out disagree on the outcomes");
+                }
             }
         }
-        rows.push(FanoutTiming {
-            executor: kind.into(),
-            workers,
-            shards: o.executor.shards(),
-            cold_s,
-            seconds,
-            outcomes_digest: agentic_measure::outcomes_digest(&outcomes).to_string(),
-            ran_on,
-        });
-        drop(backend);
-        agentic_backend::shutdown();
     }
-    if let Some(first) = rows.first()
-        && let Some(other) = rows.iter().find(|r| r.outcomes_digest != first.outcomes_digest)
-    {
-        bail!("{}:{} and {}:{} gave different outcomes ({} vs {})", first.executor, first.workers, other.executor, other.workers, first.outcomes_digest, other.outcomes_digest);
+    let rows: Vec<FanoutTiming> = configs
+        .into_iter()
+        .map(|(executor, workers, _, loaded, _, cold_s, mut times, ran)| {
+            let (outcomes_digest, ran_on) = ran.unwrap_or_default();
+            FanoutTiming { executor, workers, shards: loaded.objective.executor.shards(), cold_s, seconds: quantile(&mut times, 0.5), outcomes_digest, ran_on }
+        })
+        .collect();
+    agentic_backend::shutdown();
+    if let Some(other) = rows.iter().find(|r| r.outcomes_digest != rows[0].outcomes_digest) {
+        bail!("{}:{} and {}:{} gave different outcomes ({} vs {})", rows[0].executor, rows[0].workers, other.executor, other.workers, rows[0].outcomes_digest, other.outcomes_digest);
     }
     let aggregator_us = aggregator_cost(dir.path(), partials)?;
     let one = rows.iter().find(|r| r.executor == "local" && r.workers == 1).map(|r| r.seconds);
+    let direct_s = (!direct.is_empty()).then(|| quantile(&mut direct, 0.5));
     let result = serde_json::json!({
-        "episodes": agentic_measure::block_episodes(&agentic_objective::load(&bench_objective(objective, dir.path(), "check", "local", 1, seeds)?)?.objective, 0).map_or(0, |e| e.len()),
+        "episodes": episodes.len(),
+        "repeats": repeats,
         "executors": rows,
         "unsharded_s": direct_s,
         "fanout_cost_pct_at_1_worker": direct_s.zip(one).map(|(d, f)| 100.0 * (f / d - 1.0)),
@@ -626,10 +649,10 @@ fn measure_bench(objective: &Path, seeds: Option<u64>, executors: &[String], par
     if json {
         println!("{result}");
     } else {
-        println!("{} episodes per evaluation, identical outcomes on every executor", result["episodes"]);
+        println!("{} episodes per evaluation, {repeats} interleaved repeats (medians), identical outcomes on every executor", episodes.len());
         for r in &rows {
             let speedup = one.map_or(String::new(), |o| format!(", {:.2}x local:1", o / r.seconds));
-            println!("  {}:{} ({} shards): {:.2} s warm{speedup}; first evaluation (start-up included) {:.2} s", r.executor, r.workers, r.shards, r.seconds, r.cold_s);
+            println!("  {}:{} ({} shards): {:.2} s{speedup}; warm-up evaluation (start-up included) {:.2} s", r.executor, r.workers, r.shards, r.seconds, r.cold_s);
         }
         if let (Some(d), Some(pct)) = (direct_s, result["fanout_cost_pct_at_1_worker"].as_f64()) {
             println!("  unsharded, one evaluator call: {d:.2} s; the fan-out's own cost at 1 worker {pct:+.1}%");
@@ -645,7 +668,8 @@ fn aggregator_cost(dir: &Path, partials: usize) -> Result<f64> {
     use agentic_engine::fanout::{self, Aggregator, Offer, Plan};
     use agentic_ledger::schema::{Partial, Token};
     let run = dir.join("aggregator");
-    let header = agentic_ledger::Header { run_id: "bench".into(), objective_digest: Default::default(), objective_path: String::new(), format_version: agentic_ledger::FORMAT_VERSION, key_fingerprint: None };
+    let header =
+        agentic_ledger::Header { run_id: "bench".into(), objective_digest: Default::default(), objective_path: String::new(), format_version: agentic_ledger::FORMAT_VERSION, key_fingerprint: None };
     let ledger = Ledger::create(&run, &header, &serde_json::Value::Null, &agentic_engine::round::RunState::new("bench".into(), Default::default()))?;
     let seeds: Vec<u64> = (0..partials as u64).collect();
     let plan = Plan::new("look 1", vec![agentic_core::digest::sha256(b"bench")], &agentic_measure::episode_set(&["reach".into()], &seeds), partials);

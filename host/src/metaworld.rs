@@ -98,6 +98,14 @@ impl MetaWorldBackend {
                 }
             }
         }
+        if let Some(address) = objective.executor.address.as_deref().filter(|a| *a != "auto") {
+            let reachable = std::net::ToSocketAddrs::to_socket_addrs(address).ok().and_then(|mut a| a.next()).map(|a| std::net::TcpStream::connect_timeout(&a, std::time::Duration::from_secs(3)));
+            match reachable {
+                Some(Ok(_)) => {}
+                Some(Err(e)) => bail!("executor.address: no Ray cluster answers at {address} ({e})"),
+                None => bail!("executor.address: {address} does not resolve to an address"),
+            }
+        }
         let skills_root = objective.skills_dir(objective_path);
         let library = Library::load(&skills_root).with_context(|| format!("reading the skill library in {}", skills_root.display()))?;
         if let Some(p) = library.problems.first() {

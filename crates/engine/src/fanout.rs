@@ -141,7 +141,9 @@ pub fn fence(state: &RunState, generation: u64, partial: &Partial) -> Option<Str
         }
         _ if fanout.is_none() => Some(format!("wait {} ({}) evaluates no shards", t.wait, wait.purpose)),
         _ if fanout.is_some_and(|f| f.subject != t.subject) => Some(format!("the partial is for {}, wait {} is for {}", t.subject, t.wait, fanout.map_or("", |f| &f.subject))),
-        _ if fanout.is_some_and(|f| f.plan != partial.plan) => Some(format!("the partial was evaluated for plan {}, wait {} has plan {}", digest::short_of(&partial.plan, 12), t.wait, fanout.map_or("", |f| digest::short_of(&f.plan, 12)))),
+        _ if fanout.is_some_and(|f| f.plan != partial.plan) => {
+            Some(format!("the partial was evaluated for plan {}, wait {} has plan {}", digest::short_of(&partial.plan, 12), t.wait, fanout.map_or("", |f| digest::short_of(&f.plan, 12))))
+        }
         _ if fanout.is_some_and(|f| t.shard >= f.shards) => Some(format!("shard {} is not in the plan ({} shards)", t.shard, fanout.map_or(0, |f| f.shards))),
         _ => filled.map(|p| format!("shard {} is already filled (attempt {})", t.shard, p.token.attempt)),
     }
@@ -535,6 +537,8 @@ mod tests {
     struct Verdict {
         correct: bool,
         stale_counted: usize,
+        /// A late, duplicate or foreign partial was delivered at least once.
+        adversarial: bool,
     }
 
     /// One randomized schedule: a plan of 1-2 readings x 1-6 shards, delivered in random order
@@ -558,6 +562,7 @@ mod tests {
         let mut dead: Vec<(u64, u64)> = Vec::new();
         let mut filled_by: BTreeMap<u32, u64> = BTreeMap::new();
         let mut stale_counted = 0;
+        let mut adversarial = false;
         let mut steps = 0;
         loop {
             steps += 1;
@@ -570,6 +575,7 @@ mod tests {
             }
             let missing: Vec<u32> = (0..total).filter(|s| !filled.contains_key(s)).collect();
             let roll = rng.below(100);
+            adversarial |= (roll < 12 && !dead.is_empty()) || (12..20).contains(&roll) || (roll < 35 && !filled.is_empty());
             let (p, crash) = if roll < 12 && !dead.is_empty() {
                 // A zombie of a dead generation delivers late, honest or not.
                 let (g, w) = dead[rng.below(dead.len() as u64) as usize];
@@ -613,7 +619,7 @@ mod tests {
             }),
             _ => false,
         };
-        Verdict { correct, stale_counted }
+        Verdict { correct, stale_counted, adversarial }
     }
 
     #[test]
@@ -646,20 +652,25 @@ mod tests {
     #[test]
     fn fencing_harness_two_thousand_schedules() {
         let tmp = if Path::new("/dev/shm").is_dir() { tempfile::tempdir_in("/dev/shm") } else { tempfile::tempdir() }.unwrap();
-        let mut corrupted = 0;
+        let (mut corrupted, mut adversarial, mut corrupted_adversarial) = (0, 0, 0);
         const SCHEDULES: u64 = 2_000;
         for seed in 0..SCHEDULES {
             let fenced = schedule(seed, true, &tmp.path().join(format!("f{seed}")));
             assert!(fenced.correct, "schedule {seed}: the fenced aggregator recorded something other than the ground truth");
             assert_eq!(fenced.stale_counted, 0, "schedule {seed}: a stale or duplicate partial was counted");
             let naive = schedule(seed, false, &tmp.path().join(format!("u{seed}")));
-            if !naive.correct || naive.stale_counted > 0 {
-                corrupted += 1;
-            }
+            let bad = !naive.correct || naive.stale_counted > 0;
+            corrupted += u64::from(bad);
+            adversarial += u64::from(naive.adversarial);
+            corrupted_adversarial += u64::from(bad && naive.adversarial);
             let _ = std::fs::remove_dir_all(tmp.path().join(format!("f{seed}")));
             let _ = std::fs::remove_dir_all(tmp.path().join(format!("u{seed}")));
         }
-        println!("fencing harness: fenced 0/{SCHEDULES} corrupted; unfenced {corrupted}/{SCHEDULES} corrupted ({:.1}%)", 100.0 * corrupted as f64 / SCHEDULES as f64);
+        println!(
+            "fencing harness: fenced 0/{SCHEDULES} corrupted; unfenced {corrupted}/{SCHEDULES} corrupted ({:.1}%), {corrupted_adversarial}/{adversarial} of the schedules with a late, duplicate or foreign partial ({:.1}%)",
+            100.0 * corrupted as f64 / SCHEDULES as f64,
+            100.0 * corrupted_adversarial as f64 / adversarial.max(1) as f64
+        );
         assert!(corrupted > SCHEDULES / 2, "the unfenced aggregator should be corrupted by most schedules, was by {corrupted}");
     }
 

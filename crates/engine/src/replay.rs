@@ -316,7 +316,11 @@ impl<'s> Replay<'s> {
                     f.subject == token.subject && f.plan == *plan && token.shard < f.shards && token.round == e.round && !self.partials.get(&f.plan).is_some_and(|p| p.contains_key(&token.shard))
                 });
                 if open && fits {
-                    return Err(v(Invariant::GenerationScopedWakeups, at(e), format!("a partial for open shard {} of wait {} was refused although it carried that wait's token", token.shard, token.wait)));
+                    return Err(v(
+                        Invariant::GenerationScopedWakeups,
+                        at(e),
+                        format!("a partial for open shard {} of wait {} was refused although it carried that wait's token", token.shard, token.wait),
+                    ));
                 }
                 Ok(())
             }
@@ -390,10 +394,14 @@ impl<'s> Replay<'s> {
         let t = &partial.token;
         let filled = |f: &Fanout| self.partials.get(&f.plan).is_some_and(|p| p.contains_key(&t.shard));
         match self.fanouts.get(&t.wait) {
-            _ if self.open_waits.get(&t.wait) != Some(&t.generation) || t.generation != e.generation => Some(format!("wait {} of generation {} is not open under generation {}", t.wait, t.generation, e.generation)),
+            _ if self.open_waits.get(&t.wait) != Some(&t.generation) || t.generation != e.generation => {
+                Some(format!("wait {} of generation {} is not open under generation {}", t.wait, t.generation, e.generation))
+            }
             _ if t.round != e.round || t.run_id != self.s.header.run_id => Some(format!("the token is for run {} round {}", t.run_id, t.round)),
             None => Some(format!("wait {} evaluates no shards", t.wait)),
-            Some(f) if f.subject != t.subject || f.plan != partial.plan || t.shard >= f.shards => Some(format!("the token (subject {}, shard {}) is not of wait {}'s plan", t.subject, t.shard, t.wait)),
+            Some(f) if f.subject != t.subject || f.plan != partial.plan || t.shard >= f.shards => {
+                Some(format!("the token (subject {}, shard {}) is not of wait {}'s plan", t.subject, t.shard, t.wait))
+            }
             Some(f) if filled(f) => Some(format!("shard {} was already filled", t.shard)),
             Some(_) => None,
         }

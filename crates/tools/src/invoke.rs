@@ -401,7 +401,14 @@ fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolve
         }
     };
     let finished = match (&ctx.ray, &parts) {
-        (Some(ray), _) => agentic_backend::call(&config, agentic_backend::RAY_DRIVER, &ray.wrap(&config, entry, resolved, &ctx.run_dir), &ctx.run_dir, timeout, &mut agentic_backend::Hooks { on_progress: &mut on_progress, stop: &|| ctx.stopped() }),
+        (Some(ray), _) => agentic_backend::call(
+            &config,
+            agentic_backend::RAY_DRIVER,
+            &ray.wrap(&config, entry, resolved, &ctx.run_dir),
+            &ctx.run_dir,
+            timeout,
+            &mut agentic_backend::Hooks { on_progress: &mut on_progress, stop: &|| ctx.stopped() },
+        ),
         (None, Some(parts)) => {
             argv.push(format!("split: {} parts over {}, merged by {}", parts.args.len(), parts.split.over, parts.split.merge));
             crate::split::run(&config, entry, parts, resolved, &ctx.run_dir, timeout, &mut on_progress, &|| ctx.stopped())
@@ -553,7 +560,19 @@ pub fn scratch_run_dir() -> std::io::Result<tempfile::TempDir> {
 impl CallContext {
     /// A context for a call from `caller` into `run_dir`, outside any controller generation.
     pub fn new(caller: &str, run_dir: &Path) -> Self {
-        CallContext { caller: caller.to_string(), generation: 0, round: 0, run_dir: run_dir.to_path_buf(), allowlist: None, output_cap: OUTPUT_CAP, guard: None, cancel: None, progress: None, ray: None, workers: 1 }
+        CallContext {
+            caller: caller.to_string(),
+            generation: 0,
+            round: 0,
+            run_dir: run_dir.to_path_buf(),
+            allowlist: None,
+            output_cap: OUTPUT_CAP,
+            guard: None,
+            cancel: None,
+            progress: None,
+            ray: None,
+            workers: 1,
+        }
     }
 
     /// Whether the caller has cancelled this call.

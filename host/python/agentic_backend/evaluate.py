@@ -7,7 +7,6 @@ from ``EVAL_DIR/episodes.jsonl``; this module's return value is provenance only.
 import json
 import os
 import socket
-import sys
 import time
 from pathlib import Path
 
@@ -42,13 +41,5 @@ def main(args):
 
 
 def ran_on():
-    """Where this call ran: the host and process, and the Ray node when a Ray worker runs it."""
-    where = f"{socket.gethostname()} pid {os.getpid()}"
-    if "ray" in sys.modules:
-        try:
-            import ray
-            if ray.is_initialized():
-                where += f" ray node {ray.get_runtime_context().get_node_id()[:12]}"
-        except Exception:  # provenance only: never fail an evaluation over it
-            pass
-    return where
+    """Where this call ran: the host and process (a Ray task adds its node: ray_executor)."""
+    return f"{socket.gethostname()} pid {os.getpid()}"

@@ -23,7 +23,10 @@ def _remote():
     def task(entry, args, cwd):
         module, _, func = entry.partition(":")
         os.chdir(cwd)
-        return getattr(importlib.import_module(module), func)(args)
+        result = getattr(importlib.import_module(module), func)(args)
+        if isinstance(result, dict) and isinstance(result.get("ran_on"), str):
+            result["ran_on"] += f" ray node {ray.get_runtime_context().get_node_id()[:12]}"
+        return result
 
     return task
 

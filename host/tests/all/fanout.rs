@@ -94,6 +94,9 @@ fn a_campaigns_signed_numbers_do_not_depend_on_the_executor() {
         let run = common::run_dir(dir.path());
         common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
         common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
+        common::bin().args(["report", run.to_str().unwrap()]).assert().success();
+        let html = std::fs::read_to_string(run.join("report.html")).unwrap();
+        assert!(html.contains("Where shards ran") && html.contains("in-process"), "the report lists where each shard ran");
         (numbers(&run, true), accepted(&run), dir)
     };
     let (one, one_shards, _a) = run_with("{ workers: 1 }");
@@ -166,7 +169,11 @@ fn a_campaign_on_two_ray_nodes_loses_nothing_when_a_node_dies_mid_measure() {
     let temp = tempfile::Builder::new().prefix("ar-ray-test-").tempdir_in("/tmp").unwrap();
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let address = format!("127.0.0.1:{port}");
-    let _head = Node(ray_node(&["--head", &format!("--port={port}"), "--include-dashboard=false", "--object-store-memory=80000000", &format!("--temp-dir={}", temp.path().display())], token, &dir.path().join("head.log")));
+    let _head = Node(ray_node(
+        &["--head", &format!("--port={port}"), "--include-dashboard=false", "--object-store-memory=80000000", &format!("--temp-dir={}", temp.path().display())],
+        token,
+        &dir.path().join("head.log"),
+    ));
     let began = Instant::now();
     while std::net::TcpStream::connect(&address).is_err() {
         assert!(began.elapsed() < Duration::from_secs(60), "the head did not start: {}", std::fs::read_to_string(dir.path().join("head.log")).unwrap());
@@ -181,7 +188,8 @@ fn a_campaign_on_two_ray_nodes_loses_nothing_when_a_node_dies_mid_measure() {
 
     let obj = objective(dir.path(), 6, &format!("{{ kind: ray, address: \"{address}\", workers: 2, shards: 4 }}"));
     let run = dir.path().join("runs/mw");
-    let mut campaign = Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["run", obj.to_str().unwrap(), "--quiet"]).env("RAY_AUTH_TOKEN", token).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut campaign =
+        Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["run", obj.to_str().unwrap(), "--quiet"]).env("RAY_AUTH_TOKEN", token).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
     // MEASURE has begun once an evaluation scratch folder exists; then the node dies.
     let scratch = run.join("scratch");
     let began = Instant::now();
@@ -216,7 +224,11 @@ fn tools_with_a_straggler(dir: &Path) -> PathBuf {
     let (python, venv) = (repo().join("host/python"), repo().join(".venv"));
     for f in std::fs::read_dir(repo().join("tools")).unwrap() {
         let f = f.unwrap().path();
-        let mut text = std::fs::read_to_string(&f).unwrap().replace("\"../host/python\"", &format!("{python:?}")).replace("\"../.venv\"", &format!("{venv:?}")).replace("\"../host/", &format!("\"{}/host/", repo().display()));
+        let mut text = std::fs::read_to_string(&f)
+            .unwrap()
+            .replace("\"../host/python\"", &format!("{python:?}"))
+            .replace("\"../.venv\"", &format!("{venv:?}"))
+            .replace("\"../host/", &format!("\"{}/host/", repo().display()));
         if f.file_name().unwrap() == "evaluator.toml" {
             text = text.replace("python = \"agentic_backend.evaluate:main\"", "python = \"slow_eval:main\"").replace(&format!("path = {python:?}"), &format!("path = {dir:?}"));
         }
@@ -295,4 +307,27 @@ fn split_recorder_and_dagger_calls_write_the_dataset_one_call_writes() {
     assert_eq!(b["output"]["episodes"], 4);
     // The parts' folders are gone once the call returns.
     assert!(std::fs::read_dir(&run2).unwrap().flatten().all(|e| !e.file_name().to_string_lossy().starts_with(".parts-")));
+}
+
+/// `validate` checks the executor: a Ray cluster that does not answer, an address without `kind:
+/// ray`, and Ray on the scripted backend are each refused with the field named, and no run is made.
+#[test]
+fn validate_checks_the_executor() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let obj = objective(dir.path(), 2, &format!("{{ kind: ray, address: \"127.0.0.1:{port}\" }}"));
+    let out = common::bin().args(["validate", obj.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    let text = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains(&format!("executor.address: no Ray cluster answers at 127.0.0.1:{port}")), "{text}");
+    common::bin().args(["run", obj.to_str().unwrap()]).assert().failure();
+    assert!(!dir.path().join("runs/mw").exists(), "no run folder for a run that cannot run");
+    let obj = objective(dir.path(), 2, "{ kind: local, address: \"127.0.0.1:6379\" }");
+    let out = common::bin().args(["validate", obj.to_str().unwrap()]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("executor.address") || String::from_utf8_lossy(&out.stderr).contains("executor.address"));
+    let scripted = common::objective(dir.path(), 1);
+    std::fs::write(&scripted, format!("{}\nexecutor: {{ kind: ray }}\n", std::fs::read_to_string(&scripted).unwrap())).unwrap();
+    let out = common::bin().args(["validate", scripted.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("executor.kind") || String::from_utf8_lossy(&out.stderr).contains("executor.kind"));
 }
