@@ -500,7 +500,7 @@ mod tests {
 
     /// The true outcome of `episode` read on `reading` (what any honest evaluation returns).
     fn truth(reading: &str, e: &EpisodeId) -> bool {
-        digest::sha256(format!("{reading}/{}/{}", e.task, e.seed).as_bytes()).as_bytes()[0] % 3 == 0
+        digest::sha256(format!("{reading}/{}/{}", e.task, e.seed).as_bytes()).as_bytes()[0].is_multiple_of(3)
     }
 
     fn lines(episodes: &[EpisodeId], outcome: impl Fn(&EpisodeId) -> bool) -> Vec<u8> {

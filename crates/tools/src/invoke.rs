@@ -411,7 +411,7 @@ fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolve
         ),
         (None, Some(parts)) => {
             argv.push(format!("split: {} parts over {}, merged by {}", parts.args.len(), parts.split.over, parts.split.merge));
-            crate::split::run(&config, entry, parts, resolved, &ctx.run_dir, timeout, &mut on_progress, &|| ctx.stopped())
+            crate::split::run(&config, entry, parts, &ctx.run_dir, timeout, &mut on_progress, &|| ctx.stopped())
         }
         (None, None) => agentic_backend::call(&config, entry, resolved, &ctx.run_dir, timeout, &mut agentic_backend::Hooks { on_progress: &mut on_progress, stop: &|| ctx.stopped() }),
     };

@@ -25,6 +25,8 @@ pub const PART_DIR: &str = "_part_dir";
 /// A call's parts: each part's arguments, and the folder that holds their `_part_dir`s.
 pub struct Parts<'t> {
     pub split: &'t Split,
+    /// The whole call's arguments, which the merge gets.
+    pub call: Value,
     pub args: Vec<Value>,
     _dirs: tempfile::TempDir,
 }
@@ -48,21 +50,12 @@ pub fn parts<'t>(tool: &'t Tool, resolved: &Value, workers: usize, run_dir: &Pat
         part[PART_DIR] = json!(dir);
         args.push(part);
     }
-    Ok(Some(Parts { split, args, _dirs: dirs }))
+    Ok(Some(Parts { split, call: resolved.clone(), args, _dirs: dirs }))
 }
 
 /// Runs every part at once (each in its own warm worker), then the merge, within `timeout` in
 /// all; progress is the parts' summed. Returns how the call ended, as one call would.
-pub fn run(
-    config: &Config,
-    entry: &str,
-    parts: &Parts<'_>,
-    resolved: &Value,
-    cwd: &Path,
-    timeout: Duration,
-    on_progress: &mut (dyn FnMut(&Progress) + Send),
-    stop: &(dyn Fn() -> bool + Sync),
-) -> Finished {
+pub fn run(config: &Config, entry: &str, parts: &Parts<'_>, cwd: &Path, timeout: Duration, on_progress: &mut (dyn FnMut(&Progress) + Send), stop: &(dyn Fn() -> bool + Sync)) -> Finished {
     let began = Instant::now();
     let shared = Mutex::new((vec![(0u64, 0u64); parts.args.len()], on_progress));
     let done: Vec<Finished> = std::thread::scope(|scope| {
@@ -94,8 +87,14 @@ pub fn run(
             end => return Finished { end, stderr, start, elapsed: began.elapsed() },
         }
     }
-    let merged =
-        agentic_backend::call(config, &parts.split.merge, &json!({ "args": resolved, "parts": outputs }), cwd, timeout.saturating_sub(began.elapsed()), &mut Hooks { on_progress: &mut |_| {}, stop });
+    let merged = agentic_backend::call(
+        config,
+        &parts.split.merge,
+        &json!({ "args": parts.call, "parts": outputs }),
+        cwd,
+        timeout.saturating_sub(began.elapsed()),
+        &mut Hooks { on_progress: &mut |_| {}, stop },
+    );
     stderr.extend_from_slice(&merged.stderr);
     Finished { end: merged.end, stderr, start, elapsed: began.elapsed() }
 }

@@ -376,3 +376,49 @@ fn the_recorded_objective_is_the_one_the_run_bound() {
     s.bound_objective = None;
     assert!(violation(&s).what.contains("bound objective bytes are missing"));
 }
+
+/// Fan-out: every counted partial carried the open wait's token and filled an empty shard, every
+/// refusal was right, and a reading holds exactly the episodes and successes of its shards.
+#[test]
+fn counted_partials_carried_the_open_waits_token() {
+    let (_d, honest) = honest();
+    let first = seq_of(&honest, |e| matches!(e.kind, EventKind::PartialAccepted { .. }));
+    let partial = |s: &mut Snapshot| match &mut s.events[first].kind {
+        EventKind::PartialAccepted { partial } => partial.clone(),
+        _ => unreachable!(),
+    };
+
+    let mut s = honest.clone();
+    if let EventKind::PartialAccepted { partial } = &mut s.events[first].kind {
+        partial.token.generation += 7;
+    }
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::GenerationScopedWakeups, "{v}");
+    assert!(v.what.starts_with("a partial was counted that the fence refuses: wait"), "{v}");
+
+    // The same shard counted twice.
+    let mut s = honest.clone();
+    let dup = s.events[first].clone();
+    s.events.insert(first + 1, dup);
+    for (i, e) in s.events.iter_mut().enumerate() {
+        e.seq = i as u64;
+    }
+    let v = violation(&s);
+    assert!(v.what.ends_with("was already filled"), "{v}");
+
+    // A shard's count that the reading does not hold.
+    let mut s = honest.clone();
+    if let EventKind::PartialAccepted { partial } = &mut s.events[first].kind {
+        partial.successes += 1;
+    }
+    let v = violation(&s);
+    assert_eq!(v.invariant, Invariant::ControllerOwnedMeasurement, "{v}");
+    assert!(v.what.contains("counted shards hold"), "{v}");
+
+    // A partial with the open wait's token, refused.
+    let mut s = honest.clone();
+    let p = partial(&mut s);
+    s.events[first].kind = EventKind::PartialRefused { token: p.token, plan: p.plan, reason: "forged".into() };
+    let v = violation(&s);
+    assert!(v.what.contains("was refused although it carried that wait's token"), "{v}");
+}
