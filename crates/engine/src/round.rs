@@ -14,9 +14,10 @@
 //! - Measurement is the host's: the backend returns raw per-episode lines; the host parses them
 //!   (the agentic-measure crate) and records the measurement itself.
 //! - MEASURE is look by look: each look is its own wait on the next evaluation block, reads the
-//!   candidate and the champion there, and folds the pairs into the comparison read back from the
-//!   state (`gate::procedure`); the look, both readings and the new state share one transaction,
-//!   and MEASURE's receipt joins the look that decides. Exit is decided on a fresh exit read.
+//!   candidate and the champion there (a fenced fan-out of shards: `fanout`), and folds the
+//!   pairs into the comparison read back from the state (`gate::procedure`); the look, both
+//!   readings and the new state share one transaction, and MEASURE's receipt joins the look
+//!   that decides. Exit is decided on a fresh exit read.
 
 use std::path::PathBuf;
 use std::time::Instant;
