@@ -42,9 +42,8 @@ const POLL: Duration = Duration::from_millis(50);
 /// One shard as a backend evaluates it.
 pub struct ShardJob<'a> {
     pub round: u64,
-    /// The artifact read, and its digest.
+    /// The artifact read.
     pub candidate: &'a [u8],
-    pub digest: &'a str,
     pub episodes: &'a [EpisodeId],
     pub evaluator: &'a Evaluator,
     /// Unique within the run (`look2-s3-a1`): names the shard's scratch folder.
@@ -56,7 +55,7 @@ pub struct ShardJob<'a> {
 impl<'a> ShardJob<'a> {
     /// One job for a whole reading (a backend's own tests, and callers that do not fan out).
     pub fn whole(round: u64, candidate: &'a [u8], episodes: &'a [EpisodeId], evaluator: &'a Evaluator) -> Self {
-        ShardJob { round, candidate, digest: "", episodes, evaluator, label: "whole".into(), cancel: Cancel::default() }
+        ShardJob { round, candidate, episodes, evaluator, label: "whole".into(), cancel: Cancel::default() }
     }
 }
 
@@ -329,15 +328,8 @@ pub fn evaluate(run: &Run<'_>, plan: &Plan, bytes: &[Vec<u8>], evaluate: &(dyn F
                     let started = Instant::now();
                     running.lock().expect("running lock").insert((shard, attempt), (started, cancel.clone()));
                     let (reading, episodes) = plan.shard(shard);
-                    let job = ShardJob {
-                        round: run.round,
-                        candidate: &bytes[reading],
-                        digest: &plan.readings[reading],
-                        episodes,
-                        evaluator: run.evaluator,
-                        label: format!("{}-s{shard}-a{attempt}", plan.subject.replace(' ', "")),
-                        cancel,
-                    };
+                    let job =
+                        ShardJob { round: run.round, candidate: &bytes[reading], episodes, evaluator: run.evaluator, label: format!("{}-s{shard}-a{attempt}", plan.subject.replace(' ', "")), cancel };
                     let result = if done.load(Ordering::SeqCst) { Err(anyhow::anyhow!("cancelled")) } else { evaluate(&job) };
                     running.lock().expect("running lock").remove(&(shard, attempt));
                     if tx.send(Arrival { shard, attempt, result, wall: started.elapsed() }).is_err() {
