@@ -558,7 +558,7 @@ fn fan_out_once(
     let store = agentic_core::artifacts::ArtifactStore::open(ledger.run_dir().join("artifacts"))?;
     let digest = store.put(bytes)?;
     let generation = agentic_engine::round::begin_generation(ledger, "bench")?;
-    let plan = Plan::new(subject, vec![digest], episodes, objective.executor.shards());
+    let plan = Plan::new(subject, vec![digest], episodes, objective.executor.shards(), &objective.evaluator);
     let wait = fanout::launch(ledger, generation, subject, Some(&plan))?;
     let run = fanout::Run { ledger, store: &store, generation, round: 0, wait, evaluator: &objective.evaluator, workers: objective.executor.workers() };
     let t = Instant::now();
@@ -672,7 +672,8 @@ fn aggregator_cost(dir: &Path, partials: usize) -> Result<f64> {
         agentic_ledger::Header { run_id: "bench".into(), objective_digest: Default::default(), objective_path: String::new(), format_version: agentic_ledger::FORMAT_VERSION, key_fingerprint: None };
     let ledger = Ledger::create(&run, &header, &serde_json::Value::Null, &agentic_engine::round::RunState::new("bench".into(), Default::default()))?;
     let seeds: Vec<u64> = (0..partials as u64).collect();
-    let plan = Plan::new("look 1", vec![agentic_core::digest::sha256(b"bench")], &agentic_measure::episode_set(&["reach".into()], &seeds), partials);
+    let evaluator = agentic_objective::Evaluator::Tool { tool: "bench".into(), args: Default::default() };
+    let plan = Plan::new("look 1", vec![agentic_core::digest::sha256(b"bench")], &agentic_measure::episode_set(&["reach".into()], &seeds), partials, &evaluator);
     let generation = agentic_engine::round::begin_generation(&ledger, "bench")?;
     let wait = fanout::launch(&ledger, generation, "bench", Some(&plan))?;
     let aggregator = Aggregator::new(&ledger, generation);

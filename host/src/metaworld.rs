@@ -57,8 +57,9 @@ pub struct MetaWorldBackend {
     run_dir: PathBuf,
     objective: Objective,
     pub sizes: WorkSizes,
-    /// The `ray` executor's cluster, connected (or started) on the first evaluation.
-    cluster: std::sync::OnceLock<std::result::Result<Cluster, String>>,
+    /// The `ray` executor's cluster, connected (or started) on the first evaluation; a start that
+    /// failed is tried again by the next shard.
+    cluster: std::sync::Mutex<Option<Cluster>>,
 }
 
 /// The cluster shards run on, and the local head this run started, if it started one.
@@ -151,17 +152,23 @@ impl MetaWorldBackend {
 
     /// The Ray cluster of `executor`: the one it names, or a local head of `workers` CPUs from
     /// the evaluator's venv, started once and stopped with the backend.
-    fn cluster(&self, evaluator: &agentic_tools::registry::Tool) -> Result<&agentic_backend::Ray> {
-        let cluster = self.cluster.get_or_init(|| {
-            let executor = &self.objective.executor;
-            if let Some(address) = &executor.address {
-                return Ok(Cluster { ray: agentic_backend::Ray { address: address.clone(), token: None }, _local: None });
+    fn cluster(&self, evaluator: &agentic_tools::registry::Tool) -> Result<agentic_backend::Ray> {
+        let mut cluster = self.cluster.lock().expect("cluster lock");
+        if let Some(c) = cluster.as_ref() {
+            return Ok(c.ray.clone());
+        }
+        let executor = &self.objective.executor;
+        let started = match &executor.address {
+            Some(address) => Cluster { ray: agentic_backend::Ray { address: address.clone(), token: None }, _local: None },
+            None => {
+                let venv = evaluator.worker_config().and_then(|c| c.venv).with_context(|| format!("executor.kind: ray: evaluator {} names no venv to start Ray from", evaluator.name()))?;
+                let local = crate::ray::LocalCluster::start(&venv, executor.workers())?;
+                Cluster { ray: local.ray.clone(), _local: Some(local) }
             }
-            let venv = evaluator.worker_config().and_then(|c| c.venv).ok_or_else(|| format!("executor.kind: ray: evaluator {} names no venv to start Ray from", evaluator.name()))?;
-            let local = crate::ray::LocalCluster::start(&venv, executor.workers()).map_err(|e| format!("{e:#}"))?;
-            Ok(Cluster { ray: local.ray.clone(), _local: Some(local) })
-        });
-        cluster.as_ref().map(|c| &c.ray).map_err(|e| anyhow::anyhow!("{e}"))
+        };
+        let ray = started.ray.clone();
+        *cluster = Some(started);
+        Ok(ray)
     }
 
     /// The dataset a checkpoint was trained on, from its `config.dataset_digest`.
@@ -247,7 +254,7 @@ impl Backend for MetaWorldBackend {
         let mut ctx = self.context("host", job.round)?;
         ctx.cancel = Some(job.cancel.clone());
         if self.objective.executor.kind == ExecutorKind::Ray {
-            ctx.ray = Some(self.cluster(tool)?.clone());
+            ctx.ray = Some(self.cluster(tool)?);
         }
         let (evaluation, _) = measure::run_evaluator(tool, &checkpoint, &dir.join("eval"), job.episodes, &ctx)?;
         Ok(evaluation)

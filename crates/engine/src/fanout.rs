@@ -1,10 +1,11 @@
 //! Fenced fan-out: every evaluation the host runs, split into shards that run at once, and the
 //! aggregator that counts a shard's result only under the open wait's fence.
 //!
-//! Invariants this module maintains (replay re-checks the first three from the log):
+//! Invariants this module maintains (replay re-checks the fence, the adoption of partials across
+//! generations and the counted totals from the log; it does not re-derive the plan's digest):
 //! - A [`Plan`] splits each reading (an artifact read on a set of episodes) into rectangles:
-//!   every task x a contiguous share of the seeds. Its digest binds the subject, the readings
-//!   and every shard's episodes, and is fixed in the wait when the wait is launched.
+//!   every task x a contiguous share of the seeds. Its digest binds the subject, the readings,
+//!   the evaluator and every shard's episodes, and is fixed in the wait when it is launched.
 //! - A shard's result ([`Partial`]) counts only if [`fence`] admits it inside the ledger
 //!   transaction that stores it: the token names this run, the open round, an open wait of the
 //!   current generation with this plan and subject, and a shard nobody has filled. Anything else
@@ -75,8 +76,9 @@ pub struct Plan {
 impl Plan {
     /// Splits `episodes` (a rectangle: every task x the same seeds) into `shards` rectangles of
     /// near-equal seed counts (never more shards than seeds). Episodes that are not a rectangle
-    /// are one shard.
-    pub fn new(subject: &str, readings: Vec<Sha256Hex>, episodes: &[EpisodeId], shards: usize) -> Plan {
+    /// are one shard. The digest also binds `evaluator`, so partials of another evaluator never
+    /// count.
+    pub fn new(subject: &str, readings: Vec<Sha256Hex>, episodes: &[EpisodeId], shards: usize, evaluator: &Evaluator) -> Plan {
         let (tasks, seeds) = axes(episodes);
         let split = if episode_set(&tasks, &seeds) == episodes && shards > 1 {
             let n = shards.min(seeds.len()).max(1);
@@ -84,7 +86,7 @@ impl Plan {
         } else {
             vec![episodes.to_vec()]
         };
-        let digest = digest::canonical_sha256(&json!({ "v": 1, "subject": subject, "readings": readings, "split": split }));
+        let digest = digest::canonical_sha256(&json!({ "v": 1, "subject": subject, "readings": readings, "split": split, "evaluator": evaluator }));
         Plan { subject: subject.to_string(), readings, episodes: episodes.to_vec(), split, digest }
     }
 
@@ -330,7 +332,13 @@ pub fn evaluate(run: &Run<'_>, plan: &Plan, bytes: &[Vec<u8>], evaluate: &(dyn F
                     let (reading, episodes) = plan.shard(shard);
                     let job =
                         ShardJob { round: run.round, candidate: &bytes[reading], episodes, evaluator: run.evaluator, label: format!("{}-s{shard}-a{attempt}", plan.subject.replace(' ', "")), cancel };
-                    let result = if done.load(Ordering::SeqCst) { Err(anyhow::anyhow!("cancelled")) } else { evaluate(&job) };
+                    // A backend that panics fails this attempt, not the fan-out (no arrival would
+                    // come and the aggregator would wait for it).
+                    let result = if done.load(Ordering::SeqCst) {
+                        Err(anyhow::anyhow!("cancelled"))
+                    } else {
+                        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| evaluate(&job))).unwrap_or_else(|_| Err(anyhow::anyhow!("the backend panicked evaluating {}", job.label)))
+                    };
                     running.lock().expect("running lock").remove(&(shard, attempt));
                     if tx.send(Arrival { shard, attempt, result, wall: started.elapsed() }).is_err() {
                         break;
@@ -339,8 +347,12 @@ pub fn evaluate(run: &Run<'_>, plan: &Plan, bytes: &[Vec<u8>], evaluate: &(dyn F
             });
         }
         drop(tx);
+        // The newest attempt launched per shard, and how many of its attempts are still queued or
+        // running: an attempt's failure is final only when none other is outstanding.
         let mut attempts: BTreeMap<u32, u32> = (0..total).map(|s| (s, u32::from(!have.contains(&s)))).collect();
+        let mut live: BTreeMap<u32, u32> = attempts.clone();
         let mut walls: Vec<Duration> = Vec::new();
+        let to_run = missing.len();
         // Every way out of the loop (done, an invalid shard, an error, a full disk) passes the
         // teardown below, so no thread is left waiting on the queue.
         let mut aggregate = || -> Result<Option<Fanned>> {
@@ -348,11 +360,12 @@ pub fn evaluate(run: &Run<'_>, plan: &Plan, bytes: &[Vec<u8>], evaluate: &(dyn F
                 let arrival = match rx.recv_timeout(POLL) {
                     Ok(a) => a,
                     Err(RecvTimeoutError::Timeout) => {
-                        if let Some(deadline) = straggler_deadline(&walls, total as usize) {
+                        if let Some(deadline) = straggler_deadline(&walls, to_run) {
                             let late: Vec<u32> = running.lock().expect("running lock").iter().filter(|(_, (t, _))| t.elapsed() > deadline).map(|((s, _), _)| *s).collect();
                             for shard in late {
                                 if !have.contains(&shard) && attempts[&shard] == 1 {
                                     attempts.insert(shard, 2);
+                                    *live.entry(shard).or_default() += 1;
                                     queue.push_front((shard, 2));
                                 }
                             }
@@ -362,22 +375,29 @@ pub fn evaluate(run: &Run<'_>, plan: &Plan, bytes: &[Vec<u8>], evaluate: &(dyn F
                     Err(RecvTimeoutError::Disconnected) => return Err(anyhow::anyhow!("every fan-out thread ended with shards missing")),
                 };
                 let (_, episodes) = plan.shard(arrival.shard);
+                let shard = arrival.shard;
+                if let Some(n) = live.get_mut(&shard) {
+                    *n = n.saturating_sub(1);
+                }
                 let evaluation = match arrival.result {
                     Ok(e) => e,
-                    Err(_) if have.contains(&arrival.shard) => continue,
-                    Err(e) if attempts[&arrival.shard] >= MAX_ATTEMPTS => {
-                        return Err(e.context(format!("{} shard {} failed {MAX_ATTEMPTS} times", plan.subject, arrival.shard)));
+                    Err(_) if have.contains(&shard) || live[&shard] > 0 => continue,
+                    Err(e) if attempts[&shard] >= MAX_ATTEMPTS => {
+                        return Err(e.context(format!("{} shard {shard} failed {MAX_ATTEMPTS} times", plan.subject)));
                     }
                     Err(_) => {
-                        let next = attempts[&arrival.shard] + 1;
-                        attempts.insert(arrival.shard, next);
-                        queue.push_front((arrival.shard, next));
+                        let next = attempts[&shard] + 1;
+                        attempts.insert(shard, next);
+                        *live.entry(shard).or_default() += 1;
+                        queue.push_front((shard, next));
                         continue;
                     }
                 };
                 let evidence = run.store.put(&evaluation.raw)?;
                 let outcomes = match measure::parse_episodes(&evaluation.raw, episodes) {
                     Ok(o) => o,
+                    // A late attempt at a filled shard counts toward nothing, whatever it says.
+                    Err(_) if have.contains(&shard) => continue,
                     Err(error) => return Ok(Some(Fanned::Invalid { evidence, error })),
                 };
                 let partial = Partial {
@@ -391,9 +411,15 @@ pub fn evaluate(run: &Run<'_>, plan: &Plan, bytes: &[Vec<u8>], evaluate: &(dyn F
                     wall_ms: arrival.wall.as_millis() as u64,
                 };
                 crash::boundary("fanout.before_offer");
-                if let Offer::Accepted { .. } = aggregator.offer(partial)? {
-                    have.insert(arrival.shard);
-                    walls.push(arrival.wall);
+                match aggregator.offer(partial)? {
+                    Offer::Accepted { .. } => {
+                        have.insert(shard);
+                        walls.push(arrival.wall);
+                    }
+                    Offer::Refused(_) if have.contains(&shard) => {}
+                    // This evaluation's own token refused for a missing shard: the state changed
+                    // under it (another writer), and waiting would never end.
+                    Offer::Refused(why) => bail!("{} shard {shard}: the fence refused this evaluation's own result: {why}", plan.subject),
                 }
             }
             Ok(None)
@@ -472,6 +498,10 @@ mod tests {
     use agentic_measure::signing::EvaluatorProvenance;
     use std::path::Path;
 
+    fn ev() -> Evaluator {
+        Evaluator::Tool { tool: "harness".into(), args: Default::default() }
+    }
+
     /// splitmix64: the harness's schedules are reproducible from their seed.
     struct Rng(u64);
     impl Rng {
@@ -544,8 +574,8 @@ mod tests {
         let tasks: Vec<String> = (0..1 + rng.below(3)).map(|t| format!("task{t}")).collect();
         let seeds: Vec<u64> = (0..1 + rng.below(8)).map(|s| 1000 + s).collect();
         let episodes = episode_set(&tasks, &seeds);
-        let plan = Plan::new("look 1", readings.clone(), &episodes, 1 + rng.below(6) as usize);
-        let other = Plan::new("look 2", readings, &episodes, plan.split.len());
+        let plan = Plan::new("look 1", readings.clone(), &episodes, 1 + rng.below(6) as usize, &ev());
+        let other = Plan::new("look 2", readings, &episodes, plan.split.len(), &ev());
         let total = plan.len() as u32;
         let mut generation = begin_generation(&ledger, "harness").unwrap();
         let mut wait = launch(&ledger, generation, "measure look 1", Some(&plan)).unwrap();
@@ -603,7 +633,7 @@ mod tests {
                 filled_by.insert(t.shard, t.generation);
             }
         }
-        let run = Run { ledger: &ledger, store: &store, generation, round: 0, wait, evaluator: &Evaluator::Tool { tool: "harness".into(), args: Default::default() }, workers: 1 };
+        let run = Run { ledger: &ledger, store: &store, generation, round: 0, wait, evaluator: &ev(), workers: 1 };
         let correct = match assemble(&run, &plan) {
             Ok(Fanned::Done { readings, .. }) => readings.iter().zip(&plan.readings).all(|(a, digest)| {
                 let got = measure::parse_episodes(&a.evaluation.raw, &plan.episodes).unwrap();
@@ -617,17 +647,17 @@ mod tests {
     #[test]
     fn plans_split_rectangles_evenly_and_bind_their_split() {
         let episodes = episode_set(&["a".into(), "b".into()], &[10, 11, 12, 13, 14]);
-        let plan = Plan::new("look 1", vec![digest::sha256(b"x")], &episodes, 2);
+        let plan = Plan::new("look 1", vec![digest::sha256(b"x")], &episodes, 2, &ev());
         assert_eq!(plan.split.len(), 2);
         assert_eq!(plan.split[0], episode_set(&["a".into(), "b".into()], &[10, 11]));
         assert_eq!(plan.split[1], episode_set(&["a".into(), "b".into()], &[12, 13, 14]));
         // Never more shards than seeds; a list that is no rectangle is one shard.
-        assert_eq!(Plan::new("look 1", vec![], &episodes, 64).split.len(), 5);
-        assert_eq!(Plan::new("look 1", vec![], &episodes[1..], 3).split.len(), 1);
+        assert_eq!(Plan::new("look 1", vec![], &episodes, 64, &ev()).split.len(), 5);
+        assert_eq!(Plan::new("look 1", vec![], &episodes[1..], 3, &ev()).split.len(), 1);
         // The digest binds the subject and the split, so a partial counts only toward its plan.
-        assert_ne!(plan.digest, Plan::new("look 2", plan.readings.clone(), &episodes, 2).digest);
-        assert_ne!(plan.digest, Plan::new("look 1", plan.readings.clone(), &episodes, 3).digest);
-        assert_eq!(plan.digest, Plan::new("look 1", plan.readings.clone(), &episodes, 2).digest);
+        assert_ne!(plan.digest, Plan::new("look 2", plan.readings.clone(), &episodes, 2, &ev()).digest);
+        assert_ne!(plan.digest, Plan::new("look 1", plan.readings.clone(), &episodes, 3, &ev()).digest);
+        assert_eq!(plan.digest, Plan::new("look 1", plan.readings.clone(), &episodes, 2, &ev()).digest);
     }
 
     #[test]
@@ -671,7 +701,7 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let (ledger, store) = run_dir(tmp.path());
         let episodes = episode_set(&["a".into()], &[1, 2]);
-        let plan = Plan::new("look 1", vec![digest::sha256(b"c")], &episodes, 2);
+        let plan = Plan::new("look 1", vec![digest::sha256(b"c")], &episodes, 2, &ev());
         let g1 = begin_generation(&ledger, "t").unwrap();
         let w1 = launch(&ledger, g1, "measure look 1", Some(&plan)).unwrap();
         let tok = |g, w, subject: &str, shard, attempt| Token { run_id: "harness".into(), round: 0, subject: subject.into(), wait: w, generation: g, shard, attempt };
@@ -696,7 +726,7 @@ mod tests {
         assert_eq!(events.iter().filter(|e| matches!(e.kind, EventKind::PartialRefused { .. })).count(), 4);
         assert_eq!(events.iter().filter(|e| matches!(e.kind, EventKind::PartialAccepted { .. })).count(), 2);
         // A different plan's launch drops the partials; the same plan's keeps them.
-        let other = Plan::new("look 1", vec![digest::sha256(b"c")], &episodes, 1);
+        let other = Plan::new("look 1", vec![digest::sha256(b"c")], &episodes, 1, &ev());
         launch(&ledger, g2, "measure look 1", Some(&other)).unwrap();
         assert!(ledger.state().unwrap().round.partials.is_empty());
     }

@@ -313,7 +313,12 @@ impl<'s> Replay<'s> {
             EventKind::PartialRefused { token, plan, .. } => {
                 let open = self.open_waits.get(&token.wait) == Some(&e.generation) && token.generation == e.generation;
                 let fits = self.fanouts.get(&token.wait).is_some_and(|f| {
-                    f.subject == token.subject && f.plan == *plan && token.shard < f.shards && token.round == e.round && !self.partials.get(&f.plan).is_some_and(|p| p.contains_key(&token.shard))
+                    f.subject == token.subject
+                        && f.plan == *plan
+                        && token.shard < f.shards
+                        && token.round == e.round
+                        && token.run_id == self.s.header.run_id
+                        && !self.partials.get(&f.plan).is_some_and(|p| p.contains_key(&token.shard))
                 });
                 if open && fits {
                     return Err(v(
@@ -657,6 +662,7 @@ impl<'s> Replay<'s> {
                     self.round_measurement = None;
                     self.round_candidate = None;
                     self.round_looks.clear();
+                    self.partials.clear();
                     self.round_progress = None;
                     self.round_measure_error = false;
                     self.round_act_error = false;

@@ -373,7 +373,7 @@ impl<'a> Engine<'a> {
             Some(spec) => (Holdout::new(spec).episodes(), &spec.evaluator, spec.target, "the acceptance holdout".to_string()),
             None => (measure::block_episodes(&o, block).context("no fresh evaluation block for the exit read")?, &o.evaluator, o.target, format!("fresh block {block}")),
         };
-        let plan = Plan::new("acceptance", vec![champion.candidate_digest.clone()], &episodes, o.executor.shards());
+        let plan = Plan::new("acceptance", vec![champion.candidate_digest.clone()], &episodes, o.executor.shards(), evaluator);
         let wait = self.launch_fanout("acceptance", &plan)?;
         let (Evaluation { raw, evaluator, .. }, evidence_digest) = match self.fan_out(round, wait, &plan, evaluator).context("exit read")? {
             Fanned::Done { readings, .. } => readings.into_iter().next().map(|a| (a.evaluation, a.evidence)).context("the fan-out returned no reading")?,
@@ -567,7 +567,7 @@ impl<'a> Engine<'a> {
         let episodes = episodes.context("no fresh evaluation block (seed_pools.evaluation is spent)")?;
         let look = state.round.looks.len() as u32 + 1;
         let readings = std::iter::once(candidate.digest.clone()).chain(rival.as_ref().map(|c| c.candidate_digest.clone())).collect();
-        let plan = Plan::new(&format!("look {look}"), readings, &episodes, o.executor.shards());
+        let plan = Plan::new(&format!("look {look}"), readings, &episodes, o.executor.shards(), &o.evaluator);
         let wait = self.launch_fanout(&format!("measure look {look}"), &plan)?;
         let (mut read, shards) = match self.fan_out(round, wait, &plan, &o.evaluator)? {
             Fanned::Done { readings, shards } => (readings.into_iter().map(|a| (a.evaluation, a.evidence)), shards),

@@ -260,7 +260,10 @@ fn a_straggler_is_started_again_and_the_first_valid_result_wins() {
     let tools = tools_with_a_straggler(dir.path());
     let obj = objective(dir.path(), 4, "{ workers: 2, shards: 4 }");
     std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace(&format!("tools: {}", repo().join("tools").display()), &format!("tools: {}", tools.display()))).unwrap();
+    let began = Instant::now();
     common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    // The straggling call sleeps 120 s: a run that ends sooner did not wait for it (it was cancelled).
+    assert!(began.elapsed() < Duration::from_secs(110), "the run waited for the straggler: {:?}", began.elapsed());
     let run = dir.path().join("runs/mw");
     assert!(!dir.path().join("straggle-once").exists(), "the straggling call ran");
     let shards = accepted(&run);
@@ -324,6 +327,7 @@ fn validate_checks_the_executor() {
     assert!(!dir.path().join("runs/mw").exists(), "no run folder for a run that cannot run");
     let obj = objective(dir.path(), 2, "{ kind: local, address: \"127.0.0.1:6379\" }");
     let out = common::bin().args(["validate", obj.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stdout).contains("executor.address") || String::from_utf8_lossy(&out.stderr).contains("executor.address"));
     let scripted = common::objective(dir.path(), 1);
     std::fs::write(&scripted, format!("{}\nexecutor: {{ kind: ray }}\n", std::fs::read_to_string(&scripted).unwrap())).unwrap();
