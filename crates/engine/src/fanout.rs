@@ -229,10 +229,12 @@ pub fn filled(state: &RunState, plan: &Sha256Hex) -> BTreeMap<u32, Partial> {
     state.round.partials.iter().filter(|p| &p.plan == plan).map(|p| (p.token.shard, p.clone())).collect()
 }
 
-/// One reading assembled from its shards.
+/// One reading assembled from its shards, with its outcomes as the host parsed them (in
+/// declared episode order).
 pub struct Assembled {
     pub evaluation: Evaluation,
     pub evidence: Sha256Hex,
+    pub outcomes: Vec<measure::EpisodeOutcome>,
 }
 
 /// How a fanned-out evaluation ended.
@@ -479,12 +481,13 @@ pub fn assemble(run: &Run<'_>, plan: &Plan) -> Result<Fanned> {
             raw.push(b'\n');
         }
         let evidence = run.store.put(&raw)?;
-        if let Err(error) = measure::parse_episodes(&raw, &plan.episodes) {
-            return Ok(Fanned::Invalid { evidence, error });
-        }
+        let outcomes = match measure::parse_episodes(&raw, &plan.episodes) {
+            Ok(o) => o,
+            Err(error) => return Ok(Fanned::Invalid { evidence, error }),
+        };
         let mut evaluator = first.clone();
         evaluator.argv.push(episodes.clone());
-        readings.push(Assembled { evaluation: Evaluation { raw, evaluator, ran_on: format!("{} shards", chunk.len()) }, evidence });
+        readings.push(Assembled { evaluation: Evaluation { raw, evaluator, ran_on: format!("{} shards", chunk.len()) }, evidence, outcomes });
     }
     Ok(Fanned::Done { readings, shards })
 }
@@ -635,10 +638,7 @@ mod tests {
         }
         let run = Run { ledger: &ledger, store: &store, generation, round: 0, wait, evaluator: &ev(), workers: 1 };
         let correct = match assemble(&run, &plan) {
-            Ok(Fanned::Done { readings, .. }) => readings.iter().zip(&plan.readings).all(|(a, digest)| {
-                let got = measure::parse_episodes(&a.evaluation.raw, &plan.episodes).unwrap();
-                got.iter().zip(&plan.episodes).all(|(o, e)| o.success == truth(digest, e))
-            }),
+            Ok(Fanned::Done { readings, .. }) => readings.iter().zip(&plan.readings).all(|(a, digest)| a.outcomes.iter().zip(&plan.episodes).all(|(o, e)| o.success == truth(digest, e))),
             _ => false,
         };
         Verdict { correct, stale_counted, adversarial }

@@ -375,12 +375,11 @@ impl<'a> Engine<'a> {
         };
         let plan = Plan::new("acceptance", vec![champion.candidate_digest.clone()], &episodes, o.executor.shards(), evaluator);
         let wait = self.launch_fanout("acceptance", &plan)?;
-        let (Evaluation { raw, evaluator, .. }, evidence_digest) = match self.fan_out(round, wait, &plan, evaluator).context("exit read")? {
-            Fanned::Done { readings, .. } => readings.into_iter().next().map(|a| (a.evaluation, a.evidence)).context("the fan-out returned no reading")?,
+        let (Evaluation { evaluator, .. }, evidence_digest, outcomes) = match self.fan_out(round, wait, &plan, evaluator).context("exit read")? {
+            Fanned::Done { readings, .. } => readings.into_iter().next().map(|a| (a.evaluation, a.evidence, a.outcomes)).context("the fan-out returned no reading")?,
             Fanned::Invalid { error, .. } => return Err(anyhow::Error::new(error).context("the exit read's episode lines")),
         };
         let state = self.ledger.state()?;
-        let outcomes = measure::parse_episodes(&raw, &episodes).context("the exit read's episode lines")?;
         let (k, n) = (measure::successes(&outcomes), outcomes.len() as u64);
         let index = state.exit_read.len() as u64 + 1;
         let judged = agentic_tools::acceptance::judge(o.exit_criterion, o.comparison, k, n, target, spending(o.gate.alpha, index))?;
@@ -570,7 +569,7 @@ impl<'a> Engine<'a> {
         let plan = Plan::new(&format!("look {look}"), readings, &episodes, o.executor.shards(), &o.evaluator);
         let wait = self.launch_fanout(&format!("measure look {look}"), &plan)?;
         let (mut read, shards) = match self.fan_out(round, wait, &plan, &o.evaluator)? {
-            Fanned::Done { readings, shards } => (readings.into_iter().map(|a| (a.evaluation, a.evidence)), shards),
+            Fanned::Done { readings, shards } => (readings.into_iter().map(|a| ((a.evaluation, a.evidence), a.outcomes)), shards),
             Fanned::Invalid { evidence, error } => {
                 let state = self.ledger.state()?;
                 let effect = json!({ "evidence_digest": evidence, "error": error.to_string(), "owner": "host", "looks": state.round.looks.len() });
@@ -584,11 +583,8 @@ impl<'a> Engine<'a> {
             }
         };
         let state = self.ledger.state()?;
-        let cand = read.next().context("the fan-out returned no candidate reading")?;
-        let champ = rival.as_ref().and(read.next());
-        let parse = |e: &(Evaluation, Sha256Hex)| measure::parse_episodes(&e.0.raw, &episodes).context("an assembled reading");
-        let cand_outcomes = parse(&cand)?;
-        let champ_outcomes = champ.as_ref().map(parse).transpose()?;
+        let (cand, cand_outcomes) = read.next().context("the fan-out returned no candidate reading")?;
+        let (champ, champ_outcomes) = rival.as_ref().and(read.next()).unzip();
         let order = measure::look_order(&state.run_id, block, episodes.len());
         let ordered = |outcomes: &[EpisodeOutcome]| order.iter().map(|&i| outcomes[i].success).collect::<Vec<bool>>();
         let challenger = ordered(&cand_outcomes);
