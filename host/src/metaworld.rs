@@ -24,6 +24,7 @@ use agentic_measure as measure;
 use agentic_objective::{Evaluator, ExecutorKind, Objective};
 use agentic_skills::host::SkillRun;
 use agentic_skills::runtime::Runtime;
+use agentic_tools::effect::Scope;
 use agentic_tools::invoke::{self, CallContext};
 use agentic_tools::registry::Registry;
 
@@ -117,9 +118,10 @@ impl MetaWorldBackend {
 
     /// Calls `tool` as `controller:CLASS`, recorded in the run's call log; a refusal or an
     /// unclean envelope is an error naming the tool and its reason. Returns the tool's output.
-    fn call(&self, class: &str, round: u64, tool: &str, args: Value) -> Result<Value> {
+    fn call(&self, class: &str, round: u64, tool: &str, args: Value, attempt: &Scope) -> Result<Value> {
         let t = self.registry.get(tool).with_context(|| format!("no tool {tool:?} in the registry"))?;
-        let ctx = self.context(&format!("controller:{class}"), round)?;
+        let mut ctx = self.context(&format!("controller:{class}"), round)?;
+        ctx.effects = Some(attempt.clone());
         let e = invoke::call_recorded(t, &args, &ctx, Some(&self.ledger))??;
         if let Some(why) = e.failure() {
             bail!("{tool} failed: {why}\n{}", e.stderr.text);
@@ -135,9 +137,10 @@ impl MetaWorldBackend {
     }
 
     /// Runs library skill `name` on `input` with the real tools; records its calls and outcome.
-    fn run_skill(&self, name: &str, round: u64, input: &Value) -> Result<Value> {
+    fn run_skill(&self, name: &str, round: u64, input: &Value, attempt: &Scope) -> Result<Value> {
         let entry = self.library.get(name).with_context(|| format!("no skill {name:?} in {}", self.skills_root.display()))?;
-        let ctx = self.context(&entry.caller(), round)?;
+        let mut ctx = self.context(&entry.caller(), round)?;
+        ctx.effects = Some(attempt.clone());
         let run = SkillRun { runtime: &self.runtime, registry: self.registry.clone(), ledger: Some(&self.ledger), objective: Some(&self.objective) };
         let report = run.run(entry, &std::fs::read(&entry.component_path)?, &ctx, input)?;
         report.outcome.map_err(|f| anyhow::Error::new(f).context(format!("{} failed", entry.caller())))
@@ -172,8 +175,8 @@ impl MetaWorldBackend {
     }
 
     /// The dataset a checkpoint was trained on, from its `config.dataset_digest`.
-    fn dataset_of(&self, class: &str, round: u64, champion: &str) -> Result<String> {
-        let out = self.call(class, round, "calibrator", json!({ "op": "describe", "checkpoint": champion }))?;
+    fn dataset_of(&self, class: &str, round: u64, champion: &str, attempt: &Scope) -> Result<String> {
+        let out = self.call(class, round, "calibrator", json!({ "op": "describe", "checkpoint": champion }), attempt)?;
         let digest = str_field(&out, "dataset_digest")?;
         Ok(format!("datasets/{}", agentic_core::digest::hex_of(digest)))
     }
@@ -193,10 +196,13 @@ impl Backend for MetaWorldBackend {
         if !CLASSES.contains(&skill) {
             bail!("the metaworld backend has no strategy class `{class}` (known: baseline, {})", CLASSES.join(", "));
         }
+        // One attempt at ACT: its calls take positions from 0, so a resumed attempt makes the
+        // same calls under the same keys and gets the finished ones' stored results.
+        let attempt = Scope::attempt(&self.ledger.header()?.run_id);
         let (champion_path, dataset) = match champion {
             Some(c) if class != "baseline" => {
                 let path = self.stage(scratch, "champion.npz", c)?;
-                let dataset = self.dataset_of(class, round, &path)?;
+                let dataset = self.dataset_of(class, round, &path, &attempt)?;
                 (Some(path), Some(dataset))
             }
             None if class != "baseline" => bail!("{class} needs a champion to start from"),
@@ -219,7 +225,7 @@ impl Backend for MetaWorldBackend {
         }
         let workdir = scratch.strip_prefix(&self.run_dir).unwrap_or(scratch).to_string_lossy().into_owned();
         let input = json!({ "round": round, "benchmark": self.objective.suite, "champion": champion_path, "workdir": workdir, "params": params });
-        let out = self.run_skill(skill, round, &input)?;
+        let out = self.run_skill(skill, round, &input, &attempt)?;
         let candidate = str_field(&out, "candidate")?;
         let path = agentic_objective::preflight::normalize(&self.run_dir.join(candidate));
         if !path.starts_with(agentic_objective::preflight::normalize(&self.run_dir)) {

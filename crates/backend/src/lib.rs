@@ -310,6 +310,13 @@ fn max_idle() -> usize {
     cores.max(KEEP_WARM.load(std::sync::atomic::Ordering::SeqCst))
 }
 
+/// Stops every idle worker for `config`: the next call starts a fresh process (a restart, as
+/// the conformance suite's durable-replay property needs).
+pub fn stop_idle(config: &Config) {
+    let stopped = pool().lock().expect("worker pool lock").remove(config);
+    drop(stopped);
+}
+
 /// An idle worker for `config` that is still alive (one killed from outside while idle is
 /// dropped, not reused).
 fn take_idle(config: &Config) -> Option<Worker> {

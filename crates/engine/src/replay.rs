@@ -17,7 +17,7 @@ use crate::round::{CommitKeyMaterial, Look, Phase, Reading, RunState, Score, dec
 use agentic_core::digest::Digest;
 use agentic_gate::Verdict;
 use agentic_gate::procedure::{Procedure, Progress, spending};
-use agentic_ledger::schema::{Fanout, Partial};
+use agentic_ledger::schema::{EffectRecord, Fanout, Partial};
 use agentic_ledger::{CallRecord, Counter, Event, EventKind, ExitReason, Header, Ledger, LedgerError, MeasurementRecord, QualityRecord, Receipt};
 use agentic_objective::Objective;
 
@@ -30,6 +30,7 @@ pub struct Snapshot {
     pub measurements: Vec<MeasurementRecord>,
     pub quality: Vec<QualityRecord>,
     pub calls: Vec<CallRecord>,
+    pub effects: Vec<EffectRecord>,
     pub high_water: BTreeMap<&'static str, u64>,
     pub state: RunState,
     /// The objective parsed from the exact bytes the run bound (its artifact by the bound
@@ -50,6 +51,7 @@ impl Snapshot {
             measurements: ledger.measurements()?,
             quality: ledger.quality()?,
             calls: ledger.calls()?,
+            effects: ledger.effects()?,
             high_water,
             state: ledger.state()?,
             bound_objective: bound_objective(ledger),
@@ -166,6 +168,9 @@ struct Replay<'s> {
     rounds: u64,
     generations: u64,
     receipts_seen: BTreeSet<(String, Phase)>,
+    /// Idempotency keys whose intent the log holds (with their round), and those compensated.
+    intents: BTreeMap<&'s str, u64>,
+    compensated: BTreeSet<&'s str>,
     /// Indexes built once, so replay is linear in the log: event indices by transaction,
     /// table rows by id, receipts by (key, phase), and the ids the log says it recorded.
     by_txn: std::collections::HashMap<u64, Vec<usize>>,
@@ -220,6 +225,8 @@ impl<'s> Replay<'s> {
             rounds: 0,
             generations: 0,
             receipts_seen: BTreeSet::new(),
+            intents: BTreeMap::new(),
+            compensated: BTreeSet::new(),
             by_txn: s.events.iter().enumerate().fold(std::collections::HashMap::new(), |mut m, (i, e)| {
                 m.entry(e.txn).or_insert_with(Vec::new).push(i);
                 m
@@ -358,6 +365,12 @@ impl<'s> Replay<'s> {
                     return Err(v(Invariant::LogBeforeAdvance, at(e), format!("call id {call} reused or decreased (previous {})", self.max_call)));
                 }
                 self.max_call = *call;
+                // A keyed call's intent is durable before it runs.
+                if let Some(stamp) = self.call_rows.get(call).and_then(|c| c.effect.as_ref())
+                    && !self.intents.contains_key(stamp.key.as_str())
+                {
+                    return Err(v(Invariant::CommitKeyedEffects, at(e), format!("call {call} carried key {} with no intent logged before it", stamp.key)));
+                }
                 match self.call_rows.get(call) {
                     // The record's `clean` repeats the event's (reliability reads the record).
                     Some(c) if c.tool == *tool && c.caller == *caller && c.generation == e.generation && c.clean.is_none_or(|k| k == *clean) => Ok(()),
@@ -366,6 +379,17 @@ impl<'s> Replay<'s> {
                 }
             }
             EventKind::ToolCallRefused { .. } | EventKind::SkillRan { .. } | EventKind::NeedsPerson { .. } => Ok(()),
+            EventKind::EffectIntended { key, .. } => {
+                self.intents.insert(key, e.round);
+                Ok(())
+            }
+            EventKind::EffectCompensated { key, .. } => match self.intents.get(key.as_str()) {
+                Some(_) => {
+                    self.compensated.insert(key);
+                    Ok(())
+                }
+                None => Err(v(Invariant::CommitKeyedEffects, at(e), format!("effect {key} compensated but never intended"))),
+            },
             EventKind::SkillLifecycleChanged { skill, from, to, rounds, improving } => {
                 let in_registration = self.in_txn(e, |k| matches!(k, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
                 let seen = self.skills.get(skill).copied().unwrap_or((0, 0));
@@ -653,6 +677,13 @@ impl<'s> Replay<'s> {
             Phase::CleanupComplete | Phase::RoundAdvanced => {
                 if !self.open_waits.is_empty() || r.effect.get("open_waits").and_then(Value::as_u64) != Some(0) {
                     return Err(v(Invariant::VerifiedTransitions, at(e), format!("{} with open waits {:?}", r.phase.as_str(), self.open_waits.keys().collect::<Vec<_>>())));
+                }
+                // Saga compensation: every ACT effect of a failed round was set aside.
+                if r.phase == Phase::CleanupComplete && self.round_score.as_ref().is_some_and(|sc| sc.verdict == Verdict::Error) {
+                    let round = self.round;
+                    if let Some(left) = self.s.effects.iter().find(|f| f.round == round && f.in_act && !self.compensated.contains(f.key.as_str())) {
+                        return Err(v(Invariant::CommitKeyedEffects, at(e), format!("round {round} failed but its effect {} ({}) was not compensated", left.key, left.tool)));
+                    }
                 }
                 if r.phase == Phase::RoundAdvanced {
                     self.round += 1;

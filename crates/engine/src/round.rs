@@ -38,6 +38,7 @@ use agentic_measure::signing::{self, EvaluatorProvenance};
 use agentic_measure::{self as measure, EpisodeOutcome};
 use agentic_objective::{self as objective, Objective};
 use agentic_tools::acceptance::{AcceptanceResult, Holdout};
+use agentic_tools::effect;
 
 /// The stored forms this module reads and writes live with the ledger (`ledger::schema`).
 pub use agentic_ledger::schema::{
@@ -834,7 +835,16 @@ impl<'a> Engine<'a> {
         if !state.round.waits.is_empty() {
             bail!("round {} has open waits at cleanup: {:?}", state.round.round, state.round.waits.keys().collect::<Vec<_>>());
         }
-        self.commit(state, Phase::CleanupComplete, json!({ "scratch_removed": existed, "open_waits": 0 }), |_, _| Ok(Value::Null))
+        // Saga compensation: a failed round's effects, and those of attempts ACT abandoned that
+        // its last attempt did not reuse, are set aside (moved first: idempotent on a redo).
+        let round = state.round.round;
+        let failed = state.round.score.as_ref().is_some_and(|s| s.verdict == Verdict::Error);
+        let act_generation = self.ledger.receipt(&round_key(round), Phase::Act)?.map_or(0, |r| r.generation);
+        let done = effect::compensate(&self.ledger, round, failed, act_generation).context("compensating the round's effects")?;
+        crash::boundary("cleanup.after_compensate");
+        let compensated: Vec<&str> = done.iter().map(|c| c.record.key.as_str()).collect();
+        let effect = json!({ "scratch_removed": existed, "open_waits": 0, "compensated": compensated });
+        self.commit(state, Phase::CleanupComplete, effect, |w, _| effect::record_compensations(w, round, &done).map(|_| Value::Null))
     }
 
     fn ledger_committed(&mut self, state: RunState) -> Result<()> {

@@ -41,6 +41,9 @@ pub(crate) const HIGH_WATER: TableDefinition<&str, u64> = TableDefinition::new("
 pub(crate) const CALLS: TableDefinition<u64, &[u8]> = TableDefinition::new("calls");
 pub(crate) const MEASUREMENTS: TableDefinition<u64, &[u8]> = TableDefinition::new("measurements");
 pub(crate) const TOOL_QUALITY: TableDefinition<(&str, &str), &[u8]> = TableDefinition::new("tool_quality");
+/// Effect records by idempotency key (`EffectRecord`); absent in ledgers written before keys
+/// existed, which read as empty.
+pub(crate) const EFFECTS: TableDefinition<&str, &[u8]> = TableDefinition::new("effects");
 
 const STATE_KEY: &str = "run";
 
@@ -207,6 +210,23 @@ pub enum EventKind {
         pairs: String,
         progress: Option<Box<agentic_gate::procedure::Progress>>,
     },
+    /// The durable intent of an effectful call, written before the call runs (`effects[key]`
+    /// holds the record it opened or updated).
+    EffectIntended {
+        key: String,
+        tool: String,
+        caller: String,
+        position: u64,
+        fingerprint: Sha256Hex,
+    },
+    /// CLEANUP_COMPLETE compensated an effect of a round that failed, or of an attempt the round
+    /// abandoned: its products were moved under `orphaned/` (`moved`) and are never reused.
+    EffectCompensated {
+        key: String,
+        tool: String,
+        moved: Vec<String>,
+        reason: String,
+    },
     /// A tool call was refused before anything ran.
     ToolCallRefused {
         tool: String,
@@ -309,6 +329,9 @@ pub struct CallRecord {
     /// it was stored, which `CallRecord::clean` then judges from the fields above.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clean: Option<bool>,
+    /// The idempotency key the call carried, and whether its result was a replay.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub effect: Option<schema::EffectStamp>,
 }
 
 impl CallRecord {
@@ -382,7 +405,8 @@ pub enum LedgerError {
 impl LedgerError {
     /// A storage failure, or [`LedgerError::NoSpace`] when the disk is full. (redb's errors
     /// expose no `source`, so the OS error is recognised by the code `std::io::Error` prints.)
-    fn storage(e: impl std::fmt::Display) -> Self {
+    /// A storage failure, or [`LedgerError::NoSpace`] when it says the disk is full.
+    pub fn storage(e: impl std::fmt::Display) -> Self {
         let reason = e.to_string();
         if out_of_space(&reason) { LedgerError::NoSpace { path: PathBuf::new(), reason } } else { LedgerError::Storage(reason) }
     }
@@ -479,6 +503,7 @@ impl Ledger {
                 w.txn.open_table(TOOL_QUALITY).map_err(LedgerError::storage)?;
                 w.txn.open_table(RECEIPTS).map_err(LedgerError::storage)?;
                 w.txn.open_table(HIGH_WATER).map_err(LedgerError::storage)?;
+                w.txn.open_table(EFFECTS).map_err(LedgerError::storage)?;
                 w.append(
                     0,
                     EventKind::RunCreated {
@@ -603,6 +628,24 @@ impl Ledger {
     /// All call records, in id order.
     pub fn calls(&self) -> Result<Vec<CallRecord>> {
         self.all(CALLS)
+    }
+
+    /// The effect record under an idempotency key.
+    pub fn effect(&self, key: &str) -> Result<Option<schema::EffectRecord>> {
+        self.read(|r| match r.open_table(EFFECTS) {
+            Ok(t) => t.get(key).map_err(LedgerError::storage)?.map(|v| decode(v.value())).transpose(),
+            Err(redb::TableError::TableDoesNotExist(_)) => Ok(None),
+            Err(e) => Err(LedgerError::storage(e)),
+        })
+    }
+
+    /// Every effect record, in key order (none in a ledger written before keys existed).
+    pub fn effects(&self) -> Result<Vec<schema::EffectRecord>> {
+        self.read(|r| match r.open_table(EFFECTS) {
+            Ok(t) => t.iter().map_err(LedgerError::storage)?.map(|e| decode(e.map_err(LedgerError::storage)?.1.value())).collect(),
+            Err(redb::TableError::TableDoesNotExist(_)) => Ok(Vec::new()),
+            Err(e) => Err(LedgerError::storage(e)),
+        })
     }
 
     /// The quality record of one tool on one benchmark.
@@ -743,6 +786,24 @@ impl Writer {
     pub fn put_call(&mut self, c: &CallRecord) -> Result<()> {
         let bytes = serde_json::to_vec(c).expect("calls serialize");
         self.txn.open_table(CALLS).map_err(LedgerError::storage)?.insert(c.call_id, bytes.as_slice()).map_err(LedgerError::storage)?;
+        Ok(())
+    }
+
+    /// The effect record under `key`, as this transaction sees it.
+    pub fn effect(&self, key: &str) -> Result<Option<schema::EffectRecord>> {
+        let t = self.txn.open_table(EFFECTS).map_err(LedgerError::storage)?;
+        t.get(key).map_err(LedgerError::storage)?.map(|v| decode(v.value())).transpose()
+    }
+
+    /// Every effect record, as this transaction sees them.
+    pub fn effects(&self) -> Result<Vec<schema::EffectRecord>> {
+        let t = self.txn.open_table(EFFECTS).map_err(LedgerError::storage)?;
+        t.iter().map_err(LedgerError::storage)?.map(|e| decode(e.map_err(LedgerError::storage)?.1.value())).collect()
+    }
+
+    pub fn put_effect(&mut self, e: &schema::EffectRecord) -> Result<()> {
+        let bytes = serde_json::to_vec(e).expect("effects serialize");
+        self.txn.open_table(EFFECTS).map_err(LedgerError::storage)?.insert(e.key.as_str(), bytes.as_slice()).map_err(LedgerError::storage)?;
         Ok(())
     }
 

@@ -407,6 +407,82 @@ impl CommitKeyMaterial {
     }
 }
 
+/// The material an effect's idempotency key is derived from, in canonical JSON (see
+/// `docs/ledger-format.md`): the run, the round, who called, the effect type (the tool) and the
+/// call's position among that caller's calls of that tool in the round.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct EffectKeyMaterial {
+    pub v: u32,
+    pub run_id: String,
+    pub round: u64,
+    pub caller: String,
+    pub effect_type: String,
+    pub position: u64,
+}
+
+impl EffectKeyMaterial {
+    /// The key's byte form's version: bumping it changes every key.
+    pub const VERSION: u32 = 1;
+
+    /// `sha256:` + hex sha256 of the material's canonical JSON.
+    pub fn key(&self) -> Sha256Hex {
+        digest::canonical_sha256(self)
+    }
+}
+
+/// How a tool keeps the effect contract (`effects.contract` in its descriptor).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Contract {
+    /// The backend dedups by key: it stores each result under its key before answering.
+    Keyed,
+    /// The tool keeps no keys: the host writes the intent, replays a finished call from its own
+    /// record, and sets aside what an interrupted call left before running it again.
+    #[default]
+    Guarded,
+}
+
+/// What a call record says about the key it carried.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct EffectStamp {
+    pub key: String,
+    pub position: u64,
+    pub contract: Contract,
+    /// The result is a stored one: nothing ran again.
+    pub replayed: bool,
+}
+
+/// One effect (the `effects` table, keyed by its idempotency key): opened by the first intent,
+/// updated by each later intent and by the receipt, closed by compensation.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct EffectRecord {
+    pub key: String,
+    pub tool: String,
+    pub caller: String,
+    pub round: u64,
+    pub position: u64,
+    pub contract: Contract,
+    /// Canonical sha256 of the call's arguments (after defaults).
+    pub fingerprint: Sha256Hex,
+    /// The newest generation that has used the key: an older one is fenced off.
+    pub newest_generation: u64,
+    /// The call record of the finished call (a clean one), once there is one.
+    pub receipt: Option<u64>,
+    /// What the finished call made, run-relative (its declared products).
+    #[serde(default)]
+    pub products: Vec<String>,
+    /// A guarded tool's output (and stdout), which the host replays.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stored: Option<Value>,
+    /// The products were set aside (the round failed, or an abandoned attempt made them).
+    #[serde(default)]
+    pub compensated: bool,
+    /// Made by a round's ACT (the backend or its skill), whose effects the round compensates;
+    /// not by a person or an agent (CLI, MCP).
+    #[serde(default)]
+    pub in_act: bool,
+}
+
 /// Why ACT produced no candidate: the failure's class (a skill's: `out_of_fuel`, `deadline`,
 /// `memory`, `trap`, `skill`, ...; anything else: `backend`) and the whole message.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]

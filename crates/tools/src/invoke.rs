@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use sha2::{Digest as _, Sha256};
 
+use crate::effect::{self, Contract, EffectStamp, Intent, KeyRefusal, Meta, ORPHANED_DIR};
 use crate::registry::{Invoke, Tool};
 use agentic_backend::CallEnd;
 use agentic_backend::protocol::Outcome;
@@ -53,6 +54,9 @@ pub struct CallContext {
     /// Backend workers the call may use at once (a tool that declares `invoke.split` runs as
     /// that many parts); 1 outside a run, the objective's `executor.workers` under it.
     pub workers: usize,
+    /// Where the call's idempotency key comes from; every call recorded in a run has one (a
+    /// call outside any run has none and carries no key).
+    pub effects: Option<crate::effect::Scope>,
 }
 
 /// A flag a caller raises to stop a call in flight (an MCP `notifications/cancelled`): the
@@ -123,6 +127,9 @@ pub struct Envelope {
     /// A Python tool's exception (`Kind: message`; the traceback is in stderr) or a worker crash.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// The idempotency key the call carried, and whether the answer was a stored one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub effect: Option<EffectStamp>,
 }
 
 impl Envelope {
@@ -160,11 +167,24 @@ pub enum Refusal {
     #[error("tool {tool}: {reason}")]
     /// Its episode seeds meet the evaluation pool or the acceptance holdout.
     EpisodeSeeds { tool: String, reason: String },
+    #[error("tool {tool}: {refusal}")]
+    /// Its idempotency key was used with other arguments, by a newer generation, or compensated.
+    Key { tool: String, refusal: KeyRefusal },
+    #[error("argument {arg} = {value:?} is under {ORPHANED_DIR}/: a compensated effect's product is never reused")]
+    Orphaned { arg: String, value: String },
 }
 
-/// Validates, renders and runs one call. A tool that is not invocable (the evaluator) is
-/// refused: only the host's own measurement runs it, through [`execute_for_host`].
+/// Validates, renders and runs one call (carrying no key). A tool that is not invocable (the
+/// evaluator) is refused: only the host's own measurement runs it, through [`execute_for_host`].
 pub fn call(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Refusal> {
+    let args = admitted(tool, args, ctx)?;
+    let rendered = render_call(tool, &args, ctx)?;
+    Ok(run_rendered(tool, &args, ctx, rendered, None))
+}
+
+/// The arguments of a call the host may run: an invocable tool, defaults applied, episode seeds
+/// clear of the evaluation pool and the holdout.
+fn admitted(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Value, Refusal> {
     let d = &tool.descriptor;
     if !d.invocable {
         return Err(Refusal::NotInvocable { tool: d.name.clone(), reason: d.reason.clone().unwrap_or_default() });
@@ -173,7 +193,7 @@ pub fn call(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Re
     if let Some(reason) = ctx.guard.as_ref().and_then(|g| g.refuses(crate::episode_args::tasks_named(&args).as_deref(), &spans)) {
         return Err(Refusal::EpisodeSeeds { tool: d.name.clone(), reason });
     }
-    execute_normalised(tool, args, ctx)
+    Ok(args)
 }
 
 /// `args` with the schema's defaults applied and its episode-seed arguments in canonical form,
@@ -187,17 +207,37 @@ fn normalised(tool: &Tool, args: &Value) -> Result<(Value, Vec<crate::episode_ar
 /// (`run_evaluator`) is its one caller, which the host's architecture test checks, so no CLI,
 /// MCP or skill path can reach an evaluator descriptor.
 pub fn execute_for_host(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Refusal> {
-    execute_normalised(tool, normalised(tool, args)?.0, ctx)
+    let args = normalised(tool, args)?.0;
+    let rendered = render_call(tool, &args, ctx)?;
+    Ok(run_rendered(tool, &args, ctx, rendered, None))
 }
 
-/// Validates, renders and runs arguments [`normalised`] already prepared.
-fn execute_normalised(tool: &Tool, args: Value, ctx: &CallContext) -> Result<Envelope, Refusal> {
+/// [`call`] under an explicit key (its fingerprint taken from the arguments after defaults, as
+/// for every key), with no ledger: how the conformance suite drives a backend's side of the
+/// contract directly.
+pub fn call_with_key(tool: &Tool, args: &Value, ctx: &CallContext, meta: &Meta) -> Result<Envelope, Refusal> {
+    let args = admitted(tool, args, ctx)?;
+    let rendered = render_call(tool, &args, ctx)?;
+    let meta = Meta { fingerprint: digest::canonical_sha256(&args).into(), ..meta.clone() };
+    Ok(run_rendered(tool, &args, ctx, rendered, Some(&meta)))
+}
+
+/// A call ready to run: a Python entry point with its resolved arguments, or an argv.
+enum Rendered {
+    Python { entry: String, resolved: Map<String, Value> },
+    Argv(Vec<String>),
+}
+
+/// Validates and renders arguments [`normalised`] already prepared: run-path arguments resolved
+/// inside the run directory (and never under `orphaned/`), the argv checked against the allowlist.
+fn render_call(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Rendered, Refusal> {
     let d = &tool.descriptor;
-    let problems: Vec<Problem> = tool.args_validator.iter_errors(&args).map(|e| Problem::new(arg_field(e.instance_path().as_str()), e.to_string())).collect();
+    let problems: Vec<Problem> = tool.args_validator.iter_errors(args).map(|e| Problem::new(arg_field(e.instance_path().as_str()), e.to_string())).collect();
     if !problems.is_empty() {
         return Err(Refusal::InvalidArgs { tool: d.name.clone(), problems });
     }
     let mut values: Map<String, Value> = args.as_object().cloned().unwrap_or_default();
+    let root = preflight::normalize(&ctx.run_dir);
     for name in tool.run_path_args() {
         let resolve = |v: &str| {
             // An empty value names no path (a fresh start, not the run directory itself).
@@ -205,10 +245,13 @@ fn execute_normalised(tool: &Tool, args: Value, ctx: &CallContext) -> Result<Env
                 return Ok(Value::String(String::new()));
             }
             let resolved = preflight::normalize(&ctx.run_dir.join(v));
-            match resolved.starts_with(preflight::normalize(&ctx.run_dir)) {
-                true => Ok(Value::String(resolved.to_string_lossy().into_owned())),
-                false => Err(Refusal::PathEscape { arg: name.clone(), value: v.to_string(), run_dir: ctx.run_dir.clone() }),
+            if !resolved.starts_with(&root) {
+                return Err(Refusal::PathEscape { arg: name.clone(), value: v.to_string(), run_dir: ctx.run_dir.clone() });
             }
+            if resolved.starts_with(root.join(ORPHANED_DIR)) {
+                return Err(Refusal::Orphaned { arg: name.clone(), value: v.to_string() });
+            }
+            Ok(Value::String(resolved.to_string_lossy().into_owned()))
         };
         let resolved = match values.get(&name) {
             Some(Value::String(v)) => resolve(v)?,
@@ -219,7 +262,7 @@ fn execute_normalised(tool: &Tool, args: Value, ctx: &CallContext) -> Result<Env
     }
     let template = match &d.invoke {
         Invoke::Argv { argv } => argv.clone(),
-        Invoke::Python { python, .. } => return Ok(run_python(tool, &args, ctx, python, &Value::Object(values))),
+        Invoke::Python { python, .. } => return Ok(Rendered::Python { entry: python.clone(), resolved: values }),
     };
     values.insert(crate::registry::TOOL_DIR.to_string(), Value::String(tool.dir().to_string_lossy().into_owned()));
     let argv = render(&template, &values).map_err(|p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] })?;
@@ -228,7 +271,21 @@ fn execute_normalised(tool: &Tool, args: Value, ctx: &CallContext) -> Result<Env
     {
         return Err(Refusal::NotAllowed { tool: d.name.clone(), exe: argv[0].clone() });
     }
-    Ok(run(tool, &args, ctx, argv))
+    Ok(Rendered::Argv(argv))
+}
+
+/// Runs a rendered call; a keyed one carries `meta` (a Python tool gets it as `_effect`, an argv
+/// tool as `AGENTIC_EFFECT_*` environment variables).
+fn run_rendered(tool: &Tool, args: &Value, ctx: &CallContext, rendered: Rendered, meta: Option<&Meta>) -> Envelope {
+    match rendered {
+        Rendered::Python { entry, mut resolved } => {
+            if let Some(m) = meta {
+                resolved.insert(effect::META_ARG.to_string(), serde_json::to_value(m).expect("a key serialises"));
+            }
+            run_python(tool, args, ctx, &entry, &Value::Object(resolved), meta)
+        }
+        Rendered::Argv(argv) => run(tool, args, ctx, argv, meta),
+    }
 }
 
 /// Applies the top-level `default`s of an object schema to missing keys.
@@ -302,6 +359,7 @@ fn base_envelope(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>
         output: None,
         output_error: None,
         error: None,
+        effect: None,
     }
 }
 
@@ -312,11 +370,14 @@ fn not_launched(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>,
     e
 }
 
-fn run(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>) -> Envelope {
+fn run(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>, meta: Option<&Meta>) -> Envelope {
     let started_us = now_us();
     let started = Instant::now();
     let mut cmd = Command::new(&argv[0]);
     cmd.args(&argv[1..]).current_dir(&ctx.run_dir).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
+    if let Some(m) = meta {
+        cmd.env("AGENTIC_EFFECT_KEY", &m.key).env("AGENTIC_EFFECT_FINGERPRINT", &m.fingerprint).env("AGENTIC_EFFECT_GENERATION", m.generation.to_string()).env("AGENTIC_EFFECT_STORE", &m.store);
+    }
     let mut child = match cmd.spawn() {
         Ok(c) => c,
         Err(e) => {
@@ -378,7 +439,7 @@ fn run(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>) -> Envel
 /// of stdout (checked against the output schema like any tool's); an exception becomes exit
 /// code 1 with its traceback in stderr and `error`; a worker crash keeps its exit code or
 /// signal; a timeout kills the worker. Progress is drawn on stderr when it is a terminal.
-fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolved: &Value) -> Envelope {
+fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolved: &Value, meta: Option<&Meta>) -> Envelope {
     let started_us = now_us();
     let config = tool.worker_config().expect("python tools have a worker config");
     let bar = indicatif::ProgressBar::new(0).with_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg}").expect("valid template")).with_prefix(tool.name().to_string());
@@ -423,8 +484,10 @@ fn run_python(tool: &Tool, args: &Value, ctx: &CallContext, entry: &str, resolve
     let mut stderr = finished.stderr;
     let mut stdout = Vec::new();
     match finished.end {
-        CallEnd::Answered(Outcome::Ok(value)) => {
+        CallEnd::Answered(Outcome::Ok(mut value)) => {
             e.exit_code = Some(0);
+            let replayed = effect::take_replay_marker(&mut value);
+            e.effect = meta.map(|m| EffectStamp { key: m.key.clone(), position: 0, contract: Contract::Keyed, replayed });
             stdout = serde_json::to_vec(&value).expect("values serialise");
         }
         CallEnd::Answered(Outcome::Exception { kind, message, traceback }) => {
@@ -500,26 +563,73 @@ fn capture(mut r: impl Read + Send + 'static, cap: usize) -> std::thread::JoinHa
 }
 
 /// [`call`], with its outcome recorded in `ledger` when there is one: an envelope as a call
-/// record, a refusal as a `tool_call_refused` event. The outer error is a failure to record.
+/// record, a refusal as a `tool_call_refused` event. Under an effect scope the call carries an
+/// idempotency key: its intent is durable before it runs ([`effect::intend`]), a keyed tool's
+/// backend gets the key, a guarded tool's finished call is replayed from the ledger, and a clean
+/// call's record is the key's receipt. The outer error is a failure to record.
 pub fn call_recorded(tool: &Tool, args: &Value, ctx: &CallContext, ledger: Option<&Ledger>) -> agentic_ledger::Result<Result<Envelope, Refusal>> {
-    match call(tool, args, ctx) {
-        Ok(mut envelope) => {
-            if let Some(l) = ledger {
-                record(l, &mut envelope)?;
-            }
-            Ok(Ok(envelope))
+    let prepared = admitted(tool, args, ctx).and_then(|args| Ok((render_call(tool, &args, ctx)?, args)));
+    let (rendered, args) = match prepared {
+        Ok(p) => p,
+        Err(refusal) => return refused(ledger, ctx, tool, refusal),
+    };
+    let (Some(l), Some(scope)) = (ledger, &ctx.effects) else {
+        let mut envelope = run_rendered(tool, &args, ctx, rendered, None);
+        if let Some(l) = ledger {
+            record(l, &mut envelope, &tool.descriptor.effects)?;
         }
-        Err(refusal) => {
-            if let Some(l) = ledger {
-                record_refusal(l, ctx, tool.name(), &refusal)?;
+        return Ok(Ok(envelope));
+    };
+    let d = &tool.descriptor;
+    let fingerprint = digest::canonical_sha256(&args);
+    let mut envelope = match effect::intend(l, scope, d.name.as_str(), &d.effects, &ctx.caller, ctx.round, ctx.generation, &fingerprint, &args)? {
+        Err(refusal) => return refused(ledger, ctx, tool, Refusal::Key { tool: d.name.clone(), refusal }),
+        Ok(Intent::Replay { stamp, stored }) => replayed(tool, &args, ctx, stamp, &stored),
+        Ok(Intent::Run { meta, stamp, set_aside }) => {
+            if !set_aside.is_empty() {
+                let moved = effect::set_aside(&ctx.run_dir, &meta.key, &set_aside).map_err(agentic_ledger::LedgerError::storage)?;
+                l.write(ctx.generation, |w| {
+                    let kind = EventKind::EffectCompensated { key: meta.key.clone(), tool: d.name.clone(), moved: moved.clone(), reason: "an interrupted call left it; the call runs again".into() };
+                    w.append(ctx.round, kind).map(|_| ())
+                })?;
             }
-            Ok(Err(refusal))
+            let keyed = (d.effects.contract == Contract::Keyed).then_some(&meta);
+            let mut envelope = run_rendered(tool, &args, ctx, rendered, keyed);
+            let replayed = envelope.effect.as_ref().is_some_and(|e| e.replayed);
+            envelope.effect = Some(EffectStamp { replayed, ..stamp });
+            envelope
         }
-    }
+    };
+    record(l, &mut envelope, &d.effects)?;
+    Ok(Ok(envelope))
 }
 
-/// Appends the call to the run's call log (record + event, one transaction) and sets `call_id`.
-pub fn record(ledger: &Ledger, envelope: &mut Envelope) -> agentic_ledger::Result<u64> {
+/// Records `refusal` when there is a ledger, and returns it as the call's outcome.
+fn refused(ledger: Option<&Ledger>, ctx: &CallContext, tool: &Tool, refusal: Refusal) -> agentic_ledger::Result<Result<Envelope, Refusal>> {
+    if let Some(l) = ledger {
+        record_refusal(l, ctx, tool.name(), &refusal)?;
+    }
+    Ok(Err(refusal))
+}
+
+/// The envelope of a guarded tool's finished call, from what the host stored at its receipt.
+fn replayed(tool: &Tool, args: &Value, ctx: &CallContext, stamp: EffectStamp, stored: &Value) -> Envelope {
+    let mut e = base_envelope(tool, args, ctx, vec![format!("replayed: {}", stamp.key)], now_us());
+    e.exit_code = Some(0);
+    e.stdout = stream_of(stored.get("stdout").and_then(Value::as_str).unwrap_or_default().as_bytes(), ctx.output_cap);
+    e.output = stored.get("output").filter(|o| !o.is_null()).cloned();
+    e.effect = Some(stamp);
+    e
+}
+
+/// Appends the call to the run's call log (record + event, one transaction) and sets `call_id`;
+/// a clean call that carried a key is that key's receipt, with the products it made (`effects`).
+pub fn record(ledger: &Ledger, envelope: &mut Envelope, effects: &effect::Effects) -> agentic_ledger::Result<u64> {
+    let receipt = envelope.effect.as_ref().filter(|_| envelope.clean()).map(|stamp| {
+        let products = effect::products(effects, &envelope.args, envelope.output.as_ref(), ledger.run_dir());
+        let stored = (stamp.contract == Contract::Guarded).then(|| serde_json::json!({ "stdout": envelope.stdout.text, "output": envelope.output }));
+        (stamp.key.clone(), products, stored)
+    });
     let id = ledger.write(envelope.generation, |w| {
         let id = w.next(Counter::Call)?;
         w.put_call(&CallRecord {
@@ -539,7 +649,11 @@ pub fn record(ledger: &Ledger, envelope: &mut Envelope) -> agentic_ledger::Resul
             stdout_digest: envelope.stdout.digest.clone(),
             stderr_digest: envelope.stderr.digest.clone(),
             clean: Some(envelope.clean()),
+            effect: envelope.effect.clone(),
         })?;
+        if let Some((key, products, stored)) = &receipt {
+            effect::receipt(w, key, id, products.clone(), stored.clone())?;
+        }
         w.append(envelope.round, EventKind::ToolCalled { call: id, tool: envelope.tool.clone(), caller: envelope.caller.clone(), clean: envelope.clean() })?;
         Ok(id)
     })?;
@@ -572,6 +686,7 @@ impl CallContext {
             progress: None,
             ray: None,
             workers: 1,
+            effects: None,
         }
     }
 

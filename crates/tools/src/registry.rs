@@ -121,6 +121,10 @@ pub struct Descriptor {
     /// Hints only; never trusted.
     #[serde(default)]
     pub annotations: Value,
+    /// How the tool keeps the effect contract, and what a call makes (`[effects]`; absent:
+    /// guarded by the host, with no declared products).
+    #[serde(default)]
+    pub effects: crate::effect::Effects,
 }
 
 /// An admitted tool: its descriptor plus what the host derived from it.
@@ -289,6 +293,18 @@ fn semantic_rejections(file: &Path, d: &Descriptor) -> Vec<(String, String)> {
         }
         if split.merge.split([':', '.']).next() != python.split([':', '.']).next() {
             problems.push(("invoke.split.merge".to_string(), format!("{:?} is not in the entry point's package; the merge must ship with the tool", split.merge)));
+        }
+    }
+    let run_paths: Vec<String> = properties(&d.args_schema).filter(|(_, p)| p.get("x-run-path") == Some(&Value::Bool(true))).map(|(k, _)| k.clone()).collect();
+    for (i, product) in d.effects.products.iter().enumerate() {
+        let fine = match product.split_once('.') {
+            // Without an output schema there is nothing to check the field against.
+            Some(("output", f)) => d.output_schema.as_ref().is_none_or(|o| properties(o).any(|(k, _)| k == f) || o.get("required").and_then(Value::as_array).is_some_and(|r| r.iter().any(|x| x == f))),
+            Some(("args", a)) => run_paths.iter().any(|r| r == a),
+            _ => false,
+        };
+        if !fine {
+            problems.push((format!("effects.products[{i}]"), format!("{product:?} names no output field of output_schema (`output.FIELD`) and no run-path argument (`args.NAME`)")));
         }
     }
     if let Invoke::Python { python, path, .. } = &d.invoke {

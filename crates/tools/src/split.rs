@@ -46,6 +46,8 @@ pub fn parts<'t>(tool: &'t Tool, resolved: &Value, workers: usize, run_dir: &Pat
         let dir = dirs.path().join(format!("part-{i}"));
         std::fs::create_dir(&dir)?;
         let mut part = resolved.clone();
+        // A part is computation only: the call's key belongs to the merge, which makes the effect.
+        part.as_object_mut().map(|o| o.remove(crate::effect::META_ARG));
         part[split.over.as_str()] = Value::Array(items[i * items.len() / n..(i + 1) * items.len() / n].to_vec());
         part[PART_DIR] = json!(dir);
         args.push(part);
@@ -57,6 +59,16 @@ pub fn parts<'t>(tool: &'t Tool, resolved: &Value, workers: usize, run_dir: &Pat
 /// all; progress is the parts' summed. Returns how the call ended, as one call would.
 pub fn run(config: &Config, entry: &str, parts: &Parts<'_>, cwd: &Path, timeout: Duration, on_progress: &mut (dyn FnMut(&Progress) + Send), stop: &(dyn Fn() -> bool + Sync)) -> Finished {
     let began = Instant::now();
+    // A keyed call whose effect is done already is answered by its merge's store, without parts.
+    if parts.call.get(crate::effect::META_ARG).is_some() {
+        let mut call = parts.call.clone();
+        call[crate::effect::META_ARG]["probe"] = json!(true);
+        let probe = agentic_backend::call(config, &parts.split.merge, &json!({ "args": call, "parts": [] }), cwd, timeout, &mut Hooks { on_progress: &mut |_| {}, stop });
+        match &probe.end {
+            CallEnd::Answered(Outcome::Ok(v)) if v.get(crate::effect::META_ARG).and_then(Value::as_str) == Some(crate::effect::ABSENT) => {}
+            _ => return probe,
+        }
+    }
     let shared = Mutex::new((vec![(0u64, 0u64); parts.args.len()], on_progress));
     let done: Vec<Finished> = std::thread::scope(|scope| {
         let handles: Vec<_> = parts

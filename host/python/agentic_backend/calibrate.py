@@ -8,13 +8,15 @@ states of a few episodes and compares its actions with the environment's action 
 
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 
-from . import checkpoint, dataset, policy, suite
+from . import checkpoint, dataset, effects, policy, suite
 
 
+@effects.keyed
 def main(args):
     op = args.get("op", "stats")
     if op == "stats":
@@ -26,7 +28,9 @@ def main(args):
         store = Path(args.get("store", "calibration"))
         store.mkdir(parents=True, exist_ok=True)
         path = store / f"{digest.removeprefix('sha256:')}.json"
-        path.write_bytes(data)
+        tmp = store / f".writing-{digest.removeprefix('sha256:')}-{os.getpid()}"
+        tmp.write_bytes(data)
+        effects.publish(tmp, path)  # visible once the call's receipt is durable
         return {"stats": str(path), "digest": digest, "frames": int(len(obs))}
     if op == "describe":
         _, config = checkpoint.load(args["checkpoint"])

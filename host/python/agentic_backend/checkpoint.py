@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import effects
+
 
 def file_digest(path):
     return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -42,7 +44,7 @@ def save(arrays, config, store):
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.rename(tmp, final)
+        effects.publish(tmp, final)  # visible once the call's receipt is durable
     return str(final), digest
 
 

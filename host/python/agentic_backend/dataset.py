@@ -25,6 +25,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from . import effects
+
 FPS = 80  # MetaWorld steps at 12.5 ms (frame_skip 5 x 2.5 ms)
 OBS_DIM, ACT_DIM = 39, 4
 # The part of MetaWorld's observation that describes the world rather than the robot: the two
@@ -82,10 +84,8 @@ def write(episodes, store, provenance):
         _write_layout(tmp, episodes, provenance)
         digest = tree_digest(tmp)
         final = store / digest.removeprefix("sha256:")
-        if final.exists():
-            shutil.rmtree(tmp)  # same content already stored: content addressing makes this a no-op
-        else:
-            os.rename(tmp, final)
+        # Visible once the call's receipt is durable; the same content stored already is a no-op.
+        effects.publish(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -203,6 +203,7 @@ def arrays(path):
     return obs, act
 
 
+@effects.keyed
 def main(args):
     """The dataset editor: merge, filter, subsample or append relabelled episodes.
 

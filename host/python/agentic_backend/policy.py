@@ -6,7 +6,7 @@ MetaWorld's [-1, 1]^4.
 
 import numpy as np
 
-from . import checkpoint, dataset, progress, suite
+from . import checkpoint, dataset, effects, progress, suite
 
 
 class Mlp:
@@ -87,6 +87,7 @@ def seeds_of(args, key="seeds"):
     return [int(s) for s in seeds]
 
 
+@effects.keyed
 def main(args):
     """args: op (act|rollout), checkpoint; act: task, observation; rollout: tasks, seeds,
     relabel (write the visited states with expert labels as a dataset, for DAgger), store."""
@@ -117,6 +118,7 @@ def main(args):
     return _rollout_output(episodes, success, args)
 
 
+@effects.keyed_merge
 def merge(m):
     """The split rollout's output: the parts' episodes in order, as the unsplit call returns them."""
     episodes, success, count = [], {}, 0

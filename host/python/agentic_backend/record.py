@@ -3,9 +3,10 @@
 Demonstration seeds default to 100000 and up, far from the evaluation seeds objectives use.
 """
 
-from . import dataset, progress, suite
+from . import dataset, effects, progress, suite
 
 
+@effects.keyed
 def main(args):
     """args: tasks (or suite), episodes (per task), seed_start, store, successful_only. With
     `_part_dir` (the host split the call over tasks) the episodes are left there for `merge`."""
@@ -30,6 +31,7 @@ def main(args):
     return _write(episodes, success, args)
 
 
+@effects.keyed_merge
 def merge(m):
     """The split call's output: every part's episodes in order, written as the unsplit call writes them."""
     episodes, success = [], {}

@@ -8,7 +8,7 @@ continues the step count, Adam's moments and the normalisation of the checkpoint
 
 import numpy as np
 
-from . import checkpoint, dataset, progress
+from . import checkpoint, dataset, effects, progress
 
 BATCH = 256
 
@@ -39,6 +39,7 @@ def _grads(p, x, y):
     return loss, g
 
 
+@effects.keyed
 def main(args):
     """args: dataset, steps, width, lr, seed, resume (checkpoint or ""), store."""
     steps = int(args.get("steps", 3000))

@@ -371,7 +371,9 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: Option<&Path>, run: Op
     }
     if let Some(l) = &ledger {
         ctx.generation = l.high_water(agentic_ledger::Counter::Generation)?;
-        ctx.round = l.state()?.round.round;
+        let state = l.state()?;
+        ctx.round = state.round.round;
+        ctx.effects = Some(agentic_tools::effect::Scope::durable(&state.run_id));
     }
     let rt = runtime()?;
     let bytes = std::fs::read(&component)?;

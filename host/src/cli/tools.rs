@@ -63,6 +63,25 @@ pub enum ToolsCommand {
         #[command(flatten)]
         scope: Scope,
     },
+    /// Run the effect contract's eight-property conformance suite against a keyed tool that
+    /// follows the suite's effect protocol (docs/effects.md); exit 1 if any property fails.
+    Conformance {
+        /// The tool under test (a descriptor in --tools).
+        name: String,
+        /// The descriptor folder.
+        #[arg(long)]
+        tools: PathBuf,
+        /// Operations in the randomized history (with random kills).
+        #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+        history: u64,
+        /// Crash injections between claim and apply, each followed by a retry (0: none).
+        #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
+        crashes: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// What a scope resolves to.
@@ -137,6 +156,21 @@ impl Resolved {
 
 pub fn run(cmd: ToolsCommand) -> Result<i32> {
     match cmd {
+        ToolsCommand::Conformance { name, tools, history, crashes, seed, json } => {
+            let registry = load_registry(&tools, None)?;
+            let tool = registry.get(&name).ok_or_else(|| super::BadInput(format!("no tool {name:?} in {} (rejected: {:?})", tools.display(), registry.rejected)))?;
+            if tool.descriptor.effects.contract != agentic_tools::effect::Contract::Keyed {
+                return Err(super::BadInput(format!("{name}: effects.contract is not `keyed`; the suite tests a backend that keeps keys itself")).into());
+            }
+            let options = agentic_tools::conformance::Options { history: history as usize, crashes, seed };
+            let report = agentic_tools::conformance::run(tool, &options)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", agentic_tools::conformance::render(&report));
+            }
+            Ok(if report.passed() { 0 } else { 1 })
+        }
         ToolsCommand::List { scope, json } => {
             let r = scope.resolve(false)?;
             let rows: Vec<Value> = r.registry.tools().map(|t| r.summary(t)).collect::<Result<_>>()?;
@@ -230,6 +264,7 @@ fn call(name: &str, args: &str, dir: Option<&Path>, scope: &Scope) -> Result<i32
         }
         ctx.generation = l.high_water(agentic_ledger::Counter::Generation)?;
         ctx.round = state.round.round;
+        ctx.effects = Some(agentic_tools::effect::Scope::durable(&state.run_id));
     }
     let envelope = invoke::call_recorded(tool, &args, &ctx, r.ledger.as_ref())??;
     println!("{}", serde_json::to_string_pretty(&envelope)?);

@@ -190,7 +190,9 @@ fn quality(server: &Server, tool: &Tool, benchmark: &str) -> Result<agentic_tool
 pub fn context(server: &Server, caller: &str) -> Result<CallContext> {
     let mut ctx = CallContext::new(caller, &server.run_dir).under(&server.loaded.objective);
     ctx.generation = server.ledger.high_water(Counter::Generation)?;
-    ctx.round = server.ledger.state()?.round.round;
+    let state = server.ledger.state()?;
+    ctx.round = state.round.round;
+    ctx.effects = Some(agentic_tools::effect::Scope::durable(&state.run_id));
     Ok(ctx)
 }
 

@@ -1,0 +1,274 @@
+//! Effects that happen once: the idempotency key the host derives for every effectful call made
+//! in a run, the durable intent written before the call, the receipt after it, and the saga
+//! compensation of a round that failed.
+//!
+//! The key is the host's, never the caller's: the canonical sha256 of (run, round, caller,
+//! effect type, position), where the position counts the caller's calls of that tool in the
+//! round ([`Positions`]). Within ACT the count restarts with each attempt, so a skill resumed
+//! after a kill makes the same calls under the same keys and gets the stored results; from the
+//! MCP server and the CLI each call takes a new position. The fingerprint is the canonical sha256
+//! of the arguments after defaults; the generation travels with the key as its fencing token.
+//!
+//! Guarantees: no effectful call in a run starts before its intent is durable (a full disk
+//! refuses the call, nothing runs); a key reused with other arguments, or by a generation older
+//! than the newest that used it, is refused before anything runs; a `keyed` tool's backend gets
+//! the key as `_effect` and keeps the contract itself (docs/effects.md); a `guarded` tool's
+//! finished call is replayed from the host's own record, and what an interrupted one left at its
+//! declared products is set aside under `orphaned/` before it runs again.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+pub use agentic_ledger::schema::{Contract, EffectKeyMaterial, EffectRecord, EffectStamp};
+use agentic_ledger::{EventKind, Ledger, Writer};
+
+/// The argument a keyed Python tool gets its [`Meta`] in.
+pub const META_ARG: &str = "_effect";
+/// What a keyed backend's replayed answer carries under [`META_ARG`] (removed by the host).
+pub const REPLAYED: &str = "replayed";
+/// A probe's answer under [`META_ARG`] when the key has no finished effect.
+pub const ABSENT: &str = "absent";
+
+/// Removes a replayed answer's marker; whether it was there.
+pub fn take_replay_marker(output: &mut Value) -> bool {
+    match output.as_object_mut() {
+        Some(o) if o.get(META_ARG).and_then(Value::as_str) == Some(REPLAYED) => o.remove(META_ARG).is_some(),
+        _ => false,
+    }
+}
+
+/// The folder (under the run) where a keyed backend keeps its store.
+pub const STORE_DIR: &str = "effects";
+/// The folder (under the run) where set-aside products go; nothing under it is ever an argument.
+pub const ORPHANED_DIR: &str = "orphaned";
+
+/// What a descriptor declares about its effects (`[effects]`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Effects {
+    #[serde(default)]
+    pub contract: Contract,
+    /// What a call makes, as `output.FIELD` (a path in the output) or `args.NAME` (a run-path
+    /// argument): compensation sets these aside.
+    #[serde(default)]
+    pub products: Vec<String>,
+}
+
+/// How calls take their positions in a round.
+#[derive(Debug, Clone)]
+pub enum Positions {
+    /// Counted from 0 for each (caller, tool) in this attempt at ACT.
+    Attempt(Arc<Mutex<HashMap<(String, String), u64>>>),
+    /// The next unused position of (round, caller, tool) in the ledger: every call is new.
+    Durable,
+}
+
+/// Where a call's key comes from: the run and how positions are counted.
+#[derive(Debug, Clone)]
+pub struct Scope {
+    pub run_id: String,
+    pub positions: Positions,
+}
+
+impl Scope {
+    /// The scope of one attempt at a round's ACT (the backend's and its skill's calls).
+    pub fn attempt(run_id: &str) -> Self {
+        Scope { run_id: run_id.to_string(), positions: Positions::Attempt(Default::default()) }
+    }
+
+    /// The scope of calls a person or an agent makes (CLI, MCP): each takes a fresh position.
+    pub fn durable(run_id: &str) -> Self {
+        Scope { run_id: run_id.to_string(), positions: Positions::Durable }
+    }
+}
+
+/// The key a call carries to a keyed backend (`args._effect`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Meta {
+    pub key: String,
+    pub fingerprint: String,
+    pub generation: u64,
+    pub effect_type: String,
+    /// The backend's store folder (`RUN/effects`).
+    pub store: PathBuf,
+    /// Conformance tests only: the point at which the backend kills itself.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crash: Option<String>,
+    /// Ask for the stored result without running (`{"_effect": "absent"}` when there is none).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub probe: bool,
+}
+
+/// What the intent found, and so what the call does.
+#[derive(Debug, Clone)]
+pub enum Intent {
+    /// Run it (a keyed tool with `meta`; a guarded one after setting aside `set_aside`).
+    Run { meta: Meta, stamp: EffectStamp, set_aside: Vec<String> },
+    /// A guarded tool's finished call: the host's stored output is the answer.
+    Replay { stamp: EffectStamp, stored: Value },
+}
+
+/// Why the host refused a key before anything ran.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum KeyRefusal {
+    #[error("idempotency key {key} was used with other arguments (fingerprint {was}, now {now}); nothing ran")]
+    Conflict { key: String, was: String, now: String },
+    #[error("idempotency key {key}: generation {generation} is older than generation {newest}, which has used the key; nothing ran")]
+    Stale { key: String, generation: u64, newest: u64 },
+    #[error("idempotency key {key} belongs to an effect that was compensated; nothing ran")]
+    Compensated { key: String },
+}
+
+/// Writes the durable intent of a call of `tool` (its `effects`) by `caller` at `generation` in
+/// `round` with arguments of canonical digest `fingerprint`, in one transaction, and says what
+/// the call does. The outer error is a failure to record (nothing ran).
+#[allow(clippy::too_many_arguments)]
+pub fn intend(ledger: &Ledger, scope: &Scope, tool: &str, effects: &Effects, caller: &str, round: u64, generation: u64, fingerprint: &str, args: &Value) -> agentic_ledger::Result<Result<Intent, KeyRefusal>> {
+    let attempt_position = match &scope.positions {
+        Positions::Attempt(counts) => {
+            let mut counts = counts.lock().expect("positions lock");
+            let n = counts.entry((caller.to_string(), tool.to_string())).or_insert(0);
+            *n += 1;
+            Some(*n - 1)
+        }
+        Positions::Durable => None,
+    };
+    let run_dir = ledger.run_dir().to_path_buf();
+    let store = run_dir.join(STORE_DIR);
+    let in_act = attempt_position.is_some();
+    ledger.write(generation, |w| {
+        let position = match attempt_position {
+            Some(p) => p,
+            None => w.effects()?.iter().filter(|r| r.round == round && r.caller == caller && r.tool == tool).map(|r| r.position + 1).max().unwrap_or(0),
+        };
+        let material = EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: scope.run_id.clone(), round, caller: caller.to_string(), effect_type: tool.to_string(), position };
+        let key = String::from(material.key());
+        let mut record = match w.effect(&key)? {
+            Some(r) if r.fingerprint != fingerprint => return Ok(Err(KeyRefusal::Conflict { key, was: r.fingerprint.to_string(), now: fingerprint.to_string() })),
+            Some(r) if r.newest_generation > generation => return Ok(Err(KeyRefusal::Stale { key, generation, newest: r.newest_generation })),
+            Some(r) if r.compensated => return Ok(Err(KeyRefusal::Compensated { key })),
+            Some(r) => r,
+            None => EffectRecord {
+                key: key.clone(),
+                tool: tool.to_string(),
+                caller: caller.to_string(),
+                round,
+                position,
+                contract: effects.contract,
+                fingerprint: fingerprint.into(),
+                newest_generation: generation,
+                receipt: None,
+                products: Vec::new(),
+                stored: None,
+                compensated: false,
+                in_act,
+            },
+        };
+        record.newest_generation = generation;
+        let stamp = EffectStamp { key: key.clone(), position, contract: effects.contract, replayed: false };
+        let intent = match (effects.contract, record.receipt, &record.stored) {
+            (Contract::Guarded, Some(_), Some(stored)) => Intent::Replay { stamp: EffectStamp { replayed: true, ..stamp }, stored: stored.clone() },
+            (Contract::Guarded, None, _) if w.effect(&key)?.is_some() => Intent::Run { meta: meta(&key, fingerprint, generation, tool, &store), stamp, set_aside: arg_products(effects, args, &run_dir) },
+            _ => Intent::Run { meta: meta(&key, fingerprint, generation, tool, &store), stamp, set_aside: Vec::new() },
+        };
+        w.append(round, EventKind::EffectIntended { key: key.clone(), tool: tool.to_string(), caller: caller.to_string(), position, fingerprint: fingerprint.into() })?;
+        w.put_effect(&record)?;
+        Ok(Ok(intent))
+    })
+}
+
+fn meta(key: &str, fingerprint: &str, generation: u64, tool: &str, store: &Path) -> Meta {
+    Meta { key: key.to_string(), fingerprint: fingerprint.to_string(), generation, effect_type: tool.to_string(), store: store.to_path_buf(), crash: None, probe: false }
+}
+
+/// The existing paths an interrupted guarded call's `args.NAME` products name.
+fn arg_products(effects: &Effects, args: &Value, run_dir: &Path) -> Vec<String> {
+    effects.products.iter().filter_map(|p| p.strip_prefix("args.")).filter_map(|name| args.get(name).and_then(Value::as_str)).filter(|p| !p.is_empty() && run_dir.join(p).exists()).map(str::to_owned).collect()
+}
+
+/// The run-relative products a finished call made: its declared `output.FIELD`s and `args.NAME`s.
+pub fn products(effects: &Effects, args: &Value, output: Option<&Value>, run_dir: &Path) -> Vec<String> {
+    let relative = |p: &str| {
+        let path = Path::new(p);
+        path.strip_prefix(run_dir).unwrap_or(path).to_string_lossy().into_owned()
+    };
+    effects
+        .products
+        .iter()
+        .filter_map(|p| match p.split_once('.') {
+            Some(("output", f)) => output.and_then(|o| o.get(f)).and_then(Value::as_str),
+            Some(("args", a)) => args.get(a).and_then(Value::as_str),
+            _ => None,
+        })
+        .filter(|p| !p.is_empty())
+        .map(relative)
+        .collect()
+}
+
+/// The receipt of a clean call under its key, in the transaction that records the call: the
+/// call record's id, its products and (for a guarded tool) what the host replays.
+pub fn receipt(w: &mut Writer, key: &str, call: u64, products: Vec<String>, stored: Option<Value>) -> agentic_ledger::Result<()> {
+    let Some(mut record) = w.effect(key)? else { return Ok(()) };
+    record.receipt = Some(call);
+    record.products = products;
+    record.stored = stored;
+    w.put_effect(&record)
+}
+
+/// Moves each run-relative `path` that exists to `orphaned/<key>/path`; returns those that are
+/// there now.
+pub fn set_aside(run_dir: &Path, key: &str, paths: &[String]) -> std::io::Result<Vec<String>> {
+    let folder = run_dir.join(ORPHANED_DIR).join(agentic_core::digest::hex_of(key));
+    let mut moved = Vec::new();
+    for p in paths {
+        let (from, to) = (run_dir.join(p), folder.join(p));
+        if from.exists() {
+            std::fs::create_dir_all(to.parent().unwrap_or(&folder))?;
+            std::fs::rename(&from, &to)?;
+        }
+        // Moved now, or by an earlier try that a kill stopped before it was recorded.
+        if to.exists() {
+            moved.push(p.clone());
+        }
+    }
+    Ok(moved)
+}
+
+/// One effect compensation decided: the record and the products it sets aside.
+#[derive(Debug, Clone)]
+pub struct Compensation {
+    pub record: EffectRecord,
+    pub moved: Vec<String>,
+    pub reason: String,
+}
+
+/// Compensates round `round`'s ACT effects: all of them when the round `failed`, otherwise those
+/// no call of `final_generation` (the attempt whose ACT finished) used. A product another effect,
+/// not compensated, also made is kept. Moves happen here (idempotent: a product already moved is
+/// skipped); [`record_compensations`] writes them in the phase's transaction.
+pub fn compensate(ledger: &Ledger, round: u64, failed: bool, final_generation: u64) -> std::io::Result<Vec<Compensation>> {
+    let records = ledger.effects().map_err(std::io::Error::other)?;
+    let chosen: Vec<&EffectRecord> = records.iter().filter(|r| r.round == round && r.in_act && !r.compensated && (failed || r.newest_generation < final_generation)).collect();
+    let kept: Vec<&str> = records.iter().filter(|r| !r.compensated && !chosen.iter().any(|c| c.key == r.key)).flat_map(|r| r.products.iter().map(String::as_str)).collect();
+    let reason = if failed { "the round failed" } else { "an abandoned attempt made it" };
+    chosen
+        .into_iter()
+        .map(|r| {
+            let paths: Vec<String> = r.products.iter().filter(|p| !kept.contains(&p.as_str())).cloned().collect();
+            Ok(Compensation { moved: set_aside(ledger.run_dir(), &r.key, &paths)?, record: r.clone(), reason: reason.to_string() })
+        })
+        .collect()
+}
+
+/// Records compensations: one `effect_compensated` event each, and the records closed.
+pub fn record_compensations(w: &mut Writer, round: u64, done: &[Compensation]) -> agentic_ledger::Result<()> {
+    for c in done {
+        w.append(round, EventKind::EffectCompensated { key: c.record.key.clone(), tool: c.record.tool.clone(), moved: c.moved.clone(), reason: c.reason.clone() })?;
+        w.put_effect(&EffectRecord { compensated: true, ..c.record.clone() })?;
+    }
+    Ok(())
+}
