@@ -237,7 +237,9 @@ fn fencing(h: &Harness, _: &Options) -> Result<String, String> {
 
 /// Keys of near-identical material are distinct, and each runs its own effect.
 fn key_isolation(h: &Harness, _: &Options) -> Result<String, String> {
-    let m = |run: &str, round, caller: &str, effect: &str, position| EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: run.into(), round, caller: caller.into(), effect_type: effect.into(), position }.key();
+    let m = |run: &str, round, caller: &str, effect: &str, position| {
+        EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: run.into(), round, caller: caller.into(), effect_type: effect.into(), position }.key()
+    };
     let keys = [m("r", 1, "a", "bc", 0), m("r", 1, "ab", "c", 0), m("r1", 1, "a", "bc", 0), m("r", 11, "a", "bc", 0), m("r", 1, "a", "bc", 10), m("r", 1, "a\"", "bc", 0)];
     let distinct: std::collections::BTreeSet<_> = keys.iter().collect();
     if distinct.len() != keys.len() {

@@ -127,7 +127,17 @@ pub enum KeyRefusal {
 /// `round` with arguments of canonical digest `fingerprint`, in one transaction, and says what
 /// the call does. The outer error is a failure to record (nothing ran).
 #[allow(clippy::too_many_arguments)]
-pub fn intend(ledger: &Ledger, scope: &Scope, tool: &str, effects: &Effects, caller: &str, round: u64, generation: u64, fingerprint: &str, args: &Value) -> agentic_ledger::Result<Result<Intent, KeyRefusal>> {
+pub fn intend(
+    ledger: &Ledger,
+    scope: &Scope,
+    tool: &str,
+    effects: &Effects,
+    caller: &str,
+    round: u64,
+    generation: u64,
+    fingerprint: &str,
+    args: &Value,
+) -> agentic_ledger::Result<Result<Intent, KeyRefusal>> {
     let attempt_position = match &scope.positions {
         Positions::Attempt(counts) => {
             let mut counts = counts.lock().expect("positions lock");
@@ -172,7 +182,9 @@ pub fn intend(ledger: &Ledger, scope: &Scope, tool: &str, effects: &Effects, cal
         let stamp = EffectStamp { key: key.clone(), position, contract: effects.contract, replayed: false };
         let intent = match (effects.contract, record.receipt, &record.stored) {
             (Contract::Guarded, Some(_), Some(stored)) => Intent::Replay { stamp: EffectStamp { replayed: true, ..stamp }, stored: stored.clone() },
-            (Contract::Guarded, None, _) if w.effect(&key)?.is_some() => Intent::Run { meta: meta(&key, fingerprint, generation, tool, &store), stamp, set_aside: arg_products(effects, args, &run_dir) },
+            (Contract::Guarded, None, _) if w.effect(&key)?.is_some() => {
+                Intent::Run { meta: meta(&key, fingerprint, generation, tool, &store), stamp, set_aside: arg_products(effects, args, &run_dir) }
+            }
             _ => Intent::Run { meta: meta(&key, fingerprint, generation, tool, &store), stamp, set_aside: Vec::new() },
         };
         w.append(round, EventKind::EffectIntended { key: key.clone(), tool: tool.to_string(), caller: caller.to_string(), position, fingerprint: fingerprint.into() })?;
@@ -187,7 +199,14 @@ fn meta(key: &str, fingerprint: &str, generation: u64, tool: &str, store: &Path)
 
 /// The existing paths an interrupted guarded call's `args.NAME` products name.
 fn arg_products(effects: &Effects, args: &Value, run_dir: &Path) -> Vec<String> {
-    effects.products.iter().filter_map(|p| p.strip_prefix("args.")).filter_map(|name| args.get(name).and_then(Value::as_str)).filter(|p| !p.is_empty() && run_dir.join(p).exists()).map(str::to_owned).collect()
+    effects
+        .products
+        .iter()
+        .filter_map(|p| p.strip_prefix("args."))
+        .filter_map(|name| args.get(name).and_then(Value::as_str))
+        .filter(|p| !p.is_empty() && run_dir.join(p).exists())
+        .map(str::to_owned)
+        .collect()
 }
 
 /// The run-relative products a finished call made: its declared `output.FIELD`s and `args.NAME`s.

@@ -155,7 +155,7 @@ fn every_call_is_recorded_and_reliability_is_derived_from_the_log() {
     c.generation = 1;
     for tool in ["echo", "echo", "missing"] {
         let mut e = invoke::call(reg.get(tool).unwrap(), &json!({ "value": "v" }), &c).unwrap_or_else(|_| invoke::call(reg.get(tool).unwrap(), &json!({}), &c).unwrap());
-        invoke::record(&ledger, &mut e).unwrap();
+        invoke::record(&ledger, &mut e, &Default::default()).unwrap();
         assert!(e.call_id.is_some());
     }
     let refusal = invoke::call(reg.get("echo").unwrap(), &json!({}), &c).unwrap_err();

@@ -9,6 +9,7 @@ mod cli;
 mod common;
 #[cfg(feature = "failpoints")]
 mod crash;
+mod effects;
 mod fanout;
 mod fuzz;
 mod gate_cli;

@@ -108,7 +108,7 @@ fn each_of_the_six_tools_runs_for_real_on_the_quick_suite() {
 }
 
 /// A metaworld objective over `tasks` with `seeds` evaluation seeds and `rounds` rounds.
-fn objective_in(dir: &Path, tasks: &str, seeds: u64, rounds: u64) -> PathBuf {
+pub(crate) fn objective_in(dir: &Path, tasks: &str, seeds: u64, rounds: u64) -> PathBuf {
     let n = tasks.split(',').count() as u64 * seeds;
     let text = format!(
         "run_dir: runs/mw\nsuite: quick\nbackend: metaworld\ntools: {}\nskills: {}\nmetric: success_rate\ncomparison: \">=\"\ntarget: 0.99\nevaluator: {{ tool: evaluator }}\ntasks: {tasks}\nseeds: {{ start: 0, count: {seeds} }}\nepisodes: {n}\ngate: {{ rule: fixed, alpha: 0.05, margin: 1.5 }}\nstagnation_rounds: 2\nexplore_skills: [continue-training, collect-demos, dagger-relabel]\nbudget: {{ max_rounds: {rounds}, max_episodes: 100000, max_wall_time_s: 3600 }}\nallowed_executables: [python]\n",

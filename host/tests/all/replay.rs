@@ -44,7 +44,7 @@ fn edit_receipt(s: &mut Snapshot, seq: usize, f: impl Fn(&mut Receipt)) {
 }
 
 /// Removes an event and renumbers the rest so only the intended invariant breaks.
-fn remove_event(s: &mut Snapshot, seq: usize) {
+pub(crate) fn remove_event(s: &mut Snapshot, seq: usize) {
     s.events.remove(seq);
     for (i, e) in s.events.iter_mut().enumerate() {
         e.seq = i as u64;

@@ -212,6 +212,7 @@ fn reliability_uses_the_envelopes_definition_of_clean() {
         stdout_digest: "sha256:o".into(),
         stderr_digest: "sha256:e".into(),
         clean,
+        effect: None,
     };
     let calls = [call(0, Some(true)), call(0, Some(false)), call(1, Some(false)), call(0, None), call(2, None)];
     let (ok, n, _) = reliability(&calls).unwrap();
