@@ -291,3 +291,105 @@ pub fn record_compensations(w: &mut Writer, round: u64, done: &[Compensation]) -
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agentic_core::digest;
+    use agentic_ledger::Header;
+    use agentic_ledger::schema::RunState;
+    use serde_json::json;
+
+    /// The byte form documented in docs/ledger-format.md; changing it changes every stored key
+    /// and every backend store's keys with it.
+    #[test]
+    fn effect_key_byte_form_is_pinned() {
+        let m = EffectKeyMaterial { v: 1, run_id: "run-1".into(), round: 3, caller: "skill:collect-demos@sha256:ab".into(), effect_type: "trainer".into(), position: 2 };
+        let bytes = String::from_utf8(digest::canonical_json(&m)).unwrap();
+        assert_eq!(bytes, r#"{"caller":"skill:collect-demos@sha256:ab","effect_type":"trainer","position":2,"round":3,"run_id":"run-1","v":1}"#);
+        assert_eq!(m.key(), digest::sha256(bytes.as_bytes()));
+        assert_eq!(m.key(), "sha256:070cda21fc89375327536c3fb9e6567a85899b5150ae70bcfc101f38d49c4e03");
+    }
+
+    fn ledger(dir: &Path) -> Ledger {
+        let header = Header { run_id: "run-1".into(), objective_digest: Default::default(), objective_path: "o.yaml".into(), format_version: agentic_ledger::FORMAT_VERSION, key_fingerprint: None };
+        Ledger::create(dir, &header, &Value::Null, &RunState::new("run-1".into(), Default::default())).unwrap()
+    }
+
+    fn guarded() -> Effects {
+        Effects { contract: Contract::Guarded, products: vec!["args.out".into(), "output.made".into()] }
+    }
+
+    /// A clean call's record, as `invoke::record` writes it.
+    fn finish(l: &Ledger, key: &str, stored: Value) {
+        l.write(1, |w| receipt(w, key, 1, vec!["out".into()], Some(stored))).unwrap();
+    }
+
+    fn run_of(i: Intent) -> (Meta, EffectStamp, Vec<String>) {
+        match i {
+            Intent::Run { meta, stamp, set_aside } => (meta, stamp, set_aside),
+            other => panic!("expected a run, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_resumed_attempt_replays_a_finished_guarded_call_and_sets_aside_an_interrupted_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let l = ledger(dir.path());
+        let args = json!({ "out": "out" });
+        let fp = digest::canonical_sha256(&args);
+        let intend_in = |scope: &Scope, generation| intend(&l, scope, "t", &guarded(), "skill:s", 0, generation, &fp, &args).unwrap().unwrap();
+        // Attempt 1: position 0 finishes; position 1 is interrupted after making `out`.
+        let first = Scope::attempt("run-1");
+        let (a, _, aside) = run_of(intend_in(&first, 1));
+        assert!(aside.is_empty());
+        finish(&l, &a.key, json!({ "stdout": "{\"made\":\"x\"}", "output": { "made": "x" } }));
+        let (b, stamp, _) = run_of(intend_in(&first, 1));
+        assert_eq!((stamp.position, stamp.replayed), (1, false));
+        std::fs::write(dir.path().join("out"), b"half").unwrap();
+        // Attempt 2 (a new generation): the same positions, so the same keys.
+        let second = Scope::attempt("run-1");
+        match intend_in(&second, 2) {
+            Intent::Replay { stamp, stored } => assert_eq!((stamp.key.as_str(), stamp.replayed, &stored["output"]["made"]), (a.key.as_str(), true, &json!("x"))),
+            other => panic!("a finished guarded call replays: {other:?}"),
+        }
+        let (again, _, aside) = run_of(intend_in(&second, 2));
+        assert_eq!((again.key.as_str(), aside), (b.key.as_str(), vec!["out".to_string()]));
+        assert_eq!(set_aside(dir.path(), &b.key, &["out".into()]).unwrap(), vec!["out".to_string()]);
+        assert!(!dir.path().join("out").exists() && dir.path().join(ORPHANED_DIR).join(digest::hex_of(&b.key)).join("out").is_file());
+        // A redo of the move (a kill before it was recorded) reports it moved, and moves nothing.
+        assert_eq!(set_aside(dir.path(), &b.key, &["out".into()]).unwrap(), vec!["out".to_string()]);
+        // Generation 1 is fenced off now that generation 2 used the keys.
+        let stale = intend(&l, &Scope::attempt("run-1"), "t", &guarded(), "skill:s", 0, 1, &fp, &args).unwrap();
+        assert!(matches!(stale, Err(KeyRefusal::Stale { generation: 1, newest: 2, .. })), "{stale:?}");
+    }
+
+    #[test]
+    fn a_key_reused_with_other_arguments_is_a_conflict_and_durable_positions_never_repeat() {
+        let dir = tempfile::tempdir().unwrap();
+        let l = ledger(dir.path());
+        let keyed = Effects { contract: Contract::Keyed, products: vec![] };
+        let (a, b) = (json!({ "x": 1 }), json!({ "x": 2 }));
+        let (fa, fb) = (digest::canonical_sha256(&a), digest::canonical_sha256(&b));
+        intend(&l, &Scope::attempt("run-1"), "t", &keyed, "c", 0, 1, &fa, &a).unwrap().unwrap();
+        let conflict = intend(&l, &Scope::attempt("run-1"), "t", &keyed, "c", 0, 1, &fb, &b).unwrap();
+        assert!(matches!(conflict, Err(KeyRefusal::Conflict { .. })), "{conflict:?}");
+        // Durable positions: each call a new one, whatever the arguments.
+        let durable = Scope::durable("run-1");
+        let positions: Vec<u64> = (0..3).map(|_| run_of(intend(&l, &durable, "t", &keyed, "mcp", 0, 1, &fa, &a).unwrap().unwrap()).1.position).collect();
+        assert_eq!(positions, vec![0, 1, 2]);
+        let intents = l.events().unwrap().iter().filter(|e| matches!(e.kind, EventKind::EffectIntended { .. })).count();
+        assert_eq!(intents, 4, "every intent that was not refused is in the log");
+    }
+
+    #[test]
+    fn products_are_read_from_the_declared_fields_and_made_run_relative() {
+        let run = Path::new("/runs/r");
+        let fx = Effects { contract: Contract::Keyed, products: vec!["output.dataset".into(), "args.out".into(), "output.missing".into()] };
+        let got = products(&fx, &json!({ "out": "/runs/r/ckpt/a" }), Some(&json!({ "dataset": "/runs/r/datasets/d" })), run);
+        assert_eq!(got, vec!["datasets/d".to_string(), "ckpt/a".to_string()]);
+        let mut out = json!({ "x": 1, "_effect": "replayed" });
+        assert!(take_replay_marker(&mut out) && out == json!({ "x": 1 }));
+        assert!(!take_replay_marker(&mut json!({ "_effect": "other" })));
+    }
+}

@@ -156,7 +156,7 @@ const MODULE_FLOORS: &[(&str, &[&[&str]])] = &[
     ("agentic-engine", &[&["replay", "report", "scripted"], &["round"], &["fanout"], &["notebook"]]),
     ("agentic-skills", &[&["fixture", "host"], &["runtime"]]),
     ("agentic-measure", &[&["verify"], &["signing"]]),
-    ("agentic-tools", &[&["invoke"], &["split"], &["registry"], &["episode_args"], &["acceptance"]]),
+    ("agentic-tools", &[&["conformance"], &["invoke"], &["split"], &["registry"], &["effect", "episode_args"], &["acceptance"]]),
     ("agentic-gate", &[&["study"], &["procedure"], &["bootstrap", "config", "sequential"]]),
     ("agentic-core", &[&["artifacts"], &["crash", "digest", "document", "episodes"]]),
 ];

@@ -186,6 +186,13 @@ fn the_python_sdk_drives_a_session_and_a_full_round_on_the_real_backend() {
     assert!(trainer.cancelled && trainer.exit_code.is_none(), "{trainer:?}");
     assert!(trainer.ended_us - trainer.started_us < 30_000_000, "killed promptly, not run to its 1,000,000 steps");
     assert!(calls.iter().any(|c| c.caller.starts_with("skill:collect-demos@sha256:") && c.tool == "recorder"), "the round's skill drove the real recorder");
+    // Every call through the server carries a key; the agent's own calls each a fresh one; the
+    // cancelled trainer's key has no receipt (a retry would run it).
+    assert!(calls.iter().all(|c| c.effect.is_some()), "{calls:?}");
+    let mcp: Vec<&str> = calls.iter().filter(|c| c.caller == "mcp").map(|c| c.effect.as_ref().unwrap().key.as_str()).collect();
+    assert_eq!(mcp.iter().collect::<std::collections::BTreeSet<_>>().len(), mcp.len(), "{mcp:?}");
+    let key = &trainer.effect.as_ref().unwrap().key;
+    assert_eq!(ledger.effect(key).unwrap().unwrap().receipt, None);
     drop(ledger);
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
