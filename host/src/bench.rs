@@ -130,10 +130,24 @@ fn invoke_overhead(calls: usize, json: bool) -> Result<i32> {
     let tool = reg.get("nop").context("benchmark tool")?;
     let ctx = agentic_tools::invoke::CallContext::new("bench", dir.path());
     let args = serde_json::json!({});
+    // A run's ledger for the recorded calls: unkeyed, and keyed (the intent's extra transaction).
+    let run = dir.path().join("run");
+    let header =
+        agentic_ledger::Header { run_id: "bench".into(), objective_digest: Default::default(), objective_path: String::new(), format_version: agentic_ledger::FORMAT_VERSION, key_fingerprint: None };
+    let ledger = agentic_ledger::Ledger::create(&run, &header, &serde_json::Value::Null, &agentic_ledger::schema::RunState::new("bench".into(), Default::default()))?;
+    let mut keyed_ctx = agentic_tools::invoke::CallContext::new("bench", &run);
+    keyed_ctx.effects = Some(agentic_tools::effect::Scope::durable("bench"));
+    let (mut recorded, mut keyed) = (Vec::new(), Vec::new());
     let mut bare = Vec::new();
     let mut piped = Vec::new();
     let mut pipeline = Vec::new();
     for _ in 0..calls {
+        let t = Instant::now();
+        agentic_tools::invoke::call_recorded(tool, &args, &ctx, Some(&ledger))??;
+        recorded.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        agentic_tools::invoke::call_recorded(tool, &args, &keyed_ctx, Some(&ledger))??;
+        keyed.push(t.elapsed().as_secs_f64() * 1e3);
         let t = Instant::now();
         Command::new("/bin/true").arg("1").status()?;
         bare.push(t.elapsed().as_secs_f64() * 1e3);
@@ -149,12 +163,16 @@ fn invoke_overhead(calls: usize, json: bool) -> Result<i32> {
     }
     let (b50, p50, c50) = (quantile(&mut bare, 0.5), quantile(&mut piped, 0.5), quantile(&mut pipeline, 0.5));
     let (b90, c90) = (quantile(&mut bare, 0.9), quantile(&mut pipeline, 0.9));
+    let (r50, k50, k90) = (quantile(&mut recorded, 0.5), quantile(&mut keyed, 0.5), quantile(&mut keyed, 0.9));
     let out = serde_json::json!({
         "calls": calls,
         "bare_spawn_ms": { "p50": b50, "p90": b90 },
         "spawn_with_captured_output_ms": { "p50": p50 },
         "pipeline_ms": { "p50": c50, "p90": c90 },
         "added_p50_ms": c50 - b50,
+        "recorded_ms": { "p50": r50 },
+        "recorded_with_key_ms": { "p50": k50, "p90": k90 },
+        "key_added_p50_ms": k50 - r50,
     });
     if json {
         println!("{out}");
@@ -163,6 +181,7 @@ fn invoke_overhead(calls: usize, json: bool) -> Result<i32> {
             "{calls} calls of /bin/true: bare spawn p50 {b50:.3} ms (p90 {b90:.3}); with captured output p50 {p50:.3} ms; full pipeline p50 {c50:.3} ms (p90 {c90:.3}); added p50 {:.3} ms",
             c50 - b50
         );
+        eprintln!("recorded in a run's ledger p50 {r50:.3} ms; with its idempotency key (intent + receipt) p50 {k50:.3} ms (p90 {k90:.3}); the key adds p50 {:.3} ms", k50 - r50);
     }
     Ok(0)
 }

@@ -27,6 +27,9 @@ use agentic_core::digest::{self, Sha256Hex};
 use agentic_ledger::{CallRecord, Counter, EventKind, Ledger, now_us};
 use agentic_objective::{Problem, field_path, preflight};
 
+/// Arguments only the host sets: a call that names one is refused.
+pub const RESERVED_ARGS: &[&str] = &[effect::META_ARG, crate::split::PART_DIR];
+
 /// Default cap on captured bytes per stream.
 pub const OUTPUT_CAP: usize = 64 * 1024;
 
@@ -200,6 +203,10 @@ fn admitted(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Value, Refus
 /// and the spans of seeds they name.
 fn normalised(tool: &Tool, args: &Value) -> Result<(Value, Vec<crate::episode_args::Span>), Refusal> {
     let d = &tool.descriptor;
+    // The host's own arguments: no caller may choose a key, a store or a part's folder.
+    if let Some(name) = args.as_object().and_then(|a| a.keys().find(|k| RESERVED_ARGS.contains(&k.as_str()))) {
+        return Err(Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![Problem::new(format!("args.{name}"), "is reserved for the host".to_string())] });
+    }
     crate::episode_args::normalise(&d.args_schema, &with_defaults(&d.args_schema, args)).map_err(|p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] })
 }
 

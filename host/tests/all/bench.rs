@@ -24,7 +24,9 @@ fn resume_builds_ledgers_past_the_autopilots_dead_end_and_times_them() {
 #[test]
 fn invoke_and_registry_benchmarks_run_small() {
     let invoke = json(&["bench", "invoke", "--calls", "5"]);
-    assert!(invoke.is_object(), "{invoke}");
+    assert!(invoke["recorded_with_key_ms"]["p50"].as_f64().unwrap() > 0.0, "{invoke}");
+    let report = json(&["tools", "conformance", "conformance", "--tools", "tests/fixtures/tools-conformance", "--history", "4", "--crashes", "6"]);
+    assert_eq!(report["crashes"]["injected"], 6, "{report}");
     let registry = json(&["bench", "registry", "--tools", "20", "--lookups", "100"]);
     assert!(registry.is_object(), "{registry}");
 }

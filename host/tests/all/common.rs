@@ -35,3 +35,18 @@ pub fn serve_workers_from_the_binary() {
     // SAFETY: every caller sets the same value, once, through this Once; no test reads it before.
     ONCE.call_once(|| unsafe { std::env::set_var(agentic_backend::WORKER_BIN_ENV, env!("CARGO_BIN_EXE_agentic-robot")) });
 }
+
+/// Runs `c` with every file the process writes limited to `limit` bytes: past it a write fails
+/// with EFBIG (SIGXFSZ is ignored), which is how a full disk reaches the host.
+pub fn output_with_file_limit(mut c: std::process::Command, limit: u64) -> std::process::Output {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        c.pre_exec(move || {
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            let lim = libc::rlimit { rlim_cur: limit, rlim_max: limit };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) == 0 { Ok(()) } else { Err(std::io::Error::last_os_error()) }
+        });
+    }
+    c.output().unwrap()
+}

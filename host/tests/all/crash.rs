@@ -227,21 +227,10 @@ fn sigkill_at_random_instants_loses_and_duplicates_nothing() {
     assert_eq!((tally.lost, tally.duplicated), (0, 0));
 }
 
-/// Runs `args` with every file the process writes limited to `limit` bytes: past it a write
-/// fails with EFBIG (SIGXFSZ is ignored), which is how a full disk reaches the host.
 fn run_with_file_limit(args: &[&str], limit: u64) -> std::process::Output {
-    use std::os::unix::process::CommandExt;
     let mut c = Command::new(BIN);
     c.args(args).env_remove("FAILPOINTS");
-    // SAFETY: only async-signal-safe calls between fork and exec.
-    unsafe {
-        c.pre_exec(move || {
-            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
-            let lim = libc::rlimit { rlim_cur: limit, rlim_max: limit };
-            if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) == 0 { Ok(()) } else { Err(std::io::Error::last_os_error()) }
-        });
-    }
-    c.output().unwrap()
+    common::output_with_file_limit(c, limit)
 }
 
 /// A full disk at any point of a campaign: the host stops with an error that says so (never a

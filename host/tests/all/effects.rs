@@ -46,8 +46,12 @@ fn the_real_backend_passes_all_eight_and_each_broken_one_fails_its_own() {
     for (tool, property) in
         [("broken-racy", "dedup"), ("broken-eager", "crash-windows"), ("broken-blind", "fingerprint-conflict"), ("broken-unfenced", "fencing"), ("broken-error-caching", "error-policy")]
     {
-        let (code, report) = conformance(tool, &[]);
+        let (code, report) = conformance(tool, &["--crashes", "12"]);
         assert_eq!((code, failed(&report)), (1, vec![property.to_string()]), "{tool}: {report:#}");
+        // The tally sees what a backend that applies before its receipt repeats: a kill after the
+        // effect and one during the receipt, twice each.
+        let duplicates = report["crashes"]["duplicates"].as_u64().unwrap();
+        assert_eq!(duplicates, if tool == "broken-eager" { 4 } else { 0 }, "{tool}: {:#}", report["crashes"]);
     }
 }
 
@@ -190,6 +194,18 @@ fn cli_calls_in_a_run_take_fresh_keys() {
     assert_ne!(stamps[0].key, stamps[1].key);
     let intents = ledger.events().unwrap().iter().filter(|e| matches!(e.kind, EventKind::EffectIntended { .. })).count();
     assert_eq!(intents, 2);
+    let events = ledger.event_count().unwrap();
     drop(ledger);
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+    // No caller chooses a key (or a store, or a part's folder).
+    let out = common::bin().args(["tools", "call", "echo", "--run", run.to_str().unwrap(), "--tools", tools.to_str().unwrap(), "--args", r#"{"value":"v","_effect":{"key":"k"}}"#]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("args._effect: is reserved for the host"), "{}", String::from_utf8_lossy(&out.stderr));
+    // On a full disk the intent cannot be written, so the call does not run and nothing is lost.
+    let mut c = Command::new(BIN);
+    c.args(["tools", "call", "echo", "--run", run.to_str().unwrap(), "--tools", tools.to_str().unwrap(), "--args", r#"{"value":"v"}"#]);
+    let out = common::output_with_file_limit(c, 4096);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && out.stdout.is_empty() && stderr.contains("space") && !stderr.contains("panicked"), "{stderr}");
+    let ledger = Ledger::open_read_only(&run).unwrap();
+    assert_eq!(ledger.event_count().unwrap(), events + 1, "the reserved argument's refusal is the only new event: {:?}", ledger.events().unwrap().last());
 }
