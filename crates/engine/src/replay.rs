@@ -168,9 +168,8 @@ struct Replay<'s> {
     rounds: u64,
     generations: u64,
     receipts_seen: BTreeSet<(String, Phase)>,
-    /// Idempotency keys whose intent the log holds (with their round), and those compensated.
-    intents: BTreeMap<&'s str, u64>,
-    compensated: BTreeSet<&'s str>,
+    /// Idempotency keys whose intent the log holds.
+    intents: BTreeSet<&'s str>,
     /// Indexes built once, so replay is linear in the log: event indices by transaction,
     /// table rows by id, receipts by (key, phase), and the ids the log says it recorded.
     by_txn: std::collections::HashMap<u64, Vec<usize>>,
@@ -225,8 +224,7 @@ impl<'s> Replay<'s> {
             rounds: 0,
             generations: 0,
             receipts_seen: BTreeSet::new(),
-            intents: BTreeMap::new(),
-            compensated: BTreeSet::new(),
+            intents: BTreeSet::new(),
             by_txn: s.events.iter().enumerate().fold(std::collections::HashMap::new(), |mut m, (i, e)| {
                 m.entry(e.txn).or_insert_with(Vec::new).push(i);
                 m
@@ -367,7 +365,7 @@ impl<'s> Replay<'s> {
                 self.max_call = *call;
                 // A keyed call's intent is durable before it runs.
                 if let Some(stamp) = self.call_rows.get(call).and_then(|c| c.effect.as_ref())
-                    && !self.intents.contains_key(stamp.key.as_str())
+                    && !self.intents.contains(stamp.key.as_str())
                 {
                     return Err(v(Invariant::CommitKeyedEffects, at(e), format!("call {call} carried key {} with no intent logged before it", stamp.key)));
                 }
@@ -380,16 +378,11 @@ impl<'s> Replay<'s> {
             }
             EventKind::ToolCallRefused { .. } | EventKind::SkillRan { .. } | EventKind::NeedsPerson { .. } => Ok(()),
             EventKind::EffectIntended { key, .. } => {
-                self.intents.insert(key, e.round);
+                self.intents.insert(key);
                 Ok(())
             }
-            EventKind::EffectCompensated { key, .. } => match self.intents.get(key.as_str()) {
-                Some(_) => {
-                    self.compensated.insert(key);
-                    Ok(())
-                }
-                None => Err(v(Invariant::CommitKeyedEffects, at(e), format!("effect {key} compensated but never intended"))),
-            },
+            EventKind::EffectCompensated { key, .. } if !self.intents.contains(key.as_str()) => Err(v(Invariant::CommitKeyedEffects, at(e), format!("effect {key} compensated but never intended"))),
+            EventKind::EffectCompensated { .. } => Ok(()),
             EventKind::SkillLifecycleChanged { skill, from, to, rounds, improving } => {
                 let in_registration = self.in_txn(e, |k| matches!(k, EventKind::PhaseCompleted { receipt } if receipt.phase == Phase::RegistrationCommitted));
                 let seen = self.skills.get(skill).copied().unwrap_or((0, 0));
@@ -678,10 +671,13 @@ impl<'s> Replay<'s> {
                 if !self.open_waits.is_empty() || r.effect.get("open_waits").and_then(Value::as_u64) != Some(0) {
                     return Err(v(Invariant::VerifiedTransitions, at(e), format!("{} with open waits {:?}", r.phase.as_str(), self.open_waits.keys().collect::<Vec<_>>())));
                 }
-                // Saga compensation: every ACT effect of a failed round was set aside.
+                // Saga compensation: every ACT effect of a failed round was set aside by its
+                // CLEANUP (named in the receipt, with its event in the same transaction).
                 if r.phase == Phase::CleanupComplete && self.round_score.as_ref().is_some_and(|sc| sc.verdict == Verdict::Error) {
                     let round = self.round;
-                    if let Some(left) = self.s.effects.iter().find(|f| f.round == round && f.in_act && !self.compensated.contains(f.key.as_str())) {
+                    let named: BTreeSet<&str> = r.effect.get("compensated").and_then(Value::as_array).into_iter().flatten().filter_map(Value::as_str).collect();
+                    let logged = |key: &str| self.in_txn(e, |k| matches!(k, EventKind::EffectCompensated { key: c, .. } if c == key));
+                    if let Some(left) = self.s.effects.iter().find(|f| f.round == round && f.in_act && !(named.contains(f.key.as_str()) && logged(&f.key))) {
                         return Err(v(Invariant::CommitKeyedEffects, at(e), format!("round {round} failed but its effect {} ({}) was not compensated", left.key, left.tool)));
                     }
                 }

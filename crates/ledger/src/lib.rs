@@ -405,7 +405,6 @@ pub enum LedgerError {
 impl LedgerError {
     /// A storage failure, or [`LedgerError::NoSpace`] when the disk is full. (redb's errors
     /// expose no `source`, so the OS error is recognised by the code `std::io::Error` prints.)
-    /// A storage failure, or [`LedgerError::NoSpace`] when it says the disk is full.
     pub fn storage(e: impl std::fmt::Display) -> Self {
         let reason = e.to_string();
         if out_of_space(&reason) { LedgerError::NoSpace { path: PathBuf::new(), reason } } else { LedgerError::Storage(reason) }

@@ -408,13 +408,15 @@ impl CommitKeyMaterial {
 }
 
 /// The material an effect's idempotency key is derived from, in canonical JSON (see
-/// `docs/ledger-format.md`): the run, the round, who called, the effect type (the tool) and the
-/// call's position among that caller's calls of that tool in the round.
+/// `docs/ledger-format.md`): the run, the round, the stream (`act`: an attempt at ACT;
+/// `request`: a person's or an agent's call), who called, the effect type (the tool) and the
+/// call's position among that caller's calls of that tool in the round's stream.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct EffectKeyMaterial {
     pub v: u32,
     pub run_id: String,
     pub round: u64,
+    pub stream: String,
     pub caller: String,
     pub effect_type: String,
     pub position: u64,
@@ -481,6 +483,9 @@ pub struct EffectRecord {
     /// not by a person or an agent (CLI, MCP).
     #[serde(default)]
     pub in_act: bool,
+    /// When the first intent was written: a product older than that existed before the call.
+    #[serde(default)]
+    pub intended_us: u64,
 }
 
 /// Why ACT produced no candidate: the failure's class (a skill's: `out_of_fuel`, `deadline`,

@@ -79,6 +79,9 @@ enum Answer {
     Failed(String),
 }
 
+/// One property's check: what it saw, or the first thing that broke.
+type Check = fn(&Harness, &Options) -> Result<String, String>;
+
 struct Harness<'a> {
     tool: &'a Tool,
     ctx: CallContext,
@@ -90,7 +93,7 @@ struct Harness<'a> {
 pub fn run(tool: &Tool, options: &Options) -> std::io::Result<Report> {
     let dir = tempfile::Builder::new().prefix("agentic-conformance-").tempdir()?;
     let h = Harness { tool, ctx: CallContext::new("conformance", dir.path()), run_id: format!("conformance-{}", options.seed), next: AtomicU64::new(0) };
-    let checks: [fn(&Harness, &Options) -> Result<String, String>; 8] = [dedup, crash_windows, fingerprint_conflict, fencing, key_isolation, durable_replay, error_policy, random_history];
+    let checks: [Check; 8] = [dedup, crash_windows, fingerprint_conflict, fencing, key_isolation, durable_replay, error_policy, random_history];
     let properties = PROPERTIES.iter().zip(checks).map(|(name, check)| {
         let (passed, detail) = match check(&h, options) {
             Ok(d) => (true, d),
@@ -111,7 +114,7 @@ impl Harness<'_> {
     }
 
     fn meta(&self, position: u64, generation: u64) -> Meta {
-        let material = EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: self.run_id.clone(), round: 0, caller: "conformance".into(), effect_type: self.tool.name().into(), position };
+        let material = EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: self.run_id.clone(), round: 0, stream: "request".into(), caller: "conformance".into(), effect_type: self.tool.name().into(), position };
         Meta {
             key: material.key().into(),
             fingerprint: String::new(),
@@ -237,10 +240,18 @@ fn fencing(h: &Harness, _: &Options) -> Result<String, String> {
 
 /// Keys of near-identical material are distinct, and each runs its own effect.
 fn key_isolation(h: &Harness, _: &Options) -> Result<String, String> {
-    let m = |run: &str, round, caller: &str, effect: &str, position| {
-        EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: run.into(), round, caller: caller.into(), effect_type: effect.into(), position }.key()
+    let m = |run: &str, round, stream: &str, caller: &str, effect: &str, position| {
+        EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: run.into(), round, stream: stream.into(), caller: caller.into(), effect_type: effect.into(), position }.key()
     };
-    let keys = [m("r", 1, "a", "bc", 0), m("r", 1, "ab", "c", 0), m("r1", 1, "a", "bc", 0), m("r", 11, "a", "bc", 0), m("r", 1, "a", "bc", 10), m("r", 1, "a\"", "bc", 0)];
+    let keys = [
+        m("r", 1, "act", "a", "bc", 0),
+        m("r", 1, "act", "ab", "c", 0),
+        m("r1", 1, "act", "a", "bc", 0),
+        m("r", 11, "act", "a", "bc", 0),
+        m("r", 1, "act", "a", "bc", 10),
+        m("r", 1, "act", "a\"", "bc", 0),
+        m("r", 1, "request", "a", "bc", 0),
+    ];
     let distinct: std::collections::BTreeSet<_> = keys.iter().collect();
     if distinct.len() != keys.len() {
         return Err(format!("near-identical key material collided: {keys:?}"));

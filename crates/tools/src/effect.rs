@@ -25,6 +25,7 @@ use serde_json::Value;
 
 pub use agentic_ledger::schema::{Contract, EffectKeyMaterial, EffectRecord, EffectStamp};
 use agentic_ledger::{EventKind, Ledger, Writer};
+use agentic_objective::preflight;
 
 /// The argument a keyed Python tool gets its [`Meta`] in.
 pub const META_ARG: &str = "_effect";
@@ -72,6 +73,17 @@ pub enum Positions {
 pub struct Scope {
     pub run_id: String,
     pub positions: Positions,
+}
+
+impl Positions {
+    /// The stream the key names (`act` or `request`), so an ACT attempt's keys and a person's
+    /// or an agent's calls never meet, even under the same caller name.
+    pub fn stream(&self) -> &'static str {
+        match self {
+            Positions::Attempt(_) => "act",
+            Positions::Durable => "request",
+        }
+    }
 }
 
 impl Scope {
@@ -127,37 +139,27 @@ pub enum KeyRefusal {
 /// `round` with arguments of canonical digest `fingerprint`, in one transaction, and says what
 /// the call does. The outer error is a failure to record (nothing ran).
 #[allow(clippy::too_many_arguments)]
-pub fn intend(
-    ledger: &Ledger,
-    scope: &Scope,
-    tool: &str,
-    effects: &Effects,
-    caller: &str,
-    round: u64,
-    generation: u64,
-    fingerprint: &str,
-    args: &Value,
-) -> agentic_ledger::Result<Result<Intent, KeyRefusal>> {
-    let attempt_position = match &scope.positions {
-        Positions::Attempt(counts) => {
-            let mut counts = counts.lock().expect("positions lock");
-            let n = counts.entry((caller.to_string(), tool.to_string())).or_insert(0);
-            *n += 1;
-            Some(*n - 1)
-        }
-        Positions::Durable => None,
-    };
+pub fn intend(ledger: &Ledger, scope: &Scope, tool: &str, effects: &Effects, caller: &str, round: u64, generation: u64, fingerprint: &str, args: &Value) -> agentic_ledger::Result<Result<Intent, KeyRefusal>> {
     let run_dir = ledger.run_dir().to_path_buf();
     let store = run_dir.join(STORE_DIR);
+    // An attempt's counter moves only once the intent is durable: a refused or failed write
+    // leaves the position for the retry, so a resumed attempt's keys stay in step.
+    let mut counts = match &scope.positions {
+        Positions::Attempt(counts) => Some(counts.lock().expect("positions lock")),
+        Positions::Durable => None,
+    };
+    let counter = (caller.to_string(), tool.to_string());
+    let attempt_position = counts.as_ref().map(|c| c.get(&counter).copied().unwrap_or(0));
     let in_act = attempt_position.is_some();
-    ledger.write(generation, |w| {
+    let outcome = ledger.write(generation, |w| {
         let position = match attempt_position {
             Some(p) => p,
-            None => w.effects()?.iter().filter(|r| r.round == round && r.caller == caller && r.tool == tool).map(|r| r.position + 1).max().unwrap_or(0),
+            None => w.effects()?.iter().filter(|r| !r.in_act && r.round == round && r.caller == caller && r.tool == tool).map(|r| r.position + 1).max().unwrap_or(0),
         };
-        let material = EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: scope.run_id.clone(), round, caller: caller.to_string(), effect_type: tool.to_string(), position };
+        let material = EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: scope.run_id.clone(), round, stream: scope.positions.stream().into(), caller: caller.to_string(), effect_type: tool.to_string(), position };
         let key = String::from(material.key());
-        let mut record = match w.effect(&key)? {
+        let existing = w.effect(&key)?;
+        let mut record = match existing.clone() {
             Some(r) if r.fingerprint != fingerprint => return Ok(Err(KeyRefusal::Conflict { key, was: r.fingerprint.to_string(), now: fingerprint.to_string() })),
             Some(r) if r.newest_generation > generation => return Ok(Err(KeyRefusal::Stale { key, generation, newest: r.newest_generation })),
             Some(r) if r.compensated => return Ok(Err(KeyRefusal::Compensated { key })),
@@ -172,49 +174,43 @@ pub fn intend(
                 fingerprint: fingerprint.into(),
                 newest_generation: generation,
                 receipt: None,
-                products: Vec::new(),
+                // What the call will make at its declared arguments, so a call that never
+                // finishes is compensated too; the receipt adds its outputs.
+                products: products(effects, args, None, &run_dir),
                 stored: None,
                 compensated: false,
                 in_act,
+                intended_us: agentic_ledger::now_us(),
             },
         };
         record.newest_generation = generation;
         let stamp = EffectStamp { key: key.clone(), position, contract: effects.contract, replayed: false };
         let intent = match (effects.contract, record.receipt, &record.stored) {
             (Contract::Guarded, Some(_), Some(stored)) => Intent::Replay { stamp: EffectStamp { replayed: true, ..stamp }, stored: stored.clone() },
-            (Contract::Guarded, None, _) if w.effect(&key)?.is_some() => {
-                Intent::Run { meta: meta(&key, fingerprint, generation, tool, &store), stamp, set_aside: arg_products(effects, args, &run_dir) }
+            (Contract::Guarded, None, _) if existing.is_some() => {
+                let set_aside = record.products.iter().filter(|p| run_dir.join(p).exists()).cloned().collect();
+                Intent::Run { meta: meta(&key, fingerprint, generation, tool, &store), stamp, set_aside }
             }
             _ => Intent::Run { meta: meta(&key, fingerprint, generation, tool, &store), stamp, set_aside: Vec::new() },
         };
         w.append(round, EventKind::EffectIntended { key: key.clone(), tool: tool.to_string(), caller: caller.to_string(), position, fingerprint: fingerprint.into() })?;
         w.put_effect(&record)?;
         Ok(Ok(intent))
-    })
+    })?;
+    if let (Some(counts), Ok(_)) = (counts.as_mut(), &outcome) {
+        counts.insert(counter, attempt_position.unwrap_or(0) + 1);
+    }
+    Ok(outcome)
 }
 
 fn meta(key: &str, fingerprint: &str, generation: u64, tool: &str, store: &Path) -> Meta {
     Meta { key: key.to_string(), fingerprint: fingerprint.to_string(), generation, effect_type: tool.to_string(), store: store.to_path_buf(), crash: None, probe: false }
 }
 
-/// The existing paths an interrupted guarded call's `args.NAME` products name.
-fn arg_products(effects: &Effects, args: &Value, run_dir: &Path) -> Vec<String> {
-    effects
-        .products
-        .iter()
-        .filter_map(|p| p.strip_prefix("args."))
-        .filter_map(|name| args.get(name).and_then(Value::as_str))
-        .filter(|p| !p.is_empty() && run_dir.join(p).exists())
-        .map(str::to_owned)
-        .collect()
-}
-
-/// The run-relative products a finished call made: its declared `output.FIELD`s and `args.NAME`s.
+/// The run-relative products a call names: its declared `output.FIELD`s (of `output`, once
+/// there is one) and `args.NAME`s. A path outside the run directory is no product of the run.
 pub fn products(effects: &Effects, args: &Value, output: Option<&Value>, run_dir: &Path) -> Vec<String> {
-    let relative = |p: &str| {
-        let path = Path::new(p);
-        path.strip_prefix(run_dir).unwrap_or(path).to_string_lossy().into_owned()
-    };
+    let root = preflight::normalize(run_dir);
     effects
         .products
         .iter()
@@ -224,7 +220,7 @@ pub fn products(effects: &Effects, args: &Value, output: Option<&Value>, run_dir
             _ => None,
         })
         .filter(|p| !p.is_empty())
-        .map(relative)
+        .filter_map(|p| preflight::normalize(&root.join(p)).strip_prefix(&root).ok().filter(|r| !r.as_os_str().is_empty()).map(|r| r.to_string_lossy().into_owned()))
         .collect()
 }
 
@@ -238,19 +234,27 @@ pub fn receipt(w: &mut Writer, key: &str, call: u64, products: Vec<String>, stor
     w.put_effect(&record)
 }
 
-/// Moves each run-relative `path` that exists to `orphaned/<key>/path`; returns those that are
-/// there now.
+/// Moves each run-relative `path` that exists to `orphaned/<key>/<n>/path`, `n` the first slot
+/// free for it (a product set aside before a re-run, and again when its round fails, keeps
+/// both); returns the paths that are under `orphaned/<key>/` now (moved now, or by an earlier try
+/// that a kill stopped before it was recorded). A path that is absolute or climbs out is skipped.
 pub fn set_aside(run_dir: &Path, key: &str, paths: &[String]) -> std::io::Result<Vec<String>> {
     let folder = run_dir.join(ORPHANED_DIR).join(agentic_core::digest::hex_of(key));
     let mut moved = Vec::new();
     for p in paths {
-        let (from, to) = (run_dir.join(p), folder.join(p));
+        let relative = Path::new(p);
+        if !relative.components().all(|c| matches!(c, std::path::Component::Normal(_))) {
+            continue;
+        }
+        let from = run_dir.join(relative);
+        let slots = (0u32..).map(|n| folder.join(n.to_string()).join(relative));
         if from.exists() {
+            let to = slots.take(10_000).find(|t| !t.exists()).ok_or_else(|| std::io::Error::other(format!("{p}: no free slot under {}", folder.display())))?;
             std::fs::create_dir_all(to.parent().unwrap_or(&folder))?;
             std::fs::rename(&from, &to)?;
-        }
-        // Moved now, or by an earlier try that a kill stopped before it was recorded.
-        if to.exists() {
+            moved.push(p.clone());
+        } else if folder.join("0").join(relative).exists() {
+            // Slots fill in order for each path: slot 0 taken means it was set aside before.
             moved.push(p.clone());
         }
     }
@@ -267,8 +271,10 @@ pub struct Compensation {
 
 /// Compensates round `round`'s ACT effects: all of them when the round `failed`, otherwise those
 /// no call of `final_generation` (the attempt whose ACT finished) used. A product another effect,
-/// not compensated, also made is kept. Moves happen here (idempotent: a product already moved is
-/// skipped); [`record_compensations`] writes them in the phase's transaction.
+/// not compensated, also names is kept, and so is one older than the effect's first intent (a
+/// content-addressed product that existed already: the call's publish was a no-op). Moves happen
+/// here (idempotent: a product already moved counts as moved); [`record_compensations`] writes
+/// them in the phase's transaction.
 pub fn compensate(ledger: &Ledger, round: u64, failed: bool, final_generation: u64) -> std::io::Result<Vec<Compensation>> {
     let records = ledger.effects().map_err(std::io::Error::other)?;
     let chosen: Vec<&EffectRecord> = records.iter().filter(|r| r.round == round && r.in_act && !r.compensated && (failed || r.newest_generation < final_generation)).collect();
@@ -277,7 +283,11 @@ pub fn compensate(ledger: &Ledger, round: u64, failed: bool, final_generation: u
     chosen
         .into_iter()
         .map(|r| {
-            let paths: Vec<String> = r.products.iter().filter(|p| !kept.contains(&p.as_str())).cloned().collect();
+            let made_by_it = |p: &&String| {
+                let modified = std::fs::symlink_metadata(ledger.run_dir().join(p)).and_then(|m| m.modified()).ok();
+                modified.and_then(|m| m.duration_since(std::time::UNIX_EPOCH).ok()).is_none_or(|m| m.as_micros() as u64 + 1_000_000 >= r.intended_us)
+            };
+            let paths: Vec<String> = r.products.iter().filter(|p| !kept.contains(&p.as_str())).filter(made_by_it).cloned().collect();
             Ok(Compensation { moved: set_aside(ledger.run_dir(), &r.key, &paths)?, record: r.clone(), reason: reason.to_string() })
         })
         .collect()
@@ -304,11 +314,11 @@ mod tests {
     /// and every backend store's keys with it.
     #[test]
     fn effect_key_byte_form_is_pinned() {
-        let m = EffectKeyMaterial { v: 1, run_id: "run-1".into(), round: 3, caller: "skill:collect-demos@sha256:ab".into(), effect_type: "trainer".into(), position: 2 };
+        let m = EffectKeyMaterial { v: 1, run_id: "run-1".into(), round: 3, stream: "act".into(), caller: "skill:collect-demos@sha256:ab".into(), effect_type: "trainer".into(), position: 2 };
         let bytes = String::from_utf8(digest::canonical_json(&m)).unwrap();
-        assert_eq!(bytes, r#"{"caller":"skill:collect-demos@sha256:ab","effect_type":"trainer","position":2,"round":3,"run_id":"run-1","v":1}"#);
+        assert_eq!(bytes, r#"{"caller":"skill:collect-demos@sha256:ab","effect_type":"trainer","position":2,"round":3,"run_id":"run-1","stream":"act","v":1}"#);
         assert_eq!(m.key(), digest::sha256(bytes.as_bytes()));
-        assert_eq!(m.key(), "sha256:070cda21fc89375327536c3fb9e6567a85899b5150ae70bcfc101f38d49c4e03");
+        assert_eq!(m.key(), "sha256:374c3cffbbda339ee1f0f44c46d9f9adc20abae473959ff95e5b4651e4bdd8a4");
     }
 
     fn ledger(dir: &Path) -> Ledger {
@@ -356,9 +366,14 @@ mod tests {
         let (again, _, aside) = run_of(intend_in(&second, 2));
         assert_eq!((again.key.as_str(), aside), (b.key.as_str(), vec!["out".to_string()]));
         assert_eq!(set_aside(dir.path(), &b.key, &["out".into()]).unwrap(), vec!["out".to_string()]);
-        assert!(!dir.path().join("out").exists() && dir.path().join(ORPHANED_DIR).join(digest::hex_of(&b.key)).join("out").is_file());
+        let slot = |n: &str| dir.path().join(ORPHANED_DIR).join(digest::hex_of(&b.key)).join(n).join("out");
+        assert!(!dir.path().join("out").exists() && slot("0").is_file());
         // A redo of the move (a kill before it was recorded) reports it moved, and moves nothing.
         assert_eq!(set_aside(dir.path(), &b.key, &["out".into()]).unwrap(), vec!["out".to_string()]);
+        // The re-run makes `out` again and its round fails: the second copy takes the next slot.
+        std::fs::write(dir.path().join("out"), b"whole").unwrap();
+        assert_eq!(set_aside(dir.path(), &b.key, &["out".into(), "../escape".into(), "/abs".into()]).unwrap(), vec!["out".to_string()]);
+        assert_eq!((std::fs::read(slot("0")).unwrap(), std::fs::read(slot("1")).unwrap()), (b"half".to_vec(), b"whole".to_vec()));
         // Generation 1 is fenced off now that generation 2 used the keys.
         let stale = intend(&l, &Scope::attempt("run-1"), "t", &guarded(), "skill:s", 0, 1, &fp, &args).unwrap();
         assert!(matches!(stale, Err(KeyRefusal::Stale { generation: 1, newest: 2, .. })), "{stale:?}");
@@ -386,8 +401,11 @@ mod tests {
     fn products_are_read_from_the_declared_fields_and_made_run_relative() {
         let run = Path::new("/runs/r");
         let fx = Effects { contract: Contract::Keyed, products: vec!["output.dataset".into(), "args.out".into(), "output.missing".into()] };
-        let got = products(&fx, &json!({ "out": "/runs/r/ckpt/a" }), Some(&json!({ "dataset": "/runs/r/datasets/d" })), run);
+        let got = products(&fx, &json!({ "out": "/runs/r/ckpt/x/../a" }), Some(&json!({ "dataset": "/runs/r/./datasets/d" })), run);
         assert_eq!(got, vec!["datasets/d".to_string(), "ckpt/a".to_string()]);
+        // Relative to the run, normalised; nothing outside it is a product of the run.
+        let got = products(&fx, &json!({ "out": "ckpt/b" }), Some(&json!({ "dataset": "/elsewhere/d" })), Path::new("/runs/r/../r"));
+        assert_eq!(got, vec!["ckpt/b".to_string()]);
         let mut out = json!({ "x": 1, "_effect": "replayed" });
         assert!(take_replay_marker(&mut out) && out == json!({ "x": 1 }));
         assert!(!take_replay_marker(&mut json!({ "_effect": "other" })));

@@ -382,6 +382,12 @@ fn run(tool: &Tool, args: &Value, ctx: &CallContext, argv: Vec<String>, meta: Op
     let started = Instant::now();
     let mut cmd = Command::new(&argv[0]);
     cmd.args(&argv[1..]).current_dir(&ctx.run_dir).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
+    // The tool dies with the host (a kill of the host must not leave it writing what a resume
+    // sets aside); the calling thread waits for the call, so the signal cannot fire early.
+    // SAFETY: prctl only changes this child's death signal, between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) == 0 { Ok(()) } else { Err(std::io::Error::last_os_error()) });
+    }
     if let Some(m) = meta {
         cmd.env("AGENTIC_EFFECT_KEY", &m.key).env("AGENTIC_EFFECT_FINGERPRINT", &m.fingerprint).env("AGENTIC_EFFECT_GENERATION", m.generation.to_string()).env("AGENTIC_EFFECT_STORE", &m.store);
     }

@@ -79,6 +79,8 @@ def _apply(action):
                 tmp.unlink()
         elif tmp.exists():
             os.rename(tmp, final)
+        else:
+            raise FileNotFoundError(f"effects: neither the staged {tmp} nor its target {final} exists: the effect is lost")
         _sync_dir(final.parent)
     elif action["op"] == "append":
         path = Path(action["path"])
@@ -122,6 +124,13 @@ class Store:
             "CREATE TABLE IF NOT EXISTS effects (key TEXT PRIMARY KEY, fingerprint TEXT NOT NULL, effect_type TEXT NOT NULL,"
             " newest_generation INTEGER NOT NULL, state TEXT NOT NULL, result TEXT, error TEXT, actions TEXT,"
             " applied INTEGER NOT NULL DEFAULT 0, runs INTEGER NOT NULL DEFAULT 0, updated_us INTEGER NOT NULL)")
+        # A kill during apply leaves a receipt whose effect is not yet visible; a key that is
+        # never called again (an agent's one call) is finished by the next process to open the store.
+        for (key,) in self.db.execute("SELECT key FROM effects WHERE state='done' AND applied=0").fetchall():
+            with self.lock(key):
+                row = self.row(key)
+                if row is not None:
+                    self.roll_forward(row)
 
     # -- the steps --------------------------------------------------------------------------
 
@@ -202,11 +211,18 @@ class Store:
             finally:
                 staged, _local.staged = _local.staged, None
             _crash(meta, "after_effect")
-            self.db.execute("BEGIN IMMEDIATE")
-            self.db.execute("UPDATE effects SET state='done', result=?, actions=?, applied=0, updated_us=? WHERE key=?",
-                            (json.dumps(result), json.dumps(staged or []), _now_us(), meta["key"]))
-            _crash(meta, "during_receipt")
-            self.db.execute("COMMIT")
+            try:
+                self.db.execute("BEGIN IMMEDIATE")
+                self.db.execute("UPDATE effects SET state='done', result=?, actions=?, applied=0, updated_us=? WHERE key=?",
+                                (json.dumps(result), json.dumps(staged or []), _now_us(), meta["key"]))
+                _crash(meta, "during_receipt")
+                self.db.execute("COMMIT")
+            except Exception as e:
+                # No receipt (a result that is not JSON, a full disk): nothing became visible.
+                if self.db.in_transaction:
+                    self.db.execute("ROLLBACK")
+                self.on_error(meta, e)
+                raise
             _crash(meta, "after_receipt")
             self.roll_forward(self.row(meta["key"]), meta)
             return result
@@ -243,7 +259,7 @@ _stores = {}
 
 
 def _open(cls, root):
-    """One connection per (store class, folder, process): a worker serves many calls."""
+    """One connection per (store class, folder, process, thread): a worker serves many calls."""
     k = (cls, str(Path(root).resolve()), os.getpid(), threading.get_ident())
     if k not in _stores:
         _stores[k] = cls(root)

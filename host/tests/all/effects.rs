@@ -144,7 +144,7 @@ fn a_failed_round_compensates_its_effects_and_replay_checks_it() {
         .expect("the recorder's effect was compensated");
     assert_eq!(moved.len(), 1, "{moved:?}");
     assert!(moved[0].starts_with("datasets/") && !run.join(&moved[0]).exists(), "{moved:?}");
-    let orphan = Path::new("orphaned").join(agentic_core::digest::hex_of(&key)).join(&moved[0]);
+    let orphan = Path::new("orphaned").join(agentic_core::digest::hex_of(&key)).join("0").join(&moved[0]);
     assert!(run.join(&orphan).join("meta/info.json").is_file(), "the dataset was set aside whole");
     let record = ledger.effect(&key).unwrap().unwrap();
     assert!(record.compensated && record.in_act && record.contract == Contract::Keyed, "{record:?}");
