@@ -114,7 +114,15 @@ impl Harness<'_> {
     }
 
     fn meta(&self, position: u64, generation: u64) -> Meta {
-        let material = EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: self.run_id.clone(), round: 0, stream: "request".into(), caller: "conformance".into(), effect_type: self.tool.name().into(), position };
+        let material = EffectKeyMaterial {
+            v: EffectKeyMaterial::VERSION,
+            run_id: self.run_id.clone(),
+            round: 0,
+            stream: "request".into(),
+            caller: "conformance".into(),
+            effect_type: self.tool.name().into(),
+            position,
+        };
         Meta {
             key: material.key().into(),
             fingerprint: String::new(),

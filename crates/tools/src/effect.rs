@@ -135,11 +135,23 @@ pub enum KeyRefusal {
     Compensated { key: String },
 }
 
-/// Writes the durable intent of a call of `tool` (its `effects`) by `caller` at `generation` in
-/// `round` with arguments of canonical digest `fingerprint`, in one transaction, and says what
-/// the call does. The outer error is a failure to record (nothing ran).
-#[allow(clippy::too_many_arguments)]
-pub fn intend(ledger: &Ledger, scope: &Scope, tool: &str, effects: &Effects, caller: &str, round: u64, generation: u64, fingerprint: &str, args: &Value) -> agentic_ledger::Result<Result<Intent, KeyRefusal>> {
+/// The call an intent is for: the tool (the effect type) and what it declares, who calls at
+/// which generation in which round, and the arguments after defaults with their fingerprint.
+#[derive(Debug, Clone, Copy)]
+pub struct Call<'a> {
+    pub tool: &'a str,
+    pub effects: &'a Effects,
+    pub caller: &'a str,
+    pub round: u64,
+    pub generation: u64,
+    pub fingerprint: &'a str,
+    pub args: &'a Value,
+}
+
+/// Writes the durable intent of `call` in one transaction and says what the call does. The
+/// outer error is a failure to record (nothing ran).
+pub fn intend(ledger: &Ledger, scope: &Scope, call: &Call<'_>) -> agentic_ledger::Result<Result<Intent, KeyRefusal>> {
+    let Call { tool, effects, caller, round, generation, fingerprint, args } = *call;
     let run_dir = ledger.run_dir().to_path_buf();
     let store = run_dir.join(STORE_DIR);
     // An attempt's counter moves only once the intent is durable: a refused or failed write
@@ -156,7 +168,15 @@ pub fn intend(ledger: &Ledger, scope: &Scope, tool: &str, effects: &Effects, cal
             Some(p) => p,
             None => w.effects()?.iter().filter(|r| !r.in_act && r.round == round && r.caller == caller && r.tool == tool).map(|r| r.position + 1).max().unwrap_or(0),
         };
-        let material = EffectKeyMaterial { v: EffectKeyMaterial::VERSION, run_id: scope.run_id.clone(), round, stream: scope.positions.stream().into(), caller: caller.to_string(), effect_type: tool.to_string(), position };
+        let material = EffectKeyMaterial {
+            v: EffectKeyMaterial::VERSION,
+            run_id: scope.run_id.clone(),
+            round,
+            stream: scope.positions.stream().into(),
+            caller: caller.to_string(),
+            effect_type: tool.to_string(),
+            position,
+        };
         let key = String::from(material.key());
         let existing = w.effect(&key)?;
         let mut record = match existing.clone() {
@@ -348,7 +368,9 @@ mod tests {
         let l = ledger(dir.path());
         let args = json!({ "out": "out" });
         let fp = digest::canonical_sha256(&args);
-        let intend_in = |scope: &Scope, generation| intend(&l, scope, "t", &guarded(), "skill:s", 0, generation, &fp, &args).unwrap().unwrap();
+        let fx = guarded();
+        let call = |generation| Call { tool: "t", effects: &fx, caller: "skill:s", round: 0, generation, fingerprint: &fp, args: &args };
+        let intend_in = |scope: &Scope, generation| intend(&l, scope, &call(generation)).unwrap().unwrap();
         // Attempt 1: position 0 finishes; position 1 is interrupted after making `out`.
         let first = Scope::attempt("run-1");
         let (a, _, aside) = run_of(intend_in(&first, 1));
@@ -375,7 +397,7 @@ mod tests {
         assert_eq!(set_aside(dir.path(), &b.key, &["out".into(), "../escape".into(), "/abs".into()]).unwrap(), vec!["out".to_string()]);
         assert_eq!((std::fs::read(slot("0")).unwrap(), std::fs::read(slot("1")).unwrap()), (b"half".to_vec(), b"whole".to_vec()));
         // Generation 1 is fenced off now that generation 2 used the keys.
-        let stale = intend(&l, &Scope::attempt("run-1"), "t", &guarded(), "skill:s", 0, 1, &fp, &args).unwrap();
+        let stale = intend(&l, &Scope::attempt("run-1"), &call(1)).unwrap();
         assert!(matches!(stale, Err(KeyRefusal::Stale { generation: 1, newest: 2, .. })), "{stale:?}");
     }
 
@@ -386,12 +408,13 @@ mod tests {
         let keyed = Effects { contract: Contract::Keyed, products: vec![] };
         let (a, b) = (json!({ "x": 1 }), json!({ "x": 2 }));
         let (fa, fb) = (digest::canonical_sha256(&a), digest::canonical_sha256(&b));
-        intend(&l, &Scope::attempt("run-1"), "t", &keyed, "c", 0, 1, &fa, &a).unwrap().unwrap();
-        let conflict = intend(&l, &Scope::attempt("run-1"), "t", &keyed, "c", 0, 1, &fb, &b).unwrap();
+        let call = |caller, fingerprint, args| Call { tool: "t", effects: &keyed, caller, round: 0, generation: 1, fingerprint, args };
+        intend(&l, &Scope::attempt("run-1"), &call("c", &fa, &a)).unwrap().unwrap();
+        let conflict = intend(&l, &Scope::attempt("run-1"), &call("c", &fb, &b)).unwrap();
         assert!(matches!(conflict, Err(KeyRefusal::Conflict { .. })), "{conflict:?}");
         // Durable positions: each call a new one, whatever the arguments.
         let durable = Scope::durable("run-1");
-        let positions: Vec<u64> = (0..3).map(|_| run_of(intend(&l, &durable, "t", &keyed, "mcp", 0, 1, &fa, &a).unwrap().unwrap()).1.position).collect();
+        let positions: Vec<u64> = (0..3).map(|_| run_of(intend(&l, &durable, &call("mcp", &fa, &a)).unwrap().unwrap()).1.position).collect();
         assert_eq!(positions, vec![0, 1, 2]);
         let intents = l.events().unwrap().iter().filter(|e| matches!(e.kind, EventKind::EffectIntended { .. })).count();
         assert_eq!(intents, 4, "every intent that was not refused is in the log");

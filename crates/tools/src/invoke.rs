@@ -595,7 +595,8 @@ pub fn call_recorded(tool: &Tool, args: &Value, ctx: &CallContext, ledger: Optio
     };
     let d = &tool.descriptor;
     let fingerprint = digest::canonical_sha256(&args);
-    let mut envelope = match effect::intend(l, scope, d.name.as_str(), &d.effects, &ctx.caller, ctx.round, ctx.generation, &fingerprint, &args)? {
+    let call = effect::Call { tool: &d.name, effects: &d.effects, caller: &ctx.caller, round: ctx.round, generation: ctx.generation, fingerprint: &fingerprint, args: &args };
+    let mut envelope = match effect::intend(l, scope, &call)? {
         Err(refusal) => return refused(ledger, ctx, tool, Refusal::Key { tool: d.name.clone(), refusal }),
         Ok(Intent::Replay { stamp, stored }) => replayed(tool, &args, ctx, stamp, &stored),
         Ok(Intent::Run { meta, stamp, set_aside }) => {
