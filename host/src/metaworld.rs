@@ -120,8 +120,7 @@ impl MetaWorldBackend {
     /// unclean envelope is an error naming the tool and its reason. Returns the tool's output.
     fn call(&self, class: &str, round: u64, tool: &str, args: Value, attempt: &Scope) -> Result<Value> {
         let t = self.registry.get(tool).with_context(|| format!("no tool {tool:?} in the registry"))?;
-        let mut ctx = self.context(&format!("controller:{class}"), round)?;
-        ctx.effects = Some(attempt.clone());
+        let ctx = self.context(&format!("controller:{class}"), round, Some(attempt))?;
         let e = invoke::call_recorded(t, &args, &ctx, Some(&self.ledger))??;
         if let Some(why) = e.failure() {
             bail!("{tool} failed: {why}\n{}", e.stderr.text);
@@ -129,18 +128,19 @@ impl MetaWorldBackend {
         e.output.with_context(|| format!("{tool} returned no output"))
     }
 
-    fn context(&self, caller: &str, round: u64) -> Result<CallContext> {
+    /// A call of `caller` in `round` under this generation; ACT's calls carry its `attempt`.
+    fn context(&self, caller: &str, round: u64, attempt: Option<&Scope>) -> Result<CallContext> {
         let mut ctx = CallContext::new(caller, &self.run_dir).under(&self.objective);
         ctx.round = round;
         ctx.generation = self.ledger.high_water(Counter::Generation)?;
+        ctx.effects = attempt.cloned();
         Ok(ctx)
     }
 
     /// Runs library skill `name` on `input` with the real tools; records its calls and outcome.
     fn run_skill(&self, name: &str, round: u64, input: &Value, attempt: &Scope) -> Result<Value> {
         let entry = self.library.get(name).with_context(|| format!("no skill {name:?} in {}", self.skills_root.display()))?;
-        let mut ctx = self.context(&entry.caller(), round)?;
-        ctx.effects = Some(attempt.clone());
+        let ctx = self.context(&entry.caller(), round, Some(attempt))?;
         let run = SkillRun { runtime: &self.runtime, registry: self.registry.clone(), ledger: Some(&self.ledger), objective: Some(&self.objective) };
         let report = run.run(entry, &std::fs::read(&entry.component_path)?, &ctx, input)?;
         report.outcome.map_err(|f| anyhow::Error::new(f).context(format!("{} failed", entry.caller())))
@@ -257,7 +257,7 @@ impl Backend for MetaWorldBackend {
         std::fs::create_dir_all(&dir)?;
         let checkpoint = dir.join("candidate.npz");
         std::fs::write(&checkpoint, job.candidate)?;
-        let mut ctx = self.context("host", job.round)?;
+        let mut ctx = self.context("host", job.round, None)?;
         ctx.cancel = Some(job.cancel.clone());
         if self.objective.executor.kind == ExecutorKind::Ray {
             ctx.ray = Some(self.cluster(tool)?);

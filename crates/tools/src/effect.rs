@@ -2,9 +2,9 @@
 //! in a run, the durable intent written before the call, the receipt after it, and the saga
 //! compensation of a round that failed.
 //!
-//! The key is the host's, never the caller's: the canonical sha256 of (run, round, caller,
-//! effect type, position), where the position counts the caller's calls of that tool in the
-//! round ([`Positions`]). Within ACT the count restarts with each attempt, so a skill resumed
+//! The key is the host's, never the caller's: the canonical sha256 of (run, round, stream,
+//! caller, effect type, position), where the position counts the caller's calls of that tool in
+//! the round's stream ([`Positions`]: an attempt at ACT, or a person's or agent's requests). Within ACT the count restarts with each attempt, so a skill resumed
 //! after a kill makes the same calls under the same keys and gets the stored results; from the
 //! MCP server and the CLI each call takes a new position. The fingerprint is the canonical sha256
 //! of the arguments after defaults; the generation travels with the key as its fencing token.

@@ -709,6 +709,16 @@ impl CallContext {
         self.cancel.as_ref().is_some_and(Cancel::is_cancelled)
     }
 
+    /// Binds a person's or an agent's call (CLI, MCP) to the run `ledger` holds: its current
+    /// generation and round, and a fresh key position per call ([`effect::Scope::durable`]).
+    pub fn requested_in(mut self, ledger: &Ledger) -> agentic_ledger::Result<Self> {
+        let state = ledger.state()?;
+        self.generation = ledger.high_water(Counter::Generation)?;
+        self.round = state.round.round;
+        self.effects = Some(effect::Scope::durable(&state.run_id));
+        Ok(self)
+    }
+
     /// Binds the call to a run's objective: its executable allowlist and its holdout guard.
     pub fn under(mut self, objective: &agentic_objective::Objective) -> Self {
         self.allowlist = Some(objective.allowed_executables.clone());

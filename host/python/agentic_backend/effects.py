@@ -28,6 +28,7 @@ import contextlib
 import fcntl
 import json
 import os
+import shutil
 import signal
 import sqlite3
 import threading
@@ -73,7 +74,6 @@ def _apply(action):
         tmp, final = Path(action["tmp"]), Path(action["final"])
         if final.exists():
             if tmp.is_dir():
-                import shutil
                 shutil.rmtree(tmp, ignore_errors=True)
             elif tmp.exists():
                 tmp.unlink()

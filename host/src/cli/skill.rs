@@ -370,10 +370,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: Option<&Path>, run: Op
         ctx = ctx.under(o);
     }
     if let Some(l) = &ledger {
-        ctx.generation = l.high_water(agentic_ledger::Counter::Generation)?;
-        let state = l.state()?;
-        ctx.round = state.round.round;
-        ctx.effects = Some(agentic_tools::effect::Scope::durable(&state.run_id));
+        ctx = ctx.requested_in(l)?;
     }
     let rt = runtime()?;
     let bytes = std::fs::read(&component)?;

@@ -262,9 +262,7 @@ fn call(name: &str, args: &str, dir: Option<&Path>, scope: &Scope) -> Result<i32
         if let Some(exit) = state.exit {
             bail!("run {} has exited ({}); its ledger is sealed", run_dir.display(), exit.reason.as_str());
         }
-        ctx.generation = l.high_water(agentic_ledger::Counter::Generation)?;
-        ctx.round = state.round.round;
-        ctx.effects = Some(agentic_tools::effect::Scope::durable(&state.run_id));
+        ctx = ctx.requested_in(l)?;
     }
     let envelope = invoke::call_recorded(tool, &args, &ctx, r.ledger.as_ref())??;
     println!("{}", serde_json::to_string_pretty(&envelope)?);

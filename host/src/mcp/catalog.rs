@@ -14,7 +14,7 @@ use serde_json::{Map, Value, json};
 
 use super::Server;
 pub use super::reply::{CallError, structured, tool_error};
-use agentic_ledger::{Counter, EventKind};
+use agentic_ledger::EventKind;
 use agentic_tools::invoke::{self, CallContext, Cancel};
 use agentic_tools::registry::{Tool, reliability};
 
@@ -188,12 +188,7 @@ fn quality(server: &Server, tool: &Tool, benchmark: &str) -> Result<agentic_tool
 /// A call context for work the agent asks for, bound to the run (allowlist, holdout), its
 /// current round and generation.
 pub fn context(server: &Server, caller: &str) -> Result<CallContext> {
-    let mut ctx = CallContext::new(caller, &server.run_dir).under(&server.loaded.objective);
-    ctx.generation = server.ledger.high_water(Counter::Generation)?;
-    let state = server.ledger.state()?;
-    ctx.round = state.round.round;
-    ctx.effects = Some(agentic_tools::effect::Scope::durable(&state.run_id));
-    Ok(ctx)
+    Ok(CallContext::new(caller, &server.run_dir).under(&server.loaded.objective).requested_in(&server.ledger)?)
 }
 
 /// Serves one `tools/call`.
