@@ -89,6 +89,25 @@ fn a_skill_calls_real_tools_through_the_pipeline_recorded_under_its_digest() {
     assert_eq!(ran.iter().map(|e| e["outcome"].as_str().unwrap()).collect::<Vec<_>>(), ["ok", "skill"], "each run's classified outcome is recorded");
     assert!(ran[0]["fuel"].as_u64().unwrap() > 0);
     assert!(refused[0]["reason"].as_str().unwrap().contains("outside the run directory"));
+    // A person's skill run carries keys in the request stream: never one ACT's attempt would
+    // take for the same caller, tool and position.
+    let ledger = agentic_ledger::Ledger::open_read_only(&run).unwrap();
+    let call = ledger.calls().unwrap().pop().unwrap();
+    let stamp = call.effect.expect("the skill's call carries a key");
+    let record = ledger.effect(&stamp.key).unwrap().unwrap();
+    assert!(!record.in_act && record.receipt == Some(call.call_id), "{record:?}");
+    let material = |stream: &str| agentic_ledger::schema::EffectKeyMaterial {
+        v: agentic_ledger::schema::EffectKeyMaterial::VERSION,
+        run_id: ledger.header().unwrap().run_id,
+        round: call.round,
+        stream: stream.into(),
+        caller: call.caller.clone(),
+        effect_type: call.tool.clone(),
+        position: stamp.position,
+    };
+    assert_eq!(String::from(material("request").key()), stamp.key);
+    assert_ne!(String::from(material("act").key()), stamp.key);
+    drop(ledger);
     bin().args(["replay", run_s]).assert().success();
 }
 
