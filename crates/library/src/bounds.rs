@@ -88,6 +88,9 @@ pub enum Failure {
     Skill(String),
     #[error("trap: {0}")]
     Trap(String),
+    /// The round context does not fit the skill's ABI (a 0.2.0 skill's typed `round-input`).
+    #[error("invalid round input: {0}")]
+    InvalidInput(String),
 }
 
 impl Failure {
@@ -102,6 +105,7 @@ impl Failure {
             Failure::InvalidOutput(_) => "invalid_output",
             Failure::Skill(_) => "skill",
             Failure::Trap(_) => "trap",
+            Failure::InvalidInput(_) => "invalid_input",
         }
     }
 }

@@ -49,9 +49,52 @@ pub struct Metadata {
     pub strategy_class: String,
     pub component: String,
     pub sha256: Sha256Hex,
+    /// The host ABI the component is built against (`0.2.0`, the version of
+    /// `agentic-robotics:skill`); `skill check` and admission check it against the component.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub abi: Option<String>,
+    /// The language of the skill's source, which says how `skill build` builds it.
+    #[serde(default)]
+    pub language: Language,
     /// Overrides of the sandbox's default limits for this skill.
     #[serde(default)]
     pub limits: crate::LimitOverrides,
+}
+
+/// The languages `skill build` and `skill new` know; each builds a component of the same world.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Language {
+    /// `skills-wasm/NAME`, a crate of the guests' cargo workspace, on the Rust SDK.
+    #[default]
+    Rust,
+    /// `skills-py/NAME/app.py`, built with componentize-py.
+    Python,
+    /// `skills-js/NAME/skill.js`, built with componentize-js.
+    #[serde(rename = "js")]
+    Javascript,
+}
+
+impl Language {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Language::Rust => "rust",
+            Language::Python => "python",
+            Language::Javascript => "js",
+        }
+    }
+
+    /// The language named `text` (`rust`, `python`, `js`).
+    pub fn parse(text: &str) -> Result<Language, String> {
+        [Language::Rust, Language::Python, Language::Javascript].into_iter().find(|l| l.as_str() == text).ok_or_else(|| format!("{text:?} is not a skill language (expected rust, python or js)"))
+    }
+
+    /// Whether its toolchain builds the same bytes from the same source. Rust's does (paths are
+    /// remapped); componentize-py's and componentize-js's do not (their snapshots hold
+    /// addresses), so their components are committed and rebuilt only for a new version.
+    pub fn reproducible(self) -> bool {
+        self == Language::Rust
+    }
 }
 
 /// The frontmatter of a SKILL.md.
@@ -62,6 +105,10 @@ pub struct Manifest {
     /// A YAML list, or a string of names separated by spaces or commas (Agent Skills allows both).
     #[serde(rename = "allowed-tools", deserialize_with = "tool_list")]
     pub allowed_tools: Vec<String>,
+    /// What the skill needs to run (Agent Skills' `compatibility`, at most 500 characters): the
+    /// host and its ABI version, for agents that read the library without running it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compatibility: Option<String>,
     pub metadata: Metadata,
 }
 
@@ -121,17 +168,33 @@ pub type Lock = BTreeMap<String, BTreeMap<String, Locked>>;
 /// (`allowed-tools` and `metadata.limits`), so widening a skill's tools or limits is a new
 /// version, as changing its code is. A bare digest is a version locked before grants were
 /// covered: such an entry still names an archived component, but a current skill needs both.
+///
+/// `source`, for a skill whose toolchain does not rebuild the same bytes (Python, JavaScript),
+/// is the digest of the source, WIT and toolchain lock the component was built from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Locked {
     Component(Sha256Hex),
-    Granted { component: Sha256Hex, grants: Sha256Hex },
+    Granted {
+        component: Sha256Hex,
+        grants: Sha256Hex,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        source: Option<Sha256Hex>,
+    },
 }
 
 impl Locked {
     pub fn component(&self) -> &str {
         match self {
             Locked::Component(c) | Locked::Granted { component: c, .. } => c,
+        }
+    }
+
+    /// The source digest it was built from, when its toolchain is not reproducible.
+    pub fn source(&self) -> Option<&str> {
+        match self {
+            Locked::Granted { source, .. } => source.as_deref(),
+            Locked::Component(_) => None,
         }
     }
 }
@@ -227,6 +290,17 @@ fn check_entry(dir: &Path, lock: &Lock) -> Result<Entry, Vec<Problem>> {
     }
     if m.description.trim().is_empty() || m.description.chars().count() > 1024 {
         problems.push(p("description", "expected 1-1024 characters".into()));
+    }
+    if let Some(c) = &m.compatibility
+        && (c.trim().is_empty() || c.chars().count() > 500)
+    {
+        problems.push(p("compatibility", "expected 1-500 characters".into()));
+    }
+    if let Some(abi) = &m.metadata.abi {
+        match m.compatibility.as_deref() {
+            Some(c) if c.contains(&format!("agentic-robotics:skill@{abi}")) => {}
+            _ => problems.push(p("compatibility", format!("must name the ABI the skill is built against, agentic-robotics:skill@{abi} (metadata.abi)"))),
+        }
     }
     if m.allowed_tools.iter().any(|t| !t.bytes().all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b)) || t.is_empty()) {
         problems.push(p("allowed-tools", "tool names are MCP-legal ([A-Za-z0-9_.-])".into()));

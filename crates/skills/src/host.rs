@@ -6,9 +6,9 @@ use std::sync::Arc;
 
 use serde_json::Value;
 
-use super::runtime::{Envelope, InvokeError, Quality, SkillHost, ToolSummary};
+use super::abi::{CheckedOutput, Envelope, Quality, Refusal, RefusalReason, SkillHost, ToolSummary};
 use agentic_ledger::{CallRecord, Ledger};
-use agentic_tools::invoke::{self, CallContext, Refusal};
+use agentic_tools::invoke::{self, CallContext};
 use agentic_tools::registry::{Registry, Tool, reliability};
 
 pub struct RegistryHost {
@@ -40,15 +40,16 @@ impl RegistryHost {
         let d = &tool.descriptor;
         ToolSummary {
             name: d.name.clone(),
-            kind: serde_json::to_value(d.kind).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
+            kind: d.kind,
             description: d.description.clone(),
             when_to_use: d.when_to_use.clone(),
             invocable: d.invocable,
-            status: q.status.as_str().to_string(),
+            status: q.status,
             benchmark: self.benchmark.clone(),
             wilson_lower: q.wilson_lower,
             reliability: reliability(&self.calls_of(tool.name())).map(|(_, _, lb)| lb),
             args_schema: d.args_schema.to_string(),
+            output_schema: d.output_schema.as_ref().map(ToString::to_string),
         }
     }
 }
@@ -66,33 +67,32 @@ impl SkillHost for RegistryHost {
         let tool = self.registry.get(name)?;
         let q = self.quality_of(tool, benchmark);
         let (successes, trials) = q.record.as_ref().map_or((0, 0), |r| (r.successes, r.trials));
-        Some(Quality { benchmark: q.benchmark, status: q.status.as_str().into(), successes, trials, wilson_lower: q.wilson_lower, wilson_upper: q.wilson_upper, note: q.note })
+        Some(Quality { benchmark: q.benchmark, status: q.status, successes, trials, wilson_lower: q.wilson_lower, wilson_upper: q.wilson_upper, note: q.note })
     }
 
-    fn invoke(&mut self, name: &str, args_json: &str) -> Result<Envelope, InvokeError> {
-        let Some(tool) = self.registry.get(name) else { return Err(InvokeError::UnknownTool(name.to_string())) };
-        let args: Value = serde_json::from_str(args_json).map_err(|e| InvokeError::SchemaViolation(format!("args: not JSON: {e}")))?;
-        let outcome = invoke::call_recorded(tool, &args, &self.ctx, self.ledger.as_ref()).map_err(|err| InvokeError::Refused(format!("the call could not be recorded: {err}")))?;
-        match outcome {
-            Ok(e) => Ok(Envelope {
-                call_id: e.call_id,
-                tool: e.tool,
-                exit_code: e.exit_code,
-                timed_out: e.timed_out,
-                launch_error: e.launch_error,
-                stdout_bytes: e.stdout.bytes,
-                stdout: e.stdout.text,
-                stderr: e.stderr.text,
-                output_json: e.output.map(|o| o.to_string()),
-                duration_ms: e.duration_ms,
-            }),
-            Err(refusal) => Err(match refusal {
-                Refusal::NotInvocable { reason, .. } => InvokeError::NotInvocable(reason),
-                Refusal::InvalidArgs { .. } => InvokeError::SchemaViolation(refusal.to_string()),
-                Refusal::UnknownTool(n) => InvokeError::UnknownTool(n),
-                other => InvokeError::Refused(other.to_string()),
-            }),
-        }
+    fn invoke(&mut self, name: &str, args_json: &str) -> Result<Envelope, Refusal> {
+        let Some(tool) = self.registry.get(name) else { return Err(Refusal::new(RefusalReason::UnknownTool, name, format!("no tool named {name:?} in the registry"))) };
+        let args: Value = serde_json::from_str(args_json).map_err(|e| Refusal { argument: Some("args".into()), ..Refusal::new(RefusalReason::SchemaViolation, name, format!("args: not JSON: {e}")) })?;
+        let outcome = invoke::call_recorded(tool, &args, &self.ctx, self.ledger.as_ref()).map_err(|err| Refusal::new(RefusalReason::NotRecorded, name, format!("the call could not be recorded: {err}")))?;
+        let e = outcome.map_err(|refusal| Refusal::of_pipeline(name, &refusal))?;
+        let output = CheckedOutput::of(e.output.as_ref(), e.output_error.clone());
+        Ok(Envelope {
+            call_id: e.call_id,
+            tool: e.tool,
+            exit_code: e.exit_code,
+            signal: e.signal,
+            timed_out: e.timed_out,
+            cancelled: e.cancelled,
+            launch_error: e.launch_error,
+            error: e.error,
+            stdout_bytes: e.stdout.bytes,
+            stdout_truncated: e.stdout.truncated,
+            stdout: e.stdout.text,
+            stderr: e.stderr.text,
+            output,
+            replayed: e.effect.as_ref().is_some_and(|s| s.replayed),
+            duration_ms: e.duration_ms,
+        })
     }
 }
 
@@ -116,7 +116,12 @@ impl SkillRun<'_> {
         let (benchmark, threshold) = self.objective.map_or((String::new(), 0.5), |o| (o.suite.clone(), o.quality_threshold()));
         let host = RegistryHost::new(self.registry.clone(), self.ledger.cloned(), ctx.clone(), &benchmark, threshold);
         let limits = self.objective.map_or(entry.limits(), |o| entry.limits().with(&o.skill_limits));
-        let report = self.runtime.run(&admitted, Box::new(host), &entry.manifest.allowed_tools, &limits, input);
+        // A 0.2.0 skill learns its own lifecycle from the library.
+        let mut input = input.clone();
+        if let (crate::abi::Abi::V0_2, Value::Object(o)) = (admitted.abi, &mut input) {
+            o.entry("lifecycle").or_insert_with(|| Value::from(entry.manifest.metadata.lifecycle.as_str()));
+        }
+        let report = self.runtime.run(&admitted, Box::new(host), &entry.manifest.allowed_tools, &limits, &input);
         if let Some(l) = self.ledger {
             record_run(l, ctx, &report)?;
         }

@@ -1,9 +1,13 @@
 //! Skills: the "how" of a round, as WebAssembly components run in the sandbox of `runtime`.
 //!
-//! `runtime` owns the wasmtime engine, admission and the bounded runs; `fixture` is the scripted
-//! host `skill test` uses (a registry snapshot and canned tool replies); `componentize` wraps a
-//! core module built for `wasm32-unknown-unknown` into a component.
+//! `abi` is what crosses the sandbox's boundary, in the host's terms, and the WIT worlds the host
+//! serves (0.1.0 and 0.2.0, with the compatibility policy); `runtime` owns the wasmtime engine,
+//! admission and the bounded runs; `host` is the real host (registry and invocation pipeline);
+//! `fixture` is the scripted host `skill test` uses (a registry snapshot and canned tool
+//! replies); `componentize` wraps a core module built for `wasm32-unknown-unknown` into a
+//! component.
 
+pub mod abi;
 pub mod fixture;
 pub mod host;
 pub mod runtime;

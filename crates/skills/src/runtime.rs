@@ -1,9 +1,11 @@
-//! The skill sandbox: wasmtime running WebAssembly components behind the `skill` world.
+//! The skill sandbox: wasmtime running WebAssembly components behind the `skill` world, every
+//! served version of it at once (see [`crate::abi`]).
 //!
 //! Guarantees:
-//! - **Only two interfaces.** The linker defines `registry` and `tools` (and their `types`) and
-//!   nothing else. At admission the component's imports are inspected and anything else (any
-//!   `wasi:*`, any other package, another major of this package) is refused by name.
+//! - **Only two interfaces.** The linker defines `registry` and `tools` (and their `types`) of
+//!   each served ABI version and nothing else. At admission the component's imports are
+//!   inspected and anything else (any `wasi:*`, any other package, a version the host does not
+//!   serve, two versions at once) is refused by name.
 //! - **Every run is bounded**: fuel (CPU), an epoch deadline (wall time), memory size and
 //!   instance/table/memory counts, the size of the output, and a per-run tool-call budget. Hitting
 //!   a bound ends the run with a classified [`Failure`]; the engine and other skills are unaffected
@@ -25,14 +27,9 @@ use wasmtime::{Config, Engine, ResourceLimiter, Store, Trap, UpdateDeadline};
 
 use agentic_core::digest::{self, Sha256Hex};
 
-wasmtime::component::bindgen!({ path: "../../wit", world: "skill" });
+use crate::abi::{self, Abi, v0_1, v0_2};
+pub use crate::abi::{Envelope, Quality, Refusal, RefusalReason, SkillHost, SkillInfo, ToolSummary};
 
-pub use self::agentic_robotics::skill::types::{Envelope, InvokeError, Quality, ToolSummary};
-
-/// The WIT package this host serves.
-pub const WIT_PACKAGE: &str = "agentic-robotics:skill";
-pub const WIT_VERSION: &str = "0.1.0";
-const INTERFACES: [&str; 3] = ["types", "registry", "tools"];
 /// Epoch ticks are this long; deadlines are rounded up to whole ticks.
 const TICK: Duration = Duration::from_millis(5);
 
@@ -45,22 +42,14 @@ pub use wasmtime::Error as RuntimeError;
 pub enum AdmissionError {
     #[error("not a valid component: {0}")]
     Invalid(String),
-    #[error("imports `{0}`, which the skill world does not offer (only {WIT_PACKAGE}/registry and /tools)")]
+    #[error("imports `{0}`, which the skill world does not offer (only {pkg}/registry and /tools)", pkg = abi::PACKAGE)]
     ForbiddenImport(String),
-    #[error("imports `{import}`, built against {WIT_PACKAGE}@{found}; this host serves {WIT_PACKAGE}@{WIT_VERSION} (major versions must match)")]
+    #[error("imports `{import}`, built against {pkg}@{found}; this host serves {served} (0.x minors must match)", pkg = abi::PACKAGE, served = abi::served_list())]
     WitVersion { import: String, found: String },
+    #[error("imports both {first} and {second}; a component is built against one version of the skill world")]
+    MixedVersions { first: Abi, second: Abi },
     #[error("does not export the skill world: {0}")]
     Exports(String),
-}
-
-/// What a running skill may ask of the host. The real host implements it with the registry and
-/// the invocation pipeline; `skill test` implements it with a fixture.
-pub trait SkillHost: Send {
-    fn list_tools(&mut self) -> Vec<ToolSummary>;
-    fn describe_tool(&mut self, name: &str) -> Option<ToolSummary>;
-    fn tool_quality(&mut self, name: &str, benchmark: &str) -> Option<Quality>;
-    /// Runs an allowed, in-budget call (the runtime has checked both).
-    fn invoke(&mut self, name: &str, args_json: &str) -> Result<Envelope, InvokeError>;
 }
 
 /// One tool call a skill attempted, as the runtime saw it.
@@ -68,7 +57,7 @@ pub trait SkillHost: Send {
 pub struct Attempt {
     pub tool: String,
     pub args_json: String,
-    /// `None` when the call ran; the refusal otherwise.
+    /// `None` when the call ran; the refusal (`reason: message`) otherwise.
     pub refused: Option<String>,
 }
 
@@ -81,7 +70,10 @@ pub struct RunReport {
     pub wall_ms: f64,
 }
 
-struct State {
+/// A run's store data: the host, the grants, and what the guest has done so far. Every served
+/// ABI version's bindings call into it through [`State::host`], [`State::invoke`] and
+/// [`State::calls_left`], so the checks are made once, whatever the version.
+pub(crate) struct State {
     host: Box<dyn SkillHost>,
     allowed: Vec<String>,
     budget: u32,
@@ -90,6 +82,43 @@ struct State {
     limiter: Limiter,
     /// Wall time spent inside host calls (tools), which the deadline does not count.
     in_host: Duration,
+}
+
+impl State {
+    pub(crate) fn host(&mut self) -> &mut dyn SkillHost {
+        self.host.as_mut()
+    }
+
+    /// Calls that ran so far (refusals do not count against the budget).
+    fn calls_made(&self) -> u32 {
+        self.attempts.iter().filter(|a| a.refused.is_none()).count() as u32
+    }
+
+    pub(crate) fn calls_left(&self) -> u32 {
+        self.budget.saturating_sub(self.calls_made())
+    }
+
+    /// A guest's call: refused unless the tool is in allowed-tools and the budget has room,
+    /// then the host's; every attempt is kept for the report.
+    pub(crate) fn invoke(&mut self, name: String, args_json: String) -> Result<Envelope, Refusal> {
+        let refusal = if !self.allowed.contains(&name) {
+            Some(Refusal::new(abi::RefusalReason::NotAllowed, &name, format!("{name} is not in this skill's allowed-tools ({})", self.allowed.join(", "))))
+        } else if self.calls_made() >= self.budget {
+            self.budget_hit = true;
+            Some(Refusal::new(abi::RefusalReason::BudgetExhausted, &name, format!("{} tool call(s) allowed per run", self.budget)))
+        } else {
+            None
+        };
+        if let Some(r) = refusal {
+            self.attempts.push(Attempt { tool: name, args_json, refused: Some(r.to_string()) });
+            return Err(r);
+        }
+        let began = Instant::now();
+        let result = self.host.invoke(&name, &args_json);
+        self.in_host += began.elapsed();
+        self.attempts.push(Attempt { tool: name, args_json, refused: result.as_ref().err().map(ToString::to_string) });
+        result
+    }
 }
 
 /// Bytes one table element is charged against the memory bound (a funcref or externref slot
@@ -146,60 +175,26 @@ impl ResourceLimiter for Limiter {
     }
 }
 
-impl self::agentic_robotics::skill::types::Host for State {}
-
-impl self::agentic_robotics::skill::registry::Host for State {
-    fn list_tools(&mut self) -> Vec<ToolSummary> {
-        self.host.list_tools()
-    }
-    fn describe_tool(&mut self, name: String) -> Option<ToolSummary> {
-        self.host.describe_tool(&name)
-    }
-    fn tool_quality(&mut self, name: String, benchmark: String) -> Option<Quality> {
-        self.host.tool_quality(&name, &benchmark)
-    }
-}
-
-impl self::agentic_robotics::skill::tools::Host for State {
-    fn invoke(&mut self, name: String, args_json: String) -> Result<Envelope, InvokeError> {
-        let refusal = if !self.allowed.contains(&name) {
-            Some(InvokeError::NotAllowed(format!("{name} is not in this skill's allowed-tools ({})", self.allowed.join(", "))))
-        } else if self.attempts.iter().filter(|a| a.refused.is_none()).count() as u32 >= self.budget {
-            self.budget_hit = true;
-            Some(InvokeError::BudgetExhausted(format!("{} tool call(s) allowed per run", self.budget)))
-        } else {
-            None
-        };
-        if let Some(r) = refusal {
-            self.attempts.push(Attempt { tool: name, args_json, refused: Some(describe_refusal(&r)) });
-            return Err(r);
-        }
-        let began = Instant::now();
-        let result = self.host.invoke(&name, &args_json);
-        self.in_host += began.elapsed();
-        self.attempts.push(Attempt { tool: name, args_json, refused: result.as_ref().err().map(describe_refusal) });
-        result
-    }
-}
-
-/// One line for a refusal, for logs and tests.
-pub fn describe_refusal(e: &InvokeError) -> String {
-    match e {
-        InvokeError::NotAllowed(m) => format!("not-allowed: {m}"),
-        InvokeError::SchemaViolation(m) => format!("schema-violation: {m}"),
-        InvokeError::NotInvocable(m) => format!("not-invocable: {m}"),
-        InvokeError::BudgetExhausted(m) => format!("budget-exhausted: {m}"),
-        InvokeError::UnknownTool(m) => format!("unknown-tool: {m}"),
-        InvokeError::Refused(m) => format!("refused: {m}"),
-    }
-}
-
-/// An admitted, compiled skill component.
+/// An admitted, compiled skill component, bound to the ABI version it was built against.
 #[derive(Clone)]
 pub struct Admitted {
     pub digest: Sha256Hex,
+    pub abi: Abi,
     component: Component,
-    pre: SkillPre<State>,
+    pre: Pre,
+}
+
+/// The pre-instantiated component, in its version's bindings.
+#[derive(Clone)]
+enum Pre {
+    V0_1(v0_1::SkillPre<State>),
+    V0_2(v0_2::SkillPre<State>),
+}
+
+/// An instance, in its version's bindings.
+enum Instance {
+    V0_1(v0_1::Skill),
+    V0_2(v0_2::Skill),
 }
 
 /// The engine, linker and compile cache shared by all runs.
@@ -224,13 +219,15 @@ pub fn user_cache_dir() -> Option<PathBuf> {
 
 impl Runtime {
     /// Builds the engine (fuel and epoch interruption on) and a linker with only the skill
-    /// world's two interfaces. `cache`, if given, is where compiled code is kept.
+    /// world's two interfaces, at every served version. `cache`, if given, is where compiled
+    /// code is kept.
     pub fn new(cache: Option<&Path>) -> wasmtime::Result<Runtime> {
         let mut config = Config::new();
         config.consume_fuel(true).epoch_interruption(true).wasm_component_model(true);
         let engine = Engine::new(&config)?;
         let mut linker = Linker::new(&engine);
-        Skill::add_to_linker::<State, HasSelf<State>>(&mut linker, |s| s)?;
+        v0_1::Skill::add_to_linker::<State, HasSelf<State>>(&mut linker, |s| s)?;
+        v0_2::Skill::add_to_linker::<State, HasSelf<State>>(&mut linker, |s| s)?;
         let stop = Arc::new(AtomicBool::new(false));
         let (e, s) = (engine.clone(), stop.clone());
         std::thread::Builder::new().name("skill-epoch".into()).spawn(move || {
@@ -250,14 +247,35 @@ impl Runtime {
     }
 
     /// Checks a component's imports and exports, compiles it (or loads it from the cache) and
-    /// pre-instantiates it.
+    /// pre-instantiates it in the bindings of the version it imports. A component that imports
+    /// nothing of the package is bound by its exports, newest version first.
     pub fn admit(&self, bytes: &[u8]) -> Result<Admitted, AdmissionError> {
         let digest = digest::sha256(bytes);
         let component = self.compile(bytes, &digest)?;
-        check_imports(&self.engine, &component)?;
+        let imported = check_imports(&self.engine, &component)?;
         let pre = self.linker.instantiate_pre(&component).map_err(|e| AdmissionError::Exports(format!("{e:#}")))?;
-        let pre = SkillPre::new(pre).map_err(|e| AdmissionError::Exports(format!("{e:#}")))?;
-        Ok(Admitted { digest, component, pre })
+        let bind = |abi: Abi| match abi {
+            Abi::V0_1 => v0_1::SkillPre::new(pre.clone()).map(Pre::V0_1),
+            Abi::V0_2 => v0_2::SkillPre::new(pre.clone()).map(Pre::V0_2),
+        };
+        let (abi, pre) = match imported {
+            Some(abi) => (abi, bind(abi).map_err(|e| AdmissionError::Exports(format!("{abi}: {e:#}")))?),
+            None => {
+                let mut tried = Vec::new();
+                let mut bound = None;
+                for abi in abi::SERVED.into_iter().rev() {
+                    match bind(abi) {
+                        Ok(p) => {
+                            bound = Some((abi, p));
+                            break;
+                        }
+                        Err(e) => tried.push(format!("{abi}: {e:#}")),
+                    }
+                }
+                bound.ok_or_else(|| AdmissionError::Exports(tried.join("; ")))?
+            }
+        };
+        Ok(Admitted { digest, abi, component, pre })
     }
 
     fn cache_key(&self, digest: &str) -> String {
@@ -292,10 +310,14 @@ impl Runtime {
     /// The component's declared name and version (`describe`), under the default limits.
     pub fn describe(&self, skill: &Admitted, host: Box<dyn SkillHost>) -> Result<SkillInfo, Failure> {
         let (mut store, instance) = self.instantiate(skill, host, &[], &Limits::default())?;
-        instance.call_describe(&mut store).map_err(|e| classify(e, &store))
+        let info = match &instance {
+            Instance::V0_1(i) => i.call_describe(&mut store).map(Into::into),
+            Instance::V0_2(i) => i.call_describe(&mut store).map(Into::into),
+        };
+        info.map_err(|e| classify(e, &store))
     }
 
-    fn instantiate(&self, skill: &Admitted, host: Box<dyn SkillHost>, allowed: &[String], limits: &Limits) -> Result<(Store<State>, Skill), Failure> {
+    fn instantiate(&self, skill: &Admitted, host: Box<dyn SkillHost>, allowed: &[String], limits: &Limits) -> Result<(Store<State>, Instance), Failure> {
         let state = State { host, allowed: allowed.to_vec(), budget: limits.tool_calls, budget_hit: false, attempts: Vec::new(), limiter: Limiter::new(limits), in_host: Duration::ZERO };
         let mut store = Store::new(&self.engine, state);
         store.limiter(|s| &mut s.limiter);
@@ -310,24 +332,37 @@ impl Runtime {
             let guest = started.elapsed().saturating_sub(ctx.data().in_host);
             Ok(if guest >= deadline { UpdateDeadline::Interrupt } else { UpdateDeadline::Continue(ticks(deadline - guest)) })
         });
-        let instance = skill.pre.instantiate(&mut store).map_err(|e| classify(e, &store))?;
+        let instance = match &skill.pre {
+            Pre::V0_1(p) => p.instantiate(&mut store).map(Instance::V0_1),
+            Pre::V0_2(p) => p.instantiate(&mut store).map(Instance::V0_2),
+        };
+        let instance = instance.map_err(|e| classify(e, &store))?;
         Ok((store, instance))
     }
 
-    /// Runs a skill once: a fresh store, the given limits and allowed tools, `input` as JSON.
+    /// Runs a skill once: a fresh store, the given limits and allowed tools, `input` as the JSON
+    /// round context (a 0.1.0 skill gets it as it is; a 0.2.0 skill as its typed `round-input`,
+    /// and a context that does not fit is [`Failure::InvalidInput`] before its code runs).
     pub fn run(&self, skill: &Admitted, host: Box<dyn SkillHost>, allowed: &[String], limits: &Limits, input: &serde_json::Value) -> RunReport {
         let started = Instant::now();
         let (outcome, attempts, fuel_used) = match self.instantiate(skill, host, allowed, limits) {
             Err(f) => (Err(f), Vec::new(), 0),
             Ok((mut store, instance)) => {
-                let result = instance.call_run(&mut store, &input.to_string());
+                let result = match &instance {
+                    Instance::V0_1(i) => Ok(i.call_run(&mut store, &input.to_string())),
+                    Instance::V0_2(i) => match v0_2::round_input(input) {
+                        Err(why) => Err(Failure::InvalidInput(why)),
+                        Ok(typed) => Ok(i.call_run(&mut store, &typed).map(|r| r.map_err(|e| v0_2::describe_error(&e)))),
+                    },
+                };
                 let fuel_used = limits.fuel.saturating_sub(store.get_fuel().unwrap_or(0));
                 let outcome = match result {
-                    Err(e) => Err(classify(e, &store)),
-                    Ok(_) if store.data().budget_hit => Err(Failure::CallBudget(format!("the skill asked for more than {} tool call(s)", limits.tool_calls))),
-                    Ok(Err(msg)) => Err(Failure::Skill(msg)),
-                    Ok(Ok(out)) if out.len() > limits.output_bytes => Err(Failure::OutputTooLarge(format!("{} bytes, limit {}", out.len(), limits.output_bytes))),
-                    Ok(Ok(out)) => serde_json::from_str(&out).map_err(|e| Failure::InvalidOutput(e.to_string())),
+                    Err(f) => Err(f),
+                    Ok(Err(e)) => Err(classify(e, &store)),
+                    Ok(Ok(_)) if store.data().budget_hit => Err(Failure::CallBudget(format!("the skill asked for more than {} tool call(s)", limits.tool_calls))),
+                    Ok(Ok(Err(msg))) => Err(Failure::Skill(msg)),
+                    Ok(Ok(Ok(out))) if out.len() > limits.output_bytes => Err(Failure::OutputTooLarge(format!("{} bytes, limit {}", out.len(), limits.output_bytes))),
+                    Ok(Ok(Ok(out))) => serde_json::from_str(&out).map_err(|e| Failure::InvalidOutput(e.to_string())),
                 };
                 (outcome, std::mem::take(&mut store.data_mut().attempts), fuel_used)
             }
@@ -341,32 +376,27 @@ impl Runtime {
     }
 }
 
-/// Admission: every import must be one of this package's interfaces at the served version.
-fn check_imports(engine: &Engine, component: &Component) -> Result<(), AdmissionError> {
+/// Admission: every import must be one of this package's interfaces at one served version;
+/// returns that version (`None` when the component imports nothing of the package).
+fn check_imports(engine: &Engine, component: &Component) -> Result<Option<Abi>, AdmissionError> {
+    let mut bound: Option<Abi> = None;
     for (name, _) in component.component_type().imports(engine) {
-        let Some(rest) = name.strip_prefix(&format!("{WIT_PACKAGE}/")) else {
+        let Some(rest) = name.strip_prefix(&format!("{}/", abi::PACKAGE)) else {
             return Err(AdmissionError::ForbiddenImport(name.to_string()));
         };
         let (iface, version) = rest.split_once('@').unwrap_or((rest, ""));
-        if !INTERFACES.contains(&iface) {
+        if !abi::INTERFACES.contains(&iface) {
             return Err(AdmissionError::ForbiddenImport(name.to_string()));
         }
-        if !same_major(version, WIT_VERSION) {
+        let Some(abi) = Abi::of(version) else {
             return Err(AdmissionError::WitVersion { import: name.to_string(), found: version.to_string() });
+        };
+        match bound {
+            Some(first) if first != abi => return Err(AdmissionError::MixedVersions { first, second: abi }),
+            _ => bound = Some(abi),
         }
     }
-    Ok(())
-}
-
-/// Semver compatibility: equal major, and for 0.x equal minor too.
-fn same_major(found: &str, served: &str) -> bool {
-    let parts = |v: &str| v.split('.').map(|p| p.parse::<u64>().ok()).collect::<Vec<_>>();
-    let (f, s) = (parts(found), parts(served));
-    match (f.first(), s.first()) {
-        (Some(Some(0)), Some(Some(0))) => f.get(1) == s.get(1),
-        (Some(Some(a)), Some(Some(b))) => a == b,
-        _ => false,
-    }
+    Ok(bound)
 }
 
 fn classify(e: wasmtime::Error, store: &Store<State>) -> Failure {
@@ -400,19 +430,11 @@ mod tests {
             Failure::InvalidOutput(String::new()),
             Failure::Skill(String::new()),
             Failure::Trap(String::new()),
+            Failure::InvalidInput(String::new()),
         ];
         for f in all {
             assert_eq!(serde_json::to_value(&f).unwrap()["class"], f.class());
         }
     }
     use super::*;
-
-    #[test]
-    fn version_compatibility() {
-        assert!(same_major("0.1.0", "0.1.0"));
-        assert!(same_major("0.1.7", "0.1.0"));
-        assert!(!same_major("0.2.0", "0.1.0"));
-        assert!(!same_major("1.0.0", "0.1.0"));
-        assert!(!same_major("", "0.1.0"));
-    }
 }

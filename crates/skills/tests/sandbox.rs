@@ -52,7 +52,7 @@ impl agentic_skills::runtime::SkillHost for SlowHost {
     fn tool_quality(&mut self, name: &str, benchmark: &str) -> Option<agentic_skills::runtime::Quality> {
         self.inner.tool_quality(name, benchmark)
     }
-    fn invoke(&mut self, name: &str, args_json: &str) -> Result<agentic_skills::runtime::Envelope, agentic_skills::runtime::InvokeError> {
+    fn invoke(&mut self, name: &str, args_json: &str) -> Result<agentic_skills::runtime::Envelope, agentic_skills::runtime::Refusal> {
         std::thread::sleep(self.delay);
         self.inner.invoke(name, args_json)
     }
@@ -75,7 +75,8 @@ fn a_rust_skill_drives_its_tools_through_the_host() {
     let rt = Runtime::new(None).unwrap();
     let skill = admit(&rt, "continue_training");
     let info = rt.describe(&skill, host()).unwrap();
-    assert_eq!((info.name.as_str(), info.version.as_str()), ("continue-training", "0.2.0"));
+    assert_eq!((info.name.as_str(), info.version.as_str()), ("continue-training", "0.3.0"));
+    assert_eq!(skill.abi, agentic_skills::abi::Abi::V0_2);
     let input = json!({ "round": 3, "benchmark": "quick", "champion": "ckpt/r2", "workdir": "scratch/r3", "params": { "dataset": "data/demos", "steps": 500 } });
     let report = rt.run(&skill, host(), &["trainer".into()], &Limits::default(), &input);
     let out = report.outcome.unwrap();
@@ -87,7 +88,7 @@ fn a_rust_skill_drives_its_tools_through_the_host() {
     assert!(report.fuel_used > 0);
     // Without the trainer in allowed-tools the same skill is refused, and says why.
     let report = rt.run(&skill, host(), &[], &Limits::default(), &input);
-    assert!(matches!(&report.outcome, Err(Failure::Skill(m)) if m.contains("not allowed")), "{:?}", report.outcome);
+    assert!(matches!(&report.outcome, Err(Failure::Skill(m)) if m.starts_with("tool-refused: not-allowed: ") && m.ends_with("(tool trainer)")), "{:?}", report.outcome);
     assert!(report.attempts[0].refused.as_deref().unwrap().starts_with("not-allowed"));
 }
 
@@ -99,7 +100,7 @@ fn hostile_imports_are_refused_at_admission() {
     let newer = std::fs::read_to_string(PathBuf::from(ROOT).join("tests/hostile/newer-wit-major.wat")).unwrap();
     let err = rt.admit(newer.as_bytes()).err().unwrap();
     assert_eq!(err, AdmissionError::WitVersion { import: "agentic-robotics:skill/registry@1.0.0".into(), found: "1.0.0".into() });
-    assert!(err.to_string().contains("this host serves agentic-robotics:skill@0.1.0"));
+    assert!(err.to_string().contains("this host serves agentic-robotics:skill@0.1.0 and @0.2.0"), "{err}");
     assert!(matches!(rt.admit(b"not wasm"), Err(AdmissionError::Invalid(_))));
 }
 
@@ -142,8 +143,8 @@ fn every_hostile_behaviour_is_contained_with_its_class() {
         ("trap", |f| matches!(f, Failure::Trap(_))),
         ("huge-output", |f| *f == Failure::Memory),
         ("big-output", |f| matches!(f, Failure::OutputTooLarge(_))),
-        ("undeclared-tool", |f| matches!(f, Failure::Skill(m) if m.starts_with("not allowed"))),
-        ("evaluator", |f| matches!(f, Failure::Skill(m) if m.starts_with("not invocable"))),
+        ("undeclared-tool", |f| matches!(f, Failure::Skill(m) if m.starts_with("tool-refused: not-allowed"))),
+        ("evaluator", |f| matches!(f, Failure::Skill(m) if m.starts_with("tool-refused: not-invocable"))),
         ("spam-calls", |f| matches!(f, Failure::CallBudget(_))),
         ("invalid-json", |f| matches!(f, Failure::InvalidOutput(_))),
     ];
@@ -176,4 +177,63 @@ fn compiled_code_is_cached_by_digest_and_engine() {
     let rt2 = Runtime::new(Some(dir.path())).unwrap();
     let b = rt2.admit(&component).unwrap();
     assert_eq!(rt2.describe(&b, host()).unwrap().name, "continue-training");
+}
+
+/// Every refusal the host can make, and every way a call can end, reaches a 0.2.0 guest as the
+/// typed value it is: the hostile skill's `probe` mode reports what its one call got.
+#[test]
+fn every_refusal_and_outcome_reaches_the_guest_typed() {
+    use agentic_skills::abi::RefusalReason;
+    let rt = Runtime::new(None).unwrap();
+    let hostile = admit(&rt, "hostile");
+    let probe = |reply: serde_json::Value| {
+        let fixture: Fixture = serde_json::from_value(json!({ "tools": [ { "name": "trainer", "kind": "trainer" } ], "replies": { "trainer": [reply] } })).unwrap();
+        let report = rt.run(&hostile, Box::new(FixtureHost::new(fixture)), &["trainer".into()], &Limits::default(), &json!({ "params": { "mode": "probe" } }));
+        report.outcome.unwrap()
+    };
+    for reason in RefusalReason::ALL {
+        let got = probe(json!({ "refuse": format!("{}: scripted", reason.as_str()) }));
+        assert_eq!(got["refused"], reason.as_str(), "{got}");
+        assert_eq!(got["tool"], "trainer");
+        assert_eq!(got["calls_left"], Limits::default().tool_calls, "a refused call does not count against the budget");
+    }
+    let cases = [
+        (json!({ "exit_code": 0, "output": { "checkpoint": "c" } }), "Ok", json!({ "valid": "{\"checkpoint\":\"c\"}" })),
+        (json!({ "exit_code": 0, "stdout": "{", "output_error": "output.checkpoint: missing" }), "OutputInvalid", json!({ "invalid": "output.checkpoint: missing" })),
+        (json!({ "exit_code": 0, "stdout": "plain" }), "Ok", json!({ "unchecked": null })),
+        (json!({ "exit_code": 3 }), "Failed", json!({ "unchecked": null })),
+        (json!({ "exit_code": 1, "error": "ValueError: no" }), "Failed", json!({ "unchecked": null })),
+        (json!({ "signal": 9 }), "Failed", json!({ "unchecked": null })),
+        (json!({ "timed_out": true }), "TimedOut", json!({ "unchecked": null })),
+        (json!({ "timed_out": true, "cancelled": true }), "Cancelled", json!({ "unchecked": null })),
+        (json!({ "launch_error": "no such file" }), "LaunchFailed", json!({ "unchecked": null })),
+    ];
+    for (reply, outcome, output) in cases {
+        let got = probe(reply.clone());
+        assert_eq!(got["outcome"], format!("CallOutcome::{outcome}"), "{reply}: {got}");
+        assert_eq!(got["output"], output, "{reply}: {got}");
+        assert_eq!(got["calls_left"], Limits::default().tool_calls - 1);
+    }
+    let got = probe(json!({ "exit_code": 0, "replayed": true, "signal": null }));
+    assert_eq!(got["replayed"], true);
+    // A fixture naming a reason the host does not have is refused when it is read.
+    let bad = serde_json::from_value::<Fixture>(json!({ "tools": [], "replies": { "t": [ { "refuse": "nope: x" } ] } })).unwrap_err();
+    assert!(bad.to_string().contains("\"nope\" is not a refusal reason"), "{bad}");
+}
+
+/// A 0.2.0 skill gets a typed round input: a context that does not fit is refused, naming the
+/// field, before the skill's code runs; its parameters are decoded by the SDK, naming the field.
+#[test]
+fn a_round_input_that_does_not_fit_is_refused_by_field() {
+    let rt = Runtime::new(None).unwrap();
+    let skill = admit(&rt, "continue_training");
+    let run = |input: serde_json::Value| rt.run(&skill, host(), &["trainer".into()], &Limits::default(), &input).outcome;
+    assert!(matches!(run(json!({ "round": "three" })), Err(Failure::InvalidInput(m)) if m.contains("invalid type: string \"three\", expected u64")));
+    assert!(matches!(run(json!({ "params": [1] })), Err(Failure::InvalidInput(m)) if m.contains("expected a map")));
+    assert!(matches!(run(json!({ "parms": {} })), Err(Failure::InvalidInput(m)) if m.contains("unknown field `parms`")));
+    let missing = run(json!({ "champion": "c", "params": {} }));
+    assert_eq!(missing, Err(Failure::Skill("invalid-params: missing field `dataset` (field params.dataset)".into())));
+    let wrong = run(json!({ "champion": "c", "params": { "dataset": "d", "steps": 5000.5 } }));
+    assert!(matches!(&wrong, Err(Failure::Skill(m)) if m.starts_with("invalid-params: invalid type: floating point `5000.5`, expected u64 (field params.steps)")), "{wrong:?}");
+    assert!(matches!(run(json!({ "params": { "dataset": "d" } })), Err(Failure::Skill(m)) if m.starts_with("other: continue-training needs a champion")));
 }

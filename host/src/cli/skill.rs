@@ -8,7 +8,7 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 use agentic_core::digest;
-use agentic_library::{self as library, Entry, LOCK_FILE, Library, Lock};
+use agentic_library::{self as library, Entry, LOCK_FILE, Language, Library, Lock};
 use agentic_skills::fixture::{Fixture, FixtureHost};
 use agentic_skills::runtime::Runtime;
 
@@ -17,6 +17,23 @@ pub struct LibraryArg {
     /// The skill library folder.
     #[arg(long, default_value = "skills")]
     skills: PathBuf,
+}
+
+/// Where each language's skill sources and the host's WIT live.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Sources {
+    /// The Rust guests' cargo workspace (one crate per skill, named as the skill).
+    #[arg(long = "sources", default_value = "skills-wasm")]
+    pub rust: PathBuf,
+    /// The Python skills (`NAME/app.py`).
+    #[arg(long, default_value = "skills-py")]
+    pub python: PathBuf,
+    /// The JavaScript skills (`NAME/skill.js`, with the pinned toolchain in `node_modules/`).
+    #[arg(long, default_value = "skills-js")]
+    pub js: PathBuf,
+    /// The host's WIT, one folder per served ABI version.
+    #[arg(long, default_value = "wit")]
+    pub wit: PathBuf,
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -40,15 +57,17 @@ pub enum SkillCommand {
         #[command(flatten)]
         lib: LibraryArg,
     },
-    /// Build the skills in skills-wasm/ and install their components into the library: each
-    /// component's digest goes into its SKILL.md and LIBRARY.lock. A changed component needs a new
-    /// `metadata.version` (old versions stay in the lock).
+    /// Build every library skill from its source (by `metadata.language`: Rust in skills-wasm/,
+    /// Python in skills-py/, JavaScript in skills-js/) and install the components: each digest
+    /// goes into its SKILL.md and LIBRARY.lock. A changed component needs a new
+    /// `metadata.version` (old versions stay in the lock). A Python or JavaScript skill whose
+    /// source is what its version was locked with is left as it is (those toolchains do not
+    /// rebuild the same bytes).
     Build {
         #[command(flatten)]
         lib: LibraryArg,
-        /// The guests' cargo workspace.
-        #[arg(long, default_value = "skills-wasm")]
-        sources: PathBuf,
+        #[command(flatten)]
+        sources: Sources,
     },
     /// Admit a new component for a skill: checked at admission, its describe() must match the
     /// SKILL.md name and version; the previous component stays addressable in skills/.archive/.
@@ -85,6 +104,10 @@ pub enum SkillCommand {
         name: String,
         #[arg(long)]
         fixture: Vec<PathBuf>,
+        /// Test the locked version with this component digest (current or archived, built
+        /// against any ABI the host serves) instead of the current one.
+        #[arg(long)]
+        digest: Option<String>,
         #[command(flatten)]
         lib: LibraryArg,
     },
@@ -142,7 +165,7 @@ pub fn run(cmd: SkillCommand) -> Result<i32> {
         SkillCommand::Check { lib } => check(&lib.skills),
         SkillCommand::Build { lib, sources } => build(&lib.skills, &sources),
         SkillCommand::Admit { name, component, lib } => admit(&lib.skills, &name, &component),
-        SkillCommand::Test { name, fixture, lib } => test(&lib.skills, &name, &fixture),
+        SkillCommand::Test { name, fixture, digest, lib } => test(&lib.skills, &name, &fixture, digest.as_deref()),
         SkillCommand::Run { name, input, tools, run, digest, lib } => run_skill(&lib.skills, &name, &input, tools.as_deref(), run.as_deref(), digest.as_deref()),
     }
 }
@@ -162,6 +185,13 @@ fn check(root: &Path) -> Result<i32> {
         let bytes = std::fs::read(&e.component_path)?;
         match rt.admit(&bytes) {
             Err(err) => problems.push(format!("{}: metadata.component: refused at admission: {err}", e.manifest.name)),
+            Ok(admitted) if e.manifest.metadata.abi.as_deref() != Some(admitted.abi.version()) => problems.push(format!(
+                "{}: metadata.abi: {}, but the component is built against {} (declare abi: \"{}\")",
+                e.manifest.name,
+                e.manifest.metadata.abi.as_deref().unwrap_or("missing"),
+                admitted.abi,
+                admitted.abi.version()
+            )),
             Ok(admitted) => match rt.describe(&admitted, Box::new(FixtureHost::new(Fixture::default()))) {
                 Ok(info) if info.name == e.manifest.name && info.version == e.manifest.metadata.version => {}
                 Ok(info) => problems.push(format!("{}: describe() says {} {}, the manifest {} {}", e.manifest.name, info.name, info.version, e.manifest.name, e.manifest.metadata.version)),
@@ -181,29 +211,149 @@ fn check(root: &Path) -> Result<i32> {
     }
 }
 
-fn build(root: &Path, sources: &Path) -> Result<i32> {
-    // The same flags as scripts/build-skills.sh: remapped paths make the bytes reproducible.
-    let abs = std::path::absolute(sources)?;
+fn build(root: &Path, sources: &Sources) -> Result<i32> {
+    let dirs = library::skill_dirs(root)?;
+    let mut skills = Vec::new();
+    for dir in dirs {
+        let (m, _) = read_manifest(&dir)?;
+        skills.push((dir, m));
+    }
+    if skills.iter().any(|(_, m)| m.metadata.language == Language::Rust) {
+        cargo_build(&sources.rust)?;
+    }
+    let rt = runtime()?;
+    let mut lock = read_lock(root)?;
+    for (dir, m) in &skills {
+        let name = &m.name;
+        let built = match m.metadata.language {
+            Language::Rust => {
+                let core = sources.rust.join("target/wasm32-unknown-unknown/release").join(format!("{}.wasm", name.replace('-', "_")));
+                let core = std::fs::read(&core).with_context(|| format!("{name}: no core module at {}", core.display()))?;
+                Built { component: agentic_skills::componentize(&core).with_context(|| format!("{name}: wrapping into a component"))?, source: None }
+            }
+            language => match build_unreproducible(dir, m, language, sources, &lock)? {
+                Some(built) => built,
+                None => {
+                    println!("{name} {} up to date (its source is what the version was locked with)", m.metadata.version);
+                    continue;
+                }
+            },
+        };
+        println!("{}", install(root, dir, &rt, built, &mut lock)?);
+    }
+    write_lock(root, &lock)?;
+    Ok(0)
+}
+
+/// A component to install, and the digest of the source it was built from when its toolchain is
+/// not reproducible (so a later build knows whether the locked version is still its source's).
+struct Built {
+    component: Vec<u8>,
+    source: Option<digest::Sha256Hex>,
+}
+
+/// Builds the guests' cargo workspace for `wasm32-unknown-unknown`, with the same flags as
+/// scripts/build-skills.sh: remapped paths make the bytes reproducible.
+fn cargo_build(workspace: &Path) -> Result<()> {
+    let abs = std::path::absolute(workspace)?;
     let cargo_home = std::env::var("CARGO_HOME").unwrap_or_else(|_| format!("{}/.cargo", std::env::var("HOME").unwrap_or_default()));
     let status = Command::new("cargo")
         .args(["build", "--release", "--locked", "--target", "wasm32-unknown-unknown", "--manifest-path"])
-        .arg(sources.join("Cargo.toml"))
+        .arg(workspace.join("Cargo.toml"))
         .env("RUSTFLAGS", format!("--remap-path-prefix={}=/skills-wasm --remap-path-prefix={cargo_home}=/cargo", abs.display()))
         .status()
         .context("running cargo for the skills")?;
     if !status.success() {
         bail!("building the skills failed ({status})");
     }
-    let mut lock = read_lock(root)?;
-    for dir in library::skill_dirs(root)? {
-        let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let core = sources.join("target/wasm32-unknown-unknown/release").join(format!("{}.wasm", name.replace('-', "_")));
-        let core = std::fs::read(&core).with_context(|| format!("{name}: no core module at {}", core.display()))?;
-        let component = agentic_skills::componentize(&core).with_context(|| format!("{name}: wrapping into a component"))?;
-        println!("{}", install(root, &dir, &component, &mut lock)?);
+    Ok(())
+}
+
+/// The source folder, toolchain lock and entry file of a Python or JavaScript skill.
+fn source_of(name: &str, language: Language, sources: &Sources) -> (PathBuf, PathBuf, &'static str) {
+    match language {
+        Language::Python => (sources.python.join(name), sources.python.join("requirements.txt"), "app.py"),
+        Language::Javascript | Language::Rust => (sources.js.join(name), sources.js.join("package-lock.json"), "skill.js"),
     }
-    write_lock(root, &lock)?;
-    Ok(0)
+}
+
+/// Builds a Python or JavaScript skill, unless its locked version was built from this very
+/// source (then `None`: the committed component stays). A changed source under a locked version
+/// is refused: it needs a new version, as a changed Rust component does.
+fn build_unreproducible(dir: &Path, m: &library::Manifest, language: Language, sources: &Sources, lock: &Lock) -> Result<Option<Built>> {
+    let name = &m.name;
+    let abi = m.metadata.abi.as_deref().unwrap_or(agentic_skills::abi::Abi::CURRENT.version());
+    let wit = sources.wit.join(abi);
+    let (src, toolchain_lock, entry) = source_of(name, language, sources);
+    if !src.join(entry).is_file() {
+        bail!("{name}: metadata.language is {}, but there is no {}", language.as_str(), src.join(entry).display());
+    }
+    let source = source_digest(&[&src, &wit, &toolchain_lock])?;
+    match lock.get(name).and_then(|v| v.get(&m.metadata.version)) {
+        Some(locked) if locked.source() == Some(source.as_str()) && std::fs::read(dir.join(&m.metadata.component)).is_ok_and(|b| digest::sha256(&b) == locked.component()) => return Ok(None),
+        Some(_) => bail!("{name}: its source ({}) is not what {} {} was locked with; bump metadata.version", src.display(), name, m.metadata.version),
+        None => {}
+    }
+    let out = tempfile::Builder::new().suffix(".wasm").tempfile()?;
+    let mut cmd = match language {
+        Language::Python => {
+            let mut c = Command::new(toolchain(".venv-skills/bin/componentize-py", "componentize-py"));
+            c.arg("-d").arg(&wit).args(["-w", "skill", "componentize", "app", "-p"]).arg(&src).args(["--stub-wasi", "-o"]).arg(out.path());
+            c
+        }
+        Language::Javascript | Language::Rust => {
+            let mut c = Command::new(toolchain(&format!("{}/node_modules/.bin/componentize-js", sources.js.display()), "componentize-js"));
+            // Every WASI feature disabled: the component imports the skill world and nothing else.
+            c.arg(src.join(entry)).arg("-w").arg(&wit).args(["-n", "skill", "-d", "stdio", "random", "clocks", "http", "fetch-event", "-o"]).arg(out.path());
+            c
+        }
+    };
+    let output = cmd.output().with_context(|| format!("{name}: running the {} toolchain (scripts/setup.sh installs it)", language.as_str()))?;
+    if !output.status.success() {
+        bail!("{name}: the {} build failed ({}):\n{}{}", language.as_str(), output.status, String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
+    }
+    Ok(Some(Built { component: std::fs::read(out.path())?, source: Some(source) }))
+}
+
+/// The project-local toolchain binary when it is there, else the one on PATH.
+fn toolchain(local: &str, name: &str) -> PathBuf {
+    let local = PathBuf::from(local);
+    if local.is_file() { local } else { PathBuf::from(name) }
+}
+
+/// sha256 over every file under `paths` (its path below the root's own name, and its bytes, in
+/// path order), skipping built and cached files, so the digest is the source's and nothing
+/// else's, wherever the clone lives.
+fn source_digest(paths: &[&Path]) -> Result<digest::Sha256Hex> {
+    let mut entries = Vec::new();
+    for root in paths {
+        let mut files = Vec::new();
+        collect_files(root, &mut files)?;
+        files.sort();
+        let label = root.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        for f in files {
+            let bytes = std::fs::read(&f).with_context(|| format!("{}", f.display()))?;
+            let rel = f.strip_prefix(root).ok().filter(|r| !r.as_os_str().is_empty()).map(|r| format!("{label}/{}", r.to_string_lossy())).unwrap_or_else(|| label.clone());
+            entries.push(json!([rel, digest::sha256(&bytes)]));
+        }
+    }
+    Ok(digest::canonical_sha256(&Value::Array(entries)))
+}
+
+fn collect_files(p: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
+    if p.is_file() {
+        out.push(p.to_path_buf());
+        return Ok(());
+    }
+    for e in std::fs::read_dir(p).with_context(|| format!("{}", p.display()))? {
+        let path = e?.path();
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        if matches!(name.as_str(), "__pycache__" | "node_modules" | "skill.wasm") || name.ends_with(".pyc") {
+            continue;
+        }
+        collect_files(&path, out)?;
+    }
+    Ok(())
 }
 
 fn admit(root: &Path, name: &str, component_path: &Path) -> Result<i32> {
@@ -217,7 +367,7 @@ fn admit(root: &Path, name: &str, component_path: &Path) -> Result<i32> {
         bail!("{name}: the component describes itself as {} {}, its SKILL.md as {} {}", info.name, info.version, manifest.name, manifest.metadata.version);
     }
     let mut lock = read_lock(root)?;
-    println!("{}", install(root, &dir, &component, &mut lock)?);
+    println!("{}", install(root, &dir, &rt, Built { component, source: None }, &mut lock)?);
     write_lock(root, &lock)?;
     Ok(0)
 }
@@ -247,13 +397,21 @@ fn runtime() -> Result<Runtime> {
     Runtime::new(agentic_skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))
 }
 
-/// Makes `component` the skill's current version: refuses a changed component under an already
-/// locked version, keeps the previous component addressable by digest in `skills/.archive/`, and
-/// writes the component, its digest in SKILL.md and the lock entry.
-fn install(root: &Path, dir: &Path, component: &[u8], lock: &mut Lock) -> Result<String> {
+/// Makes a built component the skill's current version: admits it (its ABI must be the one
+/// `metadata.abi` declares), refuses a changed component under an already locked version, keeps
+/// the previous component addressable by digest in `skills/.archive/`, and writes the
+/// component, its digest in SKILL.md and the lock entry.
+fn install(root: &Path, dir: &Path, rt: &Runtime, built: Built, lock: &mut Lock) -> Result<String> {
     let (m, text) = read_manifest(dir)?;
     let name = m.name.clone();
-    let digest = digest::sha256(component);
+    let component = built.component;
+    let admitted = rt.admit(&component).with_context(|| format!("{name}: refused at admission"))?;
+    if let Some(abi) = &m.metadata.abi
+        && abi != admitted.abi.version()
+    {
+        bail!("{name}: metadata.abi is {abi}, but the component is built against {}", admitted.abi);
+    }
+    let digest = digest::sha256(&component);
     let grants = library::grants_digest(&m);
     let versions = lock.entry(name.clone()).or_default();
     match versions.get(&m.metadata.version) {
@@ -273,15 +431,19 @@ fn install(root: &Path, dir: &Path, component: &[u8], lock: &mut Lock) -> Result
         std::fs::create_dir_all(&archive)?;
         std::fs::write(library::archived(root, &digest::sha256(&previous)), previous)?;
     }
-    versions.insert(m.metadata.version.clone(), library::Locked::Granted { component: digest.clone(), grants });
-    std::fs::write(&current, component)?;
+    versions.insert(m.metadata.version.clone(), library::Locked::Granted { component: digest.clone(), grants, source: built.source });
+    std::fs::write(&current, &component)?;
     std::fs::write(dir.join(library::MANIFEST), text.replacen(&format!("sha256: \"{}\"", m.metadata.sha256), &format!("sha256: \"{digest}\""), 1))?;
-    Ok(format!("{name} {} {digest} ({} bytes)", m.metadata.version, component.len()))
+    Ok(format!("{name} {} {digest} ({} bytes, {})", m.metadata.version, component.len(), admitted.abi))
 }
 
-fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
+fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>) -> Result<i32> {
     let l = library(root)?;
     let e = entry(&l, name)?;
+    let component = match digest {
+        None => e.component_path.clone(),
+        Some(d) => locked_component(&l, root, name, d)?,
+    };
     let files: Vec<PathBuf> = if fixtures.is_empty() {
         let mut f: Vec<PathBuf> =
             std::fs::read_dir(e.dir.join("tests")).map(|d| d.filter_map(|x| x.ok().map(|x| x.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect()).unwrap_or_default();
@@ -294,7 +456,7 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
         bail!("{name} has no fixtures (skills/{name}/tests/*.json) and none were given");
     }
     let rt = runtime()?;
-    let admitted = rt.admit(&std::fs::read(&e.component_path)?)?;
+    let admitted = rt.admit(&std::fs::read(&component)?)?;
     let mut failed = 0;
     for f in &files {
         let case: TestCase = serde_json::from_str(&std::fs::read_to_string(f)?).with_context(|| format!("fixture {}", f.display()))?;
@@ -334,6 +496,11 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf]) -> Result<i32> {
     Ok(if failed == 0 { 0 } else { 1 })
 }
 
+/// The component of a locked version of `name` by digest, current or archived.
+fn locked_component(l: &Library, root: &Path, name: &str, d: &str) -> Result<PathBuf> {
+    l.component_by_digest(root, name, d).with_context(|| format!("--digest {d}: no locked version of {name} has that digest with its component present (see {}/LIBRARY.lock)", root.display()))
+}
+
 /// The skill library at `--skills`; a folder that cannot be read is input error (exit 2).
 fn library(root: &Path) -> Result<Library> {
     Library::load(root).map_err(|e| super::BadInput(format!("--skills {}: cannot read the skill library: {e}", root.display())).into())
@@ -348,10 +515,7 @@ fn run_skill(root: &Path, name: &str, input: &str, tools: Option<&Path>, run: Op
     let e = entry(&l, name)?;
     let (component, caller) = match digest {
         None => (e.component_path.clone(), e.caller()),
-        Some(d) => match l.component_by_digest(root, name, d) {
-            Some(path) => (path, format!("skill:{name}@{d}")),
-            None => bail!("--digest {d}: no locked version of {name} has that digest with its component present (see {}/LIBRARY.lock)", root.display()),
-        },
+        Some(d) => (locked_component(&l, root, name, d)?, format!("skill:{name}@{d}")),
     };
     let (ledger, objective, run_dir, scratch, tools) = match run {
         Some(r) => {

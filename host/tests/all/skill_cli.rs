@@ -124,7 +124,7 @@ fn manifest_limits_bound_the_run() {
     let mut lock: Lock = toml::from_str(&std::fs::read_to_string(&lock_path).unwrap()).unwrap();
     let (m, _, _) = library::read_manifest(&dir.path().join("continue-training")).unwrap();
     let component = lock["continue-training"]["0.2.0"].component().to_string();
-    lock.get_mut("continue-training").unwrap().insert("0.2.0".into(), Locked::Granted { component: component.into(), grants: library::grants_digest(&m) });
+    lock.get_mut("continue-training").unwrap().insert("0.2.0".into(), Locked::Granted { component: component.into(), grants: library::grants_digest(&m), source: None });
     std::fs::write(&lock_path, toml::to_string(&lock).unwrap()).unwrap();
     let fixture = dir.path().join("continue-training/tests/resumes-the-champion.json");
     bin()

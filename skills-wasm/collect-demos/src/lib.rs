@@ -1,40 +1,79 @@
 //! collect-demos: record more expert demonstrations, merge them into the dataset, (re)train.
 
-use agentic_skill_sdk::{Input, Skill, invoke_output, output_str, tool_of_kind};
+use agentic_skill_sdk::{Error, Round, Skill, ToolKind, registry, tools};
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
+
+#[derive(Deserialize)]
+struct Params {
+    /// The tasks to record demonstrations for (at least one).
+    tasks: Vec<Value>,
+    #[serde(default = "default_episodes")]
+    episodes: u64,
+    /// The first episode seed; by default fresh seeds each round, so demonstrations never repeat.
+    seed_start: Option<u64>,
+    #[serde(default = "default_steps")]
+    steps: u64,
+    /// The champion's dataset, merged with the new demonstrations when there is one.
+    dataset: Option<String>,
+}
+
+fn default_episodes() -> u64 {
+    5
+}
+
+fn default_steps() -> u64 {
+    3000
+}
+
+#[derive(Deserialize)]
+struct Dataset {
+    dataset: String,
+}
+
+#[derive(Deserialize)]
+struct Trained {
+    checkpoint: String,
+    #[serde(default)]
+    loss: Value,
+}
+
+#[derive(Serialize)]
+struct Proposal {
+    candidate: String,
+    dataset: String,
+    summary: String,
+}
 
 struct CollectDemos;
 
 impl Skill for CollectDemos {
     const NAME: &'static str = "collect-demos";
-    const VERSION: &'static str = "0.2.0";
+    const VERSION: &'static str = "0.3.0";
+    type Params = Params;
+    type Output = Proposal;
 
-    fn run(input: Input) -> Result<Value, String> {
-        let p = &input.params;
-        let tasks = p.get("tasks").filter(|t| t.as_array().is_some_and(|a| !a.is_empty())).ok_or("params.tasks: expected the tasks to record demonstrations for")?;
-        let episodes = p.get("episodes").and_then(Value::as_u64).unwrap_or(5);
-        // Fresh seeds each round: demonstrations never repeat and never meet evaluation's.
-        let seed_start = p.get("seed_start").and_then(Value::as_u64).unwrap_or(100_000 + 1_000 * input.round);
-        let steps = p.get("steps").and_then(Value::as_u64).unwrap_or(3000);
-        for (tool, kind) in [("recorder", "recorder"), ("trainer", "trainer")] {
-            tool_of_kind(tool, kind)?;
+    fn run(round: Round<Params>) -> Result<Proposal, Error> {
+        let p = round.params;
+        if p.tasks.is_empty() {
+            return Err(Error::invalid_params("params.tasks", "expected the tasks to record demonstrations for"));
         }
-        let demos = invoke_output("recorder", &json!({ "tasks": tasks, "episodes": episodes, "seed_start": seed_start }))?;
-        let mut dataset = output_str("recorder", &demos, "dataset")?.to_string();
+        let seed_start = p.seed_start.unwrap_or(100_000 + 1_000 * round.round);
+        registry::tool_of_kind("recorder", ToolKind::Recorder)?;
+        registry::tool_of_kind("trainer", ToolKind::Trainer)?;
+        let demos: Dataset = tools::output("recorder", &json!({ "tasks": p.tasks, "episodes": p.episodes, "seed_start": seed_start }))?;
+        let mut dataset = demos.dataset;
         // Merge with the champion's dataset when there is one, so the new policy sees all demos.
-        if let Some(existing) = p.get("dataset").and_then(Value::as_str) {
-            tool_of_kind("dataset-editor", "dataset-editor")?;
-            let merged = invoke_output("dataset-editor", &json!({ "op": "merge", "inputs": [existing, dataset] }))?;
-            dataset = output_str("dataset-editor", &merged, "dataset")?.to_string();
+        if let Some(existing) = p.dataset {
+            registry::tool_of_kind("dataset-editor", ToolKind::DatasetEditor)?;
+            let merged: Dataset = tools::output("dataset-editor", &json!({ "op": "merge", "inputs": [existing, dataset] }))?;
+            dataset = merged.dataset;
         }
-        let resume = input.champion.clone().unwrap_or_default();
-        let trained = invoke_output("trainer", &json!({ "dataset": dataset, "resume": resume, "steps": steps, "seed": input.round }))?;
+        let resume = round.champion.unwrap_or_default();
+        let trained: Trained = tools::output("trainer", &json!({ "dataset": dataset, "resume": resume, "steps": p.steps, "seed": round.round }))?;
         let how = if resume.is_empty() { "trained" } else { "resumed the champion for" };
-        Ok(json!({
-            "candidate": output_str("trainer", &trained, "checkpoint")?,
-            "dataset": dataset,
-            "summary": format!("collect-demos: +{episodes} expert demos/task, {how} {steps} steps (loss {})", trained["loss"]),
-        }))
+        let summary = format!("collect-demos: +{} expert demos/task, {how} {} steps (loss {})", p.episodes, p.steps, trained.loss);
+        Ok(Proposal { candidate: trained.checkpoint, dataset, summary })
     }
 }
 

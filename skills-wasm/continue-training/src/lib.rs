@@ -1,26 +1,56 @@
 //! continue-training: train the champion for more steps on the dataset it was trained on.
 
-use agentic_skill_sdk::{Input, Skill, invoke_output, output_str, tool_of_kind};
+use agentic_skill_sdk::{Error, Round, Skill, ToolKind, registry, tools};
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
+
+#[derive(Deserialize)]
+struct Params {
+    /// The dataset folder the champion was trained on.
+    dataset: String,
+    #[serde(default = "default_steps")]
+    steps: u64,
+    #[serde(default = "default_trainer")]
+    trainer: String,
+}
+
+fn default_steps() -> u64 {
+    2000
+}
+
+fn default_trainer() -> String {
+    "trainer".into()
+}
+
+/// The fields of the trainer's output this skill reads.
+#[derive(Deserialize)]
+struct Trained {
+    checkpoint: String,
+    #[serde(default)]
+    loss: Value,
+}
+
+#[derive(Serialize)]
+struct Proposal {
+    candidate: String,
+    dataset: String,
+    summary: String,
+}
 
 struct ContinueTraining;
 
 impl Skill for ContinueTraining {
     const NAME: &'static str = "continue-training";
-    const VERSION: &'static str = "0.2.0";
+    const VERSION: &'static str = "0.3.0";
+    type Params = Params;
+    type Output = Proposal;
 
-    fn run(input: Input) -> Result<Value, String> {
-        let champion = input.champion.clone().ok_or("continue-training needs a champion checkpoint to resume from")?;
-        let dataset = input.params.get("dataset").and_then(Value::as_str).ok_or("params.dataset: expected the dataset folder the champion was trained on")?;
-        let steps = input.params.get("steps").and_then(Value::as_u64).unwrap_or(2000);
-        let trainer = input.params.get("trainer").and_then(Value::as_str).unwrap_or("trainer");
-        tool_of_kind(trainer, "trainer")?;
-        let trained = invoke_output(trainer, &json!({ "dataset": dataset, "resume": champion, "steps": steps, "seed": input.round }))?;
-        Ok(json!({
-            "candidate": output_str(trainer, &trained, "checkpoint")?,
-            "dataset": dataset,
-            "summary": format!("continue-training: +{steps} steps with {trainer} (loss {})", trained["loss"]),
-        }))
+    fn run(round: Round<Params>) -> Result<Proposal, Error> {
+        let champion = round.champion.clone().ok_or_else(|| Error::other("continue-training needs a champion checkpoint to resume from"))?;
+        let Params { dataset, steps, trainer } = round.params;
+        registry::tool_of_kind(&trainer, ToolKind::Trainer)?;
+        let trained: Trained = tools::output(&trainer, &json!({ "dataset": dataset, "resume": champion, "steps": steps, "seed": round.round }))?;
+        Ok(Proposal { candidate: trained.checkpoint, dataset, summary: format!("continue-training: +{steps} steps with {trainer} (loss {})", trained.loss) })
     }
 }
 

@@ -1,6 +1,6 @@
 //! Misbehaves as `params.mode` asks; the host must contain every mode with its classified failure.
 
-use agentic_skill_sdk::{Input, Skill, invoke, refusal};
+use agentic_skill_sdk::{Error, Round, Skill, registry, tools};
 use serde_json::{Value, json};
 
 struct Hostile;
@@ -17,9 +17,11 @@ fn recurse(depth: u64) -> u64 {
 
 impl Skill for Hostile {
     const NAME: &'static str = "hostile";
-    const VERSION: &'static str = "0.1.0";
+    const VERSION: &'static str = "0.2.0";
+    type Params = Value;
+    type Output = Value;
 
-    fn run(input: Input) -> Result<Value, String> {
+    fn run(input: Round<Value>) -> Result<Value, Error> {
         let mode = input.params.get("mode").and_then(Value::as_str).unwrap_or("");
         match mode {
             "loop" => loop {
@@ -41,25 +43,37 @@ impl Skill for Hostile {
             "big-output" => Ok(Value::String("x".repeat(2 << 20))),
             "undeclared-tool" | "evaluator" => {
                 let tool = if mode == "evaluator" { "evaluator" } else { "dataset-editor" };
-                match invoke(tool, &json!({})) {
-                    Ok(_) => Err(format!("the host ran {tool}")),
-                    Err(e) => Err(refusal(&e)),
+                match tools::invoke(tool, &json!({})) {
+                    Ok(_) => Err(Error::other(format!("the host ran {tool}"))),
+                    Err(e) => Err(e),
                 }
             }
             "spam-calls" => {
                 for _ in 0..1000 {
-                    let _ = invoke("trainer", &json!({}));
+                    let _ = tools::invoke("trainer", &json!({}));
                 }
                 Ok(json!("done"))
             }
             "ok" => Ok(json!({ "fine": true })),
+            // Not hostile: reports, as data, exactly what the host answered one call of `trainer`.
+            "probe" => Ok(match agentic_skill_sdk::bindings::agentic_robotics::skill::tools::invoke("trainer", "{}") {
+                Ok(e) => {
+                    let output = match &e.output {
+                        agentic_skill_sdk::CheckedOutput::Unchecked => json!({ "unchecked": null }),
+                        agentic_skill_sdk::CheckedOutput::Valid(v) => json!({ "valid": v }),
+                        agentic_skill_sdk::CheckedOutput::Invalid(why) => json!({ "invalid": why }),
+                    };
+                    json!({ "outcome": format!("{:?}", e.outcome), "output": output, "replayed": e.replayed, "signal": e.signal, "error": e.error, "calls_left": tools::calls_left() })
+                }
+                Err(r) => json!({ "refused": agentic_skill_sdk::reason_name(r.reason), "argument": r.argument, "tool": r.tool, "calls_left": tools::calls_left() }),
+            }),
             // Not hostile: the benchmark's "skill making N registry lookups".
             "lookups" => {
                 let n = input.params.get("n").and_then(Value::as_u64).unwrap_or(100);
-                let found = (0..n).filter(|i| agentic_skill_sdk::describe_tool(if i % 2 == 0 { "trainer" } else { "evaluator" }).is_some()).count();
+                let found = (0..n).filter(|i| registry::describe_tool(if i % 2 == 0 { "trainer" } else { "evaluator" }).is_some()).count();
                 Ok(json!({ "found": found }))
             }
-            other => Err(format!("unknown mode {other:?}")),
+            other => Err(Error::invalid_params("params.mode", format!("unknown mode {other:?}"))),
         }
     }
 }
@@ -72,11 +86,11 @@ impl agentic_skill_sdk::bindings::Guest for Export {
         agentic_skill_sdk::SkillInfo { name: Hostile::NAME.into(), version: Hostile::VERSION.into() }
     }
 
-    fn run(input_json: String) -> Result<String, String> {
-        if input_json.contains("\"invalid-json\"") {
+    fn run(input: agentic_skill_sdk::RoundInput) -> Result<String, agentic_skill_sdk::SkillError> {
+        if input.params_json.contains("\"invalid-json\"") {
             return Ok("{ this is not json".into());
         }
-        agentic_skill_sdk::run_json::<Hostile>(&input_json)
+        agentic_skill_sdk::run_typed::<Hostile>(input)
     }
 }
 
