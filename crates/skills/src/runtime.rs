@@ -94,6 +94,10 @@ impl State {
         self.attempts.iter().filter(|a| a.refused.is_none()).count() as u32
     }
 
+    pub(crate) fn allowed(&self) -> &[String] {
+        &self.allowed
+    }
+
     pub(crate) fn calls_left(&self) -> u32 {
         self.budget.saturating_sub(self.calls_made())
     }

@@ -304,7 +304,7 @@ fn build_unreproducible(dir: &Path, m: &library::Manifest, language: Language, s
         Language::Javascript | Language::Rust => {
             let mut c = Command::new(toolchain(&format!("{}/node_modules/.bin/componentize-js", sources.js.display()), "componentize-js"));
             // Every WASI feature disabled: the component imports the skill world and nothing else.
-            c.arg(src.join(entry)).arg("-w").arg(&wit).args(["-n", "skill", "-d", "stdio", "random", "clocks", "http", "fetch-event", "-o"]).arg(out.path());
+            c.arg(src.join(entry)).arg("-w").arg(wit.join("skill.wit")).args(["-n", "skill", "-d", "stdio", "random", "clocks", "http", "fetch-event", "-o"]).arg(out.path());
             c
         }
     };

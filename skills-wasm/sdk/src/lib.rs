@@ -347,4 +347,9 @@ pub mod tools {
     pub fn calls_left() -> u32 {
         host::calls_left()
     }
+
+    /// The tools this skill may call (its allowed-tools).
+    pub fn allowed() -> Vec<String> {
+        host::allowed_tools()
+    }
 }

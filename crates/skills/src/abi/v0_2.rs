@@ -204,4 +204,7 @@ impl agentic_robotics::skill::tools::Host for State {
     fn calls_left(&mut self) -> u32 {
         State::calls_left(self)
     }
+    fn allowed_tools(&mut self) -> Vec<String> {
+        self.allowed().to_vec()
+    }
 }
