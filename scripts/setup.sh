@@ -21,6 +21,6 @@ fi
 cargo fetch --locked >/dev/null
 cargo fetch --locked --manifest-path skills-wasm/Cargo.toml >/dev/null
 scripts/build-skills.sh
-scripts/build-py-skills.sh
+scripts/setup-skill-toolchains.sh
 scripts/setup-python.sh
 scripts/setup-mcp-clients.sh

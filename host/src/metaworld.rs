@@ -30,8 +30,9 @@ use agentic_tools::registry::Registry;
 
 pub use agentic_objective::MW10;
 
-/// The strategy classes this backend carries out.
-pub const CLASSES: &[&str] = &["continue-training", "collect-demos", "dagger-relabel"];
+/// The strategy classes this backend carries out, each by the library skill of that name.
+/// `survey-collect` (JavaScript) takes collect-demos' parameters.
+pub const CLASSES: &[&str] = &["continue-training", "collect-demos", "dagger-relabel", "survey-collect"];
 
 /// Sizes of each class's work (per task where it says so).
 #[derive(Debug, Clone)]

@@ -6,6 +6,7 @@
 
 pub mod gate;
 pub mod measure;
+pub mod scaffold;
 pub mod skill;
 pub mod tools;
 

@@ -25,7 +25,7 @@ pub struct Sources {
     /// The Rust guests' cargo workspace (one crate per skill, named as the skill).
     #[arg(long = "sources", default_value = "skills-wasm")]
     pub rust: PathBuf,
-    /// The Python skills (`NAME/app.py`).
+    /// The Python skills (`NAME/app.py`, with the pinned toolchain in `.venv/`).
     #[arg(long, default_value = "skills-py")]
     pub python: PathBuf,
     /// The JavaScript skills (`NAME/skill.js`, with the pinned toolchain in `node_modules/`).
@@ -98,6 +98,19 @@ pub enum SkillCommand {
         #[command(flatten)]
         lib: LibraryArg,
     },
+    /// Write a new skill that `skill build` and `skill test` accept at once: its source in the
+    /// language's folder, its SKILL.md and a fixture in the library.
+    New {
+        /// The skill's name (lowercase letters, digits, hyphens): its folder and its caller name.
+        name: String,
+        /// rust (on the typed SDK), python (componentize-py) or js (componentize-js).
+        #[arg(long, value_parser = Language::parse)]
+        lang: Language,
+        #[command(flatten)]
+        lib: LibraryArg,
+        #[command(flatten)]
+        sources: Sources,
+    },
     /// Run a skill against fixtures (a registry snapshot and scripted tool replies) and check the
     /// calls it made and the output it returned. Without --fixture: every skills/NAME/tests/*.json.
     Test {
@@ -163,6 +176,13 @@ pub fn run(cmd: SkillCommand) -> Result<i32> {
             Ok(0)
         }
         SkillCommand::Check { lib } => check(&lib.skills),
+        SkillCommand::New { name, lang, lib, sources } => {
+            for path in super::scaffold::new_skill(&lib.skills, &sources, &name, lang)? {
+                println!("wrote {}", path.display());
+            }
+            println!("next: agentic-robot skill build --skills {} && agentic-robot skill test {name} --skills {}", lib.skills.display(), lib.skills.display());
+            Ok(0)
+        }
         SkillCommand::Build { lib, sources } => build(&lib.skills, &sources),
         SkillCommand::Admit { name, component, lib } => admit(&lib.skills, &name, &component),
         SkillCommand::Test { name, fixture, digest, lib } => test(&lib.skills, &name, &fixture, digest.as_deref()),
@@ -223,6 +243,7 @@ fn build(root: &Path, sources: &Sources) -> Result<i32> {
     }
     let rt = runtime()?;
     let mut lock = read_lock(root)?;
+    let mut installs = Vec::new();
     for (dir, m) in &skills {
         let name = &m.name;
         let built = match m.metadata.language {
@@ -239,7 +260,10 @@ fn build(root: &Path, sources: &Sources) -> Result<i32> {
                 }
             },
         };
-        println!("{}", install(root, dir, &rt, built, &mut lock)?);
+        installs.push(install(root, dir, &rt, built, &mut lock)?);
+    }
+    for i in installs {
+        println!("{}", i.apply()?);
     }
     write_lock(root, &lock)?;
     Ok(0)
@@ -297,12 +321,12 @@ fn build_unreproducible(dir: &Path, m: &library::Manifest, language: Language, s
     let out = tempfile::Builder::new().suffix(".wasm").tempfile()?;
     let mut cmd = match language {
         Language::Python => {
-            let mut c = Command::new(toolchain(".venv-skills/bin/componentize-py", "componentize-py"));
+            let mut c = Command::new(toolchain(&sources.python.join(".venv/bin/componentize-py"), "componentize-py"));
             c.arg("-d").arg(&wit).args(["-w", "skill", "componentize", "app", "-p"]).arg(&src).args(["--stub-wasi", "-o"]).arg(out.path());
             c
         }
         Language::Javascript | Language::Rust => {
-            let mut c = Command::new(toolchain(&format!("{}/node_modules/.bin/componentize-js", sources.js.display()), "componentize-js"));
+            let mut c = Command::new(toolchain(&sources.js.join("node_modules/.bin/componentize-js"), "componentize-js"));
             // Every WASI feature disabled: the component imports the skill world and nothing else.
             c.arg(src.join(entry)).arg("-w").arg(wit.join("skill.wit")).args(["-n", "skill", "-d", "stdio", "random", "clocks", "http", "fetch-event", "-o"]).arg(out.path());
             c
@@ -316,9 +340,8 @@ fn build_unreproducible(dir: &Path, m: &library::Manifest, language: Language, s
 }
 
 /// The project-local toolchain binary when it is there, else the one on PATH.
-fn toolchain(local: &str, name: &str) -> PathBuf {
-    let local = PathBuf::from(local);
-    if local.is_file() { local } else { PathBuf::from(name) }
+fn toolchain(local: &Path, name: &str) -> PathBuf {
+    if local.is_file() { local.to_path_buf() } else { PathBuf::from(name) }
 }
 
 /// sha256 over every file under `paths` (its path below the root's own name, and its bytes, in
@@ -367,7 +390,7 @@ fn admit(root: &Path, name: &str, component_path: &Path) -> Result<i32> {
         bail!("{name}: the component describes itself as {} {}, its SKILL.md as {} {}", info.name, info.version, manifest.name, manifest.metadata.version);
     }
     let mut lock = read_lock(root)?;
-    println!("{}", install(root, &dir, &rt, Built { component, source: None }, &mut lock)?);
+    println!("{}", install(root, &dir, &rt, Built { component, source: None }, &mut lock)?.apply()?);
     write_lock(root, &lock)?;
     Ok(0)
 }
@@ -397,11 +420,32 @@ fn runtime() -> Result<Runtime> {
     Runtime::new(agentic_skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))
 }
 
-/// Makes a built component the skill's current version: admits it (its ABI must be the one
-/// `metadata.abi` declares), refuses a changed component under an already locked version, keeps
-/// the previous component addressable by digest in `skills/.archive/`, and writes the
-/// component, its digest in SKILL.md and the lock entry.
-fn install(root: &Path, dir: &Path, rt: &Runtime, built: Built, lock: &mut Lock) -> Result<String> {
+/// What installing one component writes, checked and not yet written.
+struct Install {
+    line: String,
+    /// (path, bytes), in order: the archived previous component, the component, the SKILL.md.
+    writes: Vec<(PathBuf, Vec<u8>)>,
+}
+
+impl Install {
+    fn apply(self) -> Result<String> {
+        for (path, bytes) in self.writes {
+            if let Some(parent) = path.parent() {
+                std::fs::create_dir_all(parent)?;
+            }
+            std::fs::write(&path, bytes).with_context(|| format!("writing {}", path.display()))?;
+        }
+        Ok(self.line)
+    }
+}
+
+/// Checks making a built component the skill's current version, and enters it in `lock`
+/// (in memory): admits it (its ABI must be the one `metadata.abi` declares), refuses a changed
+/// component or grant under an already locked version, and plans keeping the previous component
+/// addressable by digest in `skills/.archive/`, the component, and its digest in SKILL.md.
+/// Nothing is written until every skill of a build is checked, so a refusal leaves the library
+/// as it was.
+fn install(root: &Path, dir: &Path, rt: &Runtime, built: Built, lock: &mut Lock) -> Result<Install> {
     let (m, text) = read_manifest(dir)?;
     let name = m.name.clone();
     let component = built.component;
@@ -423,18 +467,18 @@ fn install(root: &Path, dir: &Path, rt: &Runtime, built: Built, lock: &mut Lock)
         }
         _ => {}
     }
+    let mut writes = Vec::new();
     let current = dir.join(&m.metadata.component);
     if let Ok(previous) = std::fs::read(&current)
         && digest::sha256(&previous) != digest
     {
-        let archive = root.join(library::ARCHIVE);
-        std::fs::create_dir_all(&archive)?;
-        std::fs::write(library::archived(root, &digest::sha256(&previous)), previous)?;
+        writes.push((library::archived(root, &digest::sha256(&previous)), previous));
     }
     versions.insert(m.metadata.version.clone(), library::Locked::Granted { component: digest.clone(), grants, source: built.source });
-    std::fs::write(&current, &component)?;
-    std::fs::write(dir.join(library::MANIFEST), text.replacen(&format!("sha256: \"{}\"", m.metadata.sha256), &format!("sha256: \"{digest}\""), 1))?;
-    Ok(format!("{name} {} {digest} ({} bytes, {})", m.metadata.version, component.len(), admitted.abi))
+    let line = format!("{name} {} {digest} ({} bytes, {})", m.metadata.version, component.len(), admitted.abi);
+    writes.push((current, component));
+    writes.push((dir.join(library::MANIFEST), text.replacen(&format!("sha256: \"{}\"", m.metadata.sha256), &format!("sha256: \"{digest}\""), 1).into_bytes()));
+    Ok(Install { line, writes })
 }
 
 fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>) -> Result<i32> {

@@ -1,0 +1,71 @@
+//! `agentic-robot skill new NAME --lang rust|python|js`: a working skill to start from.
+//!
+//! Writes the skill's source where `skill build` looks for its language (a crate in the Rust
+//! guests' workspace, `skills-py/NAME/app.py`, `skills-js/NAME/skill.js`) and its library folder
+//! (`SKILL.md` valid for the library and the Agent Skills validator, and a fixture), from the
+//! templates in `host/templates/skill/`. The template resumes the champion with the trainer, so
+//! it shows a typed parameter, a registry check, a tool call and a proposal. Nothing existing is
+//! overwritten: a name already in the library or among the sources is refused before anything
+//! is written.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+use agentic_library::Language;
+
+use super::skill::Sources;
+
+const SKILL_MD: &str = include_str!("../../templates/skill/SKILL.md.in");
+const FIXTURE: &str = include_str!("../../templates/skill/fixture.json");
+const RUST: &str = include_str!("../../templates/skill/rust.rs");
+const RUST_MANIFEST: &str = include_str!("../../templates/skill/Cargo.toml.in");
+const PYTHON: &str = include_str!("../../templates/skill/python.py");
+const JS: &str = include_str!("../../templates/skill/js.js");
+
+/// The files of a new skill `name` in `language`: (path, contents), library folder first.
+fn files(library: &Path, sources: &Sources, name: &str, language: Language) -> Vec<(PathBuf, String)> {
+    let fill = |t: &str, source: &Path| t.replace("{{name}}", name).replace("{{language}}", language.as_str()).replace("{{source}}", &source.display().to_string());
+    let code: Vec<(PathBuf, &str)> = match language {
+        Language::Rust => vec![(sources.rust.join(name).join("src/lib.rs"), RUST), (sources.rust.join(name).join("Cargo.toml"), RUST_MANIFEST)],
+        Language::Python => vec![(sources.python.join(name).join("app.py"), PYTHON)],
+        Language::Javascript => vec![(sources.js.join(name).join("skill.js"), JS)],
+    };
+    let main = code[0].0.clone();
+    let dir = library.join(name);
+    let mut out = vec![(dir.join(agentic_library::MANIFEST), fill(SKILL_MD, &main)), (dir.join("tests/resumes-the-champion.json"), fill(FIXTURE, &main))];
+    out.extend(code.into_iter().map(|(p, t)| (p, fill(t, &main))));
+    out
+}
+
+/// Writes a new skill; returns the paths written. Refuses a name the library would refuse, and
+/// any name whose library folder or source folder exists.
+pub fn new_skill(library: &Path, sources: &Sources, name: &str, language: Language) -> Result<Vec<PathBuf>> {
+    let legal = !name.is_empty() && name.len() <= 64 && name.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-') && !name.starts_with('-') && !name.ends_with('-');
+    if !legal {
+        return Err(super::BadInput(format!("NAME {name:?}: expected 1-64 lowercase letters, digits and hyphens, not starting or ending with a hyphen")).into());
+    }
+    let files = files(library, sources, name, language);
+    let source_dir = files.last().and_then(|(p, _)| p.ancestors().find(|a| a.file_name().is_some_and(|n| n == name))).map(Path::to_path_buf);
+    for dir in [Some(library.join(name)), source_dir].into_iter().flatten() {
+        if dir.exists() {
+            return Err(super::BadInput(format!("NAME {name}: {} already exists; choose another name", dir.display())).into());
+        }
+    }
+    for (path, text) in &files {
+        std::fs::create_dir_all(path.parent().unwrap_or(Path::new(".")))?;
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if language == Language::Rust {
+        // The new crate is a member by its folder; record it in the workspace's lock (offline:
+        // it needs nothing the lock does not already hold), so `skill build --locked` accepts it.
+        let status = std::process::Command::new("cargo")
+            .args(["metadata", "--offline", "--format-version", "1", "--manifest-path"])
+            .arg(sources.rust.join("Cargo.toml"))
+            .stdout(std::process::Stdio::null())
+            .status()
+            .context("running cargo metadata for the skills' workspace")?;
+        anyhow::ensure!(status.success(), "cargo could not add {name} to {}/Cargo.lock ({status})", sources.rust.display());
+    }
+    Ok(files.into_iter().map(|(p, _)| p).collect())
+}
