@@ -17,10 +17,11 @@ mod invoke;
 mod mcp;
 mod metaworld;
 mod promotion;
-mod python_skill;
+
 mod quality;
 mod recovery;
 mod replay;
+mod skill_authoring;
 mod skill_cli;
 mod tools_cli;
 mod truncation;

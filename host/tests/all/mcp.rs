@@ -145,7 +145,7 @@ fn no_input_ends_the_server_and_a_flood_of_calls_is_bounded() {
 /// A metaworld run on one task, ten seeds, created but not started.
 fn metaworld_run(dir: &Path) -> PathBuf {
     let text = format!(
-        "run_dir: runs/mw\nsuite: quick\nbackend: metaworld\ntools: {}\nskills: {}\nmetric: success_rate\ncomparison: \">=\"\ntarget: 0.99\nevaluator: {{ tool: evaluator }}\ntasks: [reach]\nseeds: {{ start: 0, count: 10 }}\nepisodes: 10\nstagnation_rounds: 2\nexplore_skills: [continue-training, collect-demos, dagger-relabel]\nbudget: {{ max_rounds: 3, max_episodes: 1000, max_wall_time_s: 3600 }}\nallowed_executables: [python]\n",
+        "run_dir: runs/mw\nsuite: quick\nbackend: metaworld\ntools: {}\nskills: {}\nmetric: success_rate\ncomparison: \">=\"\ntarget: 0.99\nevaluator: {{ tool: evaluator }}\ntasks: [reach]\nseeds: {{ start: 0, count: 10 }}\nepisodes: 10\nstagnation_rounds: 2\nexplore_skills: [continue-training, collect-demos, dagger-relabel, survey-collect]\nbudget: {{ max_rounds: 3, max_episodes: 1000, max_wall_time_s: 3600 }}\nallowed_executables: [python]\n",
         repo().join("tools").display(),
         repo().join("skills").display()
     );
@@ -153,6 +153,31 @@ fn metaworld_run(dir: &Path) -> PathBuf {
     std::fs::write(&obj, text).unwrap();
     common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "0"]).assert().success();
     dir.join("runs/mw")
+}
+
+/// A skill written in JavaScript carries out a real round on the MetaWorld backend (its real
+/// recorder, dataset editor and trainer, the host's measurement and gate), after a baseline
+/// by the Rust collect-demos; both on the 0.2.0 ABI, and replay and verify agree.
+#[test]
+fn a_javascript_skill_carries_out_a_real_round() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = metaworld_run(dir.path());
+    let baseline = call_once(&run, "round.run", json!({ "strategy_class": "baseline", "actions": [{ "skill": "collect-demos", "tool": "recorder" }], "rationale": "baseline" }));
+    assert_eq!(baseline["structuredContent"]["verdict"], "BASELINE", "{baseline}");
+    let round = call_once(&run, "round.run", proposal("survey-collect", "recorder"));
+    assert_eq!(round["structuredContent"]["round"], 1, "{round}");
+    assert!(round["structuredContent"]["verdict"].is_string(), "{round}");
+    let ledger = Ledger::open_read_only(&run).unwrap();
+    let by_js: Vec<String> = ledger.calls().unwrap().into_iter().filter(|c| c.caller.starts_with("skill:survey-collect@sha256:") && c.round == 1).map(|c| c.tool).collect();
+    assert_eq!(by_js, ["recorder", "dataset-editor", "trainer"], "the JavaScript skill drove the real tools");
+    let ran = ledger.events().unwrap().into_iter().find_map(|e| match e.kind {
+        EventKind::SkillRan { caller, outcome, .. } if caller.starts_with("skill:survey-collect@") => Some(outcome),
+        _ => None,
+    });
+    assert_eq!(ran.as_deref(), Some("ok"));
+    drop(ledger);
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+    common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
 }
 
 #[test]

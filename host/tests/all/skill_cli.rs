@@ -7,11 +7,11 @@ use crate::common::bin;
 use predicates::prelude::*;
 
 const SKILLS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../skills");
-const NAMES: [&str; 4] = ["collect-demos", "continue-training", "dagger-relabel", "evaluate-tool"];
+const NAMES: [&str; 6] = ["collect-demos", "continue-training", "dagger-relabel", "evaluate-tool", "survey-collect", "survey-tools"];
 
 #[test]
 fn the_library_checks_and_every_skill_passes_its_fixtures() {
-    bin().args(["skill", "check", "--skills", SKILLS]).assert().success().stdout("OK 4 skill(s)\n");
+    bin().args(["skill", "check", "--skills", SKILLS]).assert().success().stdout("OK 6 skill(s)\n");
     let out = bin().args(["skill", "list", "--json", "--skills", SKILLS]).assert().success().get_output().stdout.clone();
     let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
     let names: Vec<&str> = v["skills"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
@@ -123,8 +123,8 @@ fn manifest_limits_bound_the_run() {
     let lock_path = dir.path().join("LIBRARY.lock");
     let mut lock: Lock = toml::from_str(&std::fs::read_to_string(&lock_path).unwrap()).unwrap();
     let (m, _, _) = library::read_manifest(&dir.path().join("continue-training")).unwrap();
-    let component = lock["continue-training"]["0.2.0"].component().to_string();
-    lock.get_mut("continue-training").unwrap().insert("0.2.0".into(), Locked::Granted { component: component.into(), grants: library::grants_digest(&m), source: None });
+    let component = lock["continue-training"]["0.3.0"].component().to_string();
+    lock.get_mut("continue-training").unwrap().insert("0.3.0".into(), Locked::Granted { component: component.into(), grants: library::grants_digest(&m), source: None });
     std::fs::write(&lock_path, toml::to_string(&lock).unwrap()).unwrap();
     let fixture = dir.path().join("continue-training/tests/resumes-the-champion.json");
     bin()
@@ -149,7 +149,7 @@ fn admit_checks_the_component_against_its_manifest_and_the_lock() {
         .args(["skill", "admit", "continue-training", "--skills", lib, "--component", other.to_str().unwrap()])
         .assert()
         .code(1)
-        .stderr(predicate::str::contains("describes itself as evaluate-tool 0.1.0, its SKILL.md as continue-training 0.2.0"));
+        .stderr(predicate::str::contains("describes itself as evaluate-tool 0.2.0, its SKILL.md as continue-training 0.3.0"));
     // Changed bytes (an extra custom section) under a locked version need a version bump.
     let mut changed = std::fs::read(&current).unwrap();
     changed.extend_from_slice(&[0x00, 0x04, 0x03, b'x', b'y', b'z']);
@@ -159,7 +159,7 @@ fn admit_checks_the_component_against_its_manifest_and_the_lock() {
         .args(["skill", "admit", "continue-training", "--skills", lib, "--component", changed_path.to_str().unwrap()])
         .assert()
         .code(1)
-        .stderr(predicate::str::contains("the component changed but metadata.version is still 0.2.0"));
+        .stderr(predicate::str::contains("the component changed but metadata.version is still 0.3.0"));
     // A component that imports WASI is refused at admission.
     let wasi = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/hostile/imports-wasi.wat");
     bin().args(["skill", "admit", "continue-training", "--skills", lib, "--component", wasi]).assert().code(1).stderr(predicate::str::contains("wasi:cli/environment"));
@@ -182,7 +182,7 @@ fn grants_are_locked_with_the_component_and_bounded_by_the_host() {
         .args(["skill", "check", "--skills", lib_s])
         .assert()
         .code(1)
-        .stdout(predicate::str::contains("continue-training: allowed-tools: allowed-tools or metadata.limits differ from what continue-training 0.2.0 was locked with"));
+        .stdout(predicate::str::contains("continue-training: allowed-tools: allowed-tools or metadata.limits differ from what continue-training 0.3.0 was locked with"));
     let limits = text.replace("  component:", "  limits: { memory_bytes: 17179869184 }\n  component:");
     assert_ne!(limits, text);
     std::fs::write(&manifest, limits).unwrap();
@@ -207,20 +207,22 @@ fn a_version_bump_archives_the_old_component_and_both_versions_run_by_digest() {
         assert!(text.contains(from), "{} has no {from:?}", path.display());
         std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
     };
-    bump(sources.join("continue-training/src/lib.rs"), r#"const VERSION: &'static str = "0.2.0";"#, r#"const VERSION: &'static str = "0.3.0";"#);
-    bump(lib.join("continue-training/SKILL.md"), "version: \"0.2.0\"", "version: \"0.3.0\"");
+    bump(sources.join("continue-training/src/lib.rs"), r#"const VERSION: &'static str = "0.3.0";"#, r#"const VERSION: &'static str = "0.4.0";"#);
+    bump(lib.join("continue-training/SKILL.md"), "version: \"0.3.0\"", "version: \"0.4.0\"");
     let lock = |lib: &std::path::Path| toml::from_str::<agentic_library::Lock>(&std::fs::read_to_string(lib.join("LIBRARY.lock")).unwrap()).unwrap();
     let before = lock(&lib);
-    let old = before["continue-training"]["0.2.0"].component().to_string();
+    let old = before["continue-training"]["0.3.0"].component().to_string();
     let (lib_s, src_s) = (lib.to_str().unwrap(), sources.to_str().unwrap());
-    bin().args(["skill", "build", "--skills", lib_s, "--sources", src_s]).assert().success();
+    let repo = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let (js, py, wit) = (format!("{repo}/skills-js"), format!("{repo}/skills-py"), dir.path().join("wit"));
+    bin().args(["skill", "build", "--skills", lib_s, "--sources", src_s, "--js", &js, "--python", &py, "--wit", wit.to_str().unwrap()]).assert().success();
     let after = lock(&lib);
-    assert_eq!(after["continue-training"]["0.2.0"], before["continue-training"]["0.2.0"], "the old version stays locked");
-    let new = after["continue-training"]["0.3.0"].component().to_string();
+    assert_eq!(after["continue-training"]["0.3.0"], before["continue-training"]["0.3.0"], "the old version stays locked");
+    let new = after["continue-training"]["0.4.0"].component().to_string();
     assert_ne!(new, old);
     assert!(lib.join(".archive").join(format!("{}.wasm", old.trim_start_matches("sha256:"))).is_file(), "the old component is archived by digest");
-    for other in ["collect-demos", "dagger-relabel", "evaluate-tool"] {
-        assert_eq!(after[other], before[other], "{other} rebuilt to the same bytes (reproducible builds)");
+    for other in ["collect-demos", "dagger-relabel", "evaluate-tool", "survey-collect", "survey-tools"] {
+        assert_eq!(after[other], before[other], "{other} rebuilt to the same bytes (reproducible builds), or left as locked (its source unchanged)");
     }
     bin().args(["skill", "check", "--skills", lib_s]).assert().success();
     let tools = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/tools-for-skills");
