@@ -22,6 +22,7 @@ test: setup
 	$(CARGO) fmt --check
 	$(CARGO) clippy --release --locked --workspace --all-targets --features failpoints -- -D warnings
 	$(CARGO) test --release --locked --workspace --features failpoints
+	$(CARGO) test --release --locked --doc --manifest-path skills-wasm/Cargo.toml -p agentic-skill-sdk
 
 bench: build
 	$(BIN) bench resume

@@ -33,7 +33,9 @@ pub enum BenchCommand {
         json: bool,
     },
     /// Skill sandbox: instantiate + run of a trivial skill, a skill making 100 registry lookups,
-    /// cold compile and cache load, against spawning Python for the same lookups.
+    /// against spawning Python for the same lookups; and per language (a library skill each in
+    /// Rust, Python and JavaScript): component size, cold compile, cached load and the cost of
+    /// one run on its first fixture.
     Skills {
         #[arg(long, default_value_t = 2000)]
         runs: usize,
@@ -474,17 +476,10 @@ fn skills_bench(runs: usize, skills_wasm: &Path, library: &Path, json: bool) -> 
     };
     let mut trivial = time_runs(serde_json::json!({ "params": { "mode": "ok" } }))?;
     let mut lookups = time_runs(serde_json::json!({ "params": { "mode": "lookups", "n": 100 } }))?;
-    // Cold compile and cache load of a shipped skill.
-    let shipped = std::fs::read(library.join("continue-training/skill.wasm")).context("skills/continue-training/skill.wasm")?;
-    let cache = tempfile::tempdir()?;
-    let cold_rt = Runtime::new(Some(cache.path())).map_err(err)?;
-    let t = Instant::now();
-    cold_rt.admit(&shipped)?;
-    let compile_ms = t.elapsed().as_secs_f64() * 1e3;
-    let warm_rt = Runtime::new(Some(cache.path())).map_err(err)?;
-    let t = Instant::now();
-    warm_rt.admit(&shipped)?;
-    let cache_load_ms = t.elapsed().as_secs_f64() * 1e3;
+    let languages = [("rust", "continue-training"), ("python", "survey-tools"), ("javascript", "survey-collect")]
+        .into_iter()
+        .map(|(language, name)| language_costs(language, &library.join(name), runs.min(50)))
+        .collect::<Result<Vec<_>>>()?;
     // The same 100 lookups by a fresh Python process reading the registry from a JSON file.
     let dir = tempfile::tempdir()?;
     let registry_json = dir.path().join("registry.json");
@@ -510,20 +505,74 @@ fn skills_bench(runs: usize, skills_wasm: &Path, library: &Path, json: bool) -> 
         "runs": runs,
         "trivial_run_us": { "p50": t50, "p90": quantile(&mut trivial, 0.9) },
         "lookups_100_run_us": { "p50": l50, "p90": quantile(&mut lookups, 0.9) },
-        "cold_compile_ms": compile_ms,
-        "cache_load_ms": cache_load_ms,
+        "languages": languages,
         "python_process_lookups_100_us": { "p50": p50 },
         "python_over_wasm_ratio": p50 / l50,
     });
     if json {
         println!("{out}");
     } else {
-        eprintln!(
-            "trivial skill instantiate+run p50 {t50:.1} us; 100 registry lookups p50 {l50:.1} us; cold compile {compile_ms:.1} ms, cache load {cache_load_ms:.2} ms (continue-training); python process doing the same lookups p50 {p50:.0} us ({:.0}x the wasm run)",
-            p50 / l50
-        );
+        eprintln!("trivial skill instantiate+run p50 {t50:.1} us; 100 registry lookups p50 {l50:.1} us; python process doing the same lookups p50 {p50:.0} us ({:.0}x the wasm run)", p50 / l50);
+        eprintln!("{:<11} {:<18} {:>10} {:>16} {:>15} {:>14}", "language", "skill", "bytes", "cold compile ms", "cache load ms", "run p50 ms");
+        for l in &languages {
+            eprintln!("{:<11} {:<18} {:>10} {:>16.0} {:>15.2} {:>14.2}", l.language, l.skill, l.bytes, l.cold_compile_ms, l.cache_load_ms, l.run_ms_p50);
+        }
     }
     Ok(0)
+}
+
+/// What one language costs the sandbox, measured on a library skill written in it.
+#[derive(serde::Serialize)]
+struct LanguageCosts {
+    language: &'static str,
+    skill: String,
+    bytes: usize,
+    /// Compiling the component with an empty cache.
+    cold_compile_ms: f64,
+    /// Admitting it again from a new runtime: the compiled code loads from the cache.
+    cache_load_ms: f64,
+    /// One run (a fresh instance, the skill's `run` on the first fixture it succeeds on, with the
+    /// fixture's replies).
+    run_ms_p50: f64,
+    run_ms_p90: f64,
+}
+
+fn language_costs(language: &'static str, dir: &Path, runs: usize) -> Result<LanguageCosts> {
+    use agentic_skills::fixture::{Fixture, FixtureHost};
+    use agentic_skills::runtime::Runtime;
+    let err = |e: agentic_skills::runtime::RuntimeError| anyhow::anyhow!("{e:#}");
+    let (manifest, _, _) = agentic_library::read_manifest(dir).map_err(|p| anyhow::anyhow!("{p}"))?;
+    let component = std::fs::read(dir.join(&manifest.metadata.component)).with_context(|| format!("{}: its component", dir.display()))?;
+    let cache = tempfile::tempdir()?;
+    let t = Instant::now();
+    Runtime::new(Some(cache.path())).map_err(err)?.admit(&component)?;
+    let cold_compile_ms = t.elapsed().as_secs_f64() * 1e3;
+    let rt = Runtime::new(Some(cache.path())).map_err(err)?;
+    let t = Instant::now();
+    let skill = rt.admit(&component)?;
+    let cache_load_ms = t.elapsed().as_secs_f64() * 1e3;
+    let mut fixtures: Vec<_> = std::fs::read_dir(dir.join("tests"))?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
+    fixtures.sort();
+    // The first fixture the skill succeeds on: a whole run, not one cut short by a refusal.
+    let mut cases = Vec::new();
+    for f in &fixtures {
+        cases.push((f, serde_json::from_slice::<serde_json::Value>(&std::fs::read(f)?)?));
+    }
+    let (first, case) = cases.iter().find(|(_, c)| c["expect"]["failure"].is_null()).or(cases.first()).with_context(|| format!("{}: no fixture to run", dir.display()))?;
+    let fixture: Fixture = serde_json::from_value((*case).clone())?;
+    let limits = agentic_library::Limits::default().with(&manifest.metadata.limits);
+    let mut ms = Vec::with_capacity(runs);
+    for _ in 0..runs.max(1) {
+        let t = Instant::now();
+        let report = rt.run(&skill, Box::new(FixtureHost::new(fixture.clone())), &manifest.allowed_tools, &limits, &case["input"]);
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+        if let Err(f) = report.outcome
+            && case["expect"]["failure"].is_null()
+        {
+            bail!("{}: its fixture {} failed: {f}", manifest.name, first.display());
+        }
+    }
+    Ok(LanguageCosts { language, skill: manifest.name, bytes: component.len(), cold_compile_ms, cache_load_ms, run_ms_p50: quantile(&mut ms, 0.5), run_ms_p90: quantile(&mut ms, 0.9) })
 }
 
 /// One executor's timing in `bench measure`.

@@ -72,8 +72,10 @@ impl SkillHost for RegistryHost {
 
     fn invoke(&mut self, name: &str, args_json: &str) -> Result<Envelope, Refusal> {
         let Some(tool) = self.registry.get(name) else { return Err(Refusal::new(RefusalReason::UnknownTool, name, format!("no tool named {name:?} in the registry"))) };
-        let args: Value = serde_json::from_str(args_json).map_err(|e| Refusal { argument: Some("args".into()), ..Refusal::new(RefusalReason::SchemaViolation, name, format!("args: not JSON: {e}")) })?;
-        let outcome = invoke::call_recorded(tool, &args, &self.ctx, self.ledger.as_ref()).map_err(|err| Refusal::new(RefusalReason::NotRecorded, name, format!("the call could not be recorded: {err}")))?;
+        let args: Value =
+            serde_json::from_str(args_json).map_err(|e| Refusal { argument: Some("args".into()), ..Refusal::new(RefusalReason::SchemaViolation, name, format!("args: not JSON: {e}")) })?;
+        let outcome =
+            invoke::call_recorded(tool, &args, &self.ctx, self.ledger.as_ref()).map_err(|err| Refusal::new(RefusalReason::NotRecorded, name, format!("the call could not be recorded: {err}")))?;
         let e = outcome.map_err(|refusal| Refusal::of_pipeline(name, &refusal))?;
         let output = CheckedOutput::of(e.output.as_ref(), e.output_error.clone());
         Ok(Envelope {

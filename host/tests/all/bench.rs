@@ -34,7 +34,13 @@ fn invoke_and_registry_benchmarks_run_small() {
 #[test]
 fn skills_and_backend_benchmarks_run_small() {
     let skills = json(&["bench", "skills", "--runs", "3"]);
-    assert!(skills.is_object(), "{skills}");
+    let languages: Vec<&str> = skills["languages"].as_array().unwrap().iter().map(|l| l["language"].as_str().unwrap()).collect();
+    assert_eq!(languages, ["rust", "python", "javascript"], "{skills}");
+    for l in skills["languages"].as_array().unwrap() {
+        for field in ["bytes", "cold_compile_ms", "cache_load_ms", "run_ms_p50"] {
+            assert!(l[field].as_f64().is_some_and(|v| v > 0.0), "{field}: {l}");
+        }
+    }
     let backend = json(&["bench", "backend", "--episodes", "1", "--tasks", "reach", "--calls", "3", "--repeats", "1"]);
     assert!(backend.is_object(), "{backend}");
 }

@@ -65,7 +65,11 @@ fn skill_new_writes_a_skill_that_builds_and_passes_its_fixture_in_every_language
     let js = d.join("skills-js/survey-collect/skill.js");
     let original = std::fs::read_to_string(&js).unwrap();
     std::fs::write(&js, format!("{original}\n// edited\n")).unwrap();
-    skill(d).args(["build"]).assert().failure().stderr(predicate::str::contains("survey-collect: its source (skills-js/survey-collect) is not what survey-collect 0.1.0 was locked with; bump metadata.version"));
+    skill(d)
+        .args(["build"])
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("survey-collect: its source (skills-js/survey-collect) is not what survey-collect 0.1.0 was locked with; bump metadata.version"));
     let unbuilt = std::fs::read_to_string(d.join("skills/new-rust/SKILL.md")).unwrap();
     assert!(unbuilt.contains(&format!("sha256:{}", "0".repeat(64))), "a refused build wrote new-rust's digest");
     assert!(!d.join("skills/new-rust/skill.wasm").exists());
@@ -86,7 +90,13 @@ fn skill_new_writes_a_skill_that_builds_and_passes_its_fixture_in_every_language
     std::fs::write(&fixture, r#"{ "input": { "champion": "c", "params": {} }, "tools": [ { "name": "trainer", "kind": "trainer" } ], "expect": { "calls": [], "failure": "skill" } }"#).unwrap();
     for lang in ["rust", "python", "js"] {
         skill(d).args(["test", &format!("new-{lang}"), "--fixture", fixture.to_str().unwrap()]).assert().success();
-        let run = skill(d).args(["run", &format!("new-{lang}"), "--tools", repo().join("tests/fixtures/tools-for-skills").to_str().unwrap(), "--input", r#"{"champion": "c", "params": {}}"#]).assert().code(1).get_output().stdout.clone();
+        let run = skill(d)
+            .args(["run", &format!("new-{lang}"), "--tools", repo().join("tests/fixtures/tools-for-skills").to_str().unwrap(), "--input", r#"{"champion": "c", "params": {}}"#])
+            .assert()
+            .code(1)
+            .get_output()
+            .stdout
+            .clone();
         let report: serde_json::Value = serde_json::from_slice(&run).unwrap();
         let message = report["outcome"]["Err"]["message"].as_str().unwrap_or_default().to_string();
         assert!(message.starts_with("invalid-params: ") && message.contains("field params.dataset"), "{lang}: {report}");

@@ -5,8 +5,8 @@ use crate::runtime::State;
 
 wasmtime::component::bindgen!({ path: "../../wit/0.2.0", world: "skill" });
 
-pub use self::agentic_robotics::skill::types::ErrorCode;
 use self::agentic_robotics::skill::types as w;
+pub use self::agentic_robotics::skill::types::ErrorCode;
 
 impl From<ToolKind> for w::ToolKind {
     fn from(k: ToolKind) -> Self {
