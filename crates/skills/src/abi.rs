@@ -327,6 +327,27 @@ pub trait SkillHost: Send {
     fn invoke(&mut self, name: &str, args_json: &str) -> Result<Envelope, Refusal>;
 }
 
+/// The sandbox's side of one run, as every served world's bindings reach it: the host, and the
+/// checks the runtime makes on each call (allowed-tools, the budget). Each world implements its
+/// WIT traits once, for [`Bridge`], so the checks are made once, whatever the version.
+pub(crate) trait Boundary {
+    fn host(&mut self) -> &mut dyn SkillHost;
+    /// A guest's call, refused or passed on to [`SkillHost::invoke`].
+    fn invoke(&mut self, name: String, args_json: String) -> Result<Envelope, Refusal>;
+    fn calls_left(&self) -> u32;
+    fn allowed(&self) -> &[String];
+}
+
+/// What the linker hands each world's bindings: the run's store data, as its [`Boundary`].
+pub(crate) struct Bridge<'a>(pub &'a mut dyn Boundary);
+
+/// The linker's view of the store data as a [`Bridge`] (wasmtime's `HasData`).
+pub(crate) struct Bridged;
+
+impl wasmtime::component::HasData for Bridged {
+    type Data<'a> = Bridge<'a>;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -370,6 +391,33 @@ mod tests {
         assert_eq!(Envelope { exit_code: None, launch_error: Some("no such file".into()), ..ok.clone() }.outcome(), CallOutcome::LaunchFailed);
         assert_eq!(Envelope { exit_code: None, timed_out: true, ..ok.clone() }.outcome(), CallOutcome::TimedOut);
         assert_eq!(Envelope { exit_code: None, timed_out: true, cancelled: true, ..ok }.outcome(), CallOutcome::Cancelled, "a cancelled call is cancelled, whatever else");
+    }
+
+    /// Every refusal the invocation pipeline can make has its own reason, and the argument it
+    /// names travels typed.
+    #[test]
+    fn every_pipeline_refusal_has_its_reason() {
+        use agentic_tools::effect::KeyRefusal;
+        use agentic_tools::invoke::Refusal as P;
+        let t = || "trainer".to_string();
+        let key = || "k".to_string();
+        let cases = [
+            (P::UnknownTool(t()), RefusalReason::UnknownTool, None),
+            (P::NotInvocable { tool: t(), reason: "r".into() }, RefusalReason::NotInvocable, None),
+            (P::InvalidArgs { tool: t(), problems: vec![agentic_objective::Problem::new("args.steps", "expected an integer")] }, RefusalReason::SchemaViolation, Some("args.steps")),
+            (P::PathEscape { arg: "args.out".into(), value: "/etc".into(), run_dir: "/run".into() }, RefusalReason::PathEscape, Some("args.out")),
+            (P::NotAllowed { tool: t(), exe: "bash".into() }, RefusalReason::ExecutableNotAllowed, None),
+            (P::EpisodeSeeds { tool: t(), reason: "r".into() }, RefusalReason::EpisodeSeeds, None),
+            (P::Key { tool: t(), refusal: KeyRefusal::Conflict { key: key(), was: "a".into(), now: "b".into() } }, RefusalReason::KeyConflict, None),
+            (P::Key { tool: t(), refusal: KeyRefusal::Stale { key: key(), generation: 1, newest: 2 } }, RefusalReason::KeyStale, None),
+            (P::Key { tool: t(), refusal: KeyRefusal::Compensated { key: key() } }, RefusalReason::KeyCompensated, None),
+            (P::Orphaned { arg: "args.dataset".into(), value: "orphaned/x".into() }, RefusalReason::OrphanedPath, Some("args.dataset")),
+        ];
+        for (pipeline, reason, argument) in cases {
+            let r = Refusal::of_pipeline("trainer", &pipeline);
+            assert_eq!((r.reason, r.argument.as_deref()), (reason, argument), "{pipeline}");
+            assert_eq!(r.message, pipeline.to_string());
+        }
     }
 
     #[test]

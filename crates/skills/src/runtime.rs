@@ -22,7 +22,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
-use wasmtime::component::{Component, HasSelf, Linker};
+use wasmtime::component::{Component, Linker};
 use wasmtime::{Config, Engine, ResourceLimiter, Store, Trap, UpdateDeadline};
 
 use agentic_core::digest::{self, Sha256Hex};
@@ -71,9 +71,8 @@ pub struct RunReport {
 }
 
 /// A run's store data: the host, the grants, and what the guest has done so far. Every served
-/// ABI version's bindings call into it through [`State::host`], [`State::invoke`] and
-/// [`State::calls_left`], so the checks are made once, whatever the version.
-pub(crate) struct State {
+/// ABI version's bindings reach it as its [`abi::Boundary`].
+struct State {
     host: Box<dyn SkillHost>,
     allowed: Vec<String>,
     budget: u32,
@@ -85,26 +84,28 @@ pub(crate) struct State {
 }
 
 impl State {
-    pub(crate) fn host(&mut self) -> &mut dyn SkillHost {
-        self.host.as_mut()
-    }
-
     /// Calls that ran so far (refusals do not count against the budget).
     fn calls_made(&self) -> u32 {
         self.attempts.iter().filter(|a| a.refused.is_none()).count() as u32
     }
+}
 
-    pub(crate) fn allowed(&self) -> &[String] {
+impl abi::Boundary for State {
+    fn host(&mut self) -> &mut dyn SkillHost {
+        self.host.as_mut()
+    }
+
+    fn allowed(&self) -> &[String] {
         &self.allowed
     }
 
-    pub(crate) fn calls_left(&self) -> u32 {
+    fn calls_left(&self) -> u32 {
         self.budget.saturating_sub(self.calls_made())
     }
 
-    /// A guest's call: refused unless the tool is in allowed-tools and the budget has room,
-    /// then the host's; every attempt is kept for the report.
-    pub(crate) fn invoke(&mut self, name: String, args_json: String) -> Result<Envelope, Refusal> {
+    /// Refused unless the tool is in allowed-tools and the budget has room, then the host's;
+    /// every attempt is kept for the report.
+    fn invoke(&mut self, name: String, args_json: String) -> Result<Envelope, Refusal> {
         let refusal = if !self.allowed.contains(&name) {
             Some(Refusal::new(abi::RefusalReason::NotAllowed, &name, format!("{name} is not in this skill's allowed-tools ({})", self.allowed.join(", "))))
         } else if self.calls_made() >= self.budget {
@@ -230,8 +231,8 @@ impl Runtime {
         config.consume_fuel(true).epoch_interruption(true).wasm_component_model(true);
         let engine = Engine::new(&config)?;
         let mut linker = Linker::new(&engine);
-        v0_1::Skill::add_to_linker::<State, HasSelf<State>>(&mut linker, |s| s)?;
-        v0_2::Skill::add_to_linker::<State, HasSelf<State>>(&mut linker, |s| s)?;
+        v0_1::Skill::add_to_linker::<State, abi::Bridged>(&mut linker, |s| abi::Bridge(s))?;
+        v0_2::Skill::add_to_linker::<State, abi::Bridged>(&mut linker, |s| abi::Bridge(s))?;
         let stop = Arc::new(AtomicBool::new(false));
         let (e, s) = (engine.clone(), stop.clone());
         std::thread::Builder::new().name("skill-epoch".into()).spawn(move || {

@@ -101,6 +101,10 @@ fn hostile_imports_are_refused_at_admission() {
     let err = rt.admit(newer.as_bytes()).err().unwrap();
     assert_eq!(err, AdmissionError::WitVersion { import: "agentic-robotics:skill/registry@1.0.0".into(), found: "1.0.0".into() });
     assert!(err.to_string().contains("this host serves agentic-robotics:skill@0.1.0 and @0.2.0"), "{err}");
+    let mixed = std::fs::read_to_string(PathBuf::from(ROOT).join("tests/hostile/mixed-wit-versions.wat")).unwrap();
+    let err = rt.admit(mixed.as_bytes()).err().unwrap();
+    assert_eq!(err, AdmissionError::MixedVersions { first: agentic_skills::abi::Abi::V0_1, second: agentic_skills::abi::Abi::V0_2 });
+    assert_eq!(err.to_string(), "imports both agentic-robotics:skill@0.1.0 and agentic-robotics:skill@0.2.0; a component is built against one version of the skill world");
     assert!(matches!(rt.admit(b"not wasm"), Err(AdmissionError::Invalid(_))));
 }
 

@@ -154,7 +154,7 @@ fn violations(g: &BTreeMap<String, BTreeSet<String>>, floors: &[&[&str]]) -> Vec
 const MODULE_FLOORS: &[(&str, &[&[&str]])] = &[
     ("agentic-robotics", &[&["cli"], &["bench", "mcp"], &["campaign"], &["autopilot"], &["metaworld", "worker"], &["ray"]]),
     ("agentic-engine", &[&["replay", "report", "scripted"], &["round"], &["fanout"], &["notebook"]]),
-    ("agentic-skills", &[&["fixture", "host"], &["runtime"]]),
+    ("agentic-skills", &[&["fixture", "host"], &["runtime"], &["abi"]]),
     ("agentic-measure", &[&["verify"], &["signing"]]),
     ("agentic-tools", &[&["conformance"], &["invoke"], &["split"], &["registry"], &["effect", "episode_args"], &["acceptance"]]),
     ("agentic-gate", &[&["study"], &["procedure"], &["bootstrap", "config", "sequential"]]),

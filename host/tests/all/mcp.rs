@@ -155,6 +155,28 @@ fn metaworld_run(dir: &Path) -> PathBuf {
     dir.join("runs/mw")
 }
 
+/// `skills.run` serves both ABI versions (a Python skill on 0.2.0, an archived Rust build on
+/// 0.1.0 beside its 0.2.0 rewrite) and refuses a round input that does not fit 0.2.0's, naming
+/// the field, before the skill runs.
+#[test]
+fn skills_run_serves_both_abi_versions_and_refuses_a_bad_round_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = metaworld_run(dir.path());
+    let survey = call_once(&run, "skills.run", json!({ "name": "survey-tools", "input": { "round": 0, "params": {} } }));
+    assert_eq!(survey["structuredContent"]["outcome"], "ok", "{survey}");
+    assert!(survey["structuredContent"]["output"]["summary"].as_str().unwrap().ends_with("to measure"), "{survey}");
+    let lock = agentic_library::Library::load(&repo().join("skills")).unwrap().lock;
+    let old = lock["evaluate-tool"]["0.1.0"].component().to_string();
+    let archived = call_once(&run, "skills.run", json!({ "name": "evaluate-tool", "digest": old, "input": { "params": {} } }));
+    let current = call_once(&run, "skills.run", json!({ "name": "evaluate-tool", "input": { "params": {} } }));
+    assert_eq!(archived["structuredContent"]["output"]["measure_tool"], "policy", "{archived}");
+    assert_eq!(archived["structuredContent"]["output"], current["structuredContent"]["output"], "the 0.1.0 build and the 0.2.0 rewrite agree");
+    let bad = call_once(&run, "skills.run", json!({ "name": "survey-tools", "input": { "round": "three" } }));
+    assert_eq!(bad["isError"], true, "{bad}");
+    let text = bad["content"][0]["text"].as_str().unwrap();
+    assert!(text.contains("failed (invalid_input): invalid round input: input: invalid type: string \"three\", expected u64"), "{text}");
+}
+
 /// A skill written in JavaScript carries out a real round on the MetaWorld backend (its real
 /// recorder, dataset editor and trainer, the host's measurement and gate), after a baseline
 /// by the Rust collect-demos; both on the 0.2.0 ABI, and replay and verify agree.

@@ -1,8 +1,7 @@
 //! `agentic-robotics:skill@0.1.0`, served unchanged for the components built against it: the
 //! host's types translated into 0.1.0's strings, its JSON input and its six refusal cases.
 
-use super::{CheckedOutput, Envelope, Quality, Refusal, RefusalReason, ToolSummary};
-use crate::runtime::State;
+use super::{Bridge, CheckedOutput, Envelope, Quality, Refusal, RefusalReason, ToolSummary};
 
 wasmtime::component::bindgen!({ path: "../../wit/0.1.0", world: "skill" });
 
@@ -73,22 +72,22 @@ impl From<w::SkillInfo> for super::SkillInfo {
     }
 }
 
-impl w::Host for State {}
+impl w::Host for Bridge<'_> {}
 
-impl agentic_robotics::skill::registry::Host for State {
+impl agentic_robotics::skill::registry::Host for Bridge<'_> {
     fn list_tools(&mut self) -> Vec<w::ToolSummary> {
-        self.host().list_tools().into_iter().map(Into::into).collect()
+        self.0.host().list_tools().into_iter().map(Into::into).collect()
     }
     fn describe_tool(&mut self, name: String) -> Option<w::ToolSummary> {
-        self.host().describe_tool(&name).map(Into::into)
+        self.0.host().describe_tool(&name).map(Into::into)
     }
     fn tool_quality(&mut self, name: String, benchmark: String) -> Option<w::Quality> {
-        self.host().tool_quality(&name, &benchmark).map(Into::into)
+        self.0.host().tool_quality(&name, &benchmark).map(Into::into)
     }
 }
 
-impl agentic_robotics::skill::tools::Host for State {
+impl agentic_robotics::skill::tools::Host for Bridge<'_> {
     fn invoke(&mut self, name: String, args_json: String) -> Result<w::Envelope, w::InvokeError> {
-        State::invoke(self, name, args_json).map(Into::into).map_err(Into::into)
+        self.0.invoke(name, args_json).map(Into::into).map_err(Into::into)
     }
 }

@@ -1,7 +1,6 @@
 //! `agentic-robotics:skill@0.2.0`: the host's types as 0.2.0's enums and records, one to one.
 
-use super::{CallOutcome, CheckedOutput, Envelope, Lifecycle, Quality, Refusal, RefusalReason, ToolKind, ToolStatus, ToolSummary};
-use crate::runtime::State;
+use super::{Bridge, CallOutcome, CheckedOutput, Envelope, Lifecycle, Quality, Refusal, RefusalReason, ToolKind, ToolStatus, ToolSummary};
 
 wasmtime::component::bindgen!({ path: "../../wit/0.2.0", world: "skill" });
 
@@ -183,28 +182,28 @@ pub fn describe_error(e: &SkillError) -> String {
     if about.is_empty() { format!("{code}: {}", e.message) } else { format!("{code}: {} ({})", e.message, about.join(", ")) }
 }
 
-impl w::Host for State {}
+impl w::Host for Bridge<'_> {}
 
-impl agentic_robotics::skill::registry::Host for State {
+impl agentic_robotics::skill::registry::Host for Bridge<'_> {
     fn list_tools(&mut self) -> Vec<w::ToolSummary> {
-        self.host().list_tools().into_iter().map(Into::into).collect()
+        self.0.host().list_tools().into_iter().map(Into::into).collect()
     }
     fn describe_tool(&mut self, name: String) -> Option<w::ToolSummary> {
-        self.host().describe_tool(&name).map(Into::into)
+        self.0.host().describe_tool(&name).map(Into::into)
     }
     fn tool_quality(&mut self, name: String, benchmark: String) -> Option<w::Quality> {
-        self.host().tool_quality(&name, &benchmark).map(Into::into)
+        self.0.host().tool_quality(&name, &benchmark).map(Into::into)
     }
 }
 
-impl agentic_robotics::skill::tools::Host for State {
+impl agentic_robotics::skill::tools::Host for Bridge<'_> {
     fn invoke(&mut self, name: String, args_json: String) -> Result<w::Envelope, w::Refusal> {
-        State::invoke(self, name, args_json).map(Into::into).map_err(Into::into)
+        self.0.invoke(name, args_json).map(Into::into).map_err(Into::into)
     }
     fn calls_left(&mut self) -> u32 {
-        State::calls_left(self)
+        self.0.calls_left()
     }
     fn allowed_tools(&mut self) -> Vec<String> {
-        self.allowed().to_vec()
+        self.0.allowed().to_vec()
     }
 }
