@@ -22,6 +22,8 @@ test: setup
 	$(CARGO) fmt --check
 	$(CARGO) clippy --release --locked --workspace --all-targets --features failpoints -- -D warnings
 	$(CARGO) test --release --locked --workspace --features failpoints
+	$(CARGO) fmt --check --manifest-path skills-wasm/Cargo.toml --all
+	$(CARGO) clippy --release --locked --manifest-path skills-wasm/Cargo.toml --target wasm32-unknown-unknown -- -D warnings
 	$(CARGO) test --release --locked --doc --manifest-path skills-wasm/Cargo.toml -p agentic-skill-sdk
 
 bench: build

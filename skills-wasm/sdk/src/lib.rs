@@ -56,6 +56,8 @@
 //! agentic_skill_sdk::export_skill!(Retrain);
 //! ```
 
+/// The WIT world's generated bindings (what the typed API below wraps).
+#[allow(clippy::too_many_arguments)]
 pub mod bindings {
     wit_bindgen::generate!({
         path: "../../wit/0.2.0",
