@@ -38,15 +38,19 @@ export function wilson(s, n) {
   return [Math.max(0, centre - half), Math.min(1, centre + half)];
 }
 
+/** Whether the interval decides the tool as the host does: effective at lo >= t, ineffective at hi < t. */
+function decided([lo, hi], threshold) {
+  return lo >= threshold || hi < threshold;
+}
+
 /**
- * How many more trials, at the rate measured so far, until the Wilson interval no longer holds
- * `threshold` (the tool is decidedly effective or not); null when `max` more would not do.
+ * How many more trials, at the rate measured so far, until the Wilson interval decides the tool
+ * against `threshold` (effective or ineffective); null when `max` more would not do.
  */
 export function trialsToDecide(s, n, threshold, max) {
   const p = s / n;
   for (let m = 0; m <= max; m++) {
-    const [lo, hi] = wilson(p * (n + m), n + m);
-    if (lo > threshold || hi < threshold) return m;
+    if (decided(wilson(p * (n + m), n + m), threshold)) return m;
   }
   return null;
 }
@@ -65,21 +69,19 @@ function params(json) {
   need('steps', count, 'a positive integer');
   need('seed_start', (v) => v === undefined || (Number.isInteger(v) && v >= 0), 'a non-negative integer');
   need('dataset', (v) => v === undefined || v === null || typeof v === 'string', 'a dataset folder');
-  need('threshold', (v) => v === undefined || (typeof v === 'number' && v > 0 && v < 1), 'a success rate strictly between 0 and 1');
   return {
     tasks: p.tasks,
     episodes: p.episodes ?? 5,
     steps: p.steps ?? 3000,
     seedStart: p.seed_start,
     dataset: p.dataset ?? null,
-    threshold: p.threshold ?? 0.5,
     firstTrials: 20,
     maxTrials: 1000,
   };
 }
 
-/** What each tool still needs before an unattended round may rely on it. */
-function plan(tools, benchmark, p) {
+/** What each tool still needs before an unattended round may rely on it, against the host's threshold. */
+function plan(tools, benchmark, threshold, p) {
   const steps = [];
   for (const t of tools) {
     if (!t.invocable || t.kind === 'evaluator') continue;
@@ -90,10 +92,10 @@ function plan(tools, benchmark, p) {
     } else if (n === 0) {
       steps.push({ tool: t.name, kind: t.kind, status: t.status, action: 'measure', trials: p.firstTrials, why: 'never measured on this benchmark' });
     } else {
-      const more = trialsToDecide(s, n, p.threshold, p.maxTrials);
+      const more = trialsToDecide(s, n, threshold, p.maxTrials);
       if (more === 0) continue;
       const [lo, hi] = wilson(s, n);
-      const why = `${s}/${n} successes: the Wilson interval [${lo.toFixed(3)}, ${hi.toFixed(3)}] still holds ${p.threshold}`;
+      const why = `${s}/${n} successes: the Wilson interval [${lo.toFixed(3)}, ${hi.toFixed(3)}] still holds ${threshold}`;
       steps.push({ tool: t.name, kind: t.kind, status: t.status, action: 'measure more', trials: more, why: more === null ? `${why}, and ${p.maxTrials} more trials at this rate would not decide it` : why });
     }
   }
@@ -146,7 +148,7 @@ export function run(input) {
   const p = params(input.paramsJson);
   const round = Number(input.round);
   const tools = listTools();
-  const todo = plan(tools, input.benchmark, p);
+  const todo = plan(tools, input.benchmark, input.qualityThreshold, p);
   const recorder = choose(tools, 'recorder', 'recorder');
   const trainer = choose(tools, 'trainer', 'trainer');
   const seedStart = p.seedStart ?? 100000 + 1000 * round;

@@ -12,8 +12,8 @@
 //! The ABI is the WIT package `agentic-robotics:skill`, versioned by semver with the 0.x rule
 //! that the *minor* is the breaking position (as for a major at 1.0 and after):
 //! - **A patch** (0.2.0 → 0.2.1) may only add doc comments or new functions to an interface.
-//!   Components built against any patch of a served minor are admitted (wasmtime's linker
-//!   matches them to the served definitions).
+//!   A component built against any patch of a served minor binds to it, and links if it uses
+//!   only functions the served patch has (wasmtime's linker matches them by semver).
 //! - **A minor** (0.1 → 0.2) may change anything: types, signatures, the world's exports. It is
 //!   a new world *beside* the old one; the host keeps serving every minor in [`SERVED`], so an
 //!   admitted, locked component never stops running because the host moved on.

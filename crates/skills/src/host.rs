@@ -118,10 +118,13 @@ impl SkillRun<'_> {
         let (benchmark, threshold) = self.objective.map_or((String::new(), 0.5), |o| (o.suite.clone(), o.quality_threshold()));
         let host = RegistryHost::new(self.registry.clone(), self.ledger.cloned(), ctx.clone(), &benchmark, threshold);
         let limits = self.objective.map_or(entry.limits(), |o| entry.limits().with(&o.skill_limits));
-        // A 0.2.0 skill learns its own lifecycle from the library.
+        // A 0.2.0 skill learns, from the host and never from its caller, its lifecycle (the run's
+        // evidence for it, else the library's) and the threshold tool statuses are decided by.
         let mut input = input.clone();
         if let (crate::abi::Abi::V0_2, Value::Object(o)) = (admitted.abi, &mut input) {
-            o.entry("lifecycle").or_insert_with(|| Value::from(entry.manifest.metadata.lifecycle.as_str()));
+            let evidence = self.ledger.and_then(|l| l.state().ok()).and_then(|s| s.skills.get(&entry.manifest.name).map(|e| e.lifecycle));
+            o.insert("lifecycle".into(), Value::from(evidence.unwrap_or(entry.manifest.metadata.lifecycle).as_str()));
+            o.insert("quality_threshold".into(), Value::from(threshold));
         }
         let report = self.runtime.run(&admitted, Box::new(host), &entry.manifest.allowed_tools, &limits, &input);
         if let Some(l) = self.ledger {

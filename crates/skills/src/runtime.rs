@@ -264,7 +264,12 @@ impl Runtime {
             Abi::V0_2 => v0_2::SkillPre::new(pre.clone()).map(Pre::V0_2),
         };
         let (abi, pre) = match imported {
-            Some(abi) => (abi, bind(abi).map_err(|e| AdmissionError::Exports(format!("{abi}: {e:#}")))?),
+            Some((abi, found)) => {
+                // A newer patch may add functions; a component that uses one cannot link here.
+                let newer =
+                    if found == abi.version() { String::new() } else { format!(" (built against {}@{found}, a newer patch than this host's: it may use a function added since)", abi::PACKAGE) };
+                (abi, bind(abi).map_err(|e| AdmissionError::Exports(format!("{abi}{newer}: {e:#}")))?)
+            }
             None => {
                 let mut tried = Vec::new();
                 let mut bound = None;
@@ -382,9 +387,10 @@ impl Runtime {
 }
 
 /// Admission: every import must be one of this package's interfaces at one served version;
-/// returns that version (`None` when the component imports nothing of the package).
-fn check_imports(engine: &Engine, component: &Component) -> Result<Option<Abi>, AdmissionError> {
-    let mut bound: Option<Abi> = None;
+/// returns that version and the version string imported (a patch other than the served one, if
+/// any import names one; `None` when the component imports nothing of the package).
+fn check_imports(engine: &Engine, component: &Component) -> Result<Option<(Abi, String)>, AdmissionError> {
+    let mut bound: Option<(Abi, String)> = None;
     for (name, _) in component.component_type().imports(engine) {
         let Some(rest) = name.strip_prefix(&format!("{}/", abi::PACKAGE)) else {
             return Err(AdmissionError::ForbiddenImport(name.to_string()));
@@ -396,9 +402,11 @@ fn check_imports(engine: &Engine, component: &Component) -> Result<Option<Abi>, 
         let Some(abi) = Abi::of(version) else {
             return Err(AdmissionError::WitVersion { import: name.to_string(), found: version.to_string() });
         };
-        match bound {
-            Some(first) if first != abi => return Err(AdmissionError::MixedVersions { first, second: abi }),
-            _ => bound = Some(abi),
+        match &bound {
+            Some((first, _)) if *first != abi => return Err(AdmissionError::MixedVersions { first: *first, second: abi }),
+            // Remember a patch other than the served one, if any import names one.
+            Some(_) if version == abi.version() => {}
+            _ => bound = Some((abi, version.to_string())),
         }
     }
     Ok(bound)

@@ -232,9 +232,14 @@ fn a_round_input_that_does_not_fit_is_refused_by_field() {
     let rt = Runtime::new(None).unwrap();
     let skill = admit(&rt, "continue_training");
     let run = |input: serde_json::Value| rt.run(&skill, host(), &["trainer".into()], &Limits::default(), &input).outcome;
-    assert!(matches!(run(json!({ "round": "three" })), Err(Failure::InvalidInput(m)) if m.contains("invalid type: string \"three\", expected u64")));
-    assert!(matches!(run(json!({ "params": [1] })), Err(Failure::InvalidInput(m)) if m.contains("expected a map")));
-    assert!(matches!(run(json!({ "parms": {} })), Err(Failure::InvalidInput(m)) if m.contains("unknown field `parms`")));
+    let refused = |input: serde_json::Value| match run(input) {
+        Err(Failure::InvalidInput(m)) => m,
+        other => panic!("not refused as invalid input: {other:?}"),
+    };
+    assert_eq!(refused(json!({ "round": "three" })), "input.round: invalid type: string \"three\", expected u64");
+    assert_eq!(refused(json!({ "params": [1] })), "input.params: invalid type: sequence, expected a map");
+    assert!(refused(json!({ "parms": {} })).starts_with("input: unknown field `parms`, expected one of"));
+    assert_eq!(refused(json!({ "quality_threshold": 1.5 })), "input.quality_threshold: 1.5 is not a success rate in [0, 1]");
     let missing = run(json!({ "champion": "c", "params": {} }));
     assert_eq!(missing, Err(Failure::Skill("invalid-params: missing field `dataset` (field params.dataset)".into())));
     let wrong = run(json!({ "champion": "c", "params": { "dataset": "d", "steps": 5000.5 } }));

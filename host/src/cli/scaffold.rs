@@ -41,31 +41,57 @@ fn files(library: &Path, sources: &Sources, name: &str, language: Language) -> V
 /// Writes a new skill; returns the paths written. Refuses a name the library would refuse, and
 /// any name whose library folder or source folder exists.
 pub fn new_skill(library: &Path, sources: &Sources, name: &str, language: Language) -> Result<Vec<PathBuf>> {
-    let legal = !name.is_empty() && name.len() <= 64 && name.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-') && !name.starts_with('-') && !name.ends_with('-');
-    if !legal {
-        return Err(super::BadInput(format!("NAME {name:?}: expected 1-64 lowercase letters, digits and hyphens, not starting or ending with a hyphen")).into());
+    // The library's rule, and cargo's for a crate (a Rust skill's name is its package's).
+    let legal = !name.is_empty() && name.len() <= 64 && name.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-') && !name.ends_with('-');
+    if !legal || !name.starts_with(|c: char| c.is_ascii_lowercase()) {
+        return Err(super::BadInput(format!("NAME {name:?}: expected 1-64 lowercase letters, digits and hyphens, starting with a letter and not ending with a hyphen")).into());
+    }
+    if language == Language::Rust && ["sdk", "target"].contains(&name) {
+        return Err(super::BadInput(format!("NAME {name}: {} keeps its own `{name}` folder; choose another name", sources.rust.display())).into());
     }
     let files = files(library, sources, name, language);
     let source_dir = files.last().and_then(|(p, _)| p.ancestors().find(|a| a.file_name().is_some_and(|n| n == name))).map(Path::to_path_buf);
-    for dir in [Some(library.join(name)), source_dir].into_iter().flatten() {
+    let dirs: Vec<PathBuf> = [Some(library.join(name)), source_dir].into_iter().flatten().collect();
+    for dir in &dirs {
         if dir.exists() {
             return Err(super::BadInput(format!("NAME {name}: {} already exists; choose another name", dir.display())).into());
         }
     }
-    for (path, text) in &files {
+    let written = write_all(&files, language, sources, name);
+    if written.is_err() {
+        // Nothing half-made stays behind: the two folders were absent before.
+        for dir in &dirs {
+            let _ = std::fs::remove_dir_all(dir);
+        }
+        if language == Language::Rust {
+            let _ = lock_workspace(sources);
+        }
+    }
+    written?;
+    Ok(files.into_iter().map(|(p, _)| p).collect())
+}
+
+fn write_all(files: &[(PathBuf, String)], language: Language, sources: &Sources, name: &str) -> Result<()> {
+    for (path, text) in files {
         std::fs::create_dir_all(path.parent().unwrap_or(Path::new(".")))?;
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
     }
     if language == Language::Rust {
-        // The new crate is a member by its folder; record it in the workspace's lock (offline:
-        // it needs nothing the lock does not already hold), so `skill build --locked` accepts it.
-        let status = std::process::Command::new("cargo")
-            .args(["metadata", "--offline", "--format-version", "1", "--manifest-path"])
-            .arg(sources.rust.join("Cargo.toml"))
-            .stdout(std::process::Stdio::null())
-            .status()
-            .context("running cargo metadata for the skills' workspace")?;
-        anyhow::ensure!(status.success(), "cargo could not add {name} to {}/Cargo.lock ({status})", sources.rust.display());
+        lock_workspace(sources).with_context(|| format!("adding {name} to {}/Cargo.lock", sources.rust.display()))?;
     }
-    Ok(files.into_iter().map(|(p, _)| p).collect())
+    Ok(())
+}
+
+/// Records the guests' workspace members in its lock (offline: a new member needs nothing the
+/// lock does not already hold), so `skill build --locked` accepts a new crate.
+fn lock_workspace(sources: &Sources) -> Result<()> {
+    let out = std::process::Command::new("cargo")
+        .args(["metadata", "--offline", "--format-version", "1", "--manifest-path"])
+        .arg(sources.rust.join("Cargo.toml"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .context("running cargo metadata for the skills' workspace")?;
+    anyhow::ensure!(out.status.success(), "cargo metadata failed: {}", String::from_utf8_lossy(&out.stderr).trim());
+    Ok(())
 }

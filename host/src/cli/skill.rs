@@ -147,6 +147,9 @@ struct Expect {
     /// The failure class the run must end with (`skill`, `out_of_fuel`, ...), instead of an output.
     #[serde(default)]
     failure: Option<String>,
+    /// Text the failure's message must contain (`tool-refused: ... (tool recorder)`).
+    #[serde(default)]
+    message: Option<String>,
 }
 
 pub fn run(cmd: SkillCommand) -> Result<i32> {
@@ -252,7 +255,7 @@ fn build(root: &Path, sources: &Sources) -> Result<i32> {
                 let core = std::fs::read(&core).with_context(|| format!("{name}: no core module at {}", core.display()))?;
                 Built { component: agentic_skills::componentize(&core).with_context(|| format!("{name}: wrapping into a component"))?, source: None }
             }
-            language => match build_unreproducible(dir, m, language, sources, &lock)? {
+            language => match build_unreproducible(dir, m, language, sources, &lock, &rt)? {
                 Some(built) => built,
                 None => {
                     println!("{name} {} up to date (its source is what the version was locked with)", m.metadata.version);
@@ -304,7 +307,7 @@ fn source_of(name: &str, language: Language, sources: &Sources) -> (PathBuf, Pat
 /// Builds a Python or JavaScript skill, unless its locked version was built from this very
 /// source (then `None`: the committed component stays). A changed source under a locked version
 /// is refused: it needs a new version, as a changed Rust component does.
-fn build_unreproducible(dir: &Path, m: &library::Manifest, language: Language, sources: &Sources, lock: &Lock) -> Result<Option<Built>> {
+fn build_unreproducible(dir: &Path, m: &library::Manifest, language: Language, sources: &Sources, lock: &Lock, rt: &Runtime) -> Result<Option<Built>> {
     let name = &m.name;
     let abi = m.metadata.abi.as_deref().unwrap_or(agentic_skills::abi::Abi::CURRENT.version());
     let wit = sources.wit.join(abi);
@@ -314,7 +317,18 @@ fn build_unreproducible(dir: &Path, m: &library::Manifest, language: Language, s
     }
     let source = source_digest(&[&src, &wit, &toolchain_lock])?;
     match lock.get(name).and_then(|v| v.get(&m.metadata.version)) {
-        Some(locked) if locked.source() == Some(source.as_str()) && std::fs::read(dir.join(&m.metadata.component)).is_ok_and(|b| digest::sha256(&b) == locked.component()) => return Ok(None),
+        Some(locked) if locked.source() == Some(source.as_str()) => {
+            // The committed component stays, so check it as an install would: present, the
+            // locked bytes, the locked grants, the declared ABI.
+            let path = dir.join(&m.metadata.component);
+            let bytes = std::fs::read(&path).with_context(|| format!("{name}: {} {} is locked, but its component {} cannot be read", name, m.metadata.version, path.display()))?;
+            if digest::sha256(&bytes) != locked.component() {
+                bail!("{name}: {} does not hash to the {} locked for {}; restore it or bump metadata.version", path.display(), locked.component(), m.metadata.version);
+            }
+            check_locked_grants(m, locked)?;
+            check_abi(m, &rt.admit(&bytes).with_context(|| format!("{name}: refused at admission"))?)?;
+            return Ok(None);
+        }
         Some(_) => bail!("{name}: its source ({}) is not what {} {} was locked with; bump metadata.version", src.display(), name, m.metadata.version),
         None => {}
     }
@@ -345,8 +359,8 @@ fn toolchain(local: &Path, name: &str) -> PathBuf {
 }
 
 /// sha256 over every file under `paths` (its path below the root's own name, and its bytes, in
-/// path order), skipping built and cached files, so the digest is the source's and nothing
-/// else's, wherever the clone lives.
+/// path order), skipping hidden, built and cached files and links, so the digest is the
+/// source's and nothing else's, wherever the clone lives.
 fn source_digest(paths: &[&Path]) -> Result<digest::Sha256Hex> {
     let mut entries = Vec::new();
     for root in paths {
@@ -369,9 +383,12 @@ fn collect_files(p: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
         return Ok(());
     }
     for e in std::fs::read_dir(p).with_context(|| format!("{}", p.display()))? {
-        let path = e?.path();
+        let e = e?;
+        let path = e.path();
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        if matches!(name.as_str(), "__pycache__" | "node_modules" | "skill.wasm") || name.ends_with(".pyc") {
+        // Hidden files (editor swaps, a venv) and build products are not source; a link is not
+        // followed (it could loop, or reach outside the source).
+        if name.starts_with('.') || matches!(name.as_str(), "__pycache__" | "node_modules" | "skill.wasm") || name.ends_with(".pyc") || e.file_type()?.is_symlink() {
             continue;
         }
         collect_files(&path, out)?;
@@ -420,6 +437,25 @@ fn runtime() -> Result<Runtime> {
     Runtime::new(agentic_skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("{e:#}"))
 }
 
+/// The component's ABI must be the one its SKILL.md declares (when it declares one).
+fn check_abi(m: &library::Manifest, admitted: &agentic_skills::runtime::Admitted) -> Result<()> {
+    match &m.metadata.abi {
+        Some(abi) if abi != admitted.abi.version() => bail!("{}: metadata.abi is {abi}, but the component is built against {}", m.name, admitted.abi),
+        _ => Ok(()),
+    }
+}
+
+/// A locked version's grants must be what the manifest grants now: widening allowed-tools or
+/// limits is a new version, as changed bytes are.
+fn check_locked_grants(m: &library::Manifest, locked: &library::Locked) -> Result<()> {
+    match locked {
+        library::Locked::Granted { grants, .. } if *grants != library::grants_digest(m) => {
+            bail!("{}: allowed-tools or metadata.limits changed but metadata.version is still {}; bump the version", m.name, m.metadata.version)
+        }
+        _ => Ok(()),
+    }
+}
+
 /// What installing one component writes, checked and not yet written.
 struct Install {
     line: String,
@@ -450,22 +486,18 @@ fn install(root: &Path, dir: &Path, rt: &Runtime, built: Built, lock: &mut Lock)
     let name = m.name.clone();
     let component = built.component;
     let admitted = rt.admit(&component).with_context(|| format!("{name}: refused at admission"))?;
-    if let Some(abi) = &m.metadata.abi
-        && abi != admitted.abi.version()
-    {
-        bail!("{name}: metadata.abi is {abi}, but the component is built against {}", admitted.abi);
-    }
+    check_abi(&m, &admitted)?;
     let digest = digest::sha256(&component);
     let grants = library::grants_digest(&m);
     let versions = lock.entry(name.clone()).or_default();
-    match versions.get(&m.metadata.version) {
-        Some(locked) if locked.component() != digest => {
-            bail!("{name}: the component changed but metadata.version is still {} (locked to {}); bump the version", m.metadata.version, locked.component())
+    // Re-admitting the locked bytes keeps the source digest they were locked with.
+    let mut source = built.source;
+    if let Some(locked) = versions.get(&m.metadata.version) {
+        if locked.component() != digest {
+            bail!("{name}: the component changed but metadata.version is still {} (locked to {}); bump the version", m.metadata.version, locked.component());
         }
-        Some(library::Locked::Granted { grants: locked, .. }) if *locked != grants => {
-            bail!("{name}: allowed-tools or metadata.limits changed but metadata.version is still {}; bump the version", m.metadata.version)
-        }
-        _ => {}
+        check_locked_grants(&m, locked)?;
+        source = source.or_else(|| locked.source().map(|s| s.to_string().into()));
     }
     let mut writes = Vec::new();
     let current = dir.join(&m.metadata.component);
@@ -474,7 +506,7 @@ fn install(root: &Path, dir: &Path, rt: &Runtime, built: Built, lock: &mut Lock)
     {
         writes.push((library::archived(root, &digest::sha256(&previous)), previous));
     }
-    versions.insert(m.metadata.version.clone(), library::Locked::Granted { component: digest.clone(), grants, source: built.source });
+    versions.insert(m.metadata.version.clone(), library::Locked::Granted { component: digest.clone(), grants, source });
     let line = format!("{name} {} {digest} ({} bytes, {})", m.metadata.version, component.len(), admitted.abi);
     writes.push((current, component));
     writes.push((dir.join(library::MANIFEST), text.replacen(&format!("sha256: \"{}\"", m.metadata.sha256), &format!("sha256: \"{digest}\""), 1).into_bytes()));
@@ -488,6 +520,12 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>) -> 
         None => e.component_path.clone(),
         Some(d) => locked_component(&l, root, name, d)?,
     };
+    let bytes = std::fs::read(&component)?;
+    if let Some(d) = digest
+        && digest::sha256(&bytes) != d
+    {
+        bail!("{}: its bytes no longer hash to {d}", component.display());
+    }
     let files: Vec<PathBuf> = if fixtures.is_empty() {
         let mut f: Vec<PathBuf> =
             std::fs::read_dir(e.dir.join("tests")).map(|d| d.filter_map(|x| x.ok().map(|x| x.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect()).unwrap_or_default();
@@ -500,7 +538,7 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>) -> 
         bail!("{name} has no fixtures (skills/{name}/tests/*.json) and none were given");
     }
     let rt = runtime()?;
-    let admitted = rt.admit(&std::fs::read(&component)?)?;
+    let admitted = rt.admit(&bytes)?;
     let mut failed = 0;
     for f in &files {
         let case: TestCase = serde_json::from_str(&std::fs::read_to_string(f)?).with_context(|| format!("fixture {}", f.display()))?;
@@ -525,6 +563,9 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>) -> 
                 let got = f.class().to_string();
                 if got != *class {
                     why.push(format!("failed with {got} ({f}), expected {class}"));
+                }
+                if let Some(text) = case.expect.message.as_deref().filter(|t| !f.to_string().contains(t)) {
+                    why.push(format!("failed with \"{f}\", which does not contain \"{text}\""));
                 }
             }
             (Err(f), None) => why.push(format!("failed: {f}")),

@@ -174,7 +174,7 @@ fn skills_run_serves_both_abi_versions_and_refuses_a_bad_round_input() {
     let bad = call_once(&run, "skills.run", json!({ "name": "survey-tools", "input": { "round": "three" } }));
     assert_eq!(bad["isError"], true, "{bad}");
     let text = bad["content"][0]["text"].as_str().unwrap();
-    assert!(text.contains("failed (invalid_input): invalid round input: input: invalid type: string \"three\", expected u64"), "{text}");
+    assert!(text.contains("failed (invalid_input): invalid round input: input.round: invalid type: string \"three\", expected u64"), "{text}");
 }
 
 /// A skill written in JavaScript carries out a real round on the MetaWorld backend (its real

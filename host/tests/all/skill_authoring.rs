@@ -58,7 +58,13 @@ fn skill_new_writes_a_skill_that_builds_and_passes_its_fixture_in_every_language
     skill(d).args(["new", "new-js", "--lang", "rust"]).assert().code(2).stderr(predicate::str::contains("skills/new-js already exists"));
     skill(d).args(["new", "Bad_Name", "--lang", "js"]).assert().code(2).stderr(predicate::str::contains("NAME \"Bad_Name\": expected 1-64 lowercase letters"));
     skill(d).args(["new", "x", "--lang", "go"]).assert().code(2).stderr(predicate::str::contains("\"go\" is not a skill language (expected rust, python or js)"));
-    assert!(!d.join("skills/x").exists() && !d.join("skills/Bad_Name").exists());
+    // Cargo's rule for a crate binds a Rust skill's name too; a crate cargo refuses is undone.
+    skill(d).args(["new", "3d-reach", "--lang", "rust"]).assert().code(2).stderr(predicate::str::contains("starting with a letter"));
+    skill(d).args(["new", "target", "--lang", "rust"]).assert().code(2).stderr(predicate::str::contains("keeps its own `target` folder"));
+    skill(d).args(["new", "fn", "--lang", "rust"]).assert().failure().stderr(predicate::str::contains("adding fn to"));
+    for gone in ["skills/Bad_Name", "skills/3d-reach", "skills/fn", "skills-wasm/fn"] {
+        assert!(!d.join(gone).exists(), "{gone} was left behind");
+    }
 
     // A build that refuses one skill writes nothing for any: survey-collect's source changed
     // under its locked version.
@@ -78,11 +84,21 @@ fn skill_new_writes_a_skill_that_builds_and_passes_its_fixture_in_every_language
     let out = skill(d).args(["build"]).assert().success().get_output().stdout.clone();
     let out = String::from_utf8(out).unwrap();
     for lang in ["rust", "python", "js"] {
-        assert!(out.contains(&format!("new-{lang} 0.1.0 sha256:")) && out.contains("agentic-robotics:skill@0.2.0"), "{out}");
+        assert!(out.lines().any(|l| l.starts_with(&format!("new-{lang} 0.1.0 sha256:")) && l.ends_with("agentic-robotics:skill@0.2.0)")), "{out}");
         skill(d).args(["test", &format!("new-{lang}")]).assert().success().stdout(predicate::str::contains("1 passed, 0 failed"));
         validate(&d.join(format!("skills/new-{lang}")));
     }
     assert!(out.contains("survey-tools 0.1.0 up to date") && out.contains("survey-collect 0.1.0 up to date"), "{out}");
+    // Re-admitting a committed JavaScript component keeps the source it was locked with, so the
+    // next build still finds it up to date.
+    skill(d).args(["admit", "survey-collect", "--component", "skills/survey-collect/skill.wasm"]).assert().success();
+    skill(d).args(["build"]).assert().success().stdout(predicate::str::contains("survey-collect 0.1.0 up to date"));
+    // A grant widened under a locked version is refused even when the source is unchanged.
+    let manifest = d.join("skills/survey-tools/SKILL.md");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    std::fs::write(&manifest, text.replace("allowed-tools: \"\"", "allowed-tools: trainer")).unwrap();
+    skill(d).args(["build"]).assert().failure().stderr(predicate::str::contains("survey-tools: allowed-tools or metadata.limits changed but metadata.version is still 0.1.0"));
+    std::fs::write(&manifest, text).unwrap();
     skill(d).args(["check"]).assert().success().stdout("OK 9 skill(s)\n");
     // The template's typed errors reach the fixture's expectations: a missing parameter is
     // `invalid-params` naming it, in each language.

@@ -85,8 +85,10 @@ pub struct Round<P> {
     pub champion: Option<String>,
     /// Where this round's outputs go (inside the run directory).
     pub workdir: String,
-    /// This skill's lifecycle in the library.
+    /// This skill's lifecycle: the run's evidence for it, else the library's.
     pub lifecycle: Lifecycle,
+    /// The success rate tool statuses are decided against (the objective's).
+    pub quality_threshold: f64,
     pub params: P,
 }
 
@@ -201,7 +203,15 @@ pub fn decode<T: DeserializeOwned>(json: &str, root: &str) -> Result<T, (String,
 #[doc(hidden)]
 pub fn run_typed<S: Skill>(input: RoundInput) -> Result<String, SkillError> {
     let params: S::Params = decode(&input.params_json, "params").map_err(|(field, message)| Error::invalid_params(field, message))?;
-    let round = Round { round: input.round, benchmark: input.benchmark, champion: input.champion, workdir: input.workdir, lifecycle: input.lifecycle, params };
+    let round = Round {
+        round: input.round,
+        benchmark: input.benchmark,
+        champion: input.champion,
+        workdir: input.workdir,
+        lifecycle: input.lifecycle,
+        quality_threshold: input.quality_threshold,
+        params,
+    };
     let output = S::run(round)?;
     serde_json::to_string(&output).map_err(|e| Error::other(format!("the output does not encode as JSON: {e}")).into())
 }

@@ -141,8 +141,8 @@ impl From<w::SkillInfo> for super::SkillInfo {
 
 /// The round input a 0.2.0 skill takes, from the JSON round context the host builds (and a
 /// person passes to `skill run --input`): every key known, each of its type, `params` an object.
-/// `lifecycle` is the skill's own (the host adds it from the library; `candidate` when absent).
-/// The error names the field.
+/// `lifecycle` and `quality_threshold` are the host's (a real run sets them; absent, `candidate`
+/// and 0.5). The error names the field (`input.round: invalid type: ...`).
 pub fn round_input(input: &serde_json::Value) -> Result<RoundInput, String> {
     #[derive(serde::Deserialize)]
     #[serde(deny_unknown_fields)]
@@ -159,13 +159,24 @@ pub fn round_input(input: &serde_json::Value) -> Result<RoundInput, String> {
         params: Option<serde_json::Map<String, serde_json::Value>>,
         #[serde(default = "candidate")]
         lifecycle: Lifecycle,
+        #[serde(default = "half")]
+        quality_threshold: f64,
     }
     fn candidate() -> Lifecycle {
         Lifecycle::Candidate
     }
-    let c: Context = serde_json::from_value(input.clone()).map_err(|e| format!("input: {e}"))?;
+    fn half() -> f64 {
+        0.5
+    }
+    let c: Context = serde_path_to_error::deserialize(input).map_err(|e| {
+        let path = e.path().to_string();
+        if path == "." { format!("input: {}", e.inner()) } else { format!("input.{path}: {}", e.inner()) }
+    })?;
+    if !(0.0..=1.0).contains(&c.quality_threshold) {
+        return Err(format!("input.quality_threshold: {} is not a success rate in [0, 1]", c.quality_threshold));
+    }
     let params = serde_json::Value::Object(c.params.unwrap_or_default()).to_string();
-    Ok(RoundInput { round: c.round, benchmark: c.benchmark, champion: c.champion, workdir: c.workdir, params_json: params, lifecycle: c.lifecycle.into() })
+    Ok(RoundInput { round: c.round, benchmark: c.benchmark, champion: c.champion, workdir: c.workdir, params_json: params, lifecycle: c.lifecycle.into(), quality_threshold: c.quality_threshold })
 }
 
 /// A 0.2.0 skill's error as one line: `code: message (field F, tool T)`.
