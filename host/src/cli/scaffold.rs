@@ -23,6 +23,13 @@ const RUST_MANIFEST: &str = include_str!("../../templates/skill/Cargo.toml.in");
 const PYTHON: &str = include_str!("../../templates/skill/python.py");
 const JS: &str = include_str!("../../templates/skill/js.js");
 
+/// Rust's strict and reserved keywords (cargo refuses them as crate names when it builds).
+const RUST_KEYWORDS: [&str; 51] = [
+    "as", "async", "await", "break", "const", "continue", "crate", "dyn", "else", "enum", "extern", "false", "fn", "for", "if", "impl", "in", "let", "loop", "match", "mod", "move", "mut", "pub",
+    "ref", "return", "self", "static", "struct", "super", "trait", "true", "type", "unsafe", "use", "where", "while", "abstract", "become", "box", "do", "final", "gen", "macro", "override", "priv",
+    "try", "typeof", "unsized", "virtual", "yield",
+];
+
 /// The files of a new skill `name` in `language`: (path, contents), library folder first.
 fn files(library: &Path, sources: &Sources, name: &str, language: Language) -> Vec<(PathBuf, String)> {
     let fill = |t: &str, source: &Path| t.replace("{{name}}", name).replace("{{language}}", language.as_str()).replace("{{source}}", &source.display().to_string());
@@ -48,6 +55,9 @@ pub fn new_skill(library: &Path, sources: &Sources, name: &str, language: Langua
     }
     if language == Language::Rust && ["sdk", "target"].contains(&name) {
         return Err(super::BadInput(format!("NAME {name}: {} keeps its own `{name}` folder; choose another name", sources.rust.display())).into());
+    }
+    if language == Language::Rust && RUST_KEYWORDS.contains(&name.replace('-', "_").as_str()) {
+        return Err(super::BadInput(format!("NAME {name}: a Rust keyword cannot name a crate; choose another name")).into());
     }
     let files = files(library, sources, name, language);
     let source_dir = files.last().and_then(|(p, _)| p.ancestors().find(|a| a.file_name().is_some_and(|n| n == name))).map(Path::to_path_buf);

@@ -61,8 +61,15 @@ fn skill_new_writes_a_skill_that_builds_and_passes_its_fixture_in_every_language
     // Cargo's rule for a crate binds a Rust skill's name too; a crate cargo refuses is undone.
     skill(d).args(["new", "3d-reach", "--lang", "rust"]).assert().code(2).stderr(predicate::str::contains("starting with a letter"));
     skill(d).args(["new", "target", "--lang", "rust"]).assert().code(2).stderr(predicate::str::contains("keeps its own `target` folder"));
-    skill(d).args(["new", "fn", "--lang", "rust"]).assert().failure().stderr(predicate::str::contains("adding fn to"));
-    for gone in ["skills/Bad_Name", "skills/3d-reach", "skills/fn", "skills-wasm/fn"] {
+    skill(d).args(["new", "fn", "--lang", "rust"]).assert().code(2).stderr(predicate::str::contains("a Rust keyword cannot name a crate"));
+    // When cargo cannot take the new crate (here: a broken workspace manifest), what was written
+    // is removed again.
+    let workspace = d.join("skills-wasm/Cargo.toml");
+    let manifest = std::fs::read_to_string(&workspace).unwrap();
+    std::fs::write(&workspace, "[workspace\n").unwrap();
+    skill(d).args(["new", "undone", "--lang", "rust"]).assert().failure().stderr(predicate::str::contains("adding undone to"));
+    std::fs::write(&workspace, manifest).unwrap();
+    for gone in ["skills/Bad_Name", "skills/3d-reach", "skills/fn", "skills-wasm/fn", "skills/undone", "skills-wasm/undone"] {
         assert!(!d.join(gone).exists(), "{gone} was left behind");
     }
 
