@@ -203,15 +203,8 @@ pub fn decode<T: DeserializeOwned>(json: &str, root: &str) -> Result<T, (String,
 #[doc(hidden)]
 pub fn run_typed<S: Skill>(input: RoundInput) -> Result<String, SkillError> {
     let params: S::Params = decode(&input.params_json, "params").map_err(|(field, message)| Error::invalid_params(field, message))?;
-    let round = Round {
-        round: input.round,
-        benchmark: input.benchmark,
-        champion: input.champion,
-        workdir: input.workdir,
-        lifecycle: input.lifecycle,
-        quality_threshold: input.quality_threshold,
-        params,
-    };
+    let round =
+        Round { round: input.round, benchmark: input.benchmark, champion: input.champion, workdir: input.workdir, lifecycle: input.lifecycle, quality_threshold: input.quality_threshold, params };
     let output = S::run(round)?;
     serde_json::to_string(&output).map_err(|e| Error::other(format!("the output does not encode as JSON: {e}")).into())
 }
