@@ -238,7 +238,7 @@ fn a_round_input_that_does_not_fit_is_refused_by_field() {
     };
     assert_eq!(refused(json!({ "round": "three" })), "input.round: invalid type: string \"three\", expected u64");
     assert_eq!(refused(json!({ "params": [1] })), "input.params: invalid type: sequence, expected a map");
-    assert!(refused(json!({ "parms": {} })).starts_with("input: unknown field `parms`, expected one of"));
+    assert!(refused(json!({ "parms": {} })).starts_with("input.parms: unknown field `parms`, expected one of `round`"));
     assert_eq!(refused(json!({ "quality_threshold": 1.5 })), "input.quality_threshold: 1.5 is not a success rate in [0, 1]");
     let missing = run(json!({ "champion": "c", "params": {} }));
     assert_eq!(missing, Err(Failure::Skill("invalid-params: missing field `dataset` (field params.dataset)".into())));
