@@ -551,8 +551,7 @@ fn language_costs(language: &'static str, dir: &Path, runs: usize) -> Result<Lan
     let t = Instant::now();
     let skill = rt.admit(&component)?;
     let cache_load_ms = t.elapsed().as_secs_f64() * 1e3;
-    let mut fixtures: Vec<_> = std::fs::read_dir(dir.join("tests"))?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
-    fixtures.sort();
+    let fixtures = agentic_library::fixtures(dir);
     // The first fixture the skill succeeds on: a whole run, not one cut short by a refusal.
     let mut cases = Vec::new();
     for f in &fixtures {

@@ -249,6 +249,20 @@ impl Library {
     }
 }
 
+/// A skill name as Agent Skills allows it: 1-64 lowercase letters, digits and hyphens, not
+/// starting or ending with a hyphen.
+pub fn valid_name(name: &str) -> bool {
+    !name.is_empty() && name.len() <= 64 && name.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-') && !name.starts_with('-') && !name.ends_with('-')
+}
+
+/// A skill folder's fixtures (`tests/*.json`), sorted; none when it has no `tests/`.
+pub fn fixtures(dir: &Path) -> Vec<PathBuf> {
+    let mut f: Vec<PathBuf> =
+        std::fs::read_dir(dir.join("tests")).map(|d| d.filter_map(|x| x.ok().map(|x| x.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect()).unwrap_or_default();
+    f.sort();
+    f
+}
+
 /// Splits a SKILL.md into its YAML frontmatter and body.
 pub fn split_frontmatter(text: &str) -> Option<(&str, &str)> {
     let rest = text.strip_prefix("---\n")?;
@@ -285,7 +299,7 @@ fn check_entry(dir: &Path, lock: &Lock) -> Result<Entry, Vec<Problem>> {
     if m.name != folder {
         problems.push(p("name", format!("{:?} must equal the folder name {folder:?}", m.name)));
     }
-    if m.name.is_empty() || m.name.len() > 64 || !m.name.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-') || m.name.starts_with('-') || m.name.ends_with('-') {
+    if !valid_name(&m.name) {
         problems.push(p("name", "expected 1-64 lowercase letters, digits and hyphens".into()));
     }
     if m.description.trim().is_empty() || m.description.chars().count() > 1024 {

@@ -49,8 +49,7 @@ fn files(library: &Path, sources: &Sources, name: &str, language: Language) -> V
 /// any name whose library folder or source folder exists.
 pub fn new_skill(library: &Path, sources: &Sources, name: &str, language: Language) -> Result<Vec<PathBuf>> {
     // The library's rule, and cargo's for a crate (a Rust skill's name is its package's).
-    let legal = !name.is_empty() && name.len() <= 64 && name.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-') && !name.ends_with('-');
-    if !legal || !name.starts_with(|c: char| c.is_ascii_lowercase()) {
+    if !agentic_library::valid_name(name) || !name.starts_with(|c: char| c.is_ascii_lowercase()) {
         return Err(super::BadInput(format!("NAME {name:?}: expected 1-64 lowercase letters, digits and hyphens, starting with a letter and not ending with a hyphen")).into());
     }
     if language == Language::Rust && ["sdk", "target"].contains(&name) {

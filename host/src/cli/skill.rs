@@ -526,14 +526,7 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>) -> 
     {
         bail!("{}: its bytes no longer hash to {d}", component.display());
     }
-    let files: Vec<PathBuf> = if fixtures.is_empty() {
-        let mut f: Vec<PathBuf> =
-            std::fs::read_dir(e.dir.join("tests")).map(|d| d.filter_map(|x| x.ok().map(|x| x.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect()).unwrap_or_default();
-        f.sort();
-        f
-    } else {
-        fixtures.to_vec()
-    };
+    let files: Vec<PathBuf> = if fixtures.is_empty() { library::fixtures(&e.dir) } else { fixtures.to_vec() };
     if files.is_empty() {
         bail!("{name} has no fixtures (skills/{name}/tests/*.json) and none were given");
     }
