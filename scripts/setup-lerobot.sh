@@ -11,5 +11,5 @@ if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi
 # The backend pins of requirements.txt except numpy and gymnasium, which lerobot pins itself.
-"$venv/bin/pip" install --quiet --disable-pip-version-check lerobot==0.4.4 mujoco==3.3.0 metaworld==3.1.1 pyarrow==25.0.1 pandas packaging
+"$venv/bin/pip" install --quiet --disable-pip-version-check lerobot==0.4.4 mujoco==3.3.0 metaworld==3.1.1 gymnasium-robotics==1.4.2 pyarrow==25.0.1 pandas packaging
 echo "setup: $venv ready ($("$venv/bin/python" -c 'import lerobot; print("lerobot", lerobot.__version__)'))"

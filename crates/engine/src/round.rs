@@ -213,10 +213,20 @@ impl<'a> Engine<'a> {
             Ok(bytes) => String::from(digest::sha256(&bytes)),
             Err(e) => format!("unreadable ({e})"),
         };
+        // A suite file is part of the objective: its bytes must still be the ones loaded.
+        let suite_edit = self.objective.suite_file.as_ref().and_then(|(file, held)| match std::fs::read(file) {
+            Ok(bytes) if digest::sha256(&bytes) == *held => None,
+            Ok(bytes) => Some(format!("suite file {} now hashes to {}, loaded as {held}", file.display(), digest::sha256(&bytes))),
+            Err(e) => Some(format!("suite file {} unreadable ({e})", file.display())),
+        });
         let held = &self.objective.digest;
-        if found == state.objective_digest && *held == state.objective_digest {
+        if found == state.objective_digest && *held == state.objective_digest && suite_edit.is_none() {
             return Ok(());
         }
+        let found = match suite_edit {
+            Some(why) if found == state.objective_digest => why,
+            _ => found,
+        };
         let found = if *held == state.objective_digest { found } else { held.to_string() };
         let (round, expected) = (state.round.round, state.objective_digest.clone());
         self.ledger.write(self.generation, |w| w.append(round, EventKind::ObjectiveChanged { expected: expected.clone(), found: found.clone() }))?;

@@ -7,8 +7,9 @@
 //! exact bytes, so a whitespace edit is a change too.
 
 pub mod preflight;
+pub mod suite;
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -34,7 +35,13 @@ pub const SCRIPTED_EVALUATOR: &str = "scripted.evaluate";
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Objective {
     pub run_dir: PathBuf,
+    /// The suite's name (tool quality and the notebook are keyed by it).
     pub suite: String,
+    /// The suite a file or the objective itself declared (a shipped suite is looked up by name
+    /// instead, so a run bound before suites were declared replays unchanged). Recorded with
+    /// the run, so a suite file edited after the run bound it is refused on resume.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub suite_spec: Option<suite::Suite>,
     #[serde(default)]
     pub backend: BackendKind,
     pub metric: String,
@@ -67,6 +74,10 @@ pub struct Objective {
     /// The tool descriptor folder, relative to the objective's folder (default `tools` there).
     #[serde(default)]
     pub tools: Option<PathBuf>,
+    /// The tool each kind resolves to for skills (`trainer: lerobot-train`): a skill asks for
+    /// "the trainer" and gets this campaign's. Unlisted kinds resolve to the tool named like the kind.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub kinds: BTreeMap<String, String>,
     /// The skill library folder, relative to the objective's folder (default `skills` there).
     #[serde(default)]
     pub skills: Option<PathBuf>,
@@ -167,6 +178,18 @@ impl Objective {
         (top < pool.end()).then(|| seeds.iter().map(|s| s + shift).collect())
     }
 
+    /// The suite this objective is measured on, when it is one the Python backend can build
+    /// (declared, or shipped under this name); `None` for the scripted backend's labels.
+    pub fn suite_spec(&self) -> Option<suite::Suite> {
+        self.suite_spec.clone().or_else(|| suite::shipped(&self.suite))
+    }
+
+    /// The tool a skill's request for `name` resolves to: the tool `kinds` maps that kind to,
+    /// or `name` itself.
+    pub fn tool_for<'a>(&'a self, name: &'a str) -> &'a str {
+        self.kinds.get(name).map_or(name, String::as_str)
+    }
+
     /// The effective/ineffective threshold for tool quality.
     pub fn quality_threshold(&self) -> f64 {
         self.tool_quality_threshold.unwrap_or(self.target)
@@ -185,7 +208,9 @@ pub enum BackendKind {
     /// The deterministic in-process backend of `scripted.rs` (demo and crash tests).
     #[default]
     Scripted,
-    /// MetaWorld v3 through the Python backend and the registry's tools (`metaworld.rs`).
+    /// The Python backend: the suite's Gymnasium environments (MetaWorld, Gymnasium Robotics,
+    /// any registered id) and the registry's tools (`metaworld.rs`). `gymnasium` names it too.
+    #[serde(alias = "gymnasium")]
     Metaworld,
 }
 
@@ -218,8 +243,8 @@ pub struct LimitOverrides {
     pub tool_calls: Option<u32>,
 }
 
-/// The tasks of the `mw10` suite (MetaWorld v3 names without `-v3`); the Python package's
-/// `suite.MW10` must list the same (a test checks it through the worker).
+/// The tasks of the shipped `mw10` suite (MetaWorld v3 names without `-v3`); `suites/mw10.toml`
+/// lists the same (a unit test of `suite` checks it).
 pub const MW10: &[&str] = &["reach", "push", "pick-place", "peg-insert-side", "assembly", "pick-place-wall", "push-wall", "coffee-push", "shelf-place", "box-close"];
 
 /// The most seeds one `seeds` field may name (so one look is at most this many per task).
@@ -387,6 +412,9 @@ pub struct Loaded {
     pub path: PathBuf,
     /// The run directory, resolved against the objective file's folder.
     pub run_dir: PathBuf,
+    /// The suite file the objective names, and the sha256 of its bytes when loaded: the engine
+    /// re-hashes it with the objective before each generation's decisions.
+    pub suite_file: Option<(PathBuf, Sha256Hex)>,
 }
 
 /// The example objective in the format `path`'s extension selects: the commented YAML, or the
@@ -411,16 +439,50 @@ pub fn load(path: &Path) -> Result<Loaded, ObjectiveError> {
 /// Parses and checks objective bytes; `path` picks the format (`.toml` is TOML, anything else
 /// YAML, which JSON also is) and anchors relative paths.
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<Loaded, ObjectiveError> {
-    let value = parse_document(path, bytes)?;
+    let mut value = parse_document(path, bytes)?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut problems = schema_problems(&value);
+    let suite_file = match with_suite(&mut value, &base) {
+        Ok(file) => file,
+        Err(p) => {
+            problems.extend(p);
+            None
+        }
+    };
     problems.extend(semantic_problems(&value, &base));
     if !problems.is_empty() {
         return Err(ObjectiveError::Invalid { path: path.to_path_buf(), problems });
     }
     let objective: Objective = serde_json::from_value(value).map_err(|e| ObjectiveError::Invalid { path: path.to_path_buf(), problems: vec![Problem::new("(root)", e.to_string())] })?;
     let run_dir = absolute_under(&base, &objective.run_dir);
-    Ok(Loaded { objective, digest: digest::sha256(bytes), path: path.to_path_buf(), run_dir })
+    let suite_file = suite_file.map(|(p, b)| (p, digest::sha256(&b)));
+    Ok(Loaded { objective, digest: digest::sha256(bytes), path: path.to_path_buf(), run_dir, suite_file })
+}
+
+/// Resolves the Python backend's suite in place: `suite` becomes its name, a declared suite is
+/// kept as `suite_spec`, and the suite's tasks and seed pools fill the objective's where it
+/// gives none (so every later check sees what the run will use). Returns the suite file read.
+fn with_suite(value: &mut Value, base: &Path) -> Result<Option<(PathBuf, Vec<u8>)>, Vec<Problem>> {
+    let python = value.get("backend").and_then(Value::as_str).is_some_and(|b| b != "scripted");
+    let Some(given) = value.get("suite").cloned() else { return Ok(None) };
+    if !python {
+        return match given.as_str() {
+            Some(label) if !label.is_empty() && label.len() <= 64 && label.bytes().all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b)) => Ok(None),
+            _ => Err(vec![Problem::new("suite", "the scripted backend takes a suite name as a label ([A-Za-z0-9_.-], at most 64 characters); declared suites are for the Python backend")]),
+        };
+    }
+    let resolved = suite::resolve(&given, base)?;
+    let spec = &resolved.suite;
+    let Value::Object(o) = value else { return Ok(None) };
+    o.insert("suite".into(), Value::String(spec.name.clone()));
+    if !given.is_string() || resolved.file.is_some() {
+        o.insert("suite_spec".into(), spec.to_json());
+    }
+    o.entry("tasks").or_insert_with(|| spec.task_names().into());
+    if let Some(pools) = &spec.seed_pools {
+        o.entry("seed_pools").or_insert_with(|| serde_json::to_value(pools).expect("pools serialise"));
+    }
+    Ok(resolved.file)
 }
 
 fn parse_document(path: &Path, bytes: &[u8]) -> Result<Value, ObjectiveError> {
@@ -495,14 +557,18 @@ fn semantic_problems(value: &Value, base: &Path) -> Vec<Problem> {
         }
     }
 
-    if backend == "metaworld" {
+    if backend != "scripted" {
         if value.pointer("/evaluator/tool").and_then(Value::as_str).is_none() {
-            problems.push(Problem::new("evaluator", "the metaworld backend measures with a registry evaluator: give `evaluator: {tool: evaluator}`"));
+            problems.push(Problem::new("evaluator", "the Python backend measures with a registry evaluator: give `evaluator: {tool: evaluator}`"));
         }
-        for (field, tasks) in [("tasks", value.get("tasks")), ("acceptance.tasks", value.pointer("/acceptance/tasks"))] {
-            for (i, t) in tasks.and_then(Value::as_array).into_iter().flatten().enumerate() {
-                if let Some(t) = t.as_str().filter(|t| !MW10.contains(t)) {
-                    problems.push(Problem::new(format!("{field}[{i}]"), format!("{t:?} is not a task of the metaworld suites; expected one of {}", MW10.join(", "))));
+        let spec = value.get("suite_spec").and_then(|s| serde_json::from_value::<suite::Suite>(s.clone()).ok()).or_else(|| value.get("suite").and_then(Value::as_str).and_then(suite::shipped));
+        if let Some(spec) = spec {
+            let names = spec.task_names();
+            for (field, tasks) in [("tasks", value.get("tasks")), ("acceptance.tasks", value.pointer("/acceptance/tasks"))] {
+                for (i, t) in tasks.and_then(Value::as_array).into_iter().flatten().enumerate() {
+                    if let Some(t) = t.as_str().filter(|t| !names.contains(t)) {
+                        problems.push(Problem::new(format!("{field}[{i}]"), format!("{t:?} is not a task of suite {}; expected one of {}", spec.name, names.join(", "))));
+                    }
                 }
             }
         }

@@ -60,6 +60,8 @@ pub struct CallContext {
     /// Where the call's idempotency key comes from; every call recorded in a run has one (a
     /// call outside any run has none and carries no key).
     pub effects: Option<crate::effect::Scope>,
+    /// The run's suite, which every `"x-suite"` argument gets (`crate::suite_arg`).
+    pub suite: Option<agentic_objective::suite::Suite>,
 }
 
 /// A flag a caller raises to stop a call in flight (an MCP `notifications/cancelled`): the
@@ -192,7 +194,7 @@ fn admitted(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Value, Refus
     if !d.invocable {
         return Err(Refusal::NotInvocable { tool: d.name.clone(), reason: d.reason.clone().unwrap_or_default() });
     }
-    let (args, spans) = normalised(tool, args)?;
+    let (args, spans) = normalised(tool, args, ctx)?;
     if let Some(reason) = ctx.guard.as_ref().and_then(|g| g.refuses(crate::episode_args::tasks_named(&args).as_deref(), &spans)) {
         return Err(Refusal::EpisodeSeeds { tool: d.name.clone(), reason });
     }
@@ -201,20 +203,22 @@ fn admitted(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Value, Refus
 
 /// `args` with the schema's defaults applied and its episode-seed arguments in canonical form,
 /// and the spans of seeds they name.
-fn normalised(tool: &Tool, args: &Value) -> Result<(Value, Vec<crate::episode_args::Span>), Refusal> {
+fn normalised(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<(Value, Vec<crate::episode_args::Span>), Refusal> {
     let d = &tool.descriptor;
     // The host's own arguments: no caller may choose a key, a store or a part's folder.
     if let Some(name) = args.as_object().and_then(|a| a.keys().find(|k| RESERVED_ARGS.contains(&k.as_str()))) {
         return Err(Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![Problem::new(format!("args.{name}"), "is reserved for the host".to_string())] });
     }
-    crate::episode_args::normalise(&d.args_schema, &with_defaults(&d.args_schema, args)).map_err(|p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] })
+    let refused = |p| Refusal::InvalidArgs { tool: d.name.clone(), problems: vec![p] };
+    let args = crate::suite_arg::fill(&d.args_schema, &with_defaults(&d.args_schema, args), ctx.suite.as_ref()).map_err(refused)?;
+    crate::episode_args::normalise(&d.args_schema, &args).map_err(refused)
 }
 
 /// [`call`] without the invocability check, for the host's measurement only: `agentic-measure`
 /// (`run_evaluator`) is its one caller, which the host's architecture test checks, so no CLI,
 /// MCP or skill path can reach an evaluator descriptor.
 pub fn execute_for_host(tool: &Tool, args: &Value, ctx: &CallContext) -> Result<Envelope, Refusal> {
-    let args = normalised(tool, args)?.0;
+    let args = normalised(tool, args, ctx)?.0;
     let rendered = render_call(tool, &args, ctx)?;
     Ok(run_rendered(tool, &args, ctx, rendered, None))
 }
@@ -701,6 +705,7 @@ impl CallContext {
             ray: None,
             workers: 1,
             effects: None,
+            suite: None,
         }
     }
 
@@ -724,6 +729,7 @@ impl CallContext {
         self.allowlist = Some(objective.allowed_executables.clone());
         self.guard = Some(std::sync::Arc::new(crate::episode_args::Guard::of(objective)));
         self.workers = objective.executor.workers();
+        self.suite = objective.suite_spec();
         self
     }
 }

@@ -12,3 +12,4 @@ pub mod episode_args;
 pub mod invoke;
 pub mod registry;
 pub mod split;
+pub mod suite_arg;

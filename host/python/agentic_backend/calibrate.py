@@ -37,14 +37,15 @@ def main(args):
         return dict(config, digest=checkpoint.file_digest(args["checkpoint"]))
     if op != "check":
         raise ValueError(f"op: unknown operation {op!r}; expected stats, check or describe")
-    act_for = policy.load(args["checkpoint"])
-    tasks = [suite.check_task(t) for t in args.get("tasks") or suite.tasks_of("quick")]
+    on = suite.of(args.get("suite"))
+    act_for = policy.load(args["checkpoint"], on)
+    tasks = [on.check_task(t) for t in args.get("tasks") or on.tasks]
     samples = int(args.get("samples", 5))
     report, ok = {}, True
     for task in tasks:
-        env, _ = suite.reset(task, 0)
+        env, _ = on.reset(task, 0)
         low, high = env.action_space.low, env.action_space.high
-        actions = np.array([act_for(task)(suite.reset(task, s)[1]) for s in range(samples)])
+        actions = np.array([act_for(task)(on.state(on.reset(task, s)[1])) for s in range(samples)])
         outside = int(np.sum((actions < low) | (actions > high)))
         saturated = float(np.mean(np.abs(actions) > 0.99 * np.maximum(np.abs(low), np.abs(high))))
         ok = ok and outside == 0

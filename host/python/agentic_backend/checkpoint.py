@@ -49,10 +49,16 @@ def save(arrays, config, store):
 
 
 def load(path):
-    """(arrays, config) of a checkpoint; config is {"policy": "expert"} for the expert marker."""
+    """(arrays, config) of a checkpoint; config is {"policy": "expert"} for the expert marker and a
+    packed LeRobot checkpoint's manifest (no arrays) for one."""
+    from . import lerobot_pack
+
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"checkpoint: {path} does not exist")
+    packed = lerobot_pack.manifest(path)
+    if packed is not None:
+        return {}, packed  # a LeRobot policy: its weights are loaded by policy.load
     head = path.read_bytes()[:1]
     if head == b"{":
         config = json.loads(path.read_text())

@@ -25,26 +25,33 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import effects
+from . import effects, suite
 
-FPS = 80  # MetaWorld steps at 12.5 ms (frame_skip 5 x 2.5 ms)
-OBS_DIM, ACT_DIM = 39, 4
-# The part of MetaWorld's observation that describes the world rather than the robot: the two
-# objects' positions and orientations (4:18) and the goal (36:39). LeRobot policies such as ACT
-# need it as `observation.environment_state` when there are no images.
-ENV_STATE = np.r_[4:18, 36:39]
-FEATURES = {
-    "observation.state": {"dtype": "float32", "shape": [OBS_DIM], "names": None},
-    "observation.environment_state": {"dtype": "float32", "shape": [len(ENV_STATE)], "names": None},
-    "action": {"dtype": "float32", "shape": [ACT_DIM], "names": None},
-    "timestamp": {"dtype": "float32", "shape": [1], "names": None},
-    "frame_index": {"dtype": "int64", "shape": [1], "names": None},
-    "episode_index": {"dtype": "int64", "shape": [1], "names": None},
-    "index": {"dtype": "int64", "shape": [1], "names": None},
-    "task_index": {"dtype": "int64", "shape": [1], "names": None},
-}
 DATA = "data/chunk-000/file-000.parquet"
 EPISODES = "meta/episodes/chunk-000/file-000.parquet"
+QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)  # the ones LeRobot 0.4.4 writes (q01 .. q99)
+
+
+def features(suite):
+    """The LeRobot feature table of a dataset recorded on `suite`: every dimension named."""
+    f = {
+        "observation.state": {"dtype": "float32", "shape": [suite.state_dim()], "names": suite.state_names()},
+        "observation.environment_state": {"dtype": "float32", "shape": [len(suite.environment_names())], "names": suite.environment_names()},
+        "action": {"dtype": "float32", "shape": [suite.action_dim()], "names": suite.action_names()},
+        "next.reward": {"dtype": "float32", "shape": [1], "names": None},
+        "next.done": {"dtype": "bool", "shape": [1], "names": None},
+        "next.success": {"dtype": "bool", "shape": [1], "names": None},
+    }
+    if suite.images:
+        cam = suite.camera
+        f[image_key(suite)] = {"dtype": "image", "shape": [int(cam["height"]), int(cam["width"]), 3], "names": ["height", "width", "channels"]}
+    for name in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
+        f[name] = {"dtype": "float32" if name == "timestamp" else "int64", "shape": [1], "names": None}
+    return f
+
+
+def image_key(suite):
+    return f"observation.images.{suite.camera.get('name', 'default')}"
 
 
 def tree_digest(root):
@@ -58,13 +65,33 @@ def tree_digest(root):
 
 
 def _stats(x):
+    """min, max, mean, std, count and LeRobot's quantiles (exact here, binned there) per dimension."""
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
-    return {
+    stats = {
         "min": x.min(0).tolist(), "max": x.max(0).tolist(), "mean": x.mean(0).tolist(),
         "std": x.std(0).tolist(), "count": [int(x.shape[0])],
     }
+    for q, v in zip(QUANTILES, np.quantile(x, QUANTILES, axis=0)):
+        stats[f"q{round(q * 100):02d}"] = v.tolist()
+    return stats
+
+
+def _image_stats(frames):
+    """Per-channel statistics of uint8 frames scaled to [0, 1], shaped (3, 1, 1) as LeRobot's."""
+    x = np.asarray(frames, dtype=np.float64).reshape(-1, 3) / 255.0
+    return {k: v if k == "count" else [[[c]] for c in v] for k, v in _stats(x).items()} | {"count": [len(frames)]}
+
+
+def _png(frame):
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.asarray(frame, dtype=np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
 
 
 def _vector(rows, dim):
@@ -72,16 +99,17 @@ def _vector(rows, dim):
     return pa.FixedSizeListArray.from_arrays(flat, dim)
 
 
-def write(episodes, store, provenance):
-    """Writes `episodes` (dicts with task, seed, observations, actions, success) as one dataset
-    under `store`; returns a summary with its path and digest."""
+def write(episodes, store, provenance, suite):
+    """Writes `episodes` (dicts with task, seed, observations, actions, rewards, successes,
+    success, images when the suite renders them) recorded on `suite` as one dataset under
+    `store`; returns a summary with its path and digest."""
     if not episodes:
         raise ValueError("episodes: a dataset needs at least one episode")
     store = Path(store)
     store.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".writing-", dir=store))
     try:
-        _write_layout(tmp, episodes, provenance)
+        _write_layout(tmp, episodes, provenance, suite)
         digest = tree_digest(tmp)
         final = store / digest.removeprefix("sha256:")
         # Visible once the call's receipt is durable; the same content stored already is a no-op.
@@ -93,44 +121,56 @@ def write(episodes, store, provenance):
     return {"dataset": str(final), "digest": digest, "episodes": len(episodes), "frames": frames}
 
 
-def _write_layout(root, episodes, provenance):
+def _write_layout(root, episodes, provenance, suite):
     import pandas as pd
 
-    task_names = sorted({e["task"] for e in episodes})
-    task_index = {t: i for i, t in enumerate(task_names)}
-    obs, act, ts, frame, ep_idx, index, tidx = [], [], [], [], [], [], []
+    feats = features(suite)
+    images = suite.images
+    instructions = sorted({suite.instruction(e["task"]) for e in episodes})
+    task_index = {t: i for i, t in enumerate(instructions)}
+    cols = {k: [] for k in ("observation.state", "observation.environment_state", "action", "next.reward", "next.done", "next.success", "timestamp", "frame_index", "episode_index", "index", "task_index")}
+    frames = []
     ep_rows = {k: [] for k in ("episode_index", "tasks", "length", "seed", "success", "dataset_from_index", "dataset_to_index")}
     ep_stats = {}
     start = 0
     for i, e in enumerate(episodes):
         n = len(e["actions"])
-        obs.extend(e["observations"])
-        act.extend(e["actions"])
-        ts.extend(np.arange(n, dtype=np.float32) / FPS)
-        frame.extend(range(n))
-        ep_idx.extend([i] * n)
-        index.extend(range(start, start + n))
-        tidx.extend([task_index[e["task"]]] * n)
-        for key, value in (("episode_index", i), ("tasks", [e["task"]]), ("length", n), ("seed", int(e["seed"])),
+        done = [False] * (n - 1) + [True]
+        per = {
+            "observation.state": np.asarray(e["observations"], dtype=np.float32),
+            "action": np.asarray(e["actions"], dtype=np.float32),
+            "next.reward": np.asarray(e.get("rewards") or [0.0] * n, dtype=np.float32),
+            "next.done": np.asarray(done),
+            "next.success": np.asarray(e.get("successes") or [False] * (n - 1) + [bool(e["success"])]),
+            "timestamp": np.arange(n, dtype=np.float32) / suite.fps,
+            "frame_index": np.arange(n), "episode_index": np.full(n, i), "index": np.arange(start, start + n),
+            "task_index": np.full(n, task_index[suite.instruction(e["task"])]),
+        }
+        per["observation.environment_state"] = suite.environment_state(per["observation.state"])
+        for k in cols:
+            cols[k].append(per[k])
+        if images:
+            frames.extend(e["images"])
+        for key, value in (("episode_index", i), ("tasks", [suite.instruction(e["task"])]), ("length", n), ("seed", int(e["seed"])),
                            ("success", bool(e["success"])), ("dataset_from_index", start), ("dataset_to_index", start + n)):
             ep_rows[key].append(value)
-        ep_obs = np.asarray(e["observations"], dtype=np.float32)
-        for name, values in (("observation.state", ep_obs), ("observation.environment_state", ep_obs[:, ENV_STATE]), ("action", e["actions"])):
-            for stat, v in _stats(values).items():
+        for name in feats:
+            value = _image_stats(e["images"]) if feats[name]["dtype"] == "image" else _stats(per[name])
+            for stat, v in value.items():
                 ep_stats.setdefault(f"stats/{name}/{stat}", []).append(v)
         start += n
+    data = {k: np.concatenate(v) for k, v in cols.items()}
     (root / "data/chunk-000").mkdir(parents=True)
     (root / "meta/episodes/chunk-000").mkdir(parents=True)
-    env_state = np.asarray(obs, dtype=np.float32)[:, ENV_STATE]
-    data = pa.table({
-        "observation.state": _vector(obs, OBS_DIM),
-        "observation.environment_state": _vector(env_state, len(ENV_STATE)),
-        "action": _vector(act, ACT_DIM),
-        "timestamp": pa.array(ts, pa.float32()), "frame_index": pa.array(frame, pa.int64()),
-        "episode_index": pa.array(ep_idx, pa.int64()), "index": pa.array(index, pa.int64()),
-        "task_index": pa.array(tidx, pa.int64()),
-    })
-    pq.write_table(data, root / DATA)
+    table = {}
+    for name, f in feats.items():
+        if f["dtype"] == "image":
+            table[name] = pa.array([{"bytes": _png(fr), "path": None} for fr in frames], pa.struct([("bytes", pa.binary()), ("path", pa.string())]))
+        elif name in ("observation.state", "observation.environment_state", "action"):
+            table[name] = _vector(data[name], f["shape"][0])
+        else:
+            table[name] = pa.array(data[name], {"float32": pa.float32(), "int64": pa.int64(), "bool": pa.bool_()}[f["dtype"]])
+    pq.write_table(pa.table(table), root / DATA)
     ep_table = {k: v for k, v in ep_rows.items()}
     ep_table["data/chunk_index"] = [0] * len(episodes)
     ep_table["data/file_index"] = [0] * len(episodes)
@@ -138,21 +178,19 @@ def _write_layout(root, episodes, provenance):
     ep_table["meta/episodes/file_index"] = [0] * len(episodes)
     ep_table.update(ep_stats)
     pq.write_table(pa.table(ep_table), root / EPISODES)
-    tasks = pd.DataFrame({"task_index": list(range(len(task_names)))}, index=pd.Index(task_names, name="task"))
+    tasks = pd.DataFrame({"task_index": list(range(len(instructions)))}, index=pd.Index(instructions, name="task"))
     tasks.to_parquet(root / "meta/tasks.parquet")
-    stats = {"observation.state": _stats(obs), "observation.environment_state": _stats(env_state), "action": _stats(act)}
-    for name in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
-        stats[name] = _stats(data.column(name).to_numpy())
+    stats = {name: (_image_stats(frames) if f["dtype"] == "image" else _stats(data[name])) for name, f in feats.items()}
     _json(root / "meta/stats.json", stats)
     _json(root / "meta/info.json", {
-        "codebase_version": "v3.0", "robot_type": "sawyer", "total_episodes": len(episodes),
-        "total_frames": start, "total_tasks": len(task_names), "chunks_size": 1000,
-        "data_files_size_in_mb": 100, "video_files_size_in_mb": 500, "fps": FPS,
+        "codebase_version": "v3.0", "robot_type": suite.robot_type, "total_episodes": len(episodes),
+        "total_frames": start, "total_tasks": len(instructions), "chunks_size": 1000,
+        "data_files_size_in_mb": 100, "video_files_size_in_mb": 200, "fps": suite.fps,
         "splits": {"train": f"0:{len(episodes)}"},
         "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-        "video_path": None, "features": FEATURES,
+        "video_path": None, "features": feats,
     })
-    _json(root / "meta/provenance.json", provenance)
+    _json(root / "meta/provenance.json", dict(provenance, suite=suite.name))
 
 
 def leave_part(part_dir, episodes):
@@ -174,8 +212,9 @@ def _json(path, value):
     path.write_text(json.dumps(value, indent=2, sort_keys=True) + "\n")
 
 
-def read(path):
-    """Reads a dataset back into episode dicts (in episode order)."""
+def read(path, suite=None):
+    """Reads a dataset back into episode dicts (in episode order); with `suite`, task strings
+    that are its instructions read back as its task names."""
     root = Path(path)
     if not (root / "meta/info.json").is_file():
         raise ValueError(f"dataset: {root} is not a LeRobot v3.0 dataset (no meta/info.json)")
@@ -184,23 +223,40 @@ def read(path):
         raise ValueError(f"dataset: {root} has codebase_version {info.get('codebase_version')!r}; expected 'v3.0'")
     data = pq.read_table(root / DATA)
     eps = pq.read_table(root / EPISODES).to_pylist()
-    obs = np.asarray(data.column("observation.state").combine_chunks().flatten(), dtype=np.float32).reshape(-1, OBS_DIM)
-    act = np.asarray(data.column("action").combine_chunks().flatten(), dtype=np.float32).reshape(-1, ACT_DIM)
+    obs, act = _matrix(data, "observation.state"), _matrix(data, "action")
+    column = lambda name, default: data.column(name).to_numpy(zero_copy_only=False) if name in data.column_names else np.full(len(obs), default)  # noqa: E731
+    reward, success = column("next.reward", 0.0), column("next.success", False)
+    image = next((c for c in data.column_names if c.startswith("observation.images.")), None)
+    by_instruction = {suite.instruction(t): t for t in suite.tasks} if suite else {}
     out = []
     for e in eps:
         a, b = e["dataset_from_index"], e["dataset_to_index"]
-        out.append({"task": e["tasks"][0], "seed": e["seed"], "success": e["success"],
-                    "observations": list(obs[a:b]), "actions": list(act[a:b])})
+        task = by_instruction.get(e["tasks"][0], e["tasks"][0])
+        ep = {"task": task, "seed": e["seed"], "success": e["success"], "observations": list(obs[a:b]), "actions": list(act[a:b]),
+              "rewards": reward[a:b].astype(float).tolist(), "successes": success[a:b].astype(bool).tolist()}
+        if image:
+            ep["images"] = [_unpng(v["bytes"]) for v in data.column(image)[a:b].to_pylist()]
+        out.append(ep)
     return out
+
+
+def _unpng(data):
+    import io
+
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+
+
+def _matrix(table, name):
+    col = table.column(name).combine_chunks()
+    return np.asarray(col.flatten(), dtype=np.float32).reshape(len(col), -1)
 
 
 def arrays(path):
     """The (observations, actions) matrices of a dataset, for training."""
-    root = Path(path)
-    data = pq.read_table(root / DATA, columns=["observation.state", "action"])
-    obs = np.asarray(data.column(0).combine_chunks().flatten(), dtype=np.float32).reshape(-1, OBS_DIM)
-    act = np.asarray(data.column(1).combine_chunks().flatten(), dtype=np.float32).reshape(-1, ACT_DIM)
-    return obs, act
+    data = pq.read_table(Path(path) / DATA, columns=["observation.state", "action"])
+    return _matrix(data, "observation.state"), _matrix(data, "action")
 
 
 @effects.keyed
@@ -216,7 +272,8 @@ def main(args):
     if not inputs:
         raise ValueError("inputs: give at least one dataset")
     sources = [tree_digest(p) for p in inputs]
-    loaded = [read(p) for p in inputs]
+    on = suite.of(args.get("suite"))
+    loaded = [read(p, on) for p in inputs]
     if op in ("merge", "add"):
         if op == "add" and len(inputs) < 2:
             raise ValueError("inputs: `add` takes the base dataset and at least one dataset of relabelled episodes")
@@ -241,4 +298,5 @@ def main(args):
     if not episodes:
         raise ValueError(f"{op}: the edit leaves no episodes")
     params = {k: v for k, v in args.items() if k not in ("inputs", "store")}
-    return write(episodes, store, {"tool": "dataset-editor", "params": params, "sources": sources})
+    params.pop("suite", None)
+    return write(episodes, store, {"tool": "dataset-editor", "params": params, "sources": sources}, on)

@@ -16,9 +16,10 @@ EPISODES_FILE = "episodes.jsonl"
 
 
 def main(args):
-    """args: checkpoint, eval_dir, tasks, seeds (list or {start, count})."""
-    act_for = policy.load(args["checkpoint"])
-    tasks = [suite.check_task(t) for t in args["tasks"]]
+    """args: suite, checkpoint, eval_dir, tasks, seeds (list or {start, count})."""
+    on = suite.of(args.get("suite"))
+    act_for = policy.load(args["checkpoint"], on)
+    tasks = [on.check_task(t) for t in args["tasks"]]
     seeds = policy.seeds_of(args)
     out_dir = Path(args["eval_dir"])
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -29,7 +30,7 @@ def main(args):
             act = act_for(task)
             for k, seed in enumerate(seeds):
                 started = time.perf_counter()
-                ep = suite.rollout(task, seed, act)
+                ep = on.rollout(task, seed, act)
                 line = {"task": task, "seed": seed, "success": ep["success"], "steps": ep["steps"],
                         "return": round(ep["return"], 6), "wall_s": round(time.perf_counter() - started, 6)}
                 f.write(json.dumps(line) + "\n")

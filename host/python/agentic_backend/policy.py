@@ -25,30 +25,31 @@ class Mlp:
 
 
 class Expert:
-    """The scripted experts behind the same interface (for reference evaluations)."""
+    """The suite's demonstrators behind the same interface (for reference evaluations)."""
 
-    def __init__(self):
-        self._by_task = {}
+    def __init__(self, on):
+        self.on, self._by_task = on, {}
 
     def for_task(self, task):
         if task not in self._by_task:
-            self._by_task[task] = suite.expert(task)
-        return self._by_task[task].get_action
+            self._by_task[task] = self.on.expert_act(task)
+        return self._by_task[task]
 
 
 class LeRobotPolicy:
     """A LeRobot checkpoint folder (`.../pretrained_model`, as lerobot-train writes it), with its
     saved pre- and post-processors (normalisation). Needs the optional LeRobot venv."""
 
-    def __init__(self, path):
+    def __init__(self, path, on):
         from lerobot.configs.policies import PreTrainedConfig
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
+        self.on = on
         config = PreTrainedConfig.from_pretrained(str(path))
-        config.device = "cpu"
+        config.device = device()
         self.policy = get_policy_class(config.type).from_pretrained(str(path), config=config)
         self.policy.eval()
-        self.pre, self.post = make_pre_post_processors(config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": "cpu"}})
+        self.pre, self.post = make_pre_post_processors(config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": config.device}})
 
     def reset(self):
         self.policy.reset()
@@ -57,23 +58,40 @@ class LeRobotPolicy:
         import torch
 
         obs = np.asarray(obs, dtype=np.float32)
-        batch = {"observation.state": torch.from_numpy(obs)[None], "observation.environment_state": torch.from_numpy(obs[dataset.ENV_STATE])[None]}
+        env_state = np.ascontiguousarray(self.on.environment_state(obs), dtype=np.float32)
+        batch = {"observation.state": torch.from_numpy(obs)[None], "observation.environment_state": torch.from_numpy(env_state)[None]}
         with torch.inference_mode():
             action = self.post(self.policy.select_action(self.pre(batch)))
         return action[0].cpu().numpy()
 
 
-def load(path):
-    """A function task -> (obs -> action) for the checkpoint at `path`: our `.npz`, the expert
-    marker, or a LeRobot checkpoint folder."""
+def device():
+    """Where a LeRobot policy runs: `AGENTIC_DEVICE` (a tool's declared device), else a GPU
+    when torch sees one, else the CPU."""
+    import os
+
+    import torch
+
+    wanted = os.environ.get("AGENTIC_DEVICE", "auto")
+    if wanted == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return wanted
+
+
+def load(path, on):
+    """A function task -> (state -> action) for the checkpoint at `path` on suite `on`: our
+    `.npz`, the expert marker, a LeRobot checkpoint folder, or one packed by lerobot_train."""
     from pathlib import Path
 
-    if Path(path).is_dir() and (Path(path) / "config.json").is_file():
-        lerobot = LeRobotPolicy(path)
+    from . import lerobot_pack
+
+    folder = lerobot_pack.folder_of(path)
+    if folder is not None:
+        lerobot = LeRobotPolicy(folder, on)
         return lambda _task: lerobot
     arrays, config = checkpoint.load(path)
     if config.get("policy") == "expert":
-        return Expert().for_task
+        return Expert(on).for_task
     mlp = Mlp(arrays)
     return lambda _task: mlp.act
 
@@ -92,23 +110,24 @@ def main(args):
     """args: op (act|rollout), checkpoint; act: task, observation; rollout: tasks, seeds,
     relabel (write the visited states with expert labels as a dataset, for DAgger), store."""
     op = args.get("op", "rollout")
-    act_for = load(args["checkpoint"])
+    on = suite.of(args.get("suite"))
+    act_for = load(args["checkpoint"], on)
     if op == "act":
         obs = np.asarray(args["observation"], dtype=np.float32)
-        if obs.shape != (dataset.OBS_DIM,):
-            raise ValueError(f"observation: expected {dataset.OBS_DIM} numbers, got shape {list(obs.shape)}")
-        return {"action": act_for(suite.check_task(args["task"]))(obs).tolist()}
+        if obs.shape != (on.state_dim(),):
+            raise ValueError(f"observation: expected {on.state_dim()} numbers (suite {on.name}'s state), got shape {list(obs.shape)}")
+        return {"action": np.asarray(act_for(on.check_task(args["task"]))(obs)).tolist()}
     if op != "rollout":
         raise ValueError(f"op: unknown operation {op!r}; expected act or rollout")
-    tasks = [suite.check_task(t) for t in args["tasks"]]
+    tasks = [on.check_task(t) for t in args["tasks"]]
     seeds = seeds_of(args)
     relabel = bool(args.get("relabel", False))
     episodes, success = [], {}
     for ti, task in enumerate(tasks):
-        label = suite.expert(task).get_action if relabel else None
+        label = on.expert(task) if relabel else None
         wins = 0
         for k, seed in enumerate(seeds):
-            ep = suite.rollout(task, seed, act_for(task), label=label)
+            ep = on.rollout(task, seed, act_for(task), label=label)
             wins += ep["success"]
             episodes.append(ep)
             progress(ti * len(seeds) + k + 1, len(tasks) * len(seeds), f"rolling out {task}")
@@ -134,6 +153,7 @@ def merge(m):
 def _rollout_output(episodes, success, args):
     out = {"rollout_success": success, "episodes": len(episodes)}
     if bool(args.get("relabel", False)):
-        params = {"tasks": [suite.check_task(t) for t in args["tasks"]], "seeds": seeds_of(args), "checkpoint": checkpoint.file_digest(args["checkpoint"])}
-        out.update(dataset.write(episodes, args.get("store", "datasets"), {"tool": "policy.relabel", "params": params}))
+        on = suite.of(args.get("suite"))
+        params = {"tasks": [on.check_task(t) for t in args["tasks"]], "seeds": seeds_of(args), "checkpoint": checkpoint.file_digest(args["checkpoint"])}
+        out.update(dataset.write(episodes, args.get("store", "datasets"), {"tool": "policy.relabel", "params": params}, on))
     return out

@@ -1,4 +1,4 @@
-"""The recorder tool: roll out MetaWorld's scripted experts and write a LeRobot v3.0 dataset.
+"""The recorder tool: roll out the suite's demonstrators and write a LeRobot v3.0 dataset.
 
 Demonstration seeds default to 100000 and up, far from the evaluation seeds objectives use.
 """
@@ -8,19 +8,21 @@ from . import dataset, effects, progress, suite
 
 @effects.keyed
 def main(args):
-    """args: tasks (or suite), episodes (per task), seed_start, store, successful_only. With
+    """args: suite, tasks (default: all of the suite's), episodes (per task), seed_start, store,
+    successful_only. With
     `_part_dir` (the host split the call over tasks) the episodes are left there for `merge`."""
-    tasks = _tasks(args)
+    on = suite.of(args.get("suite"))
+    tasks = _tasks(args, on)
     per_task = int(args["episodes"])
     seed_start = int(args.get("seed_start", 100000))
     successful_only = bool(args.get("successful_only", False))
     episodes, success = [], {}
     total = per_task * len(tasks)
     for ti, task in enumerate(tasks):
-        expert = suite.expert(task)
+        expert = on.expert_act(task)
         wins = 0
         for k in range(per_task):
-            ep = suite.rollout(task, seed_start + k, expert.get_action)
+            ep = on.rollout(task, seed_start + k, expert)
             wins += ep["success"]
             if ep["success"] or not successful_only:
                 episodes.append(ep)
@@ -41,13 +43,14 @@ def merge(m):
     return _write(episodes, success, m["args"])
 
 
-def _tasks(args):
-    return [suite.check_task(t) for t in args.get("tasks") or suite.tasks_of(args.get("suite", "quick"))]
+def _tasks(args, on):
+    return [on.check_task(t) for t in args.get("tasks") or on.tasks]
 
 
 def _write(episodes, success, args):
-    params = {"tasks": _tasks(args), "episodes": int(args["episodes"]), "seed_start": int(args.get("seed_start", 100000)),
+    on = suite.of(args.get("suite"))
+    params = {"tasks": _tasks(args, on), "episodes": int(args["episodes"]), "seed_start": int(args.get("seed_start", 100000)),
               "successful_only": bool(args.get("successful_only", False))}
-    out = dataset.write(episodes, args.get("store", "datasets"), {"tool": "recorder", "params": params})
+    out = dataset.write(episodes, args.get("store", "datasets"), {"tool": "recorder", "params": params}, on)
     out["expert_success"] = success
     return out

@@ -61,7 +61,7 @@ def main(args):
         parent = checkpoint.file_digest(resume)
     else:
         width, done = int(args.get("width", 256)), 0
-        params = _init(np.random.default_rng(seed), [dataset.OBS_DIM, width, width, dataset.ACT_DIM])
+        params = _init(np.random.default_rng(seed), [obs.shape[1], width, width, act.shape[1]])
         m = {k: np.zeros_like(p) for k, p in params.items()}
         v = {k: np.zeros_like(p) for k, p in params.items()}
         mean = obs.mean(0).astype(np.float32)

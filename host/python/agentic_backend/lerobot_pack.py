@@ -1,0 +1,84 @@
+"""LeRobot checkpoints as one file: a campaign's candidate is bytes, a LeRobot policy a folder.
+
+``pack`` stores a ``pretrained_model`` folder as a deterministic zip (sorted members, fixed
+timestamps, no compression) named by its sha256, with ``agentic.json`` beside the folder: the
+policy type, the steps, the dataset it was trained on and the checkpoint it resumed from (what
+``calibrator describe`` reports for our own checkpoints). ``folder_of`` unpacks one, once per
+digest, into the user cache, and loading it needs the optional LeRobot venv.
+"""
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+from . import effects
+
+MANIFEST = "agentic.json"
+MODEL = "pretrained_model/"
+
+
+def pack(folder, meta, store):
+    """Packs `folder` (a pretrained_model) with `meta`; returns (path, digest)."""
+    folder = Path(folder)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as z:
+        z.writestr(zipfile.ZipInfo(MANIFEST, date_time=(1980, 1, 1, 0, 0, 0)), json.dumps(dict(meta, policy="lerobot"), sort_keys=True))
+        for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+            z.writestr(zipfile.ZipInfo(MODEL + path.relative_to(folder).as_posix(), date_time=(1980, 1, 1, 0, 0, 0)), path.read_bytes())
+    data = buf.getvalue()
+    digest = "sha256:" + hashlib.sha256(data).hexdigest()
+    store = Path(store)
+    store.mkdir(parents=True, exist_ok=True)
+    final = store / f"{digest.removeprefix('sha256:')}.zip"
+    if not final.exists():
+        fd, tmp = tempfile.mkstemp(prefix=".writing-", dir=store)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        effects.publish(tmp, final)
+    return str(final), digest
+
+
+def manifest(path):
+    """The manifest of a packed LeRobot checkpoint, or None for any other file."""
+    path = Path(path)
+    if not path.is_file() or not zipfile.is_zipfile(path):
+        return None
+    with zipfile.ZipFile(path) as z:
+        if MANIFEST not in z.namelist():
+            return None
+        return json.loads(z.read(MANIFEST))
+
+
+def folder_of(path):
+    """The pretrained_model folder of a LeRobot checkpoint (a folder, or a packed file), or None."""
+    path = Path(path)
+    if path.is_dir() and (path / "config.json").is_file():
+        return path
+    if manifest(path) is None:
+        return None
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "agentic-robotics" / "lerobot" / digest
+    if not (cache / "config.json").is_file():
+        tmp = Path(tempfile.mkdtemp(prefix=".unpacking-", dir=cache.parent if cache.parent.exists() else _mk(cache.parent)))
+        with zipfile.ZipFile(path) as z:
+            for name in z.namelist():
+                if name.startswith(MODEL) and ".." not in name:
+                    out = tmp / name.removeprefix(MODEL)
+                    out.parent.mkdir(parents=True, exist_ok=True)
+                    out.write_bytes(z.read(name))
+        try:
+            os.rename(tmp, cache)
+        except OSError:  # another process unpacked it first
+            pass
+    return cache
+
+
+def _mk(path):
+    path.mkdir(parents=True, exist_ok=True)
+    return path
