@@ -50,6 +50,20 @@ impl Default for WorkSizes {
     }
 }
 
+impl WorkSizes {
+    /// The defaults with an objective's `work` laid over them.
+    pub fn of(work: &agentic_objective::Work) -> Self {
+        let d = WorkSizes::default();
+        WorkSizes {
+            baseline_demos: work.baseline_demos.unwrap_or(d.baseline_demos),
+            more_demos: work.more_demos.unwrap_or(d.more_demos),
+            train_steps: work.train_steps.unwrap_or(d.train_steps),
+            more_steps: work.more_steps.unwrap_or(d.more_steps),
+            dagger_rollouts: work.dagger_rollouts.unwrap_or(d.dagger_rollouts),
+        }
+    }
+}
+
 pub struct MetaWorldBackend {
     registry: Arc<Registry>,
     library: Library,
@@ -78,7 +92,7 @@ impl MetaWorldBackend {
         let runtime = Runtime::new(agentic_skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
         let run_dir = ledger.run_dir().to_path_buf();
         agentic_backend::keep_warm(objective.executor.workers());
-        Ok(MetaWorldBackend { registry: Arc::new(registry), library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::default(), cluster: Default::default() })
+        Ok(MetaWorldBackend { registry: Arc::new(registry), library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::of(&objective.work), cluster: Default::default() })
     }
 
     /// What the backend needs before any run of `objective` exists: its tool descriptors (with
@@ -109,12 +123,42 @@ impl MetaWorldBackend {
                 None => bail!("executor.address: {address} does not resolve to an address"),
             }
         }
+        if let Evaluator::Tool { tool, .. } = &objective.evaluator {
+            let evaluator = registry.get(tool).expect("checked above");
+            Self::check_suite(objective, evaluator)?;
+        }
+        for (kind, tool) in &objective.kinds {
+            match registry.get(tool) {
+                Some(t) if t.descriptor.kind.as_str() == kind => {}
+                Some(t) => bail!("objective.kinds.{kind}: {tool:?} is a {} tool, not a {kind}", t.descriptor.kind.as_str()),
+                None => bail!("objective.kinds.{kind}: no tool {tool:?} in {}", tools.display()),
+            }
+        }
         let skills_root = objective.skills_dir(objective_path);
         let library = Library::load(&skills_root).with_context(|| format!("reading the skill library in {}", skills_root.display()))?;
         if let Some(p) = library.problems.first() {
             bail!("skill library {}: {p:?} (run `agentic-robot skill check`)", skills_root.display());
         }
         Ok((registry, library, skills_root))
+    }
+
+    /// Whether every environment id of the objective's suite is registered in the venv the
+    /// evaluator runs in (and the suite's `imports` import there): asked of a backend worker.
+    fn check_suite(objective: &Objective, evaluator: &agentic_tools::registry::Tool) -> Result<()> {
+        let suite = objective.suite_spec().context("suite: the Python backend needs a declared or shipped suite")?;
+        let config = evaluator.worker_config().with_context(|| format!("objective.evaluator: {} is not a Python tool; the suite's ids are checked in its venv", evaluator.name()))?;
+        let scratch = tempfile::tempdir()?;
+        let nothing = &mut |_: &agentic_backend::protocol::Progress| {};
+        let hooks = &mut agentic_backend::Hooks { on_progress: nothing, stop: &|| false };
+        let f = agentic_backend::call(&config, "agentic_backend.suite:check", &json!({ "suite": suite.to_json() }), scratch.path(), std::time::Duration::from_secs(120), hooks);
+        let agentic_backend::CallEnd::Answered(agentic_backend::protocol::Outcome::Ok(out)) = &f.end else {
+            bail!("suite {}: checking its ids in {}'s venv failed: {:?}\n{}", suite.name, evaluator.name(), f.end, String::from_utf8_lossy(&f.stderr));
+        };
+        let problems: Vec<String> = out.get("problems").and_then(Value::as_array).into_iter().flatten().map(|p| format!("  {}: {}", p["field"].as_str().unwrap_or("suite"), p["message"].as_str().unwrap_or(""))).collect();
+        if !problems.is_empty() {
+            bail!("suite {} does not build in {}'s venv:\n{}", suite.name, evaluator.name(), problems.join("\n"));
+        }
+        Ok(())
     }
 
     /// Calls `tool` as `controller:CLASS`, recorded in the run's call log; a refusal or an
@@ -177,7 +221,7 @@ impl MetaWorldBackend {
 
     /// The dataset a checkpoint was trained on, from its `config.dataset_digest`.
     fn dataset_of(&self, class: &str, round: u64, champion: &str, attempt: &Scope) -> Result<String> {
-        let out = self.call(class, round, "calibrator", json!({ "op": "describe", "checkpoint": champion }), attempt)?;
+        let out = self.call(class, round, self.objective.tool_for("calibrator"), json!({ "op": "describe", "checkpoint": champion }), attempt)?;
         let digest = str_field(&out, "dataset_digest")?;
         Ok(format!("datasets/{}", agentic_core::digest::hex_of(digest)))
     }

@@ -89,6 +89,9 @@ pub struct Objective {
     /// no listing; deprecated ones never run).
     #[serde(default)]
     pub explore_skills: Vec<String>,
+    /// The Python backend's sizes for each class's work; unset fields keep its defaults.
+    #[serde(default, skip_serializing_if = "Work::is_default")]
+    pub work: Work,
     /// Bounds for every skill run in this campaign, applied over each SKILL.md's own limits.
     #[serde(default)]
     pub skill_limits: LimitOverrides,
@@ -226,6 +229,28 @@ pub enum Evaluator {
     Command {
         command: Vec<String>,
     },
+}
+
+/// Sizes of the Python backend's work per strategy class (`None`: the backend's default).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Work {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baseline_demos: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub more_demos: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_steps: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub more_steps: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dagger_rollouts: Option<u64>,
+}
+
+impl Work {
+    fn is_default(&self) -> bool {
+        *self == Work::default()
+    }
 }
 
 /// Overrides of a skill run's sandbox limits (`agentic_library::bounds::Limits`), from an objective's

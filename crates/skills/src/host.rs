@@ -2,6 +2,7 @@
 //! every call recorded in the run's ledger under the skill's caller name
 //! (`skill:NAME@sha256:...`).
 
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use serde_json::Value;
@@ -18,12 +19,26 @@ pub struct RegistryHost {
     ctx: CallContext,
     benchmark: String,
     threshold: f64,
+    /// The objective's `kinds`: a skill's request for a kind's name (`trainer`) reaches the
+    /// tool the campaign chose for that kind.
+    kinds: BTreeMap<String, String>,
 }
 
 impl RegistryHost {
     /// `ctx.caller` must be the skill's caller name; `ledger`, when given, records every call.
     pub fn new(registry: Arc<Registry>, ledger: Option<Ledger>, ctx: CallContext, benchmark: &str, threshold: f64) -> Self {
-        RegistryHost { registry, ledger, ctx, benchmark: benchmark.to_string(), threshold }
+        RegistryHost { registry, ledger, ctx, benchmark: benchmark.to_string(), threshold, kinds: BTreeMap::new() }
+    }
+
+    /// Resolves requests for a kind's name through `kinds` (see [`agentic_objective::Objective::kinds`]).
+    pub fn with_kinds(mut self, kinds: &BTreeMap<String, String>) -> Self {
+        self.kinds = kinds.clone();
+        self
+    }
+
+    /// The registry tool a request for `name` reaches.
+    fn tool(&self, name: &str) -> Option<&Tool> {
+        self.registry.get(self.kinds.get(name).map_or(name, String::as_str))
     }
 
     fn calls_of(&self, tool: &str) -> Vec<CallRecord> {
@@ -60,18 +75,18 @@ impl SkillHost for RegistryHost {
     }
 
     fn describe_tool(&mut self, name: &str) -> Option<ToolSummary> {
-        self.registry.get(name).map(|t| self.summary(t))
+        self.tool(name).map(|t| self.summary(t))
     }
 
     fn tool_quality(&mut self, name: &str, benchmark: &str) -> Option<Quality> {
-        let tool = self.registry.get(name)?;
+        let tool = self.tool(name)?;
         let q = self.quality_of(tool, benchmark);
         let (successes, trials) = q.record.as_ref().map_or((0, 0), |r| (r.successes, r.trials));
         Some(Quality { benchmark: q.benchmark, status: q.status, successes, trials, wilson_lower: q.wilson_lower, wilson_upper: q.wilson_upper, note: q.note })
     }
 
     fn invoke(&mut self, name: &str, args_json: &str) -> Result<Envelope, Refusal> {
-        let Some(tool) = self.registry.get(name) else { return Err(Refusal::new(RefusalReason::UnknownTool, name, format!("no tool named {name:?} in the registry"))) };
+        let Some(tool) = self.tool(name) else { return Err(Refusal::new(RefusalReason::UnknownTool, name, format!("no tool named {name:?} in the registry"))) };
         let args: Value =
             serde_json::from_str(args_json).map_err(|e| Refusal { argument: Some("args".into()), ..Refusal::new(RefusalReason::SchemaViolation, name, format!("args: not JSON: {e}")) })?;
         let outcome =
@@ -116,7 +131,10 @@ impl SkillRun<'_> {
     pub fn run(&self, entry: &agentic_library::Entry, component: &[u8], ctx: &CallContext, input: &Value) -> anyhow::Result<super::runtime::RunReport> {
         let admitted = self.runtime.admit(component).map_err(|e| anyhow::anyhow!("{}: refused at admission: {e}", entry.manifest.name))?;
         let (benchmark, threshold) = self.objective.map_or((String::new(), 0.5), |o| (o.suite.clone(), o.quality_threshold()));
-        let host = RegistryHost::new(self.registry.clone(), self.ledger.cloned(), ctx.clone(), &benchmark, threshold);
+        let mut host = RegistryHost::new(self.registry.clone(), self.ledger.cloned(), ctx.clone(), &benchmark, threshold);
+        if let Some(o) = self.objective {
+            host = host.with_kinds(&o.kinds);
+        }
         let limits = self.objective.map_or(entry.limits(), |o| entry.limits().with(&o.skill_limits));
         // A 0.2.0 skill learns, from the host and never from its caller, its lifecycle (the run's
         // evidence for it, else the library's) and the threshold tool statuses are decided by.

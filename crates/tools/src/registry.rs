@@ -321,15 +321,47 @@ fn semantic_rejections(file: &Path, d: &Descriptor) -> Vec<(String, String)> {
 }
 
 /// Reads, checks and compiles one descriptor; every problem is returned at once.
+fn parse_descriptor(file: &Path, text: &str) -> Result<Value, String> {
+    if file.extension().is_some_and(|e| e == "json") {
+        serde_json::from_str(text).map_err(|e| format!("invalid JSON at line {}, column {}: {e}", e.line(), e.column()))
+    } else {
+        toml::from_str(text).map_err(|e| format!("invalid TOML: {}", e.message()))
+    }
+}
+
+/// A descriptor with `extends = "FILE"` is that descriptor of the same folder with this one's
+/// keys laid over it (tables merged key by key, anything else replaced): a variant of a tool,
+/// such as the same policy in another venv, states only what differs. One level: the base may
+/// not extend another.
+fn extended(file: &Path, mut value: Value) -> Result<Value, String> {
+    let Some(base) = value.as_object_mut().and_then(|o| o.remove("extends")) else { return Ok(value) };
+    let name = base.as_str().filter(|n| !n.is_empty() && !n.contains(['/', '\\']) && *n != "." && *n != "..").ok_or("expected the file name of a descriptor in the same folder")?;
+    let path = file.with_file_name(name);
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mut merged = parse_descriptor(&path, &text).map_err(|e| format!("{name}: {e}"))?;
+    if merged.get("extends").is_some() {
+        return Err(format!("{name} extends another descriptor itself; a descriptor extends one that stands alone"));
+    }
+    fn lay(under: &mut Value, over: Value) {
+        match (under, over) {
+            (Value::Object(u), Value::Object(o)) => {
+                for (k, v) in o {
+                    lay(u.entry(k).or_insert(Value::Null), v);
+                }
+            }
+            (u, o) => *u = o,
+        }
+    }
+    lay(&mut merged, value);
+    Ok(merged)
+}
+
 fn admit(file: &Path, allowlist: Option<&[String]>) -> Result<Tool, Vec<Rejection>> {
     let reject = |field: &str, reason: String| Rejection { file: file.to_path_buf(), field: field.to_string(), reason };
     let bytes = std::fs::read(file).map_err(|e| vec![reject("(file)", format!("cannot read: {e}"))])?;
     let text = std::str::from_utf8(&bytes).map_err(|_| vec![reject("(file)", "not UTF-8".into())])?;
-    let value: Value = if file.extension().is_some_and(|e| e == "json") {
-        serde_json::from_str(text).map_err(|e| vec![reject("(file)", format!("invalid JSON at line {}, column {}: {e}", e.line(), e.column()))])?
-    } else {
-        toml::from_str(text).map_err(|e| vec![reject("(file)", format!("invalid TOML: {}", e.message()))])?
-    };
+    let value = parse_descriptor(file, text).map_err(|why| vec![reject("(file)", why)])?;
+    let value = extended(file, value).map_err(|why| vec![reject("extends", why)])?;
     let mut problems: Vec<Rejection> = schema().iter_errors(&value).map(|e| reject(&field_path(e.instance_path().as_str()), e.to_string())).collect();
     if !problems.is_empty() {
         return Err(problems);

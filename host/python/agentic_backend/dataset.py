@@ -45,6 +45,9 @@ def features(suite):
     if suite.images:
         cam = suite.camera
         f[image_key(suite)] = {"dtype": "image", "shape": [int(cam["height"]), int(cam["width"]), 3], "names": ["height", "width", "channels"]}
+    # The episode's seed on every frame: LeRobot's edits (lerobot-edit-dataset) rewrite the
+    # metadata but keep every feature, so what an episode was made from survives them.
+    f["episode_seed"] = {"dtype": "int64", "shape": [1], "names": None}
     for name in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
         f[name] = {"dtype": "float32" if name == "timestamp" else "int64", "shape": [1], "names": None}
     return f
@@ -65,7 +68,9 @@ def tree_digest(root):
 
 
 def _stats(x):
-    """min, max, mean, std, count and LeRobot's quantiles (exact here, binned there) per dimension."""
+    """min, max, mean, std, count and LeRobot's quantiles per dimension. A quantile is the inverse
+    of the empirical distribution function, which LeRobot's 5000-bin histogram approximates (it
+    interpolates within the bin the target count falls in)."""
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
@@ -73,9 +78,25 @@ def _stats(x):
         "min": x.min(0).tolist(), "max": x.max(0).tolist(), "mean": x.mean(0).tolist(),
         "std": x.std(0).tolist(), "count": [int(x.shape[0])],
     }
-    for q, v in zip(QUANTILES, np.quantile(x, QUANTILES, axis=0)):
+    for q, v in zip(QUANTILES, np.quantile(x, QUANTILES, axis=0, method="inverted_cdf")):
         stats[f"q{round(q * 100):02d}"] = v.tolist()
     return stats
+
+
+def _aggregate(episodes):
+    """A dataset's statistics from its episodes' by LeRobot's rule (`aggregate_feature_stats`):
+    pooled min, max, mean and std (exact), and count-weighted means of the episodes' quantiles,
+    which is what LeRobot's QUANTILES normalisation then reads."""
+    counts = np.array([e["count"][0] for e in episodes], dtype=np.float64)
+    total = counts.sum()
+    stack = lambda k: np.asarray([e[k] for e in episodes], dtype=np.float64)  # noqa: E731
+    w = counts.reshape((-1,) + (1,) * (stack("mean").ndim - 1))
+    mean = (stack("mean") * w).sum(0) / total
+    var = ((stack("std") ** 2 + (stack("mean") - mean) ** 2) * w).sum(0) / total
+    out = {"min": stack("min").min(0).tolist(), "max": stack("max").max(0).tolist(), "mean": mean.tolist(), "std": np.sqrt(var).tolist(), "count": [int(total)]}
+    for q in (k for k in episodes[0] if k.startswith("q")):
+        out[q] = ((stack(q) * w).sum(0) / total).tolist()
+    return out
 
 
 def _image_stats(frames):
@@ -128,10 +149,10 @@ def _write_layout(root, episodes, provenance, suite):
     images = suite.images
     instructions = sorted({suite.instruction(e["task"]) for e in episodes})
     task_index = {t: i for i, t in enumerate(instructions)}
-    cols = {k: [] for k in ("observation.state", "observation.environment_state", "action", "next.reward", "next.done", "next.success", "timestamp", "frame_index", "episode_index", "index", "task_index")}
+    cols = {k: [] for k in ("observation.state", "observation.environment_state", "action", "next.reward", "next.done", "next.success", "episode_seed", "timestamp", "frame_index", "episode_index", "index", "task_index")}
     frames = []
     ep_rows = {k: [] for k in ("episode_index", "tasks", "length", "seed", "success", "dataset_from_index", "dataset_to_index")}
-    ep_stats = {}
+    ep_stats, per_episode = {}, {name: [] for name in feats}
     start = 0
     for i, e in enumerate(episodes):
         n = len(e["actions"])
@@ -142,6 +163,7 @@ def _write_layout(root, episodes, provenance, suite):
             "next.reward": np.asarray(e.get("rewards") or [0.0] * n, dtype=np.float32),
             "next.done": np.asarray(done),
             "next.success": np.asarray(e.get("successes") or [False] * (n - 1) + [bool(e["success"])]),
+            "episode_seed": np.full(n, int(e["seed"])),
             "timestamp": np.arange(n, dtype=np.float32) / suite.fps,
             "frame_index": np.arange(n), "episode_index": np.full(n, i), "index": np.arange(start, start + n),
             "task_index": np.full(n, task_index[suite.instruction(e["task"])]),
@@ -156,6 +178,7 @@ def _write_layout(root, episodes, provenance, suite):
             ep_rows[key].append(value)
         for name in feats:
             value = _image_stats(e["images"]) if feats[name]["dtype"] == "image" else _stats(per[name])
+            per_episode[name].append(value)
             for stat, v in value.items():
                 ep_stats.setdefault(f"stats/{name}/{stat}", []).append(v)
         start += n
@@ -180,7 +203,7 @@ def _write_layout(root, episodes, provenance, suite):
     pq.write_table(pa.table(ep_table), root / EPISODES)
     tasks = pd.DataFrame({"task_index": list(range(len(instructions)))}, index=pd.Index(instructions, name="task"))
     tasks.to_parquet(root / "meta/tasks.parquet")
-    stats = {name: (_image_stats(frames) if f["dtype"] == "image" else _stats(data[name])) for name, f in feats.items()}
+    stats = {name: _aggregate(per_episode[name]) for name in feats}
     _json(root / "meta/stats.json", stats)
     _json(root / "meta/info.json", {
         "codebase_version": "v3.0", "robot_type": suite.robot_type, "total_episodes": len(episodes),
@@ -225,14 +248,17 @@ def read(path, suite=None):
     eps = pq.read_table(root / EPISODES).to_pylist()
     obs, act = _matrix(data, "observation.state"), _matrix(data, "action")
     column = lambda name, default: data.column(name).to_numpy(zero_copy_only=False) if name in data.column_names else np.full(len(obs), default)  # noqa: E731
-    reward, success = column("next.reward", 0.0), column("next.success", False)
+    reward, success, seeds = column("next.reward", 0.0), column("next.success", False), column("episode_seed", -1)
     image = next((c for c in data.column_names if c.startswith("observation.images.")), None)
     by_instruction = {suite.instruction(t): t for t in suite.tasks} if suite else {}
     out = []
     for e in eps:
         a, b = e["dataset_from_index"], e["dataset_to_index"]
         task = by_instruction.get(e["tasks"][0], e["tasks"][0])
-        ep = {"task": task, "seed": e["seed"], "success": e["success"], "observations": list(obs[a:b]), "actions": list(act[a:b]),
+        # A dataset LeRobot edited keeps the per-frame seed and success, not our episode columns.
+        seed = e["seed"] if "seed" in e else int(seeds[a])
+        ok = e["success"] if "success" in e else bool(success[a:b].any())
+        ep = {"task": task, "seed": seed, "success": ok, "observations": list(obs[a:b]), "actions": list(act[a:b]),
               "rewards": reward[a:b].astype(float).tolist(), "successes": success[a:b].astype(bool).tolist()}
         if image:
             ep["images"] = [_unpng(v["bytes"]) for v in data.column(image)[a:b].to_pylist()]

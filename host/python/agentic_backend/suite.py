@@ -15,6 +15,7 @@ same pair gives the same initial state in every process, so evaluations are pair
 Success is ``info[success.key]`` truthy at any step, or at the last (``success.when``).
 """
 
+import atexit
 import importlib
 import json
 import os
@@ -29,6 +30,15 @@ SHIPPED = Path(__file__).resolve().parents[3] / "suites"
 DEFAULT = "mw10"
 
 _suites = {}  # canonical JSON -> Suite; the worker keeps environments warm across calls
+
+
+@atexit.register
+def _close():
+    """Closes every environment while the interpreter still can (MuJoCo's renderers free their
+    GL context in ``__del__``, which fails once the interpreter is shutting down)."""
+    for s in _suites.values():
+        for env in s._envs.values():
+            env.close()
 
 
 def of(spec=None):

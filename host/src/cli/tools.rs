@@ -178,12 +178,12 @@ pub fn run(cmd: ToolsCommand) -> Result<i32> {
                 println!("{}", serde_json::to_string_pretty(&json!({ "tools": rows, "rejected": r.registry.rejected }))?);
             } else {
                 let bench = r.benchmark().unwrap_or("(no benchmark: give --run or --objective)");
-                println!("{:<16} {:<15} {:<10} {:<12} {:>9} {:>12}   on {bench}", "tool", "kind", "invocable", "status", "wilson_lb", "reliability");
+                println!("{:<18} {:<15} {:<10} {:<12} {:>9} {:>12}   on {bench}", "tool", "kind", "invocable", "status", "wilson_lb", "reliability");
                 for row in &rows {
                     let q = &row["quality"];
                     let rel = row["reliability"].get("wilson_lower").and_then(Value::as_f64).map_or("-".into(), |v| format!("{v:.3}"));
                     println!(
-                        "{:<16} {:<15} {:<10} {:<12} {:>9} {:>12}",
+                        "{:<18} {:<15} {:<10} {:<12} {:>9} {:>12}",
                         row["name"].as_str().unwrap_or(""),
                         row["kind"].as_str().unwrap_or(""),
                         if row["invocable"] == true { "yes" } else { "no" },
