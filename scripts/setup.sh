@@ -23,4 +23,5 @@ cargo fetch --locked --manifest-path skills-wasm/Cargo.toml >/dev/null
 scripts/build-skills.sh
 scripts/setup-skill-toolchains.sh
 scripts/setup-python.sh
+scripts/setup-gl.sh
 scripts/setup-mcp-clients.sh

@@ -10,7 +10,7 @@ suite: quick
 tasks: [reach, push]
 
 backend: gymnasium
-tools: ../../tools
+tools: ../../tools-lerobot
 skills: ../../skills
 
 kinds:

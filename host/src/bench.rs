@@ -227,7 +227,7 @@ fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, 
     agentic_measure::run_evaluator(evaluator, &expert, &dir.path().join("warmup"), &agentic_measure::episode_set(tasks, &[0]), &ctx)?;
     let venv_python = config.venv.as_ref().map(|v| v.join("bin/python")).context("the evaluator has no venv")?;
     let script = format!(
-        "import sys, time, json\nsys.path.insert(0, {path:?})\nfrom agentic_backend import suite\nexperts = {{t: suite.expert(t) for t in {tasks:?}}}\nfor t in {tasks:?}: suite.reset(t, 0)\nstart = time.perf_counter()\nwins = 0\nfor t in {tasks:?}:\n    for s in range({episodes}):\n        wins += suite.rollout(t, s, experts[t].get_action)['success']\nprint(json.dumps({{'seconds': time.perf_counter() - start, 'wins': wins}}))\n",
+        "import sys, time, json\nsys.path.insert(0, {path:?})\nfrom agentic_backend import suite\non = suite.of('quick')\nexperts = {{t: on.expert_act(t) for t in {tasks:?}}}\nfor t in {tasks:?}: on.reset(t, 0)\nstart = time.perf_counter()\nwins = 0\nfor t in {tasks:?}:\n    for s in range({episodes}):\n        wins += on.rollout(t, s, experts[t])['success']\nprint(json.dumps({{'seconds': time.perf_counter() - start, 'wins': wins}}))\n",
         path = config.python_path.display().to_string(),
     );
     // Interleaved repetitions, medians: this machine's noise is larger than the effect.

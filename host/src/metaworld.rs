@@ -143,10 +143,13 @@ impl MetaWorldBackend {
     }
 
     /// Whether every environment id of the objective's suite is registered in the venv the
-    /// evaluator runs in (and the suite's `imports` import there): asked of a backend worker.
+    /// evaluator runs in (and the suite's `imports` import there), asked of a backend worker.
+    /// Only an evaluator of this backend's package builds environments from the suite; another
+    /// package's evaluator answers for its own.
     fn check_suite(objective: &Objective, evaluator: &agentic_tools::registry::Tool) -> Result<()> {
         let suite = objective.suite_spec().context("suite: the Python backend needs a declared or shipped suite")?;
-        let config = evaluator.worker_config().with_context(|| format!("objective.evaluator: {} is not a Python tool; the suite's ids are checked in its venv", evaluator.name()))?;
+        let ours = matches!(&evaluator.descriptor.invoke, agentic_tools::registry::Invoke::Python { python, .. } if python.starts_with("agentic_backend."));
+        let Some(config) = evaluator.worker_config().filter(|_| ours) else { return Ok(()) };
         let scratch = tempfile::tempdir()?;
         let nothing = &mut |_: &agentic_backend::protocol::Progress| {};
         let hooks = &mut agentic_backend::Hooks { on_progress: nothing, stop: &|| false };

@@ -329,14 +329,18 @@ fn parse_descriptor(file: &Path, text: &str) -> Result<Value, String> {
     }
 }
 
-/// A descriptor with `extends = "FILE"` is that descriptor of the same folder with this one's
-/// keys laid over it (tables merged key by key, anything else replaced): a variant of a tool,
-/// such as the same policy in another venv, states only what differs. One level: the base may
-/// not extend another.
+/// A descriptor with `extends = "PATH"` is that descriptor (a path relative to this one's
+/// folder) with this one's keys laid over it: tables merged key by key, anything else replaced.
+/// A variant of a tool, such as the same policy in another venv, or a folder that offers another
+/// folder's tools, states only what differs. Paths inside the base still resolve against the
+/// extending descriptor's folder. One level: the base may not extend another.
 fn extended(file: &Path, mut value: Value) -> Result<Value, String> {
     let Some(base) = value.as_object_mut().and_then(|o| o.remove("extends")) else { return Ok(value) };
-    let name = base.as_str().filter(|n| !n.is_empty() && !n.contains(['/', '\\']) && *n != "." && *n != "..").ok_or("expected the file name of a descriptor in the same folder")?;
-    let path = file.with_file_name(name);
+    let name = base
+        .as_str()
+        .filter(|n| !n.is_empty() && !Path::new(n).is_absolute() && (n.ends_with(".toml") || n.ends_with(".json")))
+        .ok_or("expected the relative path of a .toml or .json descriptor")?;
+    let path = file.parent().unwrap_or(Path::new(".")).join(name);
     let text = std::fs::read_to_string(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let mut merged = parse_descriptor(&path, &text).map_err(|e| format!("{name}: {e}"))?;
     if merged.get("extends").is_some() {

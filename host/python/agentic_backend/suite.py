@@ -73,6 +73,13 @@ def reset_for_bench(args):
     return args["task"]
 
 
+def initial_state(args):
+    """The state episode (task, seed) of the suite starts from: how a user (or a test) checks
+    that two processes play the same episode, and which seeds share a variation."""
+    s = of(args.get("suite"))
+    return s.state(s.reset(args["task"], args["seed"])[1]).tolist()
+
+
 def check(args):
     """Whether every environment id of the suite exists in this venv; the problems, by field."""
     spec = args["suite"]

@@ -156,7 +156,8 @@ const MODULE_FLOORS: &[(&str, &[&[&str]])] = &[
     ("agentic-engine", &[&["replay", "report", "scripted"], &["round"], &["fanout"], &["notebook"]]),
     ("agentic-skills", &[&["fixture", "host"], &["runtime"], &["abi"]]),
     ("agentic-measure", &[&["verify"], &["signing"]]),
-    ("agentic-tools", &[&["conformance"], &["invoke"], &["split"], &["registry"], &["effect", "episode_args"], &["acceptance"]]),
+    ("agentic-tools", &[&["conformance"], &["invoke"], &["split"], &["registry"], &["effect", "episode_args"], &["acceptance", "suite_arg"]]),
+    ("agentic-objective", &[&["preflight", "suite"]]),
     ("agentic-gate", &[&["study"], &["procedure"], &["bootstrap", "config", "sequential"]]),
     ("agentic-core", &[&["artifacts"], &["crash", "digest", "document", "episodes"]]),
 ];

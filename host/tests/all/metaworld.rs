@@ -229,39 +229,6 @@ fn the_host_and_the_python_package_agree_on_the_suite() {
     assert_eq!(tasks, json!(agentic_robotics::metaworld::MW10));
 }
 
-/// Needs `scripts/setup-lerobot.sh` (lerobot 0.4.4 in `.venv-lerobot`, about 8.4 GB): run with
-/// `cargo test --release --test all -- --ignored lerobot`. Without that venv it says so and
-/// passes; `make test` does not run it.
-#[test]
-#[ignore = "needs the optional LeRobot venv (scripts/setup-lerobot.sh)"]
-fn recorded_datasets_load_in_lerobot() {
-    let python = repo().join(".venv-lerobot/bin/python");
-    if !python.exists() {
-        eprintln!("skipped: {} is missing; run scripts/setup-lerobot.sh to check the layout against LeRobot", python.display());
-        return;
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let demos = call(dir.path(), "recorder", json!({ "tasks": ["reach", "push"], "episodes": 2 }));
-    let root = dir.path().join(demos["dataset"].as_str().unwrap());
-    let script = r#"
-import sys
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
-ds = LeRobotDataset("local/agentic-robotics", root=sys.argv[1])
-assert ds.num_episodes == 4, ds.num_episodes
-assert ds.num_frames == 600, ds.num_frames
-item = ds[0]
-assert tuple(item["observation.state"].shape) == (39,), item["observation.state"].shape
-assert tuple(item["action"].shape) == (4,), item["action"].shape
-assert item["task"] in ("reach", "push"), item["task"]
-last = ds[599]
-assert int(last["episode_index"]) == 3 and int(last["frame_index"]) == 149, (last["episode_index"], last["frame_index"])
-print("ok", ds.num_episodes, ds.num_frames, sorted(ds.meta.tasks.index))
-"#;
-    let out = std::process::Command::new(&python).arg("-c").arg(script).arg(&root).env("HF_HUB_OFFLINE", "1").output().unwrap();
-    assert!(out.status.success(), "LeRobot could not load the dataset:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).starts_with("ok 4 600"));
-}
-
 /// (round, verdict, value, candidate digest) of every committed round, from `export --jsonl`.
 fn trajectory(run: &Path) -> Vec<(u64, String, String, String)> {
     let out = common::bin().args(["export", run.to_str().unwrap(), "--jsonl"]).output().unwrap();

@@ -1,0 +1,94 @@
+//! The optional LeRobot extra, for real, whenever `.venv-lerobot` exists (scripts/setup-lerobot.sh;
+//! without it each test says it skipped): our datasets against LeRobot 0.4.4's own writer field
+//! by field (`tests/lerobot/compare.py`), with and without images, and a campaign whose trainer,
+//! policy and evaluator are LeRobot's.
+
+use crate::common;
+
+use std::path::{Path, PathBuf};
+
+use serde_json::{Value, json};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The LeRobot venv's interpreter, or `None` (and a note on stderr) when the extra is not set up.
+fn lerobot() -> Option<PathBuf> {
+    let python = repo().join(".venv-lerobot/bin/python");
+    if python.exists() {
+        Some(python)
+    } else {
+        eprintln!("skipped: {} is missing; scripts/setup-lerobot.sh sets up the LeRobot extra", python.display());
+        None
+    }
+}
+
+/// Records with the real recorder outside any run (`suite` named or inline) and compares the
+/// dataset with the one LeRobot's writer makes from the same frames.
+fn record_and_compare(python: &Path, suite: Value, tasks: Value) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let args = json!({ "suite": suite, "tasks": tasks, "episodes": 2 });
+    let out = common::bin().args(["tools", "call", "recorder", "--tools", repo().join("tools").to_str().unwrap(), "--dir", dir.path().to_str().unwrap(), "--args", &args.to_string()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let e: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(e["exit_code"], 0, "{e}");
+    let root = dir.path().join(e["output"]["dataset"].as_str().unwrap());
+    let scratch = dir.path().join("compare");
+    std::fs::create_dir_all(&scratch).unwrap();
+    let out = std::process::Command::new(python).arg(repo().join("tests/lerobot/compare.py")).arg(&root).arg(&scratch).env("HF_HUB_OFFLINE", "1").output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(out.status.success(), "our dataset differs from LeRobot's writer:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    stdout
+}
+
+#[test]
+fn a_state_dataset_matches_lerobots_own_writer_field_by_field() {
+    let Some(python) = lerobot() else { return };
+    let said = record_and_compare(&python, json!("quick"), json!(["reach", "push"]));
+    assert!(said.contains("ok 4 600") && said.contains("state"), "{said}");
+}
+
+#[test]
+fn an_image_dataset_matches_lerobots_own_writer_field_by_field() {
+    let Some(python) = lerobot() else { return };
+    let toml: Value = toml::from_str(&std::fs::read_to_string(repo().join("suites/fetch.toml")).unwrap()).unwrap();
+    let mut suite = toml;
+    suite["name"] = json!("fetch-pixels");
+    suite["observation"] = json!("both");
+    suite["camera"] = json!({ "name": "front", "width": 64, "height": 48 });
+    let said = record_and_compare(&python, suite, json!(["fetch-reach"]));
+    assert!(said.contains("ok 2 100") && said.contains("images"), "{said}");
+}
+
+#[test]
+fn a_lerobot_campaign_trains_rolls_out_and_measures_act() {
+    if lerobot().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo().join("examples/lerobot/objective.yaml"))
+        .unwrap()
+        .replace("../../", &format!("{}/", repo().canonicalize().unwrap().display()))
+        .replace("tasks: [reach, push]", "tasks: [reach]")
+        .replace("seeds: { start: 0, count: 20 }\nepisodes: 40", "seeds: { start: 0, count: 6 }\nepisodes: 6")
+        .replace("baseline_demos: 10", "baseline_demos: 3")
+        .replace("train_steps: 600", "train_steps: 60")
+        .replace("more_steps: 400", "more_steps: 30")
+        .replace("max_rounds: 3", "max_rounds: 2");
+    let obj = dir.path().join("objective.yaml");
+    std::fs::write(&obj, text).unwrap();
+    let out = common::bin().args(["run", obj.to_str().unwrap()]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let run = dir.path().join("runs/lerobot");
+    let ledger = agentic_ledger::Ledger::open_read_only(&run).unwrap();
+    let tools: Vec<String> = ledger.calls().unwrap().into_iter().map(|c| c.tool).collect();
+    assert!(tools.iter().filter(|t| *t == "lerobot-train").count() >= 2 && !tools.contains(&"trainer".to_string()), "{tools:?}");
+    let measured = ledger.measurements().unwrap();
+    assert!(measured.len() >= 2 && measured.iter().all(|m| m.episodes == 6), "{measured:?}");
+    drop(ledger);
+    // Every candidate is a packed LeRobot checkpoint, and the numbers re-derive from them.
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+    common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
+}

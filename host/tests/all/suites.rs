@@ -1,0 +1,142 @@
+//! Suites declared as data and tools chosen by kind, for real: a Fetch (Gymnasium Robotics)
+//! campaign round from a suite file whose trainer the objective swaps, the suite bound to the
+//! run, `validate` naming an id the venv does not register, and MetaWorld's MT10 protocol.
+
+use crate::common;
+
+use std::path::{Path, PathBuf};
+
+use serde_json::{Value, json};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The repository's tool descriptors copied into `dir` with absolute paths, plus `trainer-b`:
+/// the numpy trainer under another name (`extends`), for an objective to choose by kind.
+fn tools_in(dir: &Path) -> PathBuf {
+    let tools = dir.join("tools");
+    std::fs::create_dir_all(&tools).unwrap();
+    let root = repo().canonicalize().unwrap();
+    for entry in std::fs::read_dir(repo().join("tools")).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap().replace("\"../", &format!("\"{}/", root.display()));
+        std::fs::write(tools.join(path.file_name().unwrap()), text).unwrap();
+    }
+    std::fs::write(tools.join("trainer-b.toml"), "extends = \"trainer.toml\"\nname = \"trainer-b\"\ndescription = \"The numpy trainer under another name.\"\n").unwrap();
+    tools
+}
+
+/// A one-round objective on the suite file `suite` (relative to `dir`), with `extra` lines.
+fn objective(dir: &Path, suite: &str, extra: &str) -> PathBuf {
+    let text = format!(
+        "run_dir: runs/fetch\nsuite: {suite}\nbackend: gymnasium\ntools: tools\nskills: {}\nmetric: success_rate\ncomparison: \">=\"\ntarget: 0.99\nevaluator: {{ tool: evaluator }}\nseeds: {{ start: 0, count: 4 }}\nepisodes: 8\nwork: {{ baseline_demos: 2, train_steps: 150, more_steps: 50 }}\ngate: {{ rule: fixed, alpha: 0.05, margin: 1.5 }}\nexplore_skills: [continue-training]\nbudget: {{ max_rounds: 1, max_episodes: 1000, max_wall_time_s: 900 }}\nallowed_executables: [python]\n{extra}",
+        repo().join("skills").display()
+    );
+    let path = dir.join("objective.yaml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn a_fetch_round_runs_from_a_suite_file_with_the_trainer_the_objective_chose() {
+    let dir = tempfile::tempdir().unwrap();
+    tools_in(dir.path());
+    std::fs::copy(repo().join("suites/fetch.toml"), dir.path().join("fetch.toml")).unwrap();
+    let obj = objective(dir.path(), "fetch.toml", "kinds: { trainer: trainer-b }\n");
+    let out = common::bin().args(["run", obj.to_str().unwrap()]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("round   0  baseline"), "{stdout}");
+    let run = dir.path().join("runs/fetch");
+
+    // The skill asked for `trainer`; the campaign's trainer-b ran, and the numpy one never did.
+    let ledger = agentic_ledger::Ledger::open_read_only(&run).unwrap();
+    let tools: Vec<String> = ledger.calls().unwrap().into_iter().map(|c| c.tool).collect();
+    assert!(tools.contains(&"trainer-b".to_string()) && !tools.contains(&"trainer".to_string()), "{tools:?}");
+    assert!(tools.contains(&"recorder".to_string()), "{tools:?}");
+    let m = ledger.measurements().unwrap();
+    assert_eq!((m.len(), m[0].episodes), (1, 8), "the baseline, on both Fetch tasks x 4 seeds");
+    drop(ledger);
+
+    // The recorder got the run's suite: Fetch's robot, instructions, names for every dimension.
+    let datasets: Vec<PathBuf> = std::fs::read_dir(run.join("datasets")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.join("meta/info.json").is_file()).collect();
+    assert_eq!(datasets.len(), 1, "{datasets:?}");
+    let info: Value = serde_json::from_slice(&std::fs::read(datasets[0].join("meta/info.json")).unwrap()).unwrap();
+    assert_eq!((info["robot_type"].as_str(), info["fps"].as_u64(), info["total_episodes"].as_u64()), (Some("fetch"), Some(25), Some(4)));
+    let names = info["features"]["observation.state"]["names"].as_array().unwrap();
+    assert_eq!((names.len(), names[0].as_str(), names[27].as_str()), (28, Some("observation.0"), Some("desired_goal.2")), "{names:?}");
+    for f in ["next.reward", "next.done", "next.success", "episode_seed"] {
+        assert!(info["features"].get(f).is_some(), "{f} missing: {}", info["features"]);
+    }
+    let provenance: Value = serde_json::from_slice(&std::fs::read(datasets[0].join("meta/provenance.json")).unwrap()).unwrap();
+    assert_eq!(provenance["suite"], "fetch");
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
+    common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
+}
+
+#[test]
+fn a_suite_file_edited_after_the_run_bound_it_stops_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    tools_in(dir.path());
+    let suite = dir.path().join("fetch.toml");
+    std::fs::copy(repo().join("suites/fetch.toml"), &suite).unwrap();
+    let obj = objective(dir.path(), "fetch.toml", "");
+    common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "1"]).assert().success();
+    // 150 steps is not what the run bound: the same file, another horizon.
+    std::fs::write(&suite, std::fs::read_to_string(&suite).unwrap().replace("horizon = 50", "horizon = 150")).unwrap();
+    let run = dir.path().join("runs/fetch");
+    let out = common::bin().args(["resume", run.to_str().unwrap()]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a changed suite must not be run: {stderr}");
+    assert!(stderr.contains("replay") && stderr.contains("objective"), "{stderr}");
+    // Restored, the run goes on.
+    std::fs::copy(repo().join("suites/fetch.toml"), &suite).unwrap();
+    common::bin().args(["resume", run.to_str().unwrap()]).assert().success();
+}
+
+#[test]
+fn validate_names_the_field_of_an_id_the_venv_does_not_register_and_a_kind_mapped_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    tools_in(dir.path());
+    // validate lists the problems on stdout and sums them up on stderr.
+    let validate = |obj: &Path| {
+        let out = common::bin().args(["validate", obj.to_str().unwrap()]).output().unwrap();
+        (out.status.code(), format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+    };
+    let inline = "{ name: mine, family: gymnasium, imports: [gymnasium_robotics], horizon: 50, fps: 25, tasks: [{ name: a, env: FetchReach-v9, instruction: reach }] }";
+    let (code, said) = validate(&objective(dir.path(), inline, ""));
+    assert_eq!(code, Some(1), "{said}");
+    assert!(said.contains("suite.tasks[0].env: 'FetchReach-v9' is not registered") && said.contains("FetchReach-v4"), "{said}");
+    let (code, said) = validate(&objective(dir.path(), "fetch", "kinds: { trainer: recorder }\n"));
+    assert!(code == Some(1) && said.contains("objective.kinds.trainer: \"recorder\" is a recorder tool, not a trainer"), "{said}");
+    let (code, said) = validate(&objective(dir.path(), "fetch", "tasks: [fetch-reach, reach]\n"));
+    assert!(code == Some(1) && said.contains("tasks[1]: \"reach\" is not a task of suite fetch"), "{said}");
+    let (code, said) = validate(&objective(dir.path(), "fetch", ""));
+    assert_eq!(code, Some(0), "{said}");
+}
+
+/// The state episode (task, seed) starts from, on `suite`, through the worker.
+fn initial(suite: &str, task: &str, seed: u64) -> Vec<f64> {
+    common::serve_workers_from_the_binary();
+    let out = agentic_backend::call(
+        &agentic_backend::Config { python_path: repo().join("host/python"), venv: Some(repo().join(".venv")) },
+        "agentic_backend.suite:initial_state",
+        &json!({ "suite": suite, "task": task, "seed": seed }),
+        &std::env::temp_dir(),
+        std::time::Duration::from_secs(120),
+        &mut agentic_backend::Hooks { on_progress: &mut |_| {}, stop: &|| false },
+    );
+    let agentic_backend::CallEnd::Answered(agentic_backend::protocol::Outcome::Ok(state)) = out.end else { panic!("{:?}", out.end) };
+    serde_json::from_value(state).unwrap()
+}
+
+#[test]
+fn mt10_plays_the_benchmarks_fifty_variations_and_quick_draws_fresh_ones() {
+    // MT10's protocol: seed s plays the benchmark's variation s mod 50.
+    assert_eq!(initial("mt10", "push", 3), initial("mt10", "push", 53));
+    assert_ne!(initial("mt10", "push", 3), initial("mt10", "push", 4));
+    // Ours: every seed draws its own variation, the same in every process.
+    assert_ne!(initial("quick", "push", 3), initial("quick", "push", 53));
+    assert_eq!(initial("quick", "push", 3), initial("quick", "push", 3));
+}
