@@ -3,6 +3,7 @@
 
 run_dir: runs/quick
 
+# A shipped suite (suites/quick.toml); a suite file or an inline one works the same (docs/suites.md).
 suite: quick
 
 # `metaworld` runs actions with the registry's tools (recorder, trainer, policy, dataset-editor,

@@ -4,7 +4,8 @@ frames. Runs in the LeRobot venv: `python compare.py OURS SCRATCH`; prints `ok .
 
 Equal: info.json (features with their names, fps, robot type, totals, paths), every data column
 (images as decoded pixels), the task table, the episode index columns. Statistics: the same
-keys; min/max/mean/std/count to float32 precision; the quantiles LeRobot estimates from a 5000-bin
+keys; min/max/mean/count to float32 precision, variances to LeRobot's float32 one-pass rounding
+(1e-5 of E[x^2]); the quantiles LeRobot estimates from a 5000-bin
 histogram within two bins of ours (images: LeRobot samples frames, so within 0.02, and its image
 std is not compared: LeRobot 0.4.4 squares uint8 pixels without widening them, which overflows).
 Then LeRobot's loader reads ours (delta_timestamps, DataLoader) and lerobot-edit-dataset's
@@ -92,9 +93,16 @@ for feature, stats in their_stats.items():
             tol = 0.02 if stat != "count" else np.inf  # LeRobot samples an episode's frames
         elif stat.startswith("q"):
             tol = 2 * (hi - lo) / 5000 + 1e-6
+        elif stat == "std":
+            # LeRobot's variance is E[x^2] - E[x]^2 in float32, so it carries a rounding error of
+            # about 1e-5 of E[x^2] (ours is two-pass in float64): compare variances to that.
+            mean = np.asarray(stats["mean"], dtype=np.float64)
+            t, o = t**2, o**2
+            tol = 1e-5 * (mean**2 + o) + 1e-9
         else:
             tol = 1e-5 * np.maximum(1.0, np.abs(t))
-        assert t.shape == o.shape and np.all(np.abs(t - o) <= tol), f"stats {feature}.{stat}: ours {o.ravel()[:4]} LeRobot's {t.ravel()[:4]}"
+        worst = np.argmax(np.abs(t - o) - tol) if t.shape == o.shape else 0
+        assert t.shape == o.shape and np.all(np.abs(t - o) <= tol), f"stats {feature}.{stat}[{worst}]: ours {o.ravel()[worst]} LeRobot's {t.ravel()[worst]} (mean {np.ravel(stats['mean'])[worst] if np.size(stats['mean']) > worst else '?'})"
 
 # LeRobot's own loader reads ours, with a temporal window, through a DataLoader.
 ds = LeRobotDataset("local/ours", root=ours, delta_timestamps={"action": [0.0, 1.0 / info["fps"]]})

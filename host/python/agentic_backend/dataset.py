@@ -147,7 +147,8 @@ def _write_layout(root, episodes, provenance, suite):
 
     feats = features(suite)
     images = suite.images
-    instructions = sorted({suite.instruction(e["task"]) for e in episodes})
+    # Task indices in order of first appearance, as LeRobot's writer numbers them.
+    instructions = list(dict.fromkeys(suite.instruction(e["task"]) for e in episodes))
     task_index = {t: i for i, t in enumerate(instructions)}
     cols = {k: [] for k in ("observation.state", "observation.environment_state", "action", "next.reward", "next.done", "next.success", "episode_seed", "timestamp", "frame_index", "episode_index", "index", "task_index")}
     frames = []

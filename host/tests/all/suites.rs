@@ -38,6 +38,16 @@ fn objective(dir: &Path, suite: &str, extra: &str) -> PathBuf {
     path
 }
 
+/// `tools call recorder` with `args` and the call's place (`--run RUN` or `--dir DIR`); asserts
+/// a clean envelope and returns the output.
+fn recorder(tools: &Path, args: Value, at: &[&str]) -> Value {
+    let out = common::bin().args(["tools", "call", "recorder", "--tools", tools.to_str().unwrap(), "--args", &args.to_string()]).args(at).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let e: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(e["exit_code"], 0, "{e}");
+    e["output"].clone()
+}
+
 #[test]
 fn a_fetch_round_runs_from_a_suite_file_with_the_trainer_the_objective_chose() {
     let dir = tempfile::tempdir().unwrap();
@@ -73,6 +83,16 @@ fn a_fetch_round_runs_from_a_suite_file_with_the_trainer_the_objective_chose() {
     assert_eq!(provenance["suite"], "fetch");
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
+
+    // The champion as the demonstrator (`checkpoint:PATH`), declared by an inline suite outside
+    // any run.
+    let tools = dir.path().join("tools");
+    let champion = std::fs::read_dir(run.join("checkpoints")).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "npz")).unwrap();
+    let mut suite: Value = toml::from_str(&std::fs::read_to_string(repo().join("suites/fetch.toml")).unwrap()).unwrap();
+    suite["tasks"][0]["expert"] = json!(format!("checkpoint:{}", champion.display()));
+    let scratch = tempfile::tempdir().unwrap();
+    let out = recorder(&tools, json!({ "suite": suite, "tasks": ["fetch-reach"], "episodes": 2 }), &["--dir", scratch.path().to_str().unwrap()]);
+    assert_eq!((out["episodes"].as_u64(), out["frames"].as_u64()), (Some(2), Some(100)), "two 50-step episodes by the champion: {out}");
 }
 
 #[test]
@@ -83,9 +103,14 @@ fn a_suite_file_edited_after_the_run_bound_it_stops_the_run() {
     std::fs::copy(repo().join("suites/fetch.toml"), &suite).unwrap();
     let obj = objective(dir.path(), "fetch.toml", "");
     common::bin().args(["run", obj.to_str().unwrap(), "--max-phases", "1"]).assert().success();
+    let run = dir.path().join("runs/fetch");
+    // A call into the run plays the run's suite whatever the caller names: `mw10` has no
+    // fetch-push, and the recorder still records it.
+    let args = json!({ "suite": "mw10", "tasks": ["fetch-push"], "episodes": 1, "seed_start": 200000 });
+    let out = recorder(&dir.path().join("tools"), args, &["--run", run.to_str().unwrap()]);
+    assert_eq!(out["expert_success"].as_object().unwrap().keys().collect::<Vec<_>>(), ["fetch-push"], "{out}");
     // 150 steps is not what the run bound: the same file, another horizon.
     std::fs::write(&suite, std::fs::read_to_string(&suite).unwrap().replace("horizon = 50", "horizon = 150")).unwrap();
-    let run = dir.path().join("runs/fetch");
     let out = common::bin().args(["resume", run.to_str().unwrap()]).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "a changed suite must not be run: {stderr}");
@@ -104,7 +129,7 @@ fn validate_names_the_field_of_an_id_the_venv_does_not_register_and_a_kind_mappe
         let out = common::bin().args(["validate", obj.to_str().unwrap()]).output().unwrap();
         (out.status.code(), format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
     };
-    let inline = "{ name: mine, family: gymnasium, imports: [gymnasium_robotics], horizon: 50, fps: 25, tasks: [{ name: a, env: FetchReach-v9, instruction: reach }] }";
+    let inline = "{ name: mine, family: gymnasium, imports: [gymnasium_robotics], horizon: 50, fps: 25, tasks: [{ name: a, env: FetchReach-v9, instruction: reach }, { name: b, env: FetchPush-v4, instruction: push }] }";
     let (code, said) = validate(&objective(dir.path(), inline, ""));
     assert_eq!(code, Some(1), "{said}");
     assert!(said.contains("suite.tasks[0].env: 'FetchReach-v9' is not registered") && said.contains("FetchReach-v4"), "{said}");
