@@ -54,7 +54,11 @@ pub enum BenchCommand {
         /// Episodes per task for the overhead comparison.
         #[arg(long, default_value_t = 20)]
         episodes: u64,
-        #[arg(long, value_delimiter = ',', default_value = "reach,push,pick-place")]
+        /// The shipped suite whose environments are timed (quick, mw10, mt10, fetch).
+        #[arg(long, default_value = "quick")]
+        suite: String,
+        /// Tasks of the suite (default: all of them).
+        #[arg(long, value_delimiter = ',')]
         tasks: Vec<String>,
         /// Warm calls timed.
         #[arg(long, default_value_t = 500)]
@@ -107,7 +111,7 @@ pub fn run(cmd: BenchCommand) -> Result<i32> {
         BenchCommand::Resume { rounds, samples, json } => resume(&rounds, samples, json),
         BenchCommand::Invoke { calls, json } => invoke_overhead(calls, json),
         BenchCommand::Registry { tools, lookups, json } => registry_lookup(tools, lookups, json),
-        BenchCommand::Backend { episodes, tasks, calls, repeats, tools, json } => backend_bench(episodes, &tasks, calls, repeats.max(1), &tools, json),
+        BenchCommand::Backend { episodes, suite, tasks, calls, repeats, tools, json } => backend_bench(episodes, &suite, &tasks, calls, repeats.max(1), &tools, json),
         BenchCommand::Skills { runs, skills_wasm, skills, json } => skills_bench(runs, &skills_wasm, &skills, json),
         BenchCommand::Measure { objective, seeds, executors, repeats, partials, json } => measure_bench(&objective, seeds, &executors, repeats.max(1), partials.max(1), json),
     }
@@ -188,8 +192,11 @@ fn invoke_overhead(calls: usize, json: bool) -> Result<i32> {
     Ok(0)
 }
 
-fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, tools: &Path, json: bool) -> Result<i32> {
+fn backend_bench(episodes: u64, suite: &str, tasks: &[String], calls: usize, repeats: usize, tools: &Path, json: bool) -> Result<i32> {
     use agentic_backend::{self as backend, CallEnd, Worker, protocol::Outcome};
+    let spec = agentic_objective::suite::shipped(suite).with_context(|| format!("--suite: {suite:?} is not a shipped suite ({})", agentic_objective::suite::shipped_names().join(", ")))?;
+    let tasks: Vec<String> = if tasks.is_empty() { spec.task_names().into_iter().map(str::to_owned).collect() } else { tasks.to_vec() };
+    let tasks = tasks.as_slice();
     let registry = agentic_tools::registry::Registry::load(tools, None)?;
     let evaluator = registry.get("evaluator").context("no evaluator descriptor")?;
     let config = evaluator.worker_config().context("the evaluator is not a Python tool")?;
@@ -208,8 +215,14 @@ fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, 
     };
     let nothing = &mut |_: &backend::protocol::Progress| {};
     backend::shutdown();
-    let first =
-        backend::call(&config, "agentic_backend.suite:reset_for_bench", &serde_json::json!({ "task": tasks[0] }), dir.path(), timeout, &mut backend::Hooks { on_progress: nothing, stop: &|| false });
+    let first = backend::call(
+        &config,
+        "agentic_backend.suite:reset_for_bench",
+        &serde_json::json!({ "suite": spec.to_json(), "task": tasks[0] }),
+        dir.path(),
+        timeout,
+        &mut backend::Hooks { on_progress: nothing, stop: &|| false },
+    );
     answered(&first)?;
     let first_ms = first.elapsed.as_secs_f64() * 1e3;
     let mut warm = Vec::with_capacity(calls);
@@ -223,11 +236,12 @@ fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, 
     std::fs::write(&expert, br#"{"policy": "expert"}"#)?;
     let seeds: Vec<u64> = (0..episodes).collect();
     let set = agentic_measure::episode_set(tasks, &seeds);
-    let ctx = agentic_tools::invoke::CallContext::new("bench", dir.path());
+    let mut ctx = agentic_tools::invoke::CallContext::new("bench", dir.path());
+    ctx.suite = Some(spec.clone());
     agentic_measure::run_evaluator(evaluator, &expert, &dir.path().join("warmup"), &agentic_measure::episode_set(tasks, &[0]), &ctx)?;
     let venv_python = config.venv.as_ref().map(|v| v.join("bin/python")).context("the evaluator has no venv")?;
     let script = format!(
-        "import sys, time, json\nsys.path.insert(0, {path:?})\nfrom agentic_backend import suite\non = suite.of('quick')\nexperts = {{t: on.expert_act(t) for t in {tasks:?}}}\nfor t in {tasks:?}: on.reset(t, 0)\nstart = time.perf_counter()\nwins = 0\nfor t in {tasks:?}:\n    for s in range({episodes}):\n        wins += on.rollout(t, s, experts[t])['success']\nprint(json.dumps({{'seconds': time.perf_counter() - start, 'wins': wins}}))\n",
+        "import sys, time, json\nsys.path.insert(0, {path:?})\nfrom agentic_backend import suite\non = suite.of({suite:?})\nexperts = {{t: on.expert_act(t) for t in {tasks:?}}}\nfor t in {tasks:?}: on.reset(t, 0)\nstart = time.perf_counter()\nwins = 0\nfor t in {tasks:?}:\n    for s in range({episodes}):\n        wins += on.rollout(t, s, experts[t])['success']\nprint(json.dumps({{'seconds': time.perf_counter() - start, 'wins': wins}}))\n",
         path = config.python_path.display().to_string(),
     );
     // Interleaved repetitions, medians: this machine's noise is larger than the effect.
@@ -249,6 +263,7 @@ fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, 
     }
     let (host_s, plain_s) = (quantile(&mut host, 0.5), quantile(&mut plain, 0.5));
     let result = serde_json::json!({
+        "suite": suite,
         "worker_start_ms": { "p50": quantile(&mut starts, 0.5), "max": quantile(&mut starts, 1.0) },
         "first_call_with_imports_ms": first_ms,
         "warm_call_ms": { "p50": quantile(&mut warm, 0.5), "p99": quantile(&mut warm, 0.99) },
@@ -262,7 +277,7 @@ fn backend_bench(episodes: u64, tasks: &[String], calls: usize, repeats: usize, 
         println!("{result}");
     } else {
         println!(
-            "worker start p50 {:.1} ms; first call (imports MetaWorld, builds an env) {first_ms:.0} ms; warm call p50 {:.3} ms, p99 {:.3} ms\n{} episodes x {repeats} interleaved repeats, medians: host {:.4} s/episode, plain Python {:.4} s/episode, overhead {:+.1}%",
+            "suite {suite}: worker start p50 {:.1} ms; first call (imports the suite's packages, builds an env) {first_ms:.0} ms; warm call p50 {:.3} ms, p99 {:.3} ms\n{} episodes x {repeats} interleaved repeats, medians: host {:.4} s/episode, plain Python {:.4} s/episode, overhead {:+.1}%",
             result["worker_start_ms"]["p50"].as_f64().unwrap_or(f64::NAN),
             result["warm_call_ms"]["p50"].as_f64().unwrap_or(f64::NAN),
             result["warm_call_ms"]["p99"].as_f64().unwrap_or(f64::NAN),

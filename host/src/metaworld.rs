@@ -92,7 +92,17 @@ impl MetaWorldBackend {
         let runtime = Runtime::new(agentic_skills::runtime::user_cache_dir().as_deref()).map_err(|e| anyhow::anyhow!("starting the skill runtime: {e:#}"))?;
         let run_dir = ledger.run_dir().to_path_buf();
         agentic_backend::keep_warm(objective.executor.workers());
-        Ok(MetaWorldBackend { registry: Arc::new(registry), library, skills_root, runtime, ledger, run_dir, objective: objective.clone(), sizes: WorkSizes::of(&objective.work), cluster: Default::default() })
+        Ok(MetaWorldBackend {
+            registry: Arc::new(registry),
+            library,
+            skills_root,
+            runtime,
+            ledger,
+            run_dir,
+            objective: objective.clone(),
+            sizes: WorkSizes::of(&objective.work),
+            cluster: Default::default(),
+        })
     }
 
     /// What the backend needs before any run of `objective` exists: its tool descriptors (with
@@ -157,7 +167,8 @@ impl MetaWorldBackend {
         let agentic_backend::CallEnd::Answered(agentic_backend::protocol::Outcome::Ok(out)) = &f.end else {
             bail!("suite {}: checking its ids in {}'s venv failed: {:?}\n{}", suite.name, evaluator.name(), f.end, String::from_utf8_lossy(&f.stderr));
         };
-        let problems: Vec<String> = out.get("problems").and_then(Value::as_array).into_iter().flatten().map(|p| format!("  {}: {}", p["field"].as_str().unwrap_or("suite"), p["message"].as_str().unwrap_or(""))).collect();
+        let problems: Vec<String> =
+            out.get("problems").and_then(Value::as_array).into_iter().flatten().map(|p| format!("  {}: {}", p["field"].as_str().unwrap_or("suite"), p["message"].as_str().unwrap_or(""))).collect();
         if !problems.is_empty() {
             bail!("suite {} does not build in {}'s venv:\n{}", suite.name, evaluator.name(), problems.join("\n"));
         }

@@ -511,20 +511,24 @@ fn with_suite(value: &mut Value, base: &Path) -> Result<Option<(PathBuf, Vec<u8>
 }
 
 fn parse_document(path: &Path, bytes: &[u8]) -> Result<Value, ObjectiveError> {
-    let parse_error = |line: usize, column: usize, message: String| ObjectiveError::Parse { path: path.to_path_buf(), line, column, message };
+    parse_text(path, bytes).map_err(|(line, column, message)| ObjectiveError::Parse { path: path.to_path_buf(), line, column, message })
+}
+
+/// A hand-written document (an objective, a suite file) as JSON: TOML for `.toml`, else YAML
+/// (which JSON also is), each bounded before it is parsed; an error is (line, column, message).
+fn parse_text(path: &Path, bytes: &[u8]) -> Result<Value, (usize, usize, String)> {
     let text = std::str::from_utf8(bytes).map_err(|e| {
         let (line, column) = document::line_column(bytes, e.valid_up_to());
-        parse_error(line, column, "file is not UTF-8".into())
+        (line, column, "file is not UTF-8".to_string())
     })?;
-    let is_toml = path.extension().is_some_and(|e| e == "toml");
-    if is_toml {
-        document::check_bounds(text).map_err(|r| parse_error(r.line, r.column, r.message))?;
+    if path.extension().is_some_and(|e| e == "toml") {
+        document::check_bounds(text).map_err(|r| (r.line, r.column, r.message))?;
         toml::from_str::<Value>(text).map_err(|e| {
             let (line, column) = e.span().map_or((1, 1), |s| document::line_column(bytes, s.start));
-            parse_error(line, column, e.message().to_string())
+            (line, column, e.message().to_string())
         })
     } else {
-        document::parse_yaml(text).map_err(|r| parse_error(r.line, r.column, r.message))
+        document::parse_yaml(text).map_err(|r| (r.line, r.column, r.message))
     }
 }
 

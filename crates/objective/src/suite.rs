@@ -18,7 +18,6 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::{Problem, SeedPools};
-use agentic_core::document;
 
 /// The suite schema, shipped in the repository and compiled into the binary.
 pub const SCHEMA: &str = include_str!("../../../schemas/suite.schema.json");
@@ -209,26 +208,13 @@ pub fn resolve(given: &Value, base: &Path) -> Result<Resolved, Vec<Problem>> {
         Value::String(file) => {
             let path = crate::absolute_under(base, Path::new(file));
             let bytes = std::fs::read(&path).map_err(|e| vec![Problem::new("suite", format!("cannot read suite file {}: {e}", path.display()))])?;
-            let value = parse_file(&path, &bytes).map_err(|m| vec![Problem::new("suite", m)])?;
+            let value = crate::parse_text(&path, &bytes)
+                .map_err(|(line, column, message)| vec![Problem::new("suite", format!("cannot parse suite file {} at line {line}, column {column}: {message}", path.display()))])?;
             let suite = checked(&value, "suite")?;
             Ok(Resolved { suite, file: Some((path, bytes)) })
         }
         Value::Object(_) => Ok(Resolved { suite: checked(given, "suite")?, file: None }),
         _ => Err(vec![Problem::new("suite", "expected a shipped suite's name, a suite file's path, or an inline suite")]),
-    }
-}
-
-fn parse_file(path: &Path, bytes: &[u8]) -> Result<Value, String> {
-    let text = std::str::from_utf8(bytes).map_err(|_| format!("suite file {} is not UTF-8", path.display()))?;
-    let at = |line: usize, column: usize, message: &str| format!("cannot parse suite file {} at line {line}, column {column}: {message}", path.display());
-    if path.extension().is_some_and(|e| e == "toml") {
-        document::check_bounds(text).map_err(|r| at(r.line, r.column, &r.message))?;
-        toml::from_str::<Value>(text).map_err(|e| {
-            let (line, column) = e.span().map_or((1, 1), |s| document::line_column(bytes, s.start));
-            at(line, column, e.message())
-        })
-    } else {
-        document::parse_yaml(text).map_err(|r| at(r.line, r.column, &r.message))
     }
 }
 

@@ -278,3 +278,36 @@ fn the_executor_defaults_to_a_local_pool_and_is_checked() {
     let p = problems(&format!("{MINIMAL}executor: {{kind: slurm}}\n"));
     assert_eq!(p[0].field, "executor.kind", "{p:?}");
 }
+
+/// MINIMAL on the Python backend, with `suite` as given.
+fn python_on(suite: &str) -> String {
+    MINIMAL
+        .replace("suite: quick\n", &format!("suite: {suite}\nbackend: gymnasium\n"))
+        .replace("evaluator: {tool: scripted.evaluate}\nseeds: [0, 1, 2]\nepisodes: 3\n", "evaluator: {tool: evaluator}\nseeds: [0, 1, 2]\n")
+}
+
+#[test]
+fn a_declared_suite_fills_the_tasks_and_pools_it_declares_and_is_kept_with_the_objective() {
+    let inline = "{ name: mine, family: gymnasium, horizon: 20, fps: 10, seed_pools: { evaluation: { start: 0, count: 50 }, training: { start: 50, count: 50 } }, tasks: [{ name: a, env: CartPole-v1, instruction: balance }, { name: b, env: Acrobot-v1, instruction: swing }] }";
+    let o = yaml(&format!("{}episodes: 6\n", python_on(inline))).unwrap().objective;
+    assert_eq!((o.suite.as_str(), o.tasks.clone()), ("mine", vec!["a".to_string(), "b".to_string()]));
+    assert_eq!(o.seed_pools.training, SeedRange { start: 50, count: 50 });
+    assert_eq!(o.suite_spec().unwrap().horizon, 20);
+    assert!(serde_json::to_value(&o).unwrap().get("suite_spec").is_some(), "a declared suite is recorded with the run");
+    // A shipped one is looked up by name and not copied (runs bound before suites replay unchanged).
+    let o = yaml(&format!("{}episodes: 9\n", python_on("quick"))).unwrap().objective;
+    assert_eq!((o.tasks.len(), o.suite_spec().unwrap().name.as_str()), (3, "quick"));
+    assert!(serde_json::to_value(&o).unwrap().get("suite_spec").is_none());
+}
+
+#[test]
+fn a_suite_is_refused_where_it_does_not_fit() {
+    let p = problems(&format!("{}episodes: 3\ntasks: [a]\n", python_on("quick")));
+    assert!(p.iter().any(|p| p.field == "tasks[0]" && p.message.contains("not a task of suite quick")), "{p:?}");
+    let p = problems(&MINIMAL.replace("suite: quick", "suite: suites/fetch.toml"));
+    assert!(p.iter().any(|p| p.field == "suite" && p.message.contains("scripted backend takes a suite name")), "{p:?}");
+    let p = problems(&format!("{}episodes: 3\n", python_on("{ name: x }")));
+    assert!(p.iter().any(|p| p.field == "suite"), "{p:?}");
+    let p = problems(&format!("{}episodes: 3\nkinds: {{ trainr: x }}\n", python_on("quick")));
+    assert!(p.iter().any(|p| p.field.starts_with("kinds")), "{p:?}");
+}

@@ -336,10 +336,8 @@ fn parse_descriptor(file: &Path, text: &str) -> Result<Value, String> {
 /// extending descriptor's folder. One level: the base may not extend another.
 fn extended(file: &Path, mut value: Value) -> Result<Value, String> {
     let Some(base) = value.as_object_mut().and_then(|o| o.remove("extends")) else { return Ok(value) };
-    let name = base
-        .as_str()
-        .filter(|n| !n.is_empty() && !Path::new(n).is_absolute() && (n.ends_with(".toml") || n.ends_with(".json")))
-        .ok_or("expected the relative path of a .toml or .json descriptor")?;
+    let name =
+        base.as_str().filter(|n| !n.is_empty() && !Path::new(n).is_absolute() && (n.ends_with(".toml") || n.ends_with(".json"))).ok_or("expected the relative path of a .toml or .json descriptor")?;
     let path = file.parent().unwrap_or(Path::new(".")).join(name);
     let text = std::fs::read_to_string(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let mut merged = parse_descriptor(&path, &text).map_err(|e| format!("{name}: {e}"))?;

@@ -33,11 +33,16 @@ def save(arrays, config, store):
             member = io.BytesIO()
             np.lib.format.write_array(member, np.ascontiguousarray(items[name]), allow_pickle=False)
             z.writestr(zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0)), member.getvalue())
-    data = buf.getvalue()
+    return put(buf.getvalue(), store, ".npz")
+
+
+def put(data, store, suffix):
+    """Stores `data` as ``STORE/<sha256><suffix>`` (written once, fsynced, published with the
+    call's receipt); returns (path, digest). The same bytes always get the same name."""
     digest = "sha256:" + hashlib.sha256(data).hexdigest()
     store = Path(store)
     store.mkdir(parents=True, exist_ok=True)
-    final = store / f"{digest.removeprefix('sha256:')}.npz"
+    final = store / f"{digest.removeprefix('sha256:')}{suffix}"
     if not final.exists():
         fd, tmp = tempfile.mkstemp(prefix=".writing-", dir=store)
         with os.fdopen(fd, "wb") as f:

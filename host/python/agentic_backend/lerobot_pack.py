@@ -11,11 +11,12 @@ import hashlib
 import io
 import json
 import os
+import shutil
 import tempfile
 import zipfile
 from pathlib import Path
 
-from . import effects
+from . import checkpoint
 
 MANIFEST = "agentic.json"
 MODEL = "pretrained_model/"
@@ -29,19 +30,7 @@ def pack(folder, meta, store):
         z.writestr(zipfile.ZipInfo(MANIFEST, date_time=(1980, 1, 1, 0, 0, 0)), json.dumps(dict(meta, policy="lerobot"), sort_keys=True))
         for path in sorted(p for p in folder.rglob("*") if p.is_file()):
             z.writestr(zipfile.ZipInfo(MODEL + path.relative_to(folder).as_posix(), date_time=(1980, 1, 1, 0, 0, 0)), path.read_bytes())
-    data = buf.getvalue()
-    digest = "sha256:" + hashlib.sha256(data).hexdigest()
-    store = Path(store)
-    store.mkdir(parents=True, exist_ok=True)
-    final = store / f"{digest.removeprefix('sha256:')}.zip"
-    if not final.exists():
-        fd, tmp = tempfile.mkstemp(prefix=".writing-", dir=store)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        effects.publish(tmp, final)
-    return str(final), digest
+    return checkpoint.put(buf.getvalue(), store, ".zip")
 
 
 def manifest(path):
@@ -65,7 +54,8 @@ def folder_of(path):
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "agentic-robotics" / "lerobot" / digest
     if not (cache / "config.json").is_file():
-        tmp = Path(tempfile.mkdtemp(prefix=".unpacking-", dir=cache.parent if cache.parent.exists() else _mk(cache.parent)))
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".unpacking-", dir=cache.parent))
         with zipfile.ZipFile(path) as z:
             for name in z.namelist():
                 if name.startswith(MODEL) and ".." not in name:
@@ -75,10 +65,5 @@ def folder_of(path):
         try:
             os.rename(tmp, cache)
         except OSError:  # another process unpacked it first
-            pass
+            shutil.rmtree(tmp, ignore_errors=True)
     return cache
-
-
-def _mk(path):
-    path.mkdir(parents=True, exist_ok=True)
-    return path

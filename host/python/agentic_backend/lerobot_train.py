@@ -15,7 +15,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from . import dataset, effects, lerobot_pack, progress
+from . import checkpoint, dataset, effects, lerobot_pack, progress
 
 # A small ACT: 2 cores train it at about 0.1 s a step at batch 8 (the default is 50M parameters).
 SMALL_ACT = ["--policy.dim_model=128", "--policy.n_heads=4", "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2",
@@ -48,8 +48,7 @@ def main(args):
         folder = lerobot_pack.folder_of(resume)
         if folder is None:
             raise ValueError(f"resume: {resume} is not a LeRobot checkpoint (this trainer resumes only its own)")
-        meta = lerobot_pack.manifest(resume)
-        done, parent = int(meta.get("steps", 0)), meta.get("digest")
+        done, parent = int(lerobot_pack.manifest(resume).get("steps", 0)), checkpoint.file_digest(resume)
         argv.append(f"--policy.path={folder}")
     else:
         argv.append(f"--policy.type={kind}")

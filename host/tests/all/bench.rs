@@ -43,4 +43,6 @@ fn skills_and_backend_benchmarks_run_small() {
     }
     let backend = json(&["bench", "backend", "--episodes", "1", "--tasks", "reach", "--calls", "3", "--repeats", "1"]);
     assert!(backend.is_object(), "{backend}");
+    let fetch = json(&["bench", "backend", "--suite", "fetch", "--episodes", "1", "--calls", "3", "--repeats", "1"]);
+    assert_eq!((fetch["suite"].as_str(), fetch["episodes"].as_u64()), (Some("fetch"), Some(2)), "{fetch}");
 }

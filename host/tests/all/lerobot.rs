@@ -29,7 +29,8 @@ fn lerobot() -> Option<PathBuf> {
 fn record_and_compare(python: &Path, suite: Value, tasks: Value) -> String {
     let dir = tempfile::tempdir().unwrap();
     let args = json!({ "suite": suite, "tasks": tasks, "episodes": 2 });
-    let out = common::bin().args(["tools", "call", "recorder", "--tools", repo().join("tools").to_str().unwrap(), "--dir", dir.path().to_str().unwrap(), "--args", &args.to_string()]).output().unwrap();
+    let out =
+        common::bin().args(["tools", "call", "recorder", "--tools", repo().join("tools").to_str().unwrap(), "--dir", dir.path().to_str().unwrap(), "--args", &args.to_string()]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let e: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(e["exit_code"], 0, "{e}");
@@ -88,6 +89,23 @@ fn a_lerobot_campaign_trains_rolls_out_and_measures_act() {
     let measured = ledger.measurements().unwrap();
     assert!(measured.len() >= 2 && measured.iter().all(|m| m.episodes == 6), "{measured:?}");
     drop(ledger);
+    // The main venv (no torch) describes a packed checkpoint, as the backend does to find a
+    // champion's dataset: a resumed one names the checkpoint it started from.
+    let describe = |zip: &Path| {
+        let args = json!({ "op": "describe", "checkpoint": zip.file_name().unwrap().to_str().unwrap() });
+        let out = common::bin()
+            .args(["tools", "call", "calibrator", "--tools", repo().join("tools").to_str().unwrap(), "--dir", run.join("checkpoints").to_str().unwrap(), "--args", &args.to_string()])
+            .output()
+            .unwrap();
+        let e: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(e["exit_code"], 0, "{e}");
+        e["output"].clone()
+    };
+    let zips: Vec<PathBuf> = std::fs::read_dir(run.join("checkpoints")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "zip")).collect();
+    let described: Vec<Value> = zips.iter().map(|z| describe(z)).collect();
+    let baseline = described.iter().find(|d| d["steps"] == 60).unwrap_or_else(|| panic!("{described:?}"));
+    assert_eq!((baseline["policy"].as_str(), baseline["type"].as_str(), baseline["resumed_from"].clone()), (Some("lerobot"), Some("act"), Value::Null));
+    assert!(described.iter().any(|d| d["steps"] == 90 && d["resumed_from"] == baseline["digest"]), "a later round resumes the baseline: {described:?}");
     // Every candidate is a packed LeRobot checkpoint, and the numbers re-derive from them.
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
