@@ -18,10 +18,10 @@ target: 0.8
 evaluator:
   tool: evaluator
 
-# Seeds 0..49 are the 50 variations and the suite's whole evaluation pool: every candidate gets
-# one look, on all of them (a seed past 49 would replay a variation, and its episode, again).
-# To score a checkpoint under the protocol without a campaign:
+# Seeds 0..49 are the 50 variations and the suite's whole evaluation pool (deterministic
+# episodes: one look of them). This objective is for scoring a checkpoint under the protocol:
 #   agentic-robot measure CHECKPOINT --objective examples/mt10/objective.yaml
+# A campaign on it measures its baseline and stops: no fresh block is left for a challenger.
 seeds: { start: 0, count: 50 }
 episodes: 500
 
@@ -34,7 +34,7 @@ stagnation_rounds: 2
 explore_skills: [continue-training, collect-demos, dagger-relabel]
 
 budget:
-  max_rounds: 6
+  max_rounds: 1
   max_episodes: 20000
   max_wall_time_s: 14400
 

@@ -696,7 +696,8 @@ fn measure_bench(objective: &Path, seeds: Option<u64>, executors: &[String], rep
                 let scratch = dir.path().join(format!("direct-{rep}"));
                 std::fs::create_dir_all(&scratch)?;
                 std::fs::write(scratch.join("expert.json"), &expert)?;
-                let ctx = agentic_tools::invoke::CallContext::new("bench", &scratch);
+                let mut ctx = agentic_tools::invoke::CallContext::new("bench", &scratch);
+                ctx.suite = o.suite_spec();
                 let t = Instant::now();
                 let (evaluation, _) = agentic_measure::run_evaluator(evaluator, &scratch.join("expert.json"), &scratch.join("eval"), &episodes, &ctx)?;
                 direct.push(t.elapsed().as_secs_f64());

@@ -175,7 +175,11 @@ pub fn bound_objective(ledger: &Ledger) -> Result<Loaded> {
     let store = ArtifactStore::open(ledger.run_dir().join("artifacts"))?;
     let bytes =
         store.get(&header.objective_digest).with_context(|| format!("run {}: the objective bytes it is bound to ({}) are missing from its artifacts", header.run_id, header.objective_digest))?;
-    objective::parse(Path::new(&header.objective_path), &bytes).with_context(|| format!("parsing the objective run {} is bound to", header.run_id))
+    let recorded = ledger.first_event()?.and_then(|e| match e.kind {
+        agentic_ledger::EventKind::RunCreated { objective, .. } => Some(objective),
+        _ => None,
+    });
+    objective::parse_bound(Path::new(&header.objective_path), &bytes, recorded.as_ref()).with_context(|| format!("parsing the objective run {} is bound to", header.run_id))
 }
 
 /// Drives an open run with the autopilot, the objective's backend and its gate.

@@ -133,9 +133,10 @@ impl MetaWorldBackend {
                 None => bail!("executor.address: {address} does not resolve to an address"),
             }
         }
-        if let Evaluator::Tool { tool, .. } = &objective.evaluator {
-            let evaluator = registry.get(tool).expect("checked above");
-            Self::check_suite(objective, evaluator)?;
+        for (field, evaluator) in std::iter::once(("objective.evaluator", &objective.evaluator)).chain(objective.acceptance.as_ref().map(|a| ("objective.acceptance.evaluator", &a.evaluator))) {
+            if let Evaluator::Tool { tool, .. } = evaluator {
+                Self::check_suite(field, objective, registry.get(tool).expect("checked above"))?;
+            }
         }
         for (kind, tool) in &objective.kinds {
             match registry.get(tool) {
@@ -156,10 +157,16 @@ impl MetaWorldBackend {
     /// evaluator runs in (and the suite's `imports` import there), asked of a backend worker.
     /// Only an evaluator of this backend's package builds environments from the suite; another
     /// package's evaluator answers for its own.
-    fn check_suite(objective: &Objective, evaluator: &agentic_tools::registry::Tool) -> Result<()> {
+    fn check_suite(field: &str, objective: &Objective, evaluator: &agentic_tools::registry::Tool) -> Result<()> {
         let suite = objective.suite_spec().context("suite: the Python backend needs a declared or shipped suite")?;
         let ours = matches!(&evaluator.descriptor.invoke, agentic_tools::registry::Invoke::Python { python, .. } if python.starts_with("agentic_backend."));
         let Some(config) = evaluator.worker_config().filter(|_| ours) else { return Ok(()) };
+        // Without the argument the host fills, the evaluator would play the default suite.
+        let takes_suite =
+            evaluator.descriptor.args_schema.get("properties").and_then(Value::as_object).is_some_and(|p| p.values().any(|a| a.get(agentic_tools::suite_arg::KEYWORD) == Some(&Value::Bool(true))));
+        if !takes_suite {
+            bail!("{field}: {} takes no suite argument (\"{}\": true in its args_schema), so it would not play suite {}", evaluator.name(), agentic_tools::suite_arg::KEYWORD, suite.name);
+        }
         let scratch = tempfile::tempdir()?;
         let nothing = &mut |_: &agentic_backend::protocol::Progress| {};
         let hooks = &mut agentic_backend::Hooks { on_progress: nothing, stop: &|| false };

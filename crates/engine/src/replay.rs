@@ -63,7 +63,11 @@ impl Snapshot {
 fn bound_objective(ledger: &Ledger) -> Option<Value> {
     let header = ledger.header().ok()?;
     let bytes = agentic_core::artifacts::ArtifactStore::open(ledger.run_dir().join("artifacts")).ok()?.get(&header.objective_digest).ok()?;
-    let loaded = agentic_objective::parse(std::path::Path::new(&header.objective_path), &bytes).ok()?;
+    let recorded = ledger.first_event().ok()?.and_then(|e| match e.kind {
+        EventKind::RunCreated { objective, .. } => Some(objective),
+        _ => None,
+    });
+    let loaded = agentic_objective::parse_bound(std::path::Path::new(&header.objective_path), &bytes, recorded.as_ref()).ok()?;
     serde_json::to_value(loaded.objective).ok()
 }
 

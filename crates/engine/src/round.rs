@@ -213,11 +213,14 @@ impl<'a> Engine<'a> {
             Ok(bytes) => String::from(digest::sha256(&bytes)),
             Err(e) => format!("unreadable ({e})"),
         };
-        // A suite file is part of the objective: its bytes must still be the ones loaded.
-        let suite_edit = self.objective.suite_file.as_ref().and_then(|(file, held)| match std::fs::read(file) {
-            Ok(bytes) if digest::sha256(&bytes) == *held => None,
-            Ok(bytes) => Some(format!("suite file {} now hashes to {}, loaded as {held}", file.display(), digest::sha256(&bytes))),
-            Err(e) => Some(format!("suite file {} unreadable ({e})", file.display())),
+        // A suite file is part of the objective: it must still declare the suite the run bound.
+        let suite_edit = self.objective.suite_file.as_ref().and_then(|file| {
+            let now = agentic_objective::suite::resolve(&Value::String(file.to_string_lossy().into_owned()), std::path::Path::new("/"));
+            match now {
+                Ok(r) if Some(&r.suite) == self.objective.objective.suite_spec.as_ref() => None,
+                Ok(_) => Some(format!("suite file {} declares another suite than the run bound", file.display())),
+                Err(p) => Some(format!("suite file {} no longer reads ({})", file.display(), p.first().map_or_else(String::new, ToString::to_string))),
+            }
         });
         let held = &self.objective.digest;
         if found == state.objective_digest && *held == state.objective_digest && suite_edit.is_none() {

@@ -603,6 +603,14 @@ impl Ledger {
         self.all(EVENTS)
     }
 
+    /// The first event: a run's `run_created`, with the objective it bound.
+    pub fn first_event(&self) -> Result<Option<Event>> {
+        self.read(|r| {
+            let t = r.open_table(EVENTS).map_err(LedgerError::storage)?;
+            t.first().map_err(LedgerError::storage)?.map(|(_, v)| decode(v.value())).transpose()
+        })
+    }
+
     /// Number of events.
     pub fn event_count(&self) -> Result<u64> {
         self.read(|r| r.open_table(EVENTS).map_err(LedgerError::storage)?.len().map_err(LedgerError::storage))

@@ -37,9 +37,9 @@ pub struct Objective {
     pub run_dir: PathBuf,
     /// The suite's name (tool quality and the notebook are keyed by it).
     pub suite: String,
-    /// The suite a file or the objective itself declared (a shipped suite is looked up by name
-    /// instead, so a run bound before suites were declared replays unchanged). Recorded with
-    /// the run, so a suite file edited after the run bound it is refused on resume.
+    /// The Python backend's suite, whole, as the run records it in `run_created`: a later
+    /// release's shipped suite or an edited suite file never changes a run's episodes. (A run
+    /// recorded before suites were declared has none and keeps its shipped suite by name.)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub suite_spec: Option<suite::Suite>,
     #[serde(default)]
@@ -437,9 +437,9 @@ pub struct Loaded {
     pub path: PathBuf,
     /// The run directory, resolved against the objective file's folder.
     pub run_dir: PathBuf,
-    /// The suite file the objective names, and the sha256 of its bytes when loaded: the engine
-    /// re-hashes it with the objective before each generation's decisions.
-    pub suite_file: Option<(PathBuf, Sha256Hex)>,
+    /// The suite file the objective names: before each generation's decisions the engine
+    /// resolves it again and refuses to go on unless it still declares the run's suite.
+    pub suite_file: Option<PathBuf>,
 }
 
 /// The example objective in the format `path`'s extension selects: the commented YAML, or the
@@ -464,10 +464,19 @@ pub fn load(path: &Path) -> Result<Loaded, ObjectiveError> {
 /// Parses and checks objective bytes; `path` picks the format (`.toml` is TOML, anything else
 /// YAML, which JSON also is) and anchors relative paths.
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<Loaded, ObjectiveError> {
+    parse_bound(path, bytes, None)
+}
+
+/// [`parse`] for the objective bytes a run bound, with `recorded`: the objective as its
+/// `run_created` event recorded it. The run's suite is the recorded one, so a run replays,
+/// verifies and exports without its suite file (the engine still compares that file with it
+/// before driving the run on); a run recorded before suites were declared keeps its suite by
+/// name.
+pub fn parse_bound(path: &Path, bytes: &[u8], recorded: Option<&Value>) -> Result<Loaded, ObjectiveError> {
     let mut value = parse_document(path, bytes)?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut problems = schema_problems(&value);
-    let suite_file = match with_suite(&mut value, &base) {
+    let suite_file = match with_suite(&mut value, &base, recorded) {
         Ok(file) => file,
         Err(p) => {
             problems.extend(p);
@@ -480,14 +489,15 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Loaded, ObjectiveError> {
     }
     let objective: Objective = serde_json::from_value(value).map_err(|e| ObjectiveError::Invalid { path: path.to_path_buf(), problems: vec![Problem::new("(root)", e.to_string())] })?;
     let run_dir = absolute_under(&base, &objective.run_dir);
-    let suite_file = suite_file.map(|(p, b)| (p, digest::sha256(&b)));
     Ok(Loaded { objective, digest: digest::sha256(bytes), path: path.to_path_buf(), run_dir, suite_file })
 }
 
-/// Resolves the Python backend's suite in place: `suite` becomes its name, a declared suite is
-/// kept as `suite_spec`, and the suite's tasks and seed pools fill the objective's where it
-/// gives none (so every later check sees what the run will use). Returns the suite file read.
-fn with_suite(value: &mut Value, base: &Path) -> Result<Option<(PathBuf, Vec<u8>)>, Vec<Problem>> {
+/// Resolves the Python backend's suite in place: `suite` becomes its name, the suite is kept as
+/// `suite_spec` (the run records it), and the suite's tasks and seed pools fill the objective's
+/// where it gives none, pool by pool (so every later check sees what the run will use). With
+/// `recorded` (a run's), the recorded suite stands in for a suite file. Returns the suite file
+/// the objective names.
+fn with_suite(value: &mut Value, base: &Path, recorded: Option<&Value>) -> Result<Option<PathBuf>, Vec<Problem>> {
     let python = value.get("backend").and_then(Value::as_str).is_some_and(|b| b != "scripted");
     let Some(given) = value.get("suite").cloned() else { return Ok(None) };
     if !python {
@@ -496,18 +506,28 @@ fn with_suite(value: &mut Value, base: &Path) -> Result<Option<(PathBuf, Vec<u8>
             _ => Err(vec![Problem::new("suite", "the scripted backend takes a suite name as a label ([A-Za-z0-9_.-], at most 64 characters); declared suites are for the Python backend")]),
         };
     }
-    let resolved = suite::resolve(&given, base)?;
-    let spec = &resolved.suite;
+    let file = given.as_str().filter(|g| suite::is_path(g)).map(|g| absolute_under(base, Path::new(g)));
+    let (spec, record) = match recorded {
+        Some(r) => match r.get("suite_spec") {
+            Some(spec) => (suite::checked(spec, "suite")?, true),
+            // Bound before suites were declared: the shipped suite of that name, unrecorded.
+            None => (suite::resolve(&given, base)?.suite, false),
+        },
+        None => (suite::resolve(&given, base)?.suite, true),
+    };
     let Value::Object(o) = value else { return Ok(None) };
     o.insert("suite".into(), Value::String(spec.name.clone()));
-    if !given.is_string() || resolved.file.is_some() {
+    if record {
         o.insert("suite_spec".into(), spec.to_json());
     }
     o.entry("tasks").or_insert_with(|| spec.task_names().into());
     if let Some(pools) = &spec.seed_pools {
-        o.entry("seed_pools").or_insert_with(|| serde_json::to_value(pools).expect("pools serialise"));
+        let Value::Object(given) = o.entry("seed_pools").or_insert_with(|| Value::Object(Default::default())) else { return Ok(file) };
+        for (name, pool) in [("evaluation", pools.evaluation), ("training", pools.training)] {
+            given.entry(name).or_insert_with(|| serde_json::to_value(pool).expect("a pool serialises"));
+        }
     }
-    Ok(resolved.file)
+    Ok(file)
 }
 
 fn parse_document(path: &Path, bytes: &[u8]) -> Result<Value, ObjectiveError> {
@@ -603,6 +623,9 @@ fn semantic_problems(value: &Value, base: &Path) -> Vec<Problem> {
         }
     }
 
+    if backend == "scripted" && value.get("kinds").and_then(Value::as_object).is_some_and(|k| !k.is_empty()) {
+        problems.push(Problem::new("kinds", "chooses the tools skills reach on the Python backend; the scripted backend runs no registry tools"));
+    }
     // Every skill starts a run as a candidate, so with none listed for exploration no round
     // after the baseline could ever run (each would need a person).
     if value.get("explore_skills").and_then(Value::as_array).is_none_or(Vec::is_empty) {

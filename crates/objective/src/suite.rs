@@ -7,8 +7,8 @@
 //! caller gave, so every tool of a run plays the same episodes.
 //!
 //! An objective's `suite` is the name of a shipped suite (`suites/*.toml`, compiled in), a path
-//! to a suite file (`.toml`, `.yaml`, `.json`), or the suite itself inline. A suite file's bytes
-//! are part of the objective's digest, so editing it between phases is an edit of the objective.
+//! to a suite file (`.toml`, `.yaml`, `.json`), or the suite itself inline. Whichever it is, the
+//! run records the whole suite when it is created; editing a suite file afterwards stops the run.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -131,7 +131,8 @@ pub enum SuccessWhen {
 pub enum Variations {
     /// The episode seed draws the variation from the environment's own distribution.
     Seeded,
-    /// The benchmark's published variations (`MT10(seed=0)`'s 50 per task; seed s plays s mod 50).
+    /// MT10's published variations (`MT10(seed=0)`'s 50 per task): seed s < 50 plays variation s, any
+    /// other seed a fresh one from the environment's own distribution.
     Benchmark,
 }
 
@@ -185,16 +186,15 @@ pub fn shipped_names() -> Vec<&'static str> {
     SHIPPED.iter().map(|(n, _)| *n).collect()
 }
 
-/// What an objective's `suite` field resolved to: the suite, and the file it came from (whose
-/// bytes join the objective's digest).
+/// What an objective's `suite` field resolved to: the suite, and the file it came from.
 #[derive(Debug, Clone)]
 pub struct Resolved {
     pub suite: Suite,
-    pub file: Option<(PathBuf, Vec<u8>)>,
+    pub file: Option<PathBuf>,
 }
 
 /// Whether `given` names a file rather than a shipped suite.
-fn is_path(given: &str) -> bool {
+pub fn is_path(given: &str) -> bool {
     given.contains('/') || [".toml", ".yaml", ".yml", ".json"].iter().any(|e| given.ends_with(e))
 }
 
@@ -211,7 +211,7 @@ pub fn resolve(given: &Value, base: &Path) -> Result<Resolved, Vec<Problem>> {
             let value = crate::parse_text(&path, &bytes)
                 .map_err(|(line, column, message)| vec![Problem::new("suite", format!("cannot parse suite file {} at line {line}, column {column}: {message}", path.display()))])?;
             let suite = checked(&value, "suite")?;
-            Ok(Resolved { suite, file: Some((path, bytes)) })
+            Ok(Resolved { suite, file: Some(path) })
         }
         Value::Object(_) => Ok(Resolved { suite: checked(given, "suite")?, file: None }),
         _ => Err(vec![Problem::new("suite", "expected a shipped suite's name, a suite file's path, or an inline suite")]),
@@ -237,10 +237,15 @@ pub fn checked(value: &Value, field: &str) -> Result<Suite, Vec<Problem>> {
         return Err(problems);
     }
     let suite: Suite = serde_json::from_value(value.clone()).map_err(|e| vec![Problem::new(field, e.to_string())])?;
-    let mut seen = BTreeSet::new();
+    let (mut names, mut instructions) = (BTreeSet::new(), BTreeSet::new());
     for (i, t) in suite.tasks.iter().enumerate() {
-        if !seen.insert(t.name.as_str()) {
+        if !names.insert(t.name.as_str()) {
             problems.push(Problem::new(format!("{field}.tasks[{i}].name"), format!("{:?} names two tasks; task names are unique", t.name)));
+        }
+        // Datasets key tasks by their instruction (LeRobot's task string): two tasks with one
+        // instruction would read back as one.
+        if !instructions.insert(t.instruction.as_str()) {
+            problems.push(Problem::new(format!("{field}.tasks[{i}].instruction"), format!("{:?} is another task's instruction; each task's is its own", t.instruction)));
         }
     }
     let family = |what: &str, f: Family| Problem::new(format!("{field}.{what}"), format!("applies to the {} family only", if f == Family::Metaworld { "metaworld" } else { "gymnasium" }));
@@ -299,11 +304,11 @@ mod tests {
         let fields: Vec<&str> = problems.iter().map(|p| p.field.as_str()).collect();
         assert!(fields.contains(&"suite.horizon") && fields.contains(&"suite.tasks[0]"), "{problems:?}");
         let mut twice = inline();
-        twice["tasks"] = json!([{ "name": "a", "env": "X-v0", "instruction": "i" }, { "name": "a", "env": "Y-v0", "instruction": "i" }]);
+        twice["tasks"] = json!([{ "name": "a", "env": "X-v0", "instruction": "i" }, { "name": "a", "env": "Y-v0", "instruction": "j" }, { "name": "b", "env": "Y-v0", "instruction": "i" }]);
         twice["variations"] = json!("seeded");
         twice["observation"] = json!("pixels");
         let fields: Vec<String> = resolve(&twice, Path::new(".")).unwrap_err().into_iter().map(|p| p.field).collect();
-        assert_eq!(fields, ["suite.tasks[1].name", "suite.variations", "suite.camera"]);
+        assert_eq!(fields, ["suite.tasks[1].name", "suite.tasks[2].instruction", "suite.variations", "suite.camera"]);
     }
 
     #[test]
@@ -312,7 +317,7 @@ mod tests {
         std::fs::write(dir.path().join("mine.yaml"), serde_json::to_string(&inline()).unwrap()).unwrap();
         let r = resolve(&json!("mine.yaml"), dir.path()).unwrap();
         assert_eq!(r.suite.name, "mine");
-        assert!(r.file.as_ref().is_some_and(|(p, b)| p.ends_with("mine.yaml") && !b.is_empty()));
+        assert!(r.file.as_ref().is_some_and(|p| p.ends_with("mine.yaml")));
         let missing = resolve(&json!("./gone.toml"), dir.path()).unwrap_err();
         assert!(missing[0].message.contains("cannot read suite file"), "{missing:?}");
         std::fs::write(dir.path().join("bad.toml"), "name = = 1").unwrap();

@@ -294,10 +294,23 @@ fn a_declared_suite_fills_the_tasks_and_pools_it_declares_and_is_kept_with_the_o
     assert_eq!(o.seed_pools.training, SeedRange { start: 50, count: 50 });
     assert_eq!(o.suite_spec().unwrap().horizon, 20);
     assert!(serde_json::to_value(&o).unwrap().get("suite_spec").is_some(), "a declared suite is recorded with the run");
-    // A shipped one is looked up by name and not copied (runs bound before suites replay unchanged).
-    let o = yaml(&format!("{}episodes: 9\n", python_on("quick"))).unwrap().objective;
-    assert_eq!((o.tasks.len(), o.suite_spec().unwrap().name.as_str()), (3, "quick"));
-    assert!(serde_json::to_value(&o).unwrap().get("suite_spec").is_none());
+    // A shipped one is recorded whole too: a later release's edit of it never reaches the run.
+    let text = format!("{}episodes: 9\n", python_on("quick"));
+    let o = yaml(&text).unwrap().objective;
+    assert_eq!((o.tasks.len(), o.suite_spec.as_ref().unwrap().name.as_str()), (3, "quick"));
+    // A run recorded before suites were declared keeps its shipped suite by name, unrecorded, so
+    // it replays against what it recorded.
+    let mut old = serde_json::to_value(&o).unwrap();
+    old.as_object_mut().unwrap().remove("suite_spec");
+    let bound = parse_bound(Path::new("/objectives/o.yaml"), text.as_bytes(), Some(&old)).unwrap().objective;
+    assert_eq!((bound.suite_spec.is_none(), bound.suite_spec().unwrap().horizon), (true, 150));
+    // A run's recorded suite stands in for its suite file (gone here), whatever it says now.
+    let dir = tempfile::tempdir().unwrap();
+    let mut recorded = serde_json::to_value(&o).unwrap();
+    recorded["suite_spec"]["horizon"] = serde_json::json!(77);
+    let text = format!("{}episodes: 9\n", python_on("./quick.toml"));
+    let bound = parse_bound(&dir.path().join("o.yaml"), text.as_bytes(), Some(&recorded)).unwrap();
+    assert_eq!((bound.objective.suite_spec.unwrap().horizon, bound.suite_file), (77, Some(dir.path().join("quick.toml"))));
 }
 
 #[test]
@@ -310,4 +323,9 @@ fn a_suite_is_refused_where_it_does_not_fit() {
     assert!(p.iter().any(|p| p.field == "suite"), "{p:?}");
     let p = problems(&format!("{}episodes: 3\nkinds: {{ trainr: x }}\n", python_on("quick")));
     assert!(p.iter().any(|p| p.field.starts_with("kinds")), "{p:?}");
+    let p = problems(&format!("{MINIMAL}kinds: {{ trainer: t }}\n"));
+    assert!(p.iter().any(|p| p.field == "kinds" && p.message.contains("scripted backend")), "{p:?}");
+    // Seed pools come from the suite pool by pool: mt10's evaluation pool stays its 50 seeds.
+    let o = yaml(&format!("{}episodes: 30\nseed_pools: {{ training: {{ start: 200000, count: 10 }} }}\n", python_on("mt10"))).unwrap().objective;
+    assert_eq!((o.seed_pools.evaluation, o.seed_pools.training.start), (SeedRange { start: 0, count: 50 }, 200000));
 }

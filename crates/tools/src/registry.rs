@@ -363,7 +363,11 @@ fn admit(file: &Path, allowlist: Option<&[String]>) -> Result<Tool, Vec<Rejectio
     let bytes = std::fs::read(file).map_err(|e| vec![reject("(file)", format!("cannot read: {e}"))])?;
     let text = std::str::from_utf8(&bytes).map_err(|_| vec![reject("(file)", "not UTF-8".into())])?;
     let value = parse_descriptor(file, text).map_err(|why| vec![reject("(file)", why)])?;
+    // An extending descriptor is pinned by what it says after the merge, so an edit of its base
+    // is an edit of it too (verify compares this digest); a plain one by its exact bytes.
+    let extends = value.get("extends").is_some();
     let value = extended(file, value).map_err(|why| vec![reject("extends", why)])?;
+    let pinned = if extends { digest::canonical_sha256(&value) } else { digest::sha256(&bytes) };
     let mut problems: Vec<Rejection> = schema().iter_errors(&value).map(|e| reject(&field_path(e.instance_path().as_str()), e.to_string())).collect();
     if !problems.is_empty() {
         return Err(problems);
@@ -408,7 +412,7 @@ fn admit(file: &Path, allowlist: Option<&[String]>) -> Result<Tool, Vec<Rejectio
         let base = file.parent().unwrap_or(Path::new("."));
         Ok(Tool {
             artifact_path: d.artifact.as_ref().map(|a| preflight::normalize(&base.join(a))),
-            descriptor_digest: digest::sha256(&bytes),
+            descriptor_digest: pinned,
             args_validator: args_validator.expect("no problems means it compiled"),
             output_validator,
             file: file.to_path_buf(),

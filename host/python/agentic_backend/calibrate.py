@@ -45,7 +45,7 @@ def main(args):
     for task in tasks:
         env, _ = on.reset(task, 0)
         low, high = env.action_space.low, env.action_space.high
-        actions = np.array([act_for(task)(on.state(on.reset(task, s)[1])) for s in range(samples)])
+        actions = np.array([on.act(act_for(task), on.reset(task, s)[1]) for s in range(samples)])
         outside = int(np.sum((actions < low) | (actions > high)))
         saturated = float(np.mean(np.abs(actions) > 0.99 * np.maximum(np.abs(low), np.abs(high))))
         ok = ok and outside == 0

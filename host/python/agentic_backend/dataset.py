@@ -248,8 +248,9 @@ def read(path, suite=None):
     data = pq.read_table(root / DATA)
     eps = pq.read_table(root / EPISODES).to_pylist()
     obs, act = _matrix(data, "observation.state"), _matrix(data, "action")
-    column = lambda name, default: data.column(name).to_numpy(zero_copy_only=False) if name in data.column_names else np.full(len(obs), default)  # noqa: E731
-    reward, success, seeds = column("next.reward", 0.0), column("next.success", False), column("episode_seed", -1)
+    column = lambda name: data.column(name).to_numpy(zero_copy_only=False) if name in data.column_names else None  # noqa: E731
+    reward, success, seeds = column("next.reward"), column("next.success"), column("episode_seed")
+    final = suite is not None and suite.success_final
     image = next((c for c in data.column_names if c.startswith("observation.images.")), None)
     by_instruction = {suite.instruction(t): t for t in suite.tasks} if suite else {}
     out = []
@@ -257,10 +258,15 @@ def read(path, suite=None):
         a, b = e["dataset_from_index"], e["dataset_to_index"]
         task = by_instruction.get(e["tasks"][0], e["tasks"][0])
         # A dataset LeRobot edited keeps the per-frame seed and success, not our episode columns.
+        if "seed" not in e and seeds is None:
+            raise ValueError(f"dataset: {root} records no episode seed (no `seed` episode column, no per-frame `episode_seed`)")
         seed = e["seed"] if "seed" in e else int(seeds[a])
-        ok = e["success"] if "success" in e else bool(success[a:b].any())
+        ok = e["success"] if "success" in e else bool(success[b - 1] if final else success[a:b].any())
+        # A dataset written before the per-frame fields has none: the writer then fills them
+        # from the episode's success rather than reading failures into it.
         ep = {"task": task, "seed": seed, "success": ok, "observations": list(obs[a:b]), "actions": list(act[a:b]),
-              "rewards": reward[a:b].astype(float).tolist(), "successes": success[a:b].astype(bool).tolist()}
+              "rewards": None if reward is None else reward[a:b].astype(float).tolist(),
+              "successes": None if success is None else success[a:b].astype(bool).tolist()}
         if image:
             ep["images"] = [_unpng(v["bytes"]) for v in data.column(image)[a:b].to_pylist()]
         out.append(ep)

@@ -4,7 +4,8 @@
 timestamps, no compression) named by its sha256, with ``agentic.json`` beside the folder: the
 policy type, the steps, the dataset it was trained on and the checkpoint it resumed from (what
 ``calibrator describe`` reports for our own checkpoints). ``folder_of`` unpacks one, once per
-digest, into the user cache, and loading it needs the optional LeRobot venv.
+digest (the cache is named by the sha256 of the bytes it came from), into the user cache, and
+loading it needs the optional LeRobot venv.
 """
 
 import hashlib
@@ -14,7 +15,7 @@ import os
 import shutil
 import tempfile
 import zipfile
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from . import checkpoint
 
@@ -56,14 +57,22 @@ def folder_of(path):
     if not (cache / "config.json").is_file():
         cache.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=".unpacking-", dir=cache.parent))
-        with zipfile.ZipFile(path) as z:
-            for name in z.namelist():
-                if name.startswith(MODEL) and ".." not in name:
-                    out = tmp / name.removeprefix(MODEL)
+        try:
+            with zipfile.ZipFile(path) as z:
+                for name in z.namelist():
+                    if not name.startswith(MODEL) or name.endswith("/"):
+                        continue
+                    rel = PurePosixPath(name.removeprefix(MODEL))
+                    # A member is a plain relative path inside the folder, or the file is refused.
+                    if rel.is_absolute() or not rel.parts or any(p in ("", ".", "..") for p in rel.parts):
+                        raise ValueError(f"checkpoint: {path} holds a member outside its model folder: {name!r}")
+                    out = tmp.joinpath(*rel.parts)
                     out.parent.mkdir(parents=True, exist_ok=True)
                     out.write_bytes(z.read(name))
-        try:
             os.rename(tmp, cache)
-        except OSError:  # another process unpacked it first
-            shutil.rmtree(tmp, ignore_errors=True)
+        except OSError:
+            if not (cache / "config.json").is_file():
+                raise
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)  # gone after the rename; a leftover otherwise
     return cache

@@ -48,7 +48,8 @@ def main(args):
         folder = lerobot_pack.folder_of(resume)
         if folder is None:
             raise ValueError(f"resume: {resume} is not a LeRobot checkpoint (this trainer resumes only its own)")
-        done, parent = int(lerobot_pack.manifest(resume).get("steps", 0)), checkpoint.file_digest(resume)
+        started = lerobot_pack.manifest(resume)
+        done, parent, kind = int(started.get("steps", 0)), checkpoint.file_digest(resume), started.get("type", kind)
         argv.append(f"--policy.path={folder}")
     else:
         argv.append(f"--policy.type={kind}")

@@ -66,8 +66,8 @@ class LeRobotPolicy:
 
 
 def device():
-    """Where a LeRobot policy runs: `AGENTIC_DEVICE` (a tool's declared device), else a GPU
-    when torch sees one, else the CPU."""
+    """Where a LeRobot policy runs: `AGENTIC_DEVICE` when the environment sets it (cpu, cuda),
+    else a GPU when torch sees one, else the CPU."""
     import os
 
     import torch
@@ -81,8 +81,6 @@ def device():
 def load(path, on):
     """A function task -> (state -> action) for the checkpoint at `path` on suite `on`: our
     `.npz`, the expert marker, a LeRobot checkpoint folder, or one packed by lerobot_train."""
-    from pathlib import Path
-
     from . import lerobot_pack
 
     folder = lerobot_pack.folder_of(path)
@@ -116,7 +114,10 @@ def main(args):
         obs = np.asarray(args["observation"], dtype=np.float32)
         if obs.shape != (on.state_dim(),):
             raise ValueError(f"observation: expected {on.state_dim()} numbers (suite {on.name}'s state), got shape {list(obs.shape)}")
-        return {"action": np.asarray(act_for(on.check_task(args["task"]))(obs)).tolist()}
+        act = act_for(on.check_task(args["task"]))
+        if isinstance(act, suite.Raw) and on.family != "metaworld":
+            raise ValueError(f"checkpoint: the expert marker's demonstrators read {on.name}'s raw observation, and `act` takes a state vector; roll them out instead")
+        return {"action": np.asarray(act(obs)).tolist()}
     if op != "rollout":
         raise ValueError(f"op: unknown operation {op!r}; expected act or rollout")
     tasks = [on.check_task(t) for t in args["tasks"]]

@@ -10,7 +10,8 @@ same pair gives the same initial state in every process, so evaluations are pair
   one policy sees one layout across the suite's tasks.
 - ``metaworld`` family: MetaWorld v3's classes. ``variations: seeded`` draws the variation from
   the environment's own distribution under the episode seed (MT1 ignores ``reset(seed=...)``);
-  ``benchmark`` plays ``MT10(seed=0)``'s published variation ``seed mod 50``.
+  ``benchmark`` plays ``MT10(seed=0)``'s published variation ``seed`` for seeds 0..49 (the
+  suite's evaluation pool) and a fresh seeded variation for any other seed.
 
 Success is ``info[success.key]`` truthy at any step, or at the last (``success.when``).
 """
@@ -92,7 +93,8 @@ def check(args):
     if spec["family"] == "metaworld":
         import metaworld
 
-        known = set(metaworld.ALL_V3_ENVIRONMENTS)
+        # The published variations are MT10's: only its ten environments have them.
+        known = set(_mt10().train_classes) if spec.get("variations") == "benchmark" else set(metaworld.ALL_V3_ENVIRONMENTS)
     else:
         import gymnasium as gym
 
@@ -186,7 +188,12 @@ class Suite:
         if self.family == "metaworld":
             variations = getattr(env, "_variations", None)
             if variations is not None:
-                env.set_task(variations[int(seed) % len(variations)])
+                # The benchmark's variation `seed` for seeds 0..49; any other seed (the training
+                # pool's) draws a fresh one, so no demonstration replays an evaluation episode.
+                benchmark = int(seed) < len(variations)
+                env.set_task(variations[int(seed)] if benchmark else variations[0])
+                env._freeze_rand_vec = benchmark
+                env.seeded_rand_vec = not benchmark
             env.seed(int(seed))
             obs, _ = env.reset()
         else:
@@ -270,7 +277,11 @@ class Suite:
 
     def expert_act(self, task):
         """The task's demonstrator as a rollout policy (it reads the raw observation)."""
-        return Raw(self.expert(task).get_action)
+        return Raw(self.expert(task))
+
+    def act(self, act, obs, state=None):
+        """`act`'s action for a raw observation: a :class:`Raw` act reads it, any other the state."""
+        return act(obs) if isinstance(act, Raw) else act(self.state(obs) if state is None else state)
 
     def rollout(self, task, seed, act, label=None):
         """Runs one episode with `act(state) -> action` (a :class:`Raw` act gets the raw
@@ -290,7 +301,7 @@ class Suite:
             state = self.state(obs)
             if self.images:
                 images.append(self.render(env))
-            action = np.clip(np.asarray(act(obs) if isinstance(act, Raw) else act(state), dtype=np.float64), low, high)
+            action = np.clip(np.asarray(self.act(act, obs, state), dtype=np.float64), low, high)
             states.append(state)
             actions.append(np.clip(label.get_action(obs), low, high).astype(np.float32) if label else action.astype(np.float32))
             obs, reward, terminated, truncated, info = env.step(action)
@@ -309,13 +320,18 @@ class Suite:
 
 
 class Raw:
-    """A policy that acts on the raw observation (scripted experts read dict keys)."""
+    """A demonstrator as a policy that acts on the raw observation (scripted experts read dict
+    keys); it is reset with each episode when it keeps state."""
 
-    def __init__(self, act):
-        self.act = act
+    def __init__(self, expert):
+        self.expert = expert
+
+    def reset(self):
+        if hasattr(self.expert, "reset"):
+            self.expert.reset()
 
     def __call__(self, obs):
-        return self.act(obs)
+        return self.expert.get_action(obs)
 
 
 class _OnState:
@@ -323,6 +339,10 @@ class _OnState:
 
     def __init__(self, suite, act):
         self.suite, self.act = suite, act
+
+    def reset(self):
+        if hasattr(self.act, "reset"):
+            self.act.reset()  # a chunking policy starts each demonstration fresh
 
     def get_action(self, obs):
         return self.act(self.suite.state(obs))

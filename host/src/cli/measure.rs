@@ -52,6 +52,7 @@ pub fn measure(args: &MeasureArgs) -> Result<i32> {
     let episodes = episode_set(&o.tasks, &o.seeds.to_vec());
     let mut ctx = CallContext::new("host", dir);
     ctx.allowlist = Some(o.allowed_executables.clone());
+    ctx.suite = o.suite_spec(); // the objective's episodes, as the MEASURE phase plays them
     let (evaluation, envelope) = run_evaluator(tool, &checkpoint, &dir.join("eval"), &episodes, &ctx)?;
     let outcomes = parse_episodes(&evaluation.raw, &episodes).context("the evaluator's per-episode file is not a valid measurement")?;
     let k = successes(&outcomes);

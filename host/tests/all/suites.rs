@@ -114,7 +114,10 @@ fn a_suite_file_edited_after_the_run_bound_it_stops_the_run() {
     let out = common::bin().args(["resume", run.to_str().unwrap()]).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "a changed suite must not be run: {stderr}");
-    assert!(stderr.contains("replay") && stderr.contains("objective"), "{stderr}");
+    assert!(stderr.contains("fetch.toml declares another suite than the run bound") && stderr.contains("restore the file"), "{stderr}");
+    // What the run bound is in its ledger: replay and verify need no suite file at all.
+    std::fs::remove_file(&suite).unwrap();
+    common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     // Restored, the run goes on.
     std::fs::copy(repo().join("suites/fetch.toml"), &suite).unwrap();
     common::bin().args(["resume", run.to_str().unwrap()]).assert().success();
@@ -157,10 +160,18 @@ fn initial(suite: &str, task: &str, seed: u64) -> Vec<f64> {
 }
 
 #[test]
-fn mt10_plays_the_benchmarks_fifty_variations_and_quick_draws_fresh_ones() {
-    // MT10's protocol: seed s plays the benchmark's variation s mod 50.
-    assert_eq!(initial("mt10", "push", 3), initial("mt10", "push", 53));
-    assert_ne!(initial("mt10", "push", 3), initial("mt10", "push", 4));
+fn mt10_plays_the_benchmarks_fifty_variations_and_its_training_seeds_draw_fresh_ones() {
+    // MT10's protocol: seed s < 50 plays the benchmark's published variation s, exactly as
+    // MetaWorld itself sets it up (computed here without our package).
+    let script = "import json, metaworld\nb = metaworld.MT10(seed=0)\nenv = b.train_classes['push-v3']()\nv = [t for t in b.train_tasks if t.env_name == 'push-v3']\nenv.set_task(v[3])\nobs, _ = env.reset()\nprint(json.dumps([float(x) for x in obs]))";
+    let out = std::process::Command::new(repo().join(".venv/bin/python")).args(["-c", script]).env("PYTHONWARNINGS", "ignore").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let published: Vec<f64> = serde_json::from_slice(out.stdout.trim_ascii()).unwrap();
+    let ours = initial("mt10", "push", 3);
+    assert!(ours.iter().zip(&published).all(|(a, b)| (a - b).abs() < 1e-6), "{ours:?}\n{published:?}");
+    assert_ne!(ours, initial("mt10", "push", 4));
+    // A training seed draws its own variation: no demonstration replays an evaluation episode.
+    assert_ne!(initial("mt10", "push", 100_003), ours);
     // Ours: every seed draws its own variation, the same in every process.
     assert_ne!(initial("quick", "push", 3), initial("quick", "push", 53));
     assert_eq!(initial("quick", "push", 3), initial("quick", "push", 3));
