@@ -91,6 +91,8 @@ def load(path, on):
     if config.get("policy") == "expert":
         return Expert(on).for_task
     mlp = Mlp(arrays)
+    if mlp.mean.shape[0] != on.state_dim():
+        raise ValueError(f"checkpoint: {path} takes {mlp.mean.shape[0]} state numbers; suite {on.name}'s state has {on.state_dim()} (trained on another suite?)")
     return lambda _task: mlp.act
 
 
