@@ -108,7 +108,7 @@ for feature, stats in their_stats.items():
 ds = LeRobotDataset("local/ours", root=ours, delta_timestamps={"action": [0.0, 1.0 / info["fps"]]})
 batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4)))
 assert tuple(batch["action"].shape) == (4, 2, features["action"]["shape"][0]), batch["action"].shape
-assert batch["task"][0] == instruction[0] or batch["task"][0] in instruction.values()
+assert all(t == instruction[int(i)] for t, i in zip(batch["task"], batch["task_index"])), (batch["task"], batch["task_index"])
 for k in images:
     assert tuple(batch[k].shape[1:]) == (3, *features[k]["shape"][:2]), batch[k].shape
 
