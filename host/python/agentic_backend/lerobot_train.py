@@ -61,7 +61,7 @@ def main(args):
     loss = float("nan")
     env = dict(os.environ, HF_HUB_OFFLINE="1", TOKENIZERS_PARALLELISM="false")
     try:
-        with subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env) as proc:
+        with subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, preexec_fn=_die_with_parent) as proc:
             tail = []
             for line in proc.stdout:
                 tail = (tail + [line])[-40:]
@@ -78,6 +78,15 @@ def main(args):
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return {"checkpoint": path, "digest": digest, "steps": done + steps, "loss": loss, "dataset_digest": meta["dataset_digest"], "device": device}
+
+
+def _die_with_parent():
+    """In the child before exec: SIGKILL when this worker dies (the host killed or cancelled
+    it), so a training never outlives the call it belongs to (Linux's PR_SET_PDEATHSIG)."""
+    import ctypes
+    import signal
+
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)
 
 
 def _steps(text, total):

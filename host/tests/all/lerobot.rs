@@ -110,3 +110,46 @@ fn a_lerobot_campaign_trains_rolls_out_and_measures_act() {
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
 }
+
+#[test]
+fn a_lerobot_campaign_killed_during_training_resumes_without_recording_again() {
+    if lerobot().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo().join("examples/lerobot/objective.yaml"))
+        .unwrap()
+        .replace("../../", &format!("{}/", repo().canonicalize().unwrap().display()))
+        .replace("tasks: [reach, push]", "tasks: [reach]")
+        .replace("seeds: { start: 0, count: 20 }\nepisodes: 40", "seeds: { start: 0, count: 4 }\nepisodes: 4")
+        .replace("baseline_demos: 10", "baseline_demos: 2")
+        .replace("train_steps: 600", "train_steps: 200")
+        .replace("max_rounds: 3", "max_rounds: 1");
+    let obj = dir.path().join("objective.yaml");
+    std::fs::write(&obj, text).unwrap();
+    let marker = dir.path().to_string_lossy().into_owned();
+    let training = || std::process::Command::new("pgrep").args(["-f", &format!("lerobot-train.*{marker}")]).output().unwrap().stdout;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["run", obj.to_str().unwrap(), "--quiet"]).spawn().unwrap();
+    let started = std::time::Instant::now();
+    while training().is_empty() {
+        assert!(started.elapsed().as_secs() < 300 && child.try_wait().unwrap().is_none(), "lerobot-train never started");
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    child.kill().unwrap(); // SIGKILL: no handler runs
+    child.wait().unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    assert!(training().is_empty(), "a training outlived the host that ran it");
+
+    let run = dir.path().join("runs/lerobot");
+    common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).assert().success();
+    let ledger = agentic_ledger::Ledger::open_read_only(&run).unwrap();
+    let calls = ledger.calls().unwrap();
+    let recorded: Vec<_> = calls.iter().filter(|c| c.tool == "recorder").collect();
+    // The demonstrations finished before the kill: the resumed round replays them, never records again.
+    assert!(recorded.len() >= 2 && recorded.iter().skip(1).all(|c| c.effect.as_ref().is_some_and(|e| e.replayed)), "{recorded:?}");
+    let trained = calls.iter().filter(|c| c.tool == "lerobot-train" && c.clean()).count();
+    assert_eq!(trained, 1, "one finished training");
+    drop(ledger);
+    common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
+}
