@@ -30,7 +30,7 @@ def main(args):
             act = act_for(task)
             for k, seed in enumerate(seeds):
                 started = time.perf_counter()
-                ep = on.rollout(task, seed, act)
+                ep = on.rollout(task, seed, act, keep_images=False)
                 line = {"task": task, "seed": seed, "success": ep["success"], "steps": ep["steps"],
                         "return": round(ep["return"], 6), "wall_s": round(time.perf_counter() - started, 6)}
                 f.write(json.dumps(line) + "\n")

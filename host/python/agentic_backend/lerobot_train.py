@@ -54,7 +54,8 @@ def main(args):
     else:
         argv.append(f"--policy.type={kind}")
         if kind == "act":
-            argv.extend(SMALL_ACT)
+            # A fresh vision backbone: ImageNet weights would be a download, and nothing is.
+            argv.extend(SMALL_ACT + ["--policy.pretrained_backbone_weights=null"])
     work = Path(tempfile.mkdtemp(prefix=".training-", dir=store))
     out = work / "out"  # lerobot-train refuses an existing output folder
     argv.append(f"--output_dir={out}")

@@ -50,16 +50,24 @@ class LeRobotPolicy:
         self.policy = get_policy_class(config.type).from_pretrained(str(path), config=config)
         self.policy.eval()
         self.pre, self.post = make_pre_post_processors(config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": config.device}})
+        # A policy trained on images sees the suite's rendered frame under its image keys.
+        self.image_keys = [k for k in config.input_features if k.startswith("observation.images")]
+        self.wants_images = bool(self.image_keys)
 
     def reset(self):
         self.policy.reset()
 
-    def __call__(self, obs):
+    def __call__(self, obs, frame=None):
         import torch
 
         obs = np.asarray(obs, dtype=np.float32)
         env_state = np.ascontiguousarray(self.on.environment_state(obs), dtype=np.float32)
         batch = {"observation.state": torch.from_numpy(obs)[None], "observation.environment_state": torch.from_numpy(env_state)[None]}
+        if self.wants_images:
+            if frame is None:
+                raise ValueError(f"checkpoint: the policy sees images ({self.image_keys}); suite {self.on.name} renders none (observation: state)")
+            image = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1).float().div(255.0)[None]
+            batch.update({k: image for k in self.image_keys})
         with torch.inference_mode():
             action = self.post(self.policy.select_action(self.pre(batch)))
         return action[0].cpu().numpy()
@@ -130,7 +138,7 @@ def main(args):
         label = on.expert(task) if relabel else None
         wins = 0
         for k, seed in enumerate(seeds):
-            ep = on.rollout(task, seed, act_for(task), label=label)
+            ep = on.rollout(task, seed, act_for(task), label=label, keep_images=relabel)
             wins += ep["success"]
             episodes.append(ep)
             progress(ti * len(seeds) + k + 1, len(tasks) * len(seeds), f"rolling out {task}")

@@ -16,7 +16,6 @@ same pair gives the same initial state in every process, so evaluations are pair
 Success is ``info[success.key]`` truthy at any step, or at the last (``success.when``).
 """
 
-import atexit
 import importlib
 import json
 import os
@@ -31,15 +30,6 @@ SHIPPED = Path(__file__).resolve().parents[3] / "suites"
 DEFAULT = "mw10"
 
 _suites = {}  # canonical JSON -> Suite; the worker keeps environments warm across calls
-
-
-@atexit.register
-def _close():
-    """Closes every environment while the interpreter still can (MuJoCo's renderers free their
-    GL context in ``__del__``, which fails once the interpreter is shutting down)."""
-    for s in _suites.values():
-        for env in s._envs.values():
-            env.close()
 
 
 def of(spec=None):
@@ -279,18 +269,25 @@ class Suite:
         """The task's demonstrator as a rollout policy (it reads the raw observation)."""
         return Raw(self.expert(task))
 
-    def act(self, act, obs, state=None):
-        """`act`'s action for a raw observation: a :class:`Raw` act reads it, any other the state."""
-        return act(obs) if isinstance(act, Raw) else act(self.state(obs) if state is None else state)
+    def act(self, act, obs, state=None, frame=None):
+        """`act`'s action for a raw observation: a :class:`Raw` act reads it, any other the state
+        (and the rendered frame, when it `wants_images`)."""
+        if isinstance(act, Raw):
+            return act(obs)
+        state = self.state(obs) if state is None else state
+        return act(state, frame) if getattr(act, "wants_images", False) else act(state)
 
-    def rollout(self, task, seed, act, label=None):
+    def rollout(self, task, seed, act, label=None, keep_images=None):
         """Runs one episode with `act(state) -> action` (a :class:`Raw` act gets the raw
-        observation).
+        observation; one that `wants_images` also gets each rendered frame).
 
         With `label` (an expert), also records its action at every visited state (DAgger
         relabelling). Returns the episode: states, actions, per-frame rewards and success, the
-        images when the suite renders them, success, steps and return.
+        images when the suite renders them and `keep_images` (default: whenever it renders),
+        success, steps and return. A frame is rendered only to be kept or seen.
         """
+        keep = self.images and (keep_images is None or keep_images)
+        render = keep or (self.images and getattr(act, "wants_images", False))
         env, obs = self.reset(task, seed)
         if hasattr(act, "reset"):
             act.reset()  # policies with internal state (action chunking) start each episode fresh
@@ -299,9 +296,10 @@ class Suite:
         success, total, steps = False, 0.0, 0
         for steps in range(1, self.horizon + 1):
             state = self.state(obs)
-            if self.images:
-                images.append(self.render(env))
-            action = np.clip(np.asarray(self.act(act, obs, state), dtype=np.float64), low, high)
+            frame = self.render(env) if render else None
+            if keep:
+                images.append(frame)
+            action = np.clip(np.asarray(self.act(act, obs, state, frame), dtype=np.float64), low, high)
             states.append(state)
             actions.append(np.clip(label.get_action(obs), low, high).astype(np.float32) if label else action.astype(np.float32))
             obs, reward, terminated, truncated, info = env.step(action)
@@ -314,7 +312,7 @@ class Suite:
                 break
         episode = {"task": task, "seed": int(seed), "observations": states, "actions": actions,
                    "rewards": rewards, "successes": successes, "success": success, "steps": steps, "return": total}
-        if self.images:
+        if keep:
             episode["images"] = images
         return episode
 

@@ -153,3 +153,41 @@ fn a_lerobot_campaign_killed_during_training_resumes_without_recording_again() {
     drop(ledger);
     common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
 }
+
+#[test]
+fn an_act_trained_on_images_sees_the_suites_rendered_frames_when_measured() {
+    if lerobot().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let tools = repo().join("tools-lerobot");
+    let mut suite: Value = toml::from_str(&std::fs::read_to_string(repo().join("suites/fetch.toml")).unwrap()).unwrap();
+    suite["name"] = json!("fetch-pixels");
+    suite["observation"] = json!("both");
+    suite["camera"] = json!({ "name": "front", "width": 64, "height": 48 });
+    let call = |tool: &str, args: Value| {
+        let out = common::bin().args(["tools", "call", tool, "--tools", tools.to_str().unwrap(), "--dir", dir.path().to_str().unwrap(), "--args", &args.to_string()]).output().unwrap();
+        let e: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|_| panic!("{}", String::from_utf8_lossy(&out.stderr)));
+        assert_eq!(e["exit_code"], 0, "{tool}: {e}");
+        e["output"].clone()
+    };
+    let demos = call("recorder", json!({ "suite": suite, "tasks": ["fetch-reach"], "episodes": 2 }));
+    let trained = call("lerobot-train", json!({ "dataset": demos["dataset"], "steps": 10 }));
+    // The objective's evaluator plays the pixels suite: the policy gets a frame at every step.
+    let objective = format!(
+        "run_dir: runs/px\nsuite: {suite}\nbackend: gymnasium\ntools: {}\nskills: {}\nmetric: success_rate\ncomparison: \">=\"\ntarget: 0.5\nevaluator: {{ tool: lerobot-evaluator }}\ntasks: [fetch-reach]\nseeds: {{ start: 0, count: 2 }}\nepisodes: 2\nexplore_skills: [continue-training]\nbudget: {{ max_rounds: 1 }}\nallowed_executables: [python]\n",
+        tools.display(),
+        repo().join("skills").display()
+    );
+    let obj = dir.path().join("objective.yaml");
+    std::fs::write(&obj, objective).unwrap();
+    let checkpoint = dir.path().join(trained["checkpoint"].as_str().unwrap());
+    let out = common::bin().args(["measure", checkpoint.to_str().unwrap(), "--objective", obj.to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let m: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(m["episodes"], 2, "{m}");
+    // The same policy on the state-only suite is refused by name: it has nothing to look at.
+    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace(&suite.to_string(), "fetch")).unwrap();
+    let out = common::bin().args(["measure", checkpoint.to_str().unwrap(), "--objective", obj.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("renders none"), "{}", String::from_utf8_lossy(&out.stderr));
+}
