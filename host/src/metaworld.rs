@@ -161,6 +161,9 @@ impl MetaWorldBackend {
         let suite = objective.suite_spec().context("suite: the Python backend needs a declared or shipped suite")?;
         let ours = matches!(&evaluator.descriptor.invoke, agentic_tools::registry::Invoke::Python { python, .. } if python.starts_with("agentic_backend."));
         let Some(config) = evaluator.worker_config().filter(|_| ours) else { return Ok(()) };
+        if let Some(venv) = config.venv.as_ref().filter(|v| !v.join("bin/python").exists()) {
+            bail!("{field}: {}'s venv {} does not exist (scripts/setup-python.sh makes .venv; the LeRobot extra's .venv-lerobot is scripts/setup-lerobot.sh)", evaluator.name(), venv.display());
+        }
         // Without the argument the host fills, the evaluator would play the default suite.
         let takes_suite =
             evaluator.descriptor.args_schema.get("properties").and_then(Value::as_object).is_some_and(|p| p.values().any(|a| a.get(agentic_tools::suite_arg::KEYWORD) == Some(&Value::Bool(true))));

@@ -142,6 +142,12 @@ fn validate_names_the_field_of_an_id_the_venv_does_not_register_and_a_kind_mappe
     assert!(code == Some(1) && said.contains("tasks[1]: \"reach\" is not a task of suite fetch"), "{said}");
     let (code, said) = validate(&objective(dir.path(), "fetch", ""));
     assert_eq!(code, Some(0), "{said}");
+    // An evaluator whose venv is not set up is named with the venv, before any worker starts.
+    std::fs::write(dir.path().join("tools/evaluator-gone.toml"), "extends = \"evaluator.toml\"\nname = \"evaluator-gone\"\n[invoke]\nvenv = \"/nonexistent-venv\"\n").unwrap();
+    let obj = objective(dir.path(), "fetch", "");
+    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace("tool: evaluator }", "tool: evaluator-gone }")).unwrap();
+    let (code, said) = validate(&obj);
+    assert!(code == Some(1) && said.contains("evaluator-gone's venv /nonexistent-venv does not exist"), "{said}");
 }
 
 /// The state episode (task, seed) starts from, on `suite`, through the worker.
