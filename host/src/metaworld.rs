@@ -165,9 +165,7 @@ impl MetaWorldBackend {
             bail!("{field}: {}'s venv {} does not exist (scripts/setup-python.sh makes .venv; the LeRobot extra's .venv-lerobot is scripts/setup-lerobot.sh)", evaluator.name(), venv.display());
         }
         // Without the argument the host fills, the evaluator would play the default suite.
-        let takes_suite =
-            evaluator.descriptor.args_schema.get("properties").and_then(Value::as_object).is_some_and(|p| p.values().any(|a| a.get(agentic_tools::suite_arg::KEYWORD) == Some(&Value::Bool(true))));
-        if !takes_suite {
+        if !agentic_tools::suite_arg::takes_suite(&evaluator.descriptor.args_schema) {
             bail!("{field}: {} takes no suite argument (\"{}\": true in its args_schema), so it would not play suite {}", evaluator.name(), agentic_tools::suite_arg::KEYWORD, suite.name);
         }
         let scratch = tempfile::tempdir()?;

@@ -176,9 +176,19 @@ impl Suite {
 
 /// The shipped suite `name`, if there is one.
 pub fn shipped(name: &str) -> Option<Suite> {
-    let (_, text) = SHIPPED.iter().find(|(n, _)| *n == name)?;
-    let value: Value = toml::from_str(text).expect("a shipped suite is TOML");
-    Some(checked(&value, "suite").expect("a shipped suite passes its checks"))
+    // Parsed and checked once: every call context of a run bound before suites were recorded
+    // (and every scripted one) looks its suite up here.
+    static PARSED: OnceLock<Vec<Suite>> = OnceLock::new();
+    let parsed = PARSED.get_or_init(|| {
+        SHIPPED
+            .iter()
+            .map(|(_, text)| {
+                let value: Value = toml::from_str(text).expect("a shipped suite is TOML");
+                checked(&value, "suite").expect("a shipped suite passes its checks")
+            })
+            .collect()
+    });
+    parsed.iter().find(|s| s.name == name).cloned()
 }
 
 /// The names of the shipped suites.

@@ -19,6 +19,11 @@ fn marked(schema: &Value) -> impl Iterator<Item = &String> {
     schema.get("properties").and_then(Value::as_object).into_iter().flatten().filter(|(_, p)| p.get(KEYWORD) == Some(&Value::Bool(true))).map(|(n, _)| n)
 }
 
+/// Whether a tool with argument schema `schema` takes the suite (the host can hand it the run's).
+pub fn takes_suite(schema: &Value) -> bool {
+    marked(schema).next().is_some()
+}
+
 /// `args` with every suite argument holding a whole, checked suite: `run`'s when the call is
 /// under an objective, else the caller's (a shipped name or an inline suite), else the default.
 pub fn fill(schema: &Value, args: &Value, run: Option<&Suite>) -> Result<Value, Problem> {

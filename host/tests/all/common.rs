@@ -50,3 +50,15 @@ pub fn output_with_file_limit(mut c: std::process::Command, limit: u64) -> std::
     }
     c.output().unwrap()
 }
+
+/// `tools call NAME` with `args` on the descriptors in `tools`, placed by `at` (`--dir DIR` or
+/// `--run RUN`); asserts a clean envelope (exit 0, no error, a valid output) and returns the
+/// tool's output.
+pub fn tool_output(tools: &Path, name: &str, args: &serde_json::Value, at: &[&str]) -> serde_json::Value {
+    let out = bin().args(["tools", "call", name, "--tools", tools.to_str().unwrap(), "--args", &args.to_string()]).args(at).output().unwrap();
+    assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+    let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(e["exit_code"], 0, "{name} failed: {e}");
+    assert!(e["output_error"].is_null() && e["error"].is_null(), "{name}: {e}");
+    e["output"].clone()
+}

@@ -29,12 +29,8 @@ fn lerobot() -> Option<PathBuf> {
 fn record_and_compare(python: &Path, suite: Value, tasks: Value) -> String {
     let dir = tempfile::tempdir().unwrap();
     let args = json!({ "suite": suite, "tasks": tasks, "episodes": 2 });
-    let out =
-        common::bin().args(["tools", "call", "recorder", "--tools", repo().join("tools").to_str().unwrap(), "--dir", dir.path().to_str().unwrap(), "--args", &args.to_string()]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let e: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(e["exit_code"], 0, "{e}");
-    let root = dir.path().join(e["output"]["dataset"].as_str().unwrap());
+    let demos = common::tool_output(&repo().join("tools"), "recorder", &args, &["--dir", dir.path().to_str().unwrap()]);
+    let root = dir.path().join(demos["dataset"].as_str().unwrap());
     let scratch = dir.path().join("compare");
     std::fs::create_dir_all(&scratch).unwrap();
     let out = std::process::Command::new(python).arg(repo().join("tests/lerobot/compare.py")).arg(&root).arg(&scratch).env("HF_HUB_OFFLINE", "1").output().unwrap();
@@ -62,23 +58,30 @@ fn an_image_dataset_matches_lerobots_own_writer_field_by_field() {
     assert!(said.contains("ok 2 100") && said.contains("images"), "{said}");
 }
 
+/// `examples/lerobot/objective.yaml` in `dir`, made small: reach only, `seeds` seeds, `demos`
+/// demonstrations, `steps` baseline and `more` later training steps, `rounds` rounds.
+fn small_campaign(dir: &Path, seeds: u64, demos: u64, steps: u64, more: u64, rounds: u64) -> PathBuf {
+    let text = std::fs::read_to_string(repo().join("examples/lerobot/objective.yaml"))
+        .unwrap()
+        .replace("../../", &format!("{}/", repo().canonicalize().unwrap().display()))
+        .replace("tasks: [reach, push]", "tasks: [reach]")
+        .replace("seeds: { start: 0, count: 20 }\nepisodes: 40", &format!("seeds: {{ start: 0, count: {seeds} }}\nepisodes: {seeds}"))
+        .replace("baseline_demos: 10", &format!("baseline_demos: {demos}"))
+        .replace("train_steps: 600", &format!("train_steps: {steps}"))
+        .replace("more_steps: 400", &format!("more_steps: {more}"))
+        .replace("max_rounds: 3", &format!("max_rounds: {rounds}"));
+    let obj = dir.join("objective.yaml");
+    std::fs::write(&obj, text).unwrap();
+    obj
+}
+
 #[test]
 fn a_lerobot_campaign_trains_rolls_out_and_measures_act() {
     if lerobot().is_none() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(repo().join("examples/lerobot/objective.yaml"))
-        .unwrap()
-        .replace("../../", &format!("{}/", repo().canonicalize().unwrap().display()))
-        .replace("tasks: [reach, push]", "tasks: [reach]")
-        .replace("seeds: { start: 0, count: 20 }\nepisodes: 40", "seeds: { start: 0, count: 6 }\nepisodes: 6")
-        .replace("baseline_demos: 10", "baseline_demos: 3")
-        .replace("train_steps: 600", "train_steps: 60")
-        .replace("more_steps: 400", "more_steps: 30")
-        .replace("max_rounds: 3", "max_rounds: 2");
-    let obj = dir.path().join("objective.yaml");
-    std::fs::write(&obj, text).unwrap();
+    let obj = small_campaign(dir.path(), 6, 3, 60, 30, 2);
     let out = common::bin().args(["run", obj.to_str().unwrap()]).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
@@ -93,13 +96,7 @@ fn a_lerobot_campaign_trains_rolls_out_and_measures_act() {
     // champion's dataset: a resumed one names the checkpoint it started from.
     let describe = |zip: &Path| {
         let args = json!({ "op": "describe", "checkpoint": zip.file_name().unwrap().to_str().unwrap() });
-        let out = common::bin()
-            .args(["tools", "call", "calibrator", "--tools", repo().join("tools").to_str().unwrap(), "--dir", run.join("checkpoints").to_str().unwrap(), "--args", &args.to_string()])
-            .output()
-            .unwrap();
-        let e: Value = serde_json::from_slice(&out.stdout).unwrap();
-        assert_eq!(e["exit_code"], 0, "{e}");
-        e["output"].clone()
+        common::tool_output(&repo().join("tools"), "calibrator", &args, &["--dir", run.join("checkpoints").to_str().unwrap()])
     };
     let zips: Vec<PathBuf> = std::fs::read_dir(run.join("checkpoints")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "zip")).collect();
     let described: Vec<Value> = zips.iter().map(|z| describe(z)).collect();
@@ -117,16 +114,7 @@ fn a_lerobot_campaign_killed_during_training_resumes_without_recording_again() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(repo().join("examples/lerobot/objective.yaml"))
-        .unwrap()
-        .replace("../../", &format!("{}/", repo().canonicalize().unwrap().display()))
-        .replace("tasks: [reach, push]", "tasks: [reach]")
-        .replace("seeds: { start: 0, count: 20 }\nepisodes: 40", "seeds: { start: 0, count: 4 }\nepisodes: 4")
-        .replace("baseline_demos: 10", "baseline_demos: 2")
-        .replace("train_steps: 600", "train_steps: 200")
-        .replace("max_rounds: 3", "max_rounds: 1");
-    let obj = dir.path().join("objective.yaml");
-    std::fs::write(&obj, text).unwrap();
+    let obj = small_campaign(dir.path(), 4, 2, 200, 400, 1);
     let marker = dir.path().to_string_lossy().into_owned();
     let training = || std::process::Command::new("pgrep").args(["-f", &format!("lerobot-train.*{marker}")]).output().unwrap().stdout;
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot")).args(["run", obj.to_str().unwrap(), "--quiet"]).spawn().unwrap();
@@ -165,12 +153,7 @@ fn an_act_trained_on_images_sees_the_suites_rendered_frames_when_measured() {
     suite["name"] = json!("fetch-pixels");
     suite["observation"] = json!("both");
     suite["camera"] = json!({ "name": "front", "width": 64, "height": 48 });
-    let call = |tool: &str, args: Value| {
-        let out = common::bin().args(["tools", "call", tool, "--tools", tools.to_str().unwrap(), "--dir", dir.path().to_str().unwrap(), "--args", &args.to_string()]).output().unwrap();
-        let e: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|_| panic!("{}", String::from_utf8_lossy(&out.stderr)));
-        assert_eq!(e["exit_code"], 0, "{tool}: {e}");
-        e["output"].clone()
-    };
+    let call = |tool: &str, args: Value| common::tool_output(&tools, tool, &args, &["--dir", dir.path().to_str().unwrap()]);
     let demos = call("recorder", json!({ "suite": suite, "tasks": ["fetch-reach"], "episodes": 2 }));
     let trained = call("lerobot-train", json!({ "dataset": demos["dataset"], "steps": 10 }));
     // The objective's evaluator plays the pixels suite: the policy gets a frame at every step.

@@ -21,12 +21,7 @@ fn tools() -> PathBuf {
 
 /// `tools call NAME` in `dir`; asserts a clean envelope and returns the tool's output.
 fn call(dir: &Path, name: &str, args: Value) -> Value {
-    let out = common::bin().args(["tools", "call", name, "--tools", tools().to_str().unwrap(), "--dir", dir.to_str().unwrap(), "--args", &args.to_string()]).output().unwrap();
-    assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
-    let e: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(e["exit_code"], 0, "{name} failed: {e}");
-    assert!(e["output_error"].is_null() && e["error"].is_null(), "{name}: {e}");
-    e["output"].clone()
+    common::tool_output(&tools(), name, &args, &["--dir", dir.to_str().unwrap()])
 }
 
 fn digest_ok(v: &Value) -> bool {

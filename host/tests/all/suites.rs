@@ -38,14 +38,9 @@ fn objective(dir: &Path, suite: &str, extra: &str) -> PathBuf {
     path
 }
 
-/// `tools call recorder` with `args` and the call's place (`--run RUN` or `--dir DIR`); asserts
-/// a clean envelope and returns the output.
+/// `tools call recorder` with `args` and the call's place (`--run RUN` or `--dir DIR`).
 fn recorder(tools: &Path, args: Value, at: &[&str]) -> Value {
-    let out = common::bin().args(["tools", "call", "recorder", "--tools", tools.to_str().unwrap(), "--args", &args.to_string()]).args(at).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let e: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(e["exit_code"], 0, "{e}");
-    e["output"].clone()
+    common::tool_output(tools, "recorder", &args, at)
 }
 
 #[test]
