@@ -25,3 +25,5 @@ scripts/setup-skill-toolchains.sh
 scripts/setup-python.sh
 scripts/setup-gl.sh
 scripts/setup-mcp-clients.sh
+scripts/setup-mlflow.sh
+scripts/setup-browser.sh

@@ -22,15 +22,11 @@ pub enum BenchCommand {
         /// Resumes timed per size.
         #[arg(long, default_value_t = 15)]
         samples: usize,
-        #[arg(long)]
-        json: bool,
     },
     /// Invocation-pipeline overhead over a bare spawn of the same process.
     Invoke {
         #[arg(long, default_value_t = 300)]
         calls: usize,
-        #[arg(long)]
-        json: bool,
     },
     /// Skill sandbox: instantiate + run of a trivial skill, a skill making 100 registry lookups,
     /// against spawning Python for the same lookups; and per language (a library skill each in
@@ -45,8 +41,6 @@ pub enum BenchCommand {
         /// The skill library (for the compile and cache-load timings).
         #[arg(long, default_value = "skills")]
         skills: std::path::PathBuf,
-        #[arg(long)]
-        json: bool,
     },
     /// The Python backend: worker start, warm call latency, and seconds per evaluation episode
     /// through the host (worker + evaluator + the host's parse) against a plain Python loop.
@@ -69,8 +63,6 @@ pub enum BenchCommand {
         /// The tool descriptors (for the evaluator and the worker's paths).
         #[arg(long, default_value = "tools")]
         tools: std::path::PathBuf,
-        #[arg(long)]
-        json: bool,
     },
     /// Evaluation fan-out: seconds for one evaluation block of an objective (every task x the
     /// block's seeds, the expert policy) through the engine's fenced fan-out on each executor,
@@ -92,8 +84,6 @@ pub enum BenchCommand {
         /// Partials offered to time the aggregator.
         #[arg(long, default_value_t = 200)]
         partials: usize,
-        #[arg(long)]
-        json: bool,
     },
     /// Registry load and lookup latency for many tools.
     Registry {
@@ -101,19 +91,18 @@ pub enum BenchCommand {
         tools: usize,
         #[arg(long, default_value_t = 100_000)]
         lookups: usize,
-        #[arg(long)]
-        json: bool,
     },
 }
 
-pub fn run(cmd: BenchCommand) -> Result<i32> {
+/// Runs one benchmark; `json` prints its figures as one JSON document.
+pub fn run(cmd: BenchCommand, json: bool) -> Result<i32> {
     match cmd {
-        BenchCommand::Resume { rounds, samples, json } => resume(&rounds, samples, json),
-        BenchCommand::Invoke { calls, json } => invoke_overhead(calls, json),
-        BenchCommand::Registry { tools, lookups, json } => registry_lookup(tools, lookups, json),
-        BenchCommand::Backend { episodes, suite, tasks, calls, repeats, tools, json } => backend_bench(episodes, &suite, &tasks, calls, repeats.max(1), &tools, json),
-        BenchCommand::Skills { runs, skills_wasm, skills, json } => skills_bench(runs, &skills_wasm, &skills, json),
-        BenchCommand::Measure { objective, seeds, executors, repeats, partials, json } => measure_bench(&objective, seeds, &executors, repeats.max(1), partials.max(1), json),
+        BenchCommand::Resume { rounds, samples } => resume(&rounds, samples, json),
+        BenchCommand::Invoke { calls } => invoke_overhead(calls, json),
+        BenchCommand::Registry { tools, lookups } => registry_lookup(tools, lookups, json),
+        BenchCommand::Backend { episodes, suite, tasks, calls, repeats, tools } => backend_bench(episodes, &suite, &tasks, calls, repeats.max(1), &tools, json),
+        BenchCommand::Skills { runs, skills_wasm, skills } => skills_bench(runs, &skills_wasm, &skills, json),
+        BenchCommand::Measure { objective, seeds, executors, repeats, partials } => measure_bench(&objective, seeds, &executors, repeats.max(1), partials.max(1), json),
     }
 }
 
@@ -409,7 +398,7 @@ fn build_ledger(dir: &Path, n: u64) -> Result<std::path::PathBuf> {
     }
     let obj = dir.join("objective.yaml");
     std::fs::write(&obj, text)?;
-    let (ledger, loaded) = campaign::create(&obj)?;
+    let (ledger, loaded) = campaign::create(&obj, None)?;
     let run = loaded.run_dir.clone();
     let phases = n * Phase::ALL.len() as u64;
     let mut controller = Rotation::default();
@@ -668,7 +657,7 @@ fn measure_bench(objective: &Path, seeds: Option<u64>, executors: &[String], rep
             bail!("--executors: {spec:?}: expected local:N or ray:N with N >= 1");
         }
         let path = bench_objective(objective, dir.path(), &format!("run{i}"), kind, workers, seeds)?;
-        let (ledger, loaded) = campaign::create(&path)?;
+        let (ledger, loaded) = campaign::create(&path, None)?;
         let backend = crate::metaworld::MetaWorldBackend::new(&loaded.objective, &loaded.path, ledger.clone())?;
         let o = &loaded.objective;
         let spare = o.block_seeds(1).context("the objective's pool has no second block")?;

@@ -12,9 +12,8 @@ use anyhow::{Context, Result};
 use crate::autopilot::Autopilot;
 use crate::metaworld::MetaWorldBackend;
 use agentic_core::artifacts::ArtifactStore;
-use agentic_engine::round::{Backend, Engine, Phase, RunState, Step};
+use agentic_engine::round::{Backend, Engine, Phase, RunState};
 use agentic_engine::scripted::ScriptedBackend;
-use agentic_gate::{self as gate, Counts};
 use agentic_ledger::{FORMAT_VERSION, Header, Ledger, now_us};
 use agentic_objective::{self as objective, BackendKind, Loaded};
 
@@ -31,9 +30,9 @@ pub struct RunOptions {
 /// How a controller process ended.
 pub use agentic_engine::round::Outcome;
 
-/// Creates a run from an objective and drives it.
-pub fn run(objective_path: &Path, opts: &RunOptions) -> Result<(PathBuf, Outcome)> {
-    let (ledger, loaded) = create(objective_path)?;
+/// Creates a run from an objective (in `run_dir`, or where [`new_run_dir`] puts it) and drives it.
+pub fn run(objective_path: &Path, run_dir: Option<&Path>, opts: &RunOptions) -> Result<(PathBuf, Outcome)> {
+    let (ledger, loaded) = create(objective_path, run_dir)?;
     let run_dir = loaded.run_dir.clone();
     // No phase to run: no controller starts, so the run's first controller is the one that drives it.
     if opts.max_phases == Some(0) {
@@ -59,11 +58,101 @@ pub fn check_can_run(loaded: &Loaded) -> Result<()> {
     Ok(())
 }
 
-/// Creates a run (its ledger, bound to the objective's digest) without driving it.
-pub fn create(objective_path: &Path) -> Result<(Ledger, Loaded)> {
+/// Where a new run of `loaded` goes: `chosen` when given (refused if a run is there), else the
+/// objective's `run_dir`, or once the run there has exited, the first free `RUN_DIR-2`,
+/// `RUN_DIR-3`, ... beside it. A run that has not exited is never replaced or passed over: it
+/// is the one to resume.
+pub fn new_run_dir(loaded: &Loaded, chosen: Option<&Path>) -> Result<PathBuf> {
+    let has_run = |dir: &Path| dir.join(agentic_ledger::LEDGER_FILE).exists();
+    if let Some(dir) = chosen {
+        if has_run(dir) {
+            return Err(agentic_ledger::LedgerError::Exists(dir.to_path_buf()).into());
+        }
+        return Ok(dir.to_path_buf());
+    }
+    for dir in run_dirs_of(&loaded.run_dir).take(10_000) {
+        if !has_run(&dir) {
+            return Ok(dir);
+        }
+        let state = Ledger::open_read_only(&dir).and_then(|l| l.state()).with_context(|| format!("reading the run at {}", dir.display()))?;
+        if state.exit.is_none() {
+            anyhow::bail!(
+                "a run already exists at {} and has not exited: continue it with `agentic-robot resume {}`, or start another with `--run DIR`",
+                dir.display(),
+                dir.display()
+            );
+        }
+    }
+    anyhow::bail!("{}: ten thousand runs beside it; give `--run DIR`", loaded.run_dir.display())
+}
+
+/// The objective's `run_dir`, then `RUN_DIR-2`, `RUN_DIR-3`, ...: where its runs go in turn.
+pub fn run_dirs_of(base: &Path) -> impl Iterator<Item = PathBuf> + '_ {
+    let name = base.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    std::iter::once(base.to_path_buf()).chain((2u64..).map(move |n| base.with_file_name(format!("{name}-{n}"))))
+}
+
+/// One run of an objective, as `runs` lists it.
+#[derive(Debug, serde::Serialize)]
+pub struct RunListing {
+    pub dir: PathBuf,
+    pub run_id: String,
+    /// `EXITED: EXIT_TARGET_MET` or `round 3, next MEASURE`.
+    pub status: String,
+    pub exited: bool,
+    pub champion: Option<serde_json::Value>,
+    pub rounds: u64,
+    /// Whether the run is bound to the objective file's current bytes.
+    pub objective_unchanged: bool,
+    pub created_us: u64,
+}
+
+/// Every run created from the objective file at `objective_path`: each run folder beside its
+/// `run_dir` (the folder's siblings, `--run` folders among them) whose ledger names that file,
+/// oldest first.
+pub fn runs_of(objective_path: &Path) -> Result<Vec<RunListing>> {
     let loaded = objective::load(objective_path)?;
+    let same = |a: &Path, b: &Path| match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => std::path::absolute(a).ok() == std::path::absolute(b).ok(),
+    };
+    let parent = loaded.run_dir.parent().map(Path::to_path_buf).unwrap_or_default();
+    let mut out = Vec::new();
+    let Ok(entries) = std::fs::read_dir(&parent) else { return Ok(out) };
+    for dir in entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|d| d.join(agentic_ledger::LEDGER_FILE).exists()) {
+        let Ok(ledger) = Ledger::open_read_only(&dir) else { continue };
+        let (header, state) = (ledger.header()?, ledger.state()?);
+        if !same(Path::new(&header.objective_path), objective_path) {
+            continue;
+        }
+        let status = match (&state.exit, state.next_phase()) {
+            (Some(x), _) => format!("EXITED: {}", x.reason.as_str()),
+            (None, Some(p)) => format!("round {}, next {}", state.round.round, p.as_str()),
+            (None, None) => "EXITED".into(),
+        };
+        let created_us = ledger.first_event()?.map_or(0, |e| e.at_us);
+        out.push(RunListing {
+            dir,
+            run_id: header.run_id,
+            status,
+            exited: state.exit.is_some(),
+            champion: state.champion.as_ref().map(|c| serde_json::json!({ "round": c.round, "value": c.value, "successes": c.successes, "episodes": c.episodes })),
+            rounds: state.round.round,
+            objective_unchanged: header.objective_digest == loaded.digest,
+            created_us,
+        });
+    }
+    out.sort_by_key(|r| r.created_us);
+    Ok(out)
+}
+
+/// Creates a run (its ledger, bound to the objective's digest) without driving it, in
+/// `run_dir` or where [`new_run_dir`] puts it.
+pub fn create(objective_path: &Path, run_dir: Option<&Path>) -> Result<(Ledger, Loaded)> {
+    let mut loaded = objective::load(objective_path)?;
     check_can_run(&loaded)?;
-    let run_dir = loaded.run_dir.clone();
+    let run_dir = new_run_dir(&loaded, run_dir)?;
+    loaded.run_dir = run_dir.clone();
     let abs = std::path::absolute(objective_path).unwrap_or_else(|_| objective_path.to_path_buf());
     let nonce = format!("{}:{}:{}", loaded.digest, now_us(), std::process::id());
     let run_id = format!("run-{}", agentic_core::digest::sha256(nonce.as_bytes()).short(12));
@@ -192,26 +281,22 @@ pub fn bound_objective(ledger: &Ledger) -> Result<Loaded> {
     objective::parse_bound(Path::new(&header.objective_path), &bytes, recorded.as_ref()).with_context(|| format!("parsing the objective run {} is bound to", header.run_id))
 }
 
-/// Drives an open run with the autopilot, the objective's backend and its gate.
+/// Drives an open run with the autopilot, the objective's backend and its gate; unless quiet,
+/// a [`Watch`](crate::watch::Watch) tells the person watching what happens.
 pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcome> {
     let mut controller = Autopilot::for_backend(loaded.objective.backend);
     let mut backend = backend_for(&loaded, &ledger)?;
-    let objective = loaded.objective.clone();
+    let watch = (!opts.quiet).then(|| crate::watch::Watch::new(&loaded.objective));
     let mut engine = Engine::start(ledger, loaded, &mut controller, backend.as_mut())?;
-    let quiet = opts.quiet;
-    engine.run(opts.max_phases, |step, state| {
-        if quiet {
-            return;
+    let outcome = engine.run(opts.max_phases, |step, state| {
+        if let Some(w) = &watch {
+            w.step(step, state);
         }
-        match step {
-            Step::Phase { phase: Phase::LedgerCommitted, .. } => say(&round_summary(&objective, state)),
-            Step::Acceptance(a) => {
-                let verdict = if a.passed { "ACCEPTANCE_PASSED" } else { "ACCEPTANCE_FAILED (the campaign continues)" };
-                say(&format!("exit read of the round-{} champion on {}: {} {}: {verdict}", a.champion_round, a.source, objective.metric, a.figure()));
-            }
-            _ => {}
-        }
-    })
+    });
+    if let Some(w) = &watch {
+        w.finish();
+    }
+    outcome
 }
 
 /// A line on stdout for the person watching. A closed stdout (`run | head`) ends the lines, never
@@ -227,29 +312,4 @@ pub fn backend_for(loaded: &Loaded, ledger: &Ledger) -> Result<Box<dyn Backend +
         BackendKind::Scripted => Box::new(ScriptedBackend::default()),
         BackendKind::Metaworld => Box::new(MetaWorldBackend::new(&loaded.objective, &loaded.path, ledger.clone())?),
     })
-}
-
-/// One line per committed round: round, action set, the candidate's reads pooled over the
-/// round's looks with their 95% Wilson interval, looks, e-value (sequential rules), verdict,
-/// champion.
-pub fn round_summary(objective: &objective::Objective, state: &RunState) -> String {
-    let r = &state.round;
-    let class = r.action_set.as_ref().map_or("-", |a| a.strategy_class.as_str());
-    let metric = match agentic_engine::round::pooled(r.looks.iter().map(|l| &l.candidate)).filter(|_| r.measure_error.is_none()) {
-        Some((k, n)) => {
-            let value = k as f64 / n as f64;
-            match Counts::new("candidate", k, n).and_then(|c| gate::wilson(c, 0.95)) {
-                Ok((lo, hi)) => format!("{} {value:.3} [{lo:.3}, {hi:.3}]", objective.metric),
-                Err(_) => format!("{} {value:.3}", objective.metric),
-            }
-        }
-        None => format!("{} error", objective.metric),
-    };
-    let looks = match r.progress.as_ref().filter(|p| p.better.is_some()) {
-        Some(p) => format!("{} look(s) e {:<8.3}", r.looks.len(), p.e_value()),
-        None => format!("{} look(s)", r.looks.len()),
-    };
-    let verdict = r.score.as_ref().map_or("-", |s| s.verdict.as_str());
-    let champion = state.champion.as_ref().map_or("none".to_string(), |c| format!("round {} ({:.3})", c.round, c.value));
-    format!("round {:>3}  {:<18} {:<34} {:<20} {:<11} champion {champion}", r.round, class, metric, looks, verdict)
 }

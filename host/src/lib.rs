@@ -12,4 +12,5 @@ pub mod cli;
 pub mod mcp;
 pub mod metaworld;
 pub mod ray;
+pub mod watch;
 pub mod worker;

@@ -252,7 +252,10 @@ impl MetaWorldBackend {
             let shown = path.strip_prefix(&self.run_dir).unwrap_or(&path).to_string_lossy().into_owned();
             json!({ "path": shown, "episodes_per_task": provenance["episodes_per_task"] })
         });
-        Ok(json!({ "dataset": dataset, "training": { "steps": config["steps"], "loss": config["loss"], "frames": config["frames"] } }))
+        // Run-relative, as `measure` and the report name it.
+        let checkpoint = Path::new(candidate).strip_prefix(&self.run_dir).unwrap_or(Path::new(candidate)).to_string_lossy().into_owned();
+        let training = json!({ "steps": config["steps"], "loss": config["loss"], "frames": config["frames"], "loss_curve": config["loss_curve"] });
+        Ok(json!({ "checkpoint": checkpoint, "dataset": dataset, "training": training }))
     }
 
     /// The dataset a checkpoint was trained on, from its `config.dataset_digest`.

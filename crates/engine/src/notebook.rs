@@ -104,7 +104,7 @@ impl NotebookRow {
 
 /// `skill(tool; key=value, ...)`: an action as a row's `did` shows it, with the params its skill
 /// got, so two rounds of one class that differ in their params read differently.
-fn did_action(a: &agentic_ledger::schema::Action) -> String {
+pub fn did_action(a: &agentic_ledger::schema::Action) -> String {
     let params: Vec<String> = a.params.as_object().into_iter().flatten().map(|(k, v)| format!("{k}={v}")).collect();
     if params.is_empty() { format!("{}({})", a.skill, a.tool) } else { format!("{}({}; {})", a.skill, a.tool, params.join(", ")) }
 }

@@ -159,7 +159,12 @@ impl Envelope {
             return Some("cancelled by the caller".into());
         }
         let why = self.error.clone().or(self.launch_error.clone()).or(self.output_error.clone());
-        Some(why.unwrap_or_else(|| format!("exit code {:?}, timed out {}", self.exit_code, self.timed_out)))
+        Some(why.unwrap_or_else(|| match (self.timed_out, self.exit_code, self.signal) {
+            (true, _, _) => "timed out (killed)".into(),
+            (false, Some(code), _) => format!("exited with status {code}"),
+            (false, None, Some(signal)) => format!("killed by signal {signal}"),
+            (false, None, None) => "ended without an exit status".into(),
+        }))
     }
 }
 

@@ -70,6 +70,9 @@ def main(args):
     x_all = (obs - mean) / std
     b1, b2, eps = 0.9, 0.999, 1e-8
     loss = float("nan")
+    # The loss every `every` steps, after the parent's curve: the report's training curve.
+    curve = [list(p) for p in (config.get("loss_curve") or [])] if resume else []
+    every = max(250, steps // 100)
     for i in range(steps):
         t = done + i + 1
         # Batch t depends on (seed, t) alone, so resuming at step k continues exactly.
@@ -82,10 +85,16 @@ def main(args):
             params[k] = (params[k] - step).astype(np.float32)
         if (i + 1) % 250 == 0 or i + 1 == steps:
             progress(i + 1, steps, f"training (loss {loss:.4f})")
+        if ((i + 1) % every == 0 or i + 1 == steps) and not np.isnan(loss):
+            curve.append([t, round(loss, 6)])
+    # At most 1000 points however long the chain of resumed trainings (halving keeps the ends).
+    while len(curve) > 1000:
+        curve = curve[:-1:2] + curve[-1:]
     arrays = dict(params, obs_mean=mean, obs_std=std)
     arrays.update({f"m_{k}": m[k].astype(np.float32) for k in names})
     arrays.update({f"v_{k}": v[k].astype(np.float32) for k in names})
     config = {"width": width, "lr": lr, "seed": seed, "steps": done + steps, "dataset_digest": data_digest,
-              "resumed_from": parent, "batch": BATCH, "frames": int(len(obs)), "loss": None if np.isnan(loss) else float(loss)}
+              "resumed_from": parent, "batch": BATCH, "frames": int(len(obs)), "loss": None if np.isnan(loss) else float(loss),
+              "loss_curve": curve}
     path, digest = checkpoint.save(arrays, config, args.get("store", "checkpoints"))
     return {"checkpoint": path, "digest": digest, "steps": done + steps, "loss": loss, "dataset_digest": data_digest}

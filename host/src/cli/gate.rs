@@ -28,8 +28,6 @@ pub enum GateCommand {
         min_delta: Option<f64>,
         #[arg(long, default_value_t = 1.5)]
         margin: f64,
-        #[arg(long)]
-        json: bool,
     },
     /// McNemar's test on discordant counts (b = champion-only, c = challenger-only successes).
     Mcnemar {
@@ -37,8 +35,6 @@ pub enum GateCommand {
         b: u64,
         #[arg(long)]
         c: u64,
-        #[arg(long)]
-        json: bool,
     },
     /// Wilson score interval of K/N.
     Wilson {
@@ -46,8 +42,6 @@ pub enum GateCommand {
         counts: (u64, u64),
         #[arg(long, default_value_t = 0.95)]
         confidence: f64,
-        #[arg(long)]
-        json: bool,
     },
     /// Anytime-valid e-value path over paired per-episode outcomes (JSONL, one episode per line).
     Eprocess {
@@ -64,8 +58,6 @@ pub enum GateCommand {
         look: usize,
         #[arg(long, default_value = ">=", value_parser = parse_comparison)]
         comparison: Comparison,
-        #[arg(long)]
-        json: bool,
     },
     /// Monte-Carlo operating characteristics of every rule at the paper's setting.
     Study(StudyArgs),
@@ -86,8 +78,6 @@ pub struct StudyArgs {
     effect: f64,
     #[arg(long, default_value_t = 0.05)]
     alpha: f64,
-    #[arg(long)]
-    json: bool,
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -112,8 +102,6 @@ enum StudyKind {
         /// Looks a sequential rule may take per challenger (the objective's gate.max_looks).
         #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
         max_looks: Option<u32>,
-        #[arg(long)]
-        json: bool,
     },
     /// The winner's curse: optimism of best-of-k reads and of margin rules at equal true rates.
     Selection {
@@ -124,8 +112,6 @@ enum StudyKind {
         replicates: u64,
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        #[arg(long)]
-        json: bool,
     },
 }
 
@@ -151,27 +137,28 @@ fn print(json: bool, value: serde_json::Value, text: impl FnOnce() -> String) {
     }
 }
 
-pub fn run(cmd: GateCommand) -> Result<i32> {
+/// Runs one gate command; `json` prints the result as one JSON document.
+pub fn run(cmd: GateCommand, json: bool) -> Result<i32> {
     match cmd {
-        GateCommand::Compare { champion, challenger, comparison, min_delta, margin, json } => {
+        GateCommand::Compare { champion, challenger, comparison, min_delta, margin } => {
             let a = Counts::new("--champion", champion.0, champion.1)?;
             let b = Counts::new("--challenger", challenger.0, challenger.1)?;
             let d = compare(a, b, comparison, margin, min_delta)?;
             print(json, serde_json::to_value(&d)?, || format!("half_width {:.6}  delta {:+.6}  threshold {:.6}  verdict {}", d.half_width, d.delta, d.threshold, d.verdict.as_str()));
         }
-        GateCommand::Mcnemar { b, c, json } => {
+        GateCommand::Mcnemar { b, c } => {
             let m = mcnemar(b, c);
             print(json, serde_json::to_value(&m)?, || {
                 let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.6}"));
                 format!("method {}  statistic {}  p_value {}", serde_json::to_value(m.method).unwrap().as_str().unwrap(), f(m.statistic), f(m.p_value))
             });
         }
-        GateCommand::Wilson { counts, confidence, json } => {
+        GateCommand::Wilson { counts, confidence } => {
             let (lo, hi) = wilson(Counts::new("K/N", counts.0, counts.1)?, confidence)?;
             print(json, json!({ "lower": lo, "upper": hi, "confidence": confidence }), || format!("lower {lo:.4}  upper {hi:.4}  ({:.0}% Wilson)", confidence * 100.0));
         }
-        GateCommand::Eprocess { outcomes, alpha, rule, look, comparison, json } => eprocess(&outcomes, alpha, &rule, look, comparison, json)?,
-        GateCommand::Study(args) => study_cmd(args)?,
+        GateCommand::Eprocess { outcomes, alpha, rule, look, comparison } => eprocess(&outcomes, alpha, &rule, look, comparison, json)?,
+        GateCommand::Study(args) => study_cmd(args, json)?,
     }
     Ok(0)
 }
@@ -226,14 +213,14 @@ fn eprocess(paths: &[PathBuf], alpha: f64, rule: &str, look: usize, comparison: 
     Ok(())
 }
 
-fn study_cmd(args: StudyArgs) -> Result<()> {
-    if let Some(StudyKind::Campaign { replicates, seed, noise, alpha, candidates, look, max_looks, json }) = args.kind {
+fn study_cmd(args: StudyArgs, json: bool) -> Result<()> {
+    if let Some(StudyKind::Campaign { replicates, seed, noise, alpha, candidates, look, max_looks }) = args.kind {
         let c = study::campaign::Config { replicates, seed, noise, alpha, candidates, look, max_looks, ..study::campaign::Config::default() };
         let r = study::campaign::run(&c)?;
         print(json, serde_json::to_value(&r)?, || campaign_table(&r));
         return Ok(());
     }
-    if let Some(StudyKind::Selection { k, replicates, seed, json }) = args.kind {
+    if let Some(StudyKind::Selection { k, replicates, seed }) = args.kind {
         let r = study::selection(k, replicates, seed)?;
         print(json, serde_json::to_value(&r)?, || {
             let mut out = vec![format!("winner's curse: {k} candidates at true {:.3}, {} episodes each, {} replicates ({:.1} s)", r.p0, r.episodes, r.replicates, r.seconds)];
@@ -254,7 +241,7 @@ fn study_cmd(args: StudyArgs) -> Result<()> {
     }
     let config = study::Config { replicates: args.replicates, seed: args.seed, noise: args.noise, effect: args.effect, alpha: args.alpha, ..study::Config::default() };
     let r = study::run(&config)?;
-    print(args.json, serde_json::to_value(&r)?, || {
+    print(json, serde_json::to_value(&r)?, || {
         let mut out = vec![format!(
             "operating characteristics: p0 {:.3}, effect {:+.3}, {} per look up to {}, alpha {}, noise {:?}, {} replicates ({:.1} s)",
             config.p0, config.effect, config.look, config.max_episodes, config.alpha, config.noise, config.replicates, r.seconds

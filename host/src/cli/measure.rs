@@ -16,23 +16,28 @@ pub struct MeasureArgs {
     /// The checkpoint to measure (a trainer checkpoint, or `{"policy": "expert"}` JSON).
     checkpoint: PathBuf,
     /// The objective whose evaluator, tasks and seeds define the measurement.
-    #[arg(long)]
-    objective: PathBuf,
+    #[arg(long, required_unless_present = "run")]
+    objective: Option<PathBuf>,
+    /// A run instead: the objective it is bound to (its stored bytes) defines the measurement.
+    #[arg(long, conflicts_with = "objective")]
+    run: Option<PathBuf>,
     /// Keep the evaluator's working folder here (default: a temporary one).
     #[arg(long)]
     keep: Option<PathBuf>,
-    #[arg(long)]
-    json: bool,
 }
 
 /// Runs the objective's registry evaluator on a checkpoint and recomputes the metric from the
 /// per-episode lines, exactly as the MEASURE phase does (nothing is recorded or signed: there
 /// is no run).
-pub fn measure(args: &MeasureArgs) -> Result<i32> {
-    let loaded = objective::load(&args.objective)?;
+pub fn measure(args: &MeasureArgs, json: bool) -> Result<i32> {
+    let loaded = match (&args.run, &args.objective) {
+        (Some(run), _) => crate::campaign::bound_objective(&agentic_ledger::Ledger::open_read_only(run)?)?,
+        (None, Some(path)) => objective::load(path)?,
+        (None, None) => bail!("measure: give --objective OBJECTIVE or --run RUN"),
+    };
     let o = &loaded.objective;
     let Evaluator::Tool { tool, .. } = &o.evaluator else { bail!("objective.evaluator: `measure` needs a registry evaluator tool, the objective gives a command") };
-    let tools = o.tools_dir(&args.objective);
+    let tools = o.tools_dir(&loaded.path);
     let registry = Registry::load(&tools, Some(&o.allowed_executables)).with_context(|| format!("reading tool descriptors in {}", tools.display()))?;
     let tool = registry.get(tool).with_context(|| format!("objective.evaluator.tool: no tool {tool:?} in {}", tools.display()))?;
     let scratch;
@@ -67,7 +72,7 @@ pub fn measure(args: &MeasureArgs) -> Result<i32> {
         })
         .collect();
     let seconds = envelope.duration_ms / 1e3;
-    if args.json {
+    if json {
         println!(
             "{}",
             json!({ "successes": k, "episodes": n, "value": k as f64 / n as f64, "wilson95": [lo, hi], "per_task": per_task.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(), "seconds": seconds, "seconds_per_episode": seconds / n as f64, "outcomes_digest": agentic_measure::outcomes_digest(&outcomes) })

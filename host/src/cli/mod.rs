@@ -1,9 +1,13 @@
-//! The `agentic-robot` command line. Results go to stdout (JSON behind `--json`), diagnostics
-//! and errors to stderr. Exit status: 0 success, 1 problems found (invalid objective, replay
-//! violation, failed run), 2 input that cannot be read or parsed, 3 run halted (objective changed)
-//! or locked by another controller, 4 the run needs a person. Each command family with options of
-//! its own has a submodule here, so no domain module depends on the command line.
+//! The `agentic-robot` command line. Results go to stdout (JSON behind `--json`, which every
+//! command takes), diagnostics and errors to stderr (and, under `--json`, the error as a JSON
+//! object on stdout too). A run is named the same way everywhere: as the first argument where
+//! it is what the command acts on, or as `--run RUN` (every command that takes a run accepts the
+//! flag); an objective likewise, or `--objective OBJECTIVE`. The exit status says what happened
+//! ([`code`]). Each command family with options of its own has a submodule here, so no domain
+//! module depends on the command line.
 
+pub mod compare;
+pub mod export;
 pub mod gate;
 pub mod measure;
 pub mod scaffold;
@@ -13,8 +17,9 @@ pub mod tools;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
-use clap::{Parser, Subcommand};
+use anyhow::Result;
+use clap::{CommandFactory, Parser, Subcommand};
+use serde_json::json;
 
 use crate::campaign::{self, Outcome, RunOptions};
 use agentic_engine::replay;
@@ -22,28 +27,94 @@ use agentic_engine::round::Halt;
 use agentic_ledger::{Ledger, LedgerError};
 use agentic_objective::{self as objective, ObjectiveError};
 
+/// The process's exit status, for scripts: what happened, not only whether something failed.
+pub mod code {
+    /// Done; for `run` and `resume`, the champion met the target (or the run paused as asked).
+    pub const OK: i32 = 0;
+    /// Problems found: an invalid objective, a replay violation, a failed verify, a tool that
+    /// failed, a run that could not go on.
+    pub const PROBLEMS: i32 = 1;
+    /// Input that cannot be read or parsed (a flag's JSON, a missing run or folder).
+    pub const BAD_INPUT: i32 = 2;
+    /// The run halted (its objective changed) or another controller holds it.
+    pub const HALTED: i32 = 3;
+    /// The run needs a person: no round the controller may run.
+    pub const NEEDS_PERSON: i32 = 4;
+    /// The run exited on its budget (rounds, episodes or wall time) without meeting the target.
+    pub const BUDGET_SPENT: i32 = 5;
+    /// Interrupted (Ctrl-C, SIGTERM); every committed phase is durable, `resume` continues.
+    pub const INTERRUPTED: i32 = 130;
+}
+
+const EXIT_CODES: &str = "Exit status: 0 done (run, resume: the target was met, or paused as asked); 1 problems found (invalid objective, replay violation, failed verify, failed tool); 2 bad input; 3 the run halted (objective changed) or is locked; 4 the run needs a person; 5 the run exited on its budget without meeting the target; 130 interrupted (resume continues).";
+
 #[derive(Parser, Debug)]
-#[command(name = "agentic-robot", version, about = "Unattended, evidence-gated robot-policy improvement")]
+#[command(name = "agentic-robot", version, about = "Unattended, evidence-gated robot-policy improvement", after_help = EXIT_CODES)]
 pub struct Cli {
+    /// Print the result as JSON (errors too, as {"ok": false, "error": ...} on stdout).
+    #[arg(long, global = true)]
+    json: bool,
     #[command(subcommand)]
     command: Command,
+}
+
+/// A run folder, as the first argument or as `--run RUN`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RunArg {
+    /// The run folder (an objective's `run_dir`).
+    #[arg(value_name = "RUN", required_unless_present = "run_flag")]
+    run: Option<PathBuf>,
+    /// The run folder, as a flag (the same as the first argument).
+    #[arg(long = "run", id = "run_flag", value_name = "RUN", conflicts_with = "run")]
+    run_flag: Option<PathBuf>,
+}
+
+impl RunArg {
+    pub fn path(&self) -> PathBuf {
+        self.run.clone().or_else(|| self.run_flag.clone()).unwrap_or_default()
+    }
+}
+
+/// An objective file, as the first argument or as `--objective OBJECTIVE`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ObjectiveArg {
+    /// The objective file (YAML or JSON).
+    #[arg(value_name = "OBJECTIVE", required_unless_present = "objective_flag")]
+    objective: Option<PathBuf>,
+    /// The objective file, as a flag (the same as the first argument).
+    #[arg(long = "objective", id = "objective_flag", value_name = "OBJECTIVE", conflicts_with = "objective")]
+    objective_flag: Option<PathBuf>,
+}
+
+impl ObjectiveArg {
+    pub fn path(&self) -> PathBuf {
+        self.objective.clone().or_else(|| self.objective_flag.clone()).unwrap_or_default()
+    }
 }
 
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Check an objective file: every problem with its field path (exit 1), or OK and its sha256.
     Validate {
-        objective: PathBuf,
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        objective: ObjectiveArg,
     },
     /// Write a commented example objective; never overwrites.
-    Init { objective: PathBuf },
-    /// Start a run from an objective and drive it to its exit condition.
-    Run {
+    Init {
+        /// Where to write it (`.yaml` or `.json`).
         objective: PathBuf,
+    },
+    /// Start a run from an objective and drive it to its exit condition. The run goes in the
+    /// objective's `run_dir`; once the run there has exited, a new run goes beside it
+    /// (`RUN_DIR-2`, ...); a run that has not exited is resumed, never replaced.
+    Run {
+        #[command(flatten)]
+        objective: ObjectiveArg,
+        /// Create the run in this folder instead (it must hold no run).
+        #[arg(long, value_name = "RUN")]
+        run: Option<PathBuf>,
         /// Create the run (its ledger, bound to the objective) and start no controller: a run an
-        /// LLM agent drives over MCP (`agentic-robot mcp --run RUN`).
+        /// LLM agent drives over MCP (`agentic-robot mcp RUN`).
         #[arg(long)]
         no_start: bool,
         #[command(flatten)]
@@ -51,50 +122,49 @@ enum Command {
     },
     /// Continue an interrupted run: complete the first missing phase, then go on.
     Resume {
-        run: PathBuf,
+        #[command(flatten)]
+        run: RunArg,
         #[command(flatten)]
         opts: DriveArgs,
     },
     /// Print a run's id, objective digest, round, phase, champion and stagnation counter.
     Status {
-        run: PathBuf,
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        run: RunArg,
     },
-    /// Write every ledger event as one JSON line.
-    Export {
-        run: PathBuf,
-        /// JSON lines (the only format).
-        #[arg(long, required = true)]
-        jsonl: bool,
-        /// Write to this file instead of stdout.
-        #[arg(long)]
-        out: Option<PathBuf>,
+    /// List every run of an objective (the run folders beside its `run_dir` that it created),
+    /// oldest first, with its status and champion.
+    Runs {
+        #[command(flatten)]
+        objective: ObjectiveArg,
     },
+    /// Compare runs: each champion with its interval, the champion curves overlaid (an HTML
+    /// page), and, where two champions were measured on the same episodes, McNemar's paired test.
+    Compare(compare::CompareArgs),
+    /// Export a run: its ledger as JSON lines (the default), or logged to MLflow.
+    Export(export::ExportArgs),
     /// Re-check every recorded invariant of a run's ledger (a pure function of the ledger).
     Replay {
-        run: PathBuf,
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        run: RunArg,
     },
     /// Re-derive every measurement from the run's artifacts and check every signature.
     Verify {
-        run: PathBuf,
+        #[command(flatten)]
+        run: RunArg,
         /// The descriptor folder of a registry evaluator (default: the objective's `tools`).
         #[arg(long)]
         tools: Option<PathBuf>,
-        #[arg(long)]
-        json: bool,
     },
     /// Serve a run to an LLM agent over MCP (stdio): its tools, skills and round transaction.
     Mcp {
-        /// The run to serve (create one with `run --no-start`).
-        #[arg(long)]
-        run: PathBuf,
+        #[command(flatten)]
+        run: RunArg,
     },
     /// Write RUN/report.html (self-contained, plots inline) and RUN/report.md; print their paths.
     Report {
-        run: PathBuf,
+        #[command(flatten)]
+        run: RunArg,
         /// Write them into this folder instead of the run's.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -110,6 +180,11 @@ enum Command {
     /// The promotion gate's statistics: compare, mcnemar, wilson, eprocess, study.
     #[command(subcommand)]
     Gate(gate::GateCommand),
+    /// Print a shell completion script (`source <(agentic-robot completions bash)`).
+    Completions {
+        /// bash, zsh, fish, elvish or powershell.
+        shell: clap_complete::Shell,
+    },
     /// Serve Python backend calls over stdio (started by the host itself; not for people).
     #[command(hide = true)]
     BackendWorker {
@@ -130,21 +205,33 @@ struct DriveArgs {
     /// Stop, resumably, after this many phases (recovery drills, benchmarks).
     #[arg(long, hide = true)]
     max_phases: Option<u64>,
-    /// No per-round summary lines.
+    /// No round headers, look lines or per-round summary lines.
     #[arg(long)]
     quiet: bool,
 }
 
 impl DriveArgs {
-    fn options(&self) -> RunOptions {
-        RunOptions { max_phases: self.max_phases, quiet: self.quiet }
+    fn options(&self, json: bool) -> RunOptions {
+        RunOptions { max_phases: self.max_phases, quiet: self.quiet || json }
     }
 }
 
-/// Parses arguments, runs the command, prints errors to stderr; returns the exit status.
+/// Parses arguments, runs the command, prints errors to stderr (and as JSON on stdout under
+/// `--json`); returns the exit status ([`code`]).
 pub fn main() -> i32 {
     tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(tracing_subscriber::EnvFilter::from_env("AGENTIC_ROBOT_LOG")).init();
-    let cli = Cli::parse();
+    let json_wanted = std::env::args().any(|a| a == "--json");
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version are answers, not errors; a usage error is bad input (exit 2).
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) if json_wanted => {
+            let message = e.to_string();
+            println!("{}", json!({ "ok": false, "error": { "message": message.trim(), "exit_code": code::BAD_INPUT } }));
+            e.exit()
+        }
+        Err(e) => e.exit(),
+    };
     if only_prints(&cli.command) {
         // `status RUN | head -1`: a reader whose pipe closes ends quietly, like any Unix tool.
         // (Commands that drive backend workers keep SIGPIPE ignored: a worker that dies while
@@ -154,11 +241,16 @@ pub fn main() -> i32 {
             libc::signal(libc::SIGPIPE, libc::SIG_DFL);
         }
     }
-    match dispatch(cli.command) {
+    let json = cli.json;
+    match dispatch(cli.command, json) {
         Ok(code) => code,
         Err(e) => {
+            let status = exit_code(&e);
             eprintln!("error: {e:#}");
-            exit_code(&e)
+            if json {
+                println!("{}", json!({ "ok": false, "error": { "message": format!("{e:#}"), "exit_code": status } }));
+            }
+            status
         }
     }
 }
@@ -192,7 +284,10 @@ fn on_interrupt_say_resume(run_dir: &Path) {
 
 /// Whether a command only reads and prints (no backend worker, no ledger write).
 fn only_prints(command: &Command) -> bool {
-    matches!(command, Command::Validate { .. } | Command::Status { .. } | Command::Export { .. } | Command::Replay { .. } | Command::Verify { .. } | Command::Gate(_))
+    matches!(
+        command,
+        Command::Validate { .. } | Command::Status { .. } | Command::Runs { .. } | Command::Compare(_) | Command::Replay { .. } | Command::Verify { .. } | Command::Gate(_) | Command::Completions { .. }
+    ) || matches!(command, Command::Export(e) if !e.to_mlflow())
         || matches!(command, Command::Tools(t) if !matches!(t, tools::ToolsCommand::Call { .. }))
         || matches!(command, Command::Skill(s) if matches!(s, skill::SkillCommand::List { .. } | skill::SkillCommand::Show { .. } | skill::SkillCommand::Check { .. }))
 }
@@ -211,90 +306,133 @@ impl std::error::Error for BadInput {}
 
 fn exit_code(e: &anyhow::Error) -> i32 {
     if e.downcast_ref::<agentic_tools::invoke::Refusal>().is_some() {
-        return 1;
+        return code::PROBLEMS;
     }
     if e.downcast_ref::<BadInput>().is_some() {
-        return 2;
+        return code::BAD_INPUT;
     }
     if let Some(o) = e.downcast_ref::<ObjectiveError>() {
         return o.exit_code();
     }
     if e.downcast_ref::<Halt>().is_some() || matches!(e.downcast_ref::<LedgerError>(), Some(LedgerError::Locked(_))) {
-        return 3;
+        return code::HALTED;
     }
     if matches!(e.downcast_ref::<LedgerError>(), Some(LedgerError::Missing(_))) {
-        return 2;
+        return code::BAD_INPUT;
     }
-    1
+    code::PROBLEMS
 }
 
-fn dispatch(command: Command) -> Result<i32> {
+fn dispatch(command: Command, json: bool) -> Result<i32> {
     match command {
-        Command::Validate { objective, json } => validate(&objective, json),
-        Command::Init { objective } => init(&objective),
-        Command::Run { objective, no_start, opts } => {
+        Command::Validate { objective } => validate(&objective.path(), json),
+        Command::Init { objective } => init(&objective, json),
+        Command::Run { objective, run, no_start, opts } => {
+            let objective = objective.path();
             // The run folder the objective names (its own error, if any, comes from `run`).
-            let run_dir = agentic_objective::load(&objective).map(|l| l.run_dir).unwrap_or_else(|_| PathBuf::from("RUN"));
+            let loaded = agentic_objective::load(&objective).ok();
+            let run_dir = run.clone().or_else(|| loaded.as_ref().and_then(|l| campaign::new_run_dir(l, None).ok())).unwrap_or_else(|| PathBuf::from("RUN"));
             on_interrupt_say_resume(&run_dir);
-            let mut options = opts.options();
+            let mut options = opts.options(json);
             if no_start {
                 options.max_phases = Some(0);
             }
-            let (run_dir, outcome) = campaign::run(&objective, &options)?;
+            if let Some(l) = &loaded
+                && run.is_none()
+                && run_dir != l.run_dir
+            {
+                eprintln!("note: {} holds an earlier run that has exited; this run is {} (`agentic-robot runs {}` lists them)", l.run_dir.display(), run_dir.display(), objective.display());
+            }
+            let (run_dir, outcome) = campaign::run(&objective, run.as_deref(), &options)?;
             if no_start {
                 let run = run_dir.display();
-                campaign::say(&format!("{run}: created; drive it over MCP (`agentic-robot mcp --run {run}`) or with the autopilot (`agentic-robot resume {run}`)"));
-                return Ok(0);
+                if json {
+                    println!("{}", json!({ "ok": true, "run": run_dir, "outcome": "created" }));
+                } else {
+                    campaign::say(&format!("{run}: created; drive it over MCP (`agentic-robot mcp {run}`) or with the autopilot (`agentic-robot resume {run}`)"));
+                }
+                return Ok(code::OK);
             }
-            Ok(report_outcome(&run_dir, &outcome))
+            report_outcome(&run_dir, &outcome, json)
         }
         Command::Resume { run, opts } => {
+            let run = run.path();
             on_interrupt_say_resume(&run);
-            let outcome = campaign::resume(&run, &opts.options())?;
-            Ok(report_outcome(&run, &outcome))
+            let outcome = campaign::resume(&run, &opts.options(json))?;
+            report_outcome(&run, &outcome, json)
         }
-        Command::Status { run, json } => status(&run, json),
-        Command::Export { run, out, .. } => export(&run, out.as_deref()),
-        Command::Replay { run, json } => replay_cmd(&run, json),
-        Command::Verify { run, tools, json } => measure::verify(&run, tools.as_deref(), json),
-        Command::Measure(m) => measure::measure(&m),
+        Command::Status { run } => status(&run.path(), json),
+        Command::Runs { objective } => runs(&objective.path(), json),
+        Command::Compare(args) => compare::run(&args, json),
+        Command::Export(args) => export::run(&args, json),
+        Command::Replay { run } => replay_cmd(&run.path(), json),
+        Command::Verify { run, tools } => measure::verify(&run.path(), tools.as_deref(), json),
+        Command::Measure(m) => measure::measure(&m, json),
         Command::Mcp { run } => {
-            crate::mcp::serve(&run)?;
-            Ok(0)
+            crate::mcp::serve(&run.path())?;
+            Ok(code::OK)
         }
         Command::Report { run, out } => {
+            let run = run.path();
             let (html, md) = agentic_engine::report::write(&run, out.as_deref())?;
-            println!("{}\n{}", html.display(), md.display());
-            Ok(0)
+            if json {
+                println!("{}", json!({ "ok": true, "html": html, "markdown": md }));
+            } else {
+                println!("{}\n{}", html.display(), md.display());
+            }
+            Ok(code::OK)
+        }
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "agentic-robot", &mut std::io::stdout());
+            Ok(code::OK)
         }
         Command::BackendWorker { python_path, venv } => {
             crate::worker::serve(&agentic_backend::Config { python_path, venv })?;
-            Ok(0)
+            Ok(code::OK)
         }
-        Command::Bench(b) => crate::bench::run(b),
-        Command::Gate(g) => gate::run(g),
-        Command::Tools(t) => tools::run(t),
-        Command::Skill(s) => skill::run(s),
+        Command::Bench(b) => crate::bench::run(b, json),
+        Command::Gate(g) => gate::run(g, json),
+        Command::Tools(t) => tools::run(t, json),
+        Command::Skill(s) => skill::run(s, json),
     }
 }
 
 /// Exit code of a run that stopped because a person must act ([`Outcome::NeedsPerson`]).
-pub const NEEDS_PERSON: i32 = 4;
+pub const NEEDS_PERSON: i32 = code::NEEDS_PERSON;
 
-/// Says how the drive ended; returns the process's exit code.
-fn report_outcome(run_dir: &Path, outcome: &Outcome) -> i32 {
+/// Says how the drive ended (one JSON object under `--json`); returns the exit status: the
+/// target met or a pause is [`code::OK`], a spent budget [`code::BUDGET_SPENT`], a run that
+/// needs a person [`code::NEEDS_PERSON`].
+fn report_outcome(run_dir: &Path, outcome: &Outcome, json: bool) -> Result<i32> {
     let run = run_dir.display();
-    match outcome {
-        Outcome::Exited(exit) => campaign::say(&format!("{run}: {} ({})", exit.reason.as_str(), exit.detail)),
-        Outcome::Paused => campaign::say(&format!("{run}: paused; continue with `agentic-robot resume {run}`")),
-        Outcome::NeedsPerson(why) => {
-            campaign::say(&format!(
-                "{run}: NEEDS_PERSON: {why}.\nAdd a skill to the library (a new objective may list it in explore_skills), or propose the next round yourself over MCP (`agentic-robot mcp --run {run}`, tool round.run); then `agentic-robot resume {run}`."
-            ));
-            return NEEDS_PERSON;
+    let (status, said, doc) = match outcome {
+        Outcome::Exited(exit) => {
+            let status = if exit.reason == agentic_ledger::schema::ExitReason::ExitTargetMet { code::OK } else { code::BUDGET_SPENT };
+            (status, format!("{run}: {} ({})", exit.reason.as_str(), exit.detail), json!({ "outcome": "exited", "exit": { "reason": exit.reason.as_str(), "detail": exit.detail } }))
         }
+        Outcome::Paused => (code::OK, format!("{run}: paused; continue with `agentic-robot resume {run}`"), json!({ "outcome": "paused" })),
+        Outcome::NeedsPerson(why) => (
+            code::NEEDS_PERSON,
+            format!(
+                "{run}: NEEDS_PERSON: {why}.\nAdd a skill to the library (a new objective may list it in explore_skills), or propose the next round yourself over MCP (`agentic-robot mcp {run}`, tool round_run); then `agentic-robot resume {run}`."
+            ),
+            json!({ "outcome": "needs_person", "why": why }),
+        ),
+    };
+    if json {
+        let state = Ledger::open_read_only(run_dir)?.state()?;
+        let mut doc = doc;
+        doc["ok"] = json!(status == code::OK);
+        doc["run"] = json!(run_dir);
+        doc["exit_code"] = json!(status);
+        doc["rounds"] = json!(state.round.round);
+        doc["champion"] = json!(state.champion);
+        doc["episodes_spent"] = json!(state.episodes_spent);
+        println!("{doc}");
+    } else {
+        campaign::say(&said);
     }
-    0
+    Ok(status)
 }
 
 fn validate(path: &Path, json: bool) -> Result<i32> {
@@ -327,7 +465,7 @@ fn validate(path: &Path, json: bool) -> Result<i32> {
     }
 }
 
-fn init(path: &Path) -> Result<i32> {
+fn init(path: &Path, json: bool) -> Result<i32> {
     let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(path).map_err(|e| {
         if e.kind() == std::io::ErrorKind::AlreadyExists {
             anyhow::anyhow!("{} already exists; init never overwrites", path.display())
@@ -336,7 +474,11 @@ fn init(path: &Path) -> Result<i32> {
         }
     })?;
     f.write_all(objective::example_for(path).as_bytes())?;
-    println!("wrote {}; check it with `agentic-robot validate {}`", path.display(), path.display());
+    if json {
+        println!("{}", json!({ "ok": true, "wrote": path }));
+    } else {
+        println!("wrote {}; check it with `agentic-robot validate {}`", path.display(), path.display());
+    }
     Ok(0)
 }
 
@@ -384,18 +526,23 @@ fn status(run: &Path, json: bool) -> Result<i32> {
     Ok(0)
 }
 
-fn export(run: &Path, out: Option<&Path>) -> Result<i32> {
-    let ledger = Ledger::open_read_only(run)?;
-    let mut sink: Box<dyn Write> = match out {
-        Some(p) => Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
-        None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
-    };
-    for e in ledger.events()? {
-        serde_json::to_writer(&mut sink, &e)?;
-        sink.write_all(b"\n")?;
+/// `runs OBJECTIVE`: every run of the objective, oldest first.
+fn runs(objective: &Path, json: bool) -> Result<i32> {
+    let runs = campaign::runs_of(objective)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&json!({ "objective": objective, "runs": runs }))?);
+        return Ok(code::OK);
     }
-    sink.flush()?;
-    Ok(0)
+    if runs.is_empty() {
+        println!("no runs of {} yet (start one with `agentic-robot run {}`)", objective.display(), objective.display());
+        return Ok(code::OK);
+    }
+    println!("{:<40} {:<17} {:<28} {:<24} objective", "run", "id", "status", "champion");
+    for r in &runs {
+        let champion = r.champion.as_ref().map_or("none".into(), |c| format!("round {} {:.3} ({}/{})", c["round"], c["value"].as_f64().unwrap_or(f64::NAN), c["successes"], c["episodes"]));
+        println!("{:<40} {:<17} {:<28} {:<24} {}", r.dir.display(), r.run_id, r.status, champion, if r.objective_unchanged { "as bound" } else { "edited since" });
+    }
+    Ok(code::OK)
 }
 
 fn replay_cmd(run: &Path, json: bool) -> Result<i32> {

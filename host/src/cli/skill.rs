@@ -14,9 +14,16 @@ use agentic_skills::runtime::Runtime;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct LibraryArg {
-    /// The skill library folder.
-    #[arg(long, default_value = "skills")]
-    skills: PathBuf,
+    /// The skill library folder (default: ./skills; for `skill run --run`, the run's own).
+    #[arg(long)]
+    skills: Option<PathBuf>,
+}
+
+impl LibraryArg {
+    /// The folder given, or `./skills`.
+    fn root(&self) -> PathBuf {
+        self.skills.clone().unwrap_or_else(|| PathBuf::from("skills"))
+    }
 }
 
 /// Where each language's skill sources and the host's WIT live.
@@ -42,11 +49,10 @@ pub enum SkillCommand {
     List {
         #[command(flatten)]
         lib: LibraryArg,
-        #[arg(long)]
-        json: bool,
     },
     /// One skill's manifest and body.
     Show {
+        /// The skill's name (its folder in the library).
         name: String,
         #[command(flatten)]
         lib: LibraryArg,
@@ -72,7 +78,9 @@ pub enum SkillCommand {
     /// Admit a new component for a skill: checked at admission, its describe() must match the
     /// SKILL.md name and version; the previous component stays addressable in skills/.archive/.
     Admit {
+        /// The skill's name (its folder in the library).
         name: String,
+        /// The new component (a `.wasm` file).
         #[arg(long)]
         component: PathBuf,
         #[command(flatten)]
@@ -81,14 +89,16 @@ pub enum SkillCommand {
     /// Run a skill for real: registry lookups and tool calls through the invocation pipeline,
     /// recorded in the run's ledger (with --run) as `skill:NAME@sha256:...`.
     Run {
+        /// The skill's name (its folder in the library).
         name: String,
         /// The round context, as JSON.
         #[arg(long, default_value = "{}")]
         input: String,
-        /// The tool descriptor folder.
         /// The descriptor folder (default: with --run, the run's own; else ./tools).
         #[arg(long)]
         tools: Option<PathBuf>,
+        /// A run to work in: its tools, skills and guard, its ledger records every call, and
+        /// the calls count against its budget (refused once the run has exited).
         #[arg(long)]
         run: Option<PathBuf>,
         /// Run the locked version with this component digest (current or archived) instead of
@@ -114,7 +124,9 @@ pub enum SkillCommand {
     /// Run a skill against fixtures (a registry snapshot and scripted tool replies) and check the
     /// calls it made and the output it returned. Without --fixture: every skills/NAME/tests/*.json.
     Test {
+        /// The skill's name (its folder in the library).
         name: String,
+        /// A fixture file (repeatable; default: every skills/NAME/tests/*.json).
         #[arg(long)]
         fixture: Vec<PathBuf>,
         /// Test the locked version with this component digest (current or archived, built
@@ -152,10 +164,11 @@ struct Expect {
     message: Option<String>,
 }
 
-pub fn run(cmd: SkillCommand) -> Result<i32> {
+/// Runs one skill command; `json` prints its result as one JSON document.
+pub fn run(cmd: SkillCommand, json: bool) -> Result<i32> {
     match cmd {
-        SkillCommand::List { lib, json } => {
-            let l = library(&lib.skills)?;
+        SkillCommand::List { lib } => {
+            let l = library(&lib.root())?;
             if json {
                 let rows: Vec<Value> = l.entries.values().map(|e| json!({ "name": e.manifest.name, "manifest": e.manifest, "caller": e.caller() })).collect();
                 println!("{}", serde_json::to_string_pretty(&json!({ "skills": rows, "problems": l.problems }))?);
@@ -172,24 +185,25 @@ pub fn run(cmd: SkillCommand) -> Result<i32> {
             Ok(0)
         }
         SkillCommand::Show { name, lib } => {
-            let l = library(&lib.skills)?;
+            let l = library(&lib.root())?;
             let e = entry(&l, &name)?;
             println!("{}", serde_json::to_string_pretty(&json!({ "manifest": e.manifest, "caller": e.caller(), "component": e.component_path }))?);
             println!("{}", e.body);
             Ok(0)
         }
-        SkillCommand::Check { lib } => check(&lib.skills),
+        SkillCommand::Check { lib } => check(&lib.root(), json),
         SkillCommand::New { name, lang, lib, sources } => {
-            for path in super::scaffold::new_skill(&lib.skills, &sources, &name, lang)? {
+            let root = lib.root();
+            for path in super::scaffold::new_skill(&root, &sources, &name, lang)? {
                 println!("wrote {}", path.display());
             }
-            println!("next: agentic-robot skill build --skills {} && agentic-robot skill test {name} --skills {}", lib.skills.display(), lib.skills.display());
+            println!("next: agentic-robot skill build --skills {} && agentic-robot skill test {name} --skills {}", root.display(), root.display());
             Ok(0)
         }
-        SkillCommand::Build { lib, sources } => build(&lib.skills, &sources),
-        SkillCommand::Admit { name, component, lib } => admit(&lib.skills, &name, &component),
-        SkillCommand::Test { name, fixture, digest, lib } => test(&lib.skills, &name, &fixture, digest.as_deref()),
-        SkillCommand::Run { name, input, tools, run, digest, lib } => run_skill(&lib.skills, &name, &input, tools.as_deref(), run.as_deref(), digest.as_deref()),
+        SkillCommand::Build { lib, sources } => build(&lib.root(), &sources),
+        SkillCommand::Admit { name, component, lib } => admit(&lib.root(), &name, &component),
+        SkillCommand::Test { name, fixture, digest, lib } => test(&lib.root(), &name, &fixture, digest.as_deref(), json),
+        SkillCommand::Run { name, input, tools, run, digest, lib } => run_skill(lib.skills.as_deref(), &name, &input, tools.as_deref(), run.as_deref(), digest.as_deref()),
     }
 }
 
@@ -200,7 +214,7 @@ fn entry<'a>(l: &'a Library, name: &str) -> Result<&'a Entry> {
     })
 }
 
-fn check(root: &Path) -> Result<i32> {
+fn check(root: &Path, json: bool) -> Result<i32> {
     let l = library(root)?;
     let rt = runtime()?;
     let mut problems: Vec<String> = l.problems.iter().map(ToString::to_string).collect();
@@ -221,6 +235,10 @@ fn check(root: &Path) -> Result<i32> {
                 Err(f) => problems.push(format!("{}: describe() failed: {f}", e.manifest.name)),
             },
         }
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&json!({ "ok": problems.is_empty(), "skills": l.entries.len(), "problems": problems }))?);
+        return Ok(if problems.is_empty() { 0 } else { 1 });
     }
     for p in &problems {
         println!("{p}");
@@ -513,7 +531,7 @@ fn install(root: &Path, dir: &Path, rt: &Runtime, built: Built, lock: &mut Lock)
     Ok(Install { line, writes })
 }
 
-fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>) -> Result<i32> {
+fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>, json: bool) -> Result<i32> {
     let l = library(root)?;
     let e = entry(&l, name)?;
     let component = match digest {
@@ -533,6 +551,7 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>) -> 
     let rt = runtime()?;
     let admitted = rt.admit(&bytes)?;
     let mut failed = 0;
+    let mut results = Vec::new();
     for f in &files {
         let case: TestCase = serde_json::from_str(&std::fs::read_to_string(f)?).with_context(|| format!("fixture {}", f.display()))?;
         let report = rt.run(&admitted, Box::new(FixtureHost::new(case.fixture)), &e.manifest.allowed_tools, &e.limits(), &case.input);
@@ -540,7 +559,7 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>) -> 
         if let Some(calls) = &case.expect.calls {
             let made: Vec<&str> = report.attempts.iter().map(|a| a.tool.as_str()).collect();
             if made != calls.iter().map(String::as_str).collect::<Vec<_>>() {
-                why.push(format!("calls {made:?}, expected {calls:?}"));
+                why.push(format!("calls [{}], expected [{}]", made.join(", "), calls.join(", ")));
             }
         }
         match (&report.outcome, &case.expect.failure) {
@@ -563,14 +582,20 @@ fn test(root: &Path, name: &str, fixtures: &[PathBuf], digest: Option<&str>) -> 
             }
             (Err(f), None) => why.push(format!("failed: {f}")),
         }
-        if why.is_empty() {
+        failed += usize::from(!why.is_empty());
+        if json {
+            results.push(json!({ "fixture": f, "ok": why.is_empty(), "problems": why }));
+        } else if why.is_empty() {
             println!("ok   {name} {}", f.display());
         } else {
-            failed += 1;
             println!("FAIL {name} {}: {}", f.display(), why.join("; "));
         }
     }
-    println!("{} passed, {failed} failed", files.len() - failed);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&json!({ "skill": name, "passed": files.len() - failed, "failed": failed, "fixtures": results }))?);
+    } else {
+        println!("{} passed, {failed} failed", files.len() - failed);
+    }
     Ok(if failed == 0 { 0 } else { 1 })
 }
 
@@ -584,27 +609,33 @@ fn library(root: &Path) -> Result<Library> {
     Library::load(root).map_err(|e| super::BadInput(format!("--skills {}: cannot read the skill library: {e}", root.display())).into())
 }
 
-fn run_skill(root: &Path, name: &str, input: &str, tools: Option<&Path>, run: Option<&Path>, digest: Option<&str>) -> Result<i32> {
+/// Runs a skill for real. With `--run` and no `--skills`, the library is the one the run's
+/// objective names (as its rounds use), not `./skills`.
+fn run_skill(skills: Option<&Path>, name: &str, input: &str, tools: Option<&Path>, run: Option<&Path>, digest: Option<&str>) -> Result<i32> {
     let input: Value = serde_json::from_str(input).map_err(|e| super::BadInput(format!("--input is not JSON: {e}")))?;
     if !input.is_object() {
         return Err(super::BadInput(format!("--input must be a JSON object, not {input}")).into());
     }
+    let (ledger, objective, run_dir, scratch, tools, root) = match run {
+        Some(r) => {
+            let scope = crate::campaign::open_for_calls(r, tools, true)?;
+            let run_dir = scope.ledger.run_dir().to_path_buf();
+            let bound = scope.loaded.objective.skills_dir(&scope.loaded.path);
+            let root = skills.map(Path::to_path_buf).unwrap_or(if bound.is_dir() { bound } else { PathBuf::from("skills") });
+            (Some(scope.ledger), Some(scope.loaded.objective), run_dir, None, scope.tools, root)
+        }
+        None => {
+            let t = agentic_tools::invoke::scratch_run_dir()?;
+            let root = skills.map_or_else(|| PathBuf::from("skills"), Path::to_path_buf);
+            (None, None, t.path().to_path_buf(), Some(t), tools.unwrap_or(Path::new(crate::campaign::DEFAULT_TOOLS)).to_path_buf(), root)
+        }
+    };
+    let root = root.as_path();
     let l = library(root)?;
     let e = entry(&l, name)?;
     let (component, caller) = match digest {
         None => (e.component_path.clone(), e.caller()),
         Some(d) => (locked_component(&l, root, name, d)?, format!("skill:{name}@{d}")),
-    };
-    let (ledger, objective, run_dir, scratch, tools) = match run {
-        Some(r) => {
-            let scope = crate::campaign::open_for_calls(r, tools, true)?;
-            let run_dir = scope.ledger.run_dir().to_path_buf();
-            (Some(scope.ledger), Some(scope.loaded.objective), run_dir, None, scope.tools)
-        }
-        None => {
-            let t = agentic_tools::invoke::scratch_run_dir()?;
-            (None, None, t.path().to_path_buf(), Some(t), tools.unwrap_or(Path::new(crate::campaign::DEFAULT_TOOLS)).to_path_buf())
-        }
     };
     let registry = super::tools::load_registry(&tools, objective.as_ref())?;
     let mut ctx = agentic_tools::invoke::CallContext::new(&caller, &run_dir);

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use serde_json::{Value, json};
 
 use agentic_ledger::Ledger;
@@ -30,17 +30,18 @@ pub enum ToolsCommand {
     List {
         #[command(flatten)]
         scope: Scope,
-        #[arg(long)]
-        json: bool,
     },
     /// One tool's descriptor, artifact digest, quality and reliability.
     Show {
+        /// The tool's name (its descriptor's file stem).
         name: String,
         #[command(flatten)]
         scope: Scope,
     },
-    /// Run a tool through the invocation pipeline and print its envelope (JSON).
+    /// Run a tool through the invocation pipeline and print its envelope (JSON); exit 1 when
+    /// the tool failed (its envelope says how).
     Call {
+        /// The tool's name (its descriptor's file stem).
         name: String,
         /// The arguments as a JSON object.
         #[arg(long, default_value = "{}")]
@@ -54,6 +55,7 @@ pub enum ToolsCommand {
     },
     /// A tool's measured quality on the benchmark.
     Quality {
+        /// The tool's name (its descriptor's file stem).
         name: String,
         #[command(flatten)]
         scope: Scope,
@@ -77,10 +79,9 @@ pub enum ToolsCommand {
         /// Crash injections between claim and apply, each followed by a retry (0: none).
         #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
         crashes: u64,
+        /// The seed of the randomized history (the same seed replays the same history).
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        #[arg(long)]
-        json: bool,
     },
 }
 
@@ -154,9 +155,10 @@ impl Resolved {
     }
 }
 
-pub fn run(cmd: ToolsCommand) -> Result<i32> {
+/// Runs one tools command; `json` prints its result as one JSON document.
+pub fn run(cmd: ToolsCommand, json: bool) -> Result<i32> {
     match cmd {
-        ToolsCommand::Conformance { name, tools, history, crashes, seed, json } => {
+        ToolsCommand::Conformance { name, tools, history, crashes, seed } => {
             let registry = load_registry(&tools, None)?;
             let tool = registry.get(&name).ok_or_else(|| super::BadInput(format!("no tool {name:?} in {} (rejected: {:?})", tools.display(), registry.rejected)))?;
             if tool.descriptor.effects.contract != agentic_tools::effect::Contract::Keyed {
@@ -171,7 +173,7 @@ pub fn run(cmd: ToolsCommand) -> Result<i32> {
             }
             Ok(if report.passed() { 0 } else { 1 })
         }
-        ToolsCommand::List { scope, json } => {
+        ToolsCommand::List { scope } => {
             let r = scope.resolve(false)?;
             let rows: Vec<Value> = r.registry.tools().map(|t| r.summary(t)).collect::<Result<_>>()?;
             if json {
@@ -212,22 +214,32 @@ pub fn run(cmd: ToolsCommand) -> Result<i32> {
             let r = scope.resolve(false)?;
             let t = r.tool(&name)?;
             let v = r.summary(t)?;
-            match v.get("quality").filter(|q| !q.is_null()) {
-                Some(q) => println!("{}: {} on {} — {}", name, q["status"].as_str().unwrap_or("-"), q["benchmark"].as_str().unwrap_or("-"), q["note"].as_str().unwrap_or("")),
-                None => bail!("no benchmark to read quality on: give --run RUN or --objective OBJ"),
+            let Some(q) = v.get("quality").filter(|q| !q.is_null()) else {
+                return Err(super::BadInput("no benchmark to read quality on: give --run RUN or --objective OBJECTIVE".into()).into());
+            };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&json!({ "tool": name, "quality": q, "reliability": v["reliability"] }))?);
+            } else {
+                println!("{}: {} on {} — {}", name, q["status"].as_str().unwrap_or("-"), q["benchmark"].as_str().unwrap_or("-"), q["note"].as_str().unwrap_or(""));
             }
             Ok(0)
         }
         ToolsCommand::Call { name, args, dir, scope } => call(&name, &args, dir.as_deref(), &scope),
         ToolsCommand::Check { scope } => {
             let r = scope.resolve(false)?;
+            let ok = r.registry.rejected.is_empty();
+            if json {
+                let problems: Vec<String> = r.registry.rejected.iter().map(ToString::to_string).collect();
+                println!("{}", serde_json::to_string_pretty(&json!({ "ok": ok, "tools": r.registry.len(), "problems": problems, "allowlist_checked": r.objective.is_some() }))?);
+                return Ok(if ok { 0 } else { 1 });
+            }
             for rej in &r.registry.rejected {
                 println!("{rej}");
             }
             if r.objective.is_none() {
                 eprintln!("note: allowlist not checked (give --objective or --run)");
             }
-            if r.registry.rejected.is_empty() {
+            if ok {
                 println!("OK {} tool(s)", r.registry.len());
                 Ok(0)
             } else {
@@ -262,5 +274,12 @@ fn call(name: &str, args: &str, dir: Option<&Path>, scope: &Scope) -> Result<i32
     }
     let envelope = invoke::call_recorded(tool, &args, &ctx, r.ledger.as_ref())??;
     println!("{}", serde_json::to_string_pretty(&envelope)?);
-    Ok(0)
+    // The envelope is the answer either way; the status says whether the tool did its work.
+    match envelope.failure() {
+        Some(why) => {
+            eprintln!("error: {name} failed: {why}");
+            Ok(1)
+        }
+        None => Ok(0),
+    }
 }

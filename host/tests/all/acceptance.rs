@@ -240,7 +240,7 @@ fn the_controller_never_sees_the_holdout() {
     }
     let r = Run::new();
     let obj = objective(r.dir.path(), 3, 0.99);
-    let (ledger, loaded) = agentic_robotics::campaign::create(&obj).unwrap();
+    let (ledger, loaded) = agentic_robotics::campaign::create(&obj, None).unwrap();
     assert!(loaded.objective.acceptance.is_some());
     let (mut spy, mut backend) = (Spy(Vec::new()), agentic_engine::scripted::ScriptedBackend::default());
     let mut engine = Engine::start(ledger, loaded, &mut spy, &mut backend).unwrap();

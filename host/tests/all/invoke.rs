@@ -148,7 +148,7 @@ fn the_evaluator_is_never_invocable() {
 fn every_call_is_recorded_and_reliability_is_derived_from_the_log() {
     let dir = tempfile::tempdir().unwrap();
     let obj = common::objective(dir.path(), 2);
-    let (run, _) = agentic_robotics::campaign::run(&obj, &agentic_robotics::campaign::RunOptions { max_phases: Some(3), quiet: true }).unwrap();
+    let (run, _) = agentic_robotics::campaign::run(&obj, None, &agentic_robotics::campaign::RunOptions { max_phases: Some(3), quiet: true }).unwrap();
     let reg = registry();
     let ledger = Ledger::open(&run).unwrap();
     let mut c = CallContext::new("cli", &run);

@@ -73,7 +73,7 @@ fn campaign(seed: u64, class: &'static str, rounds: u64) -> Vec<Verdict> {
     let obj = common::objective(dir.path(), rounds);
     let text = std::fs::read_to_string(&obj).unwrap().replace("target: 0.8", "target: 0.99");
     std::fs::write(&obj, text).unwrap();
-    let (ledger, loaded) = agentic_robotics::campaign::create(&obj).unwrap();
+    let (ledger, loaded) = agentic_robotics::campaign::create(&obj, None).unwrap();
     let run = loaded.run_dir.clone();
     let (mut controller, mut backend) = (Fixed(class), KnownRates { seed });
     let mut engine = Engine::start(ledger, loaded, &mut controller, &mut backend).unwrap();

@@ -27,7 +27,7 @@ impl Controller for EvaluateTool {
 fn a_direct_measurement_sets_quality_in_registration_committed() {
     let dir = tempfile::tempdir().unwrap();
     let obj = common::objective(dir.path(), 2);
-    let (ledger, loaded) = campaign::create(&obj).unwrap();
+    let (ledger, loaded) = campaign::create(&obj, None).unwrap();
     let run = loaded.run_dir.clone();
     let (mut c, mut b) = (EvaluateTool, ScriptedBackend::default());
     let mut engine = Engine::start(ledger, loaded, &mut c, &mut b).unwrap();

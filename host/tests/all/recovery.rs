@@ -21,7 +21,7 @@ fn to_exit() -> RunOptions {
 fn a_late_completion_from_an_older_generation_is_refused_and_logged() {
     let dir = tempfile::tempdir().unwrap();
     let obj = common::objective(dir.path(), 3);
-    let (run, _) = campaign::run(&obj, &paused(2)).unwrap(); // BIND, ANALYZE done
+    let (run, _) = campaign::run(&obj, None, &paused(2)).unwrap(); // BIND, ANALYZE done
     let loaded = objective::load(&obj).unwrap();
 
     // Generation 2 launches ACT's wait and dies before completing it.
@@ -59,7 +59,7 @@ fn a_late_completion_from_an_older_generation_is_refused_and_logged() {
 fn a_changed_objective_halts_the_run_with_an_event() {
     let dir = tempfile::tempdir().unwrap();
     let obj = common::objective(dir.path(), 3);
-    let (run, _) = campaign::run(&obj, &paused(11)).unwrap(); // exactly round 0
+    let (run, _) = campaign::run(&obj, None, &paused(11)).unwrap(); // exactly round 0
     let original = std::fs::read(&obj).unwrap();
     std::fs::write(&obj, [original.as_slice(), b"\n# sneaky edit\n"].concat()).unwrap();
     let err = campaign::resume(&run, &to_exit()).unwrap_err();
@@ -79,7 +79,7 @@ fn a_changed_objective_halts_the_run_with_an_event() {
 fn a_second_controller_is_refused_by_the_lock() {
     let dir = tempfile::tempdir().unwrap();
     let obj = common::objective(dir.path(), 2);
-    let (run, _) = campaign::run(&obj, &paused(3)).unwrap();
+    let (run, _) = campaign::run(&obj, None, &paused(3)).unwrap();
     let first = Ledger::open(&run).unwrap();
     match Ledger::open(&run) {
         Err(LedgerError::Locked(p)) => assert_eq!(p, run),
@@ -96,12 +96,12 @@ fn resume_completes_the_first_missing_phase_after_every_phase() {
     // Stop after each possible phase count of a 2-round run; each resumed run must end in the
     // same state as an uninterrupted one.
     let golden_dir = tempfile::tempdir().unwrap();
-    let (golden_run, _) = campaign::run(&common::objective(golden_dir.path(), 2), &to_exit()).unwrap();
+    let (golden_run, _) = campaign::run(&common::objective(golden_dir.path(), 2), None, &to_exit()).unwrap();
     let golden = Ledger::open_read_only(&golden_run).unwrap().state().unwrap();
     let phases_per_run = 2 * Phase::ALL.len() as u64;
     for stop in 1..=phases_per_run {
         let dir = tempfile::tempdir().unwrap();
-        let (run, outcome) = campaign::run(&common::objective(dir.path(), 2), &paused(stop)).unwrap();
+        let (run, outcome) = campaign::run(&common::objective(dir.path(), 2), None, &paused(stop)).unwrap();
         if outcome == Outcome::Paused {
             campaign::resume(&run, &to_exit()).unwrap();
         }
@@ -122,7 +122,7 @@ fn an_objective_edited_at_a_round_boundary_is_caught_before_any_decision() {
     let obj = common::objective(dir.path(), 3);
     let low = std::fs::read_to_string(&obj).unwrap().replace("target: 0.8", "target: 0.1").replace("exit_criterion: lower-bound", "exit_criterion: point");
     std::fs::write(&obj, &low).unwrap();
-    let (run, _) = campaign::run(&obj, &paused(11)).unwrap(); // round 0 committed, at the boundary
+    let (run, _) = campaign::run(&obj, None, &paused(11)).unwrap(); // round 0 committed, at the boundary
     assert_eq!(Ledger::open_read_only(&run).unwrap().state().unwrap().round.round, 1);
     std::fs::write(&obj, low.replace("target: 0.1", "target: 0.05")).unwrap();
     let err = campaign::resume(&run, &to_exit()).unwrap_err();

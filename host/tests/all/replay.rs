@@ -13,7 +13,7 @@ fn honest() -> (tempfile::TempDir, Snapshot) {
     let obj = dir.path().join("objective.yaml");
     std::fs::write(&obj, agentic_objective::EXAMPLE.replace("max_rounds: 12", "max_rounds: 4")).unwrap();
     let quiet = RunOptions { max_phases: Some(17), quiet: true };
-    let (run, outcome) = campaign::run(&obj, &quiet).unwrap();
+    let (run, outcome) = campaign::run(&obj, None, &quiet).unwrap();
     assert_eq!(outcome, Outcome::Paused);
     let outcome = campaign::resume(&run, &RunOptions { max_phases: None, quiet: true }).unwrap();
     assert!(matches!(outcome, Outcome::Exited(_)));

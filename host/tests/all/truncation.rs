@@ -80,7 +80,7 @@ fn a_ledger_rolled_back_behind_its_tip_witness_is_refused() {
 
 /// Starts the objective's run and steps it (one phase or look at a time) until `at` holds.
 fn stop_before(obj: &std::path::Path, at: impl Fn(&agentic_engine::round::RunState) -> bool) -> std::path::PathBuf {
-    let (run, _) = campaign::run(obj, &RunOptions { max_phases: Some(1), quiet: true }).unwrap();
+    let (run, _) = campaign::run(obj, None, &RunOptions { max_phases: Some(1), quiet: true }).unwrap();
     while !at(&Ledger::open_read_only(&run).unwrap().state().unwrap()) {
         campaign::resume(&run, &RunOptions { max_phases: Some(1), quiet: true }).unwrap();
     }

@@ -5,6 +5,11 @@
 //! host's measurements, the gate's verdicts, the call log, the quality and lifecycle records);
 //! nothing is recomputed differently or taken from a tool's own claims.
 
+pub mod chart;
+pub mod compare;
+pub mod html;
+pub mod tracking;
+
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -50,6 +55,10 @@ pub struct RoundRow {
     pub made: Value,
     /// The candidate's successes and episodes per task, over the round's looks.
     pub per_task: BTreeMap<String, (u64, u64)>,
+    /// The candidate's training loss as (step, loss), from its trainer's record (empty when the
+    /// backend trains nothing), and its file, run-relative (`checkpoints/<sha256>.npz`).
+    pub loss_curve: Vec<(f64, f64)>,
+    pub checkpoint: Option<String>,
     /// The gate's reading: the rule, the champion's value, the e-value or the decision, and the
     /// alpha the comparison spent (the promotion line is `1/alpha` for the sequential rules).
     pub gate: Value,
@@ -75,7 +84,13 @@ pub struct Facts {
     pub target: f64,
     pub rule: String,
     pub alpha: f64,
+    /// The run's tasks, in the objective's order.
+    pub tasks: Vec<String>,
+    /// The objective as the run bound it (JSON), for exports.
+    pub objective: Value,
+    /// `EXIT_TARGET_MET: ...`, and the reason's name alone.
     pub exit: Option<String>,
+    pub exit_reason: Option<String>,
     pub rounds: Vec<RoundRow>,
     /// tool -> (calls, clean calls)
     pub calls: BTreeMap<String, (u64, u64)>,
@@ -87,6 +102,8 @@ pub struct Facts {
     pub phase_time: BTreeMap<String, (u64, f64)>,
     /// Exit reads (holdout or fresh block): (verdict, figure with its Wilson interval and bound).
     pub acceptance: Vec<(String, String)>,
+    /// The champion as the run ended (or stands): its round.
+    pub champion_round: Option<u64>,
     /// Every accepted shard of every evaluation: (round, subject, shard, attempt, where it ran,
     /// wall ms), and how many partials the fence refused.
     pub shards: Vec<(u64, String, u32, u32, String, u64)>,
@@ -140,6 +157,8 @@ pub fn gather_from(ledger: &Ledger) -> Result<Facts> {
                 f.target = objective["target"].as_f64().unwrap_or(f64::NAN);
                 f.rule = objective["gate"]["rule"].as_str().unwrap_or("fixed").into();
                 f.alpha = objective["gate"]["alpha"].as_f64().unwrap_or(0.05);
+                f.tasks = objective["tasks"].as_array().into_iter().flatten().filter_map(Value::as_str).map(str::to_owned).collect();
+                f.objective = objective.clone();
             }
             EventKind::PhaseCompleted { receipt } => {
                 if let Some(prev) = last_at {
@@ -163,6 +182,8 @@ pub fn gather_from(ledger: &Ledger) -> Result<Facts> {
                         row.summary = fx["candidate"]["summary"].as_str().unwrap_or_default().into();
                         row.candidate = fx["candidate"]["digest"].as_str().map(str::to_owned);
                         row.made = fx["candidate"]["made"].clone();
+                        row.checkpoint = row.made["checkpoint"].as_str().map(str::to_owned);
+                        row.loss_curve = row.made["training"]["loss_curve"].as_array().into_iter().flatten().filter_map(|p| Some((p.get(0)?.as_f64()?, p.get(1)?.as_f64()?))).collect();
                     }
                     Phase::Score => {
                         let s = &fx["score"];
@@ -199,10 +220,11 @@ pub fn gather_from(ledger: &Ledger) -> Result<Facts> {
             EventKind::PartialAccepted { partial: p } => f.shards.push((e.round, p.token.subject.clone(), p.token.shard, p.token.attempt, p.ran_on.clone(), p.wall_ms)),
             EventKind::PartialRefused { .. } => f.refused_partials += 1,
             EventKind::AcceptanceMeasured { verdict, detail, champion_round, .. } => {
-                f.acceptance.push((serde_json::to_value(verdict).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(), format!("round-{champion_round} champion: {detail}")));
+                f.acceptance.push((verdict.as_str().to_owned(), format!("round-{champion_round} champion: {detail}")));
             }
             EventKind::Exited { reason, detail } => {
-                f.exit = Some(format!("{}: {detail}", serde_json::to_value(reason).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_else(|| format!("{reason:?}"))))
+                f.exit = Some(format!("{}: {detail}", reason.as_str()));
+                f.exit_reason = Some(reason.as_str().to_owned());
             }
             _ => {}
         }
@@ -211,6 +233,7 @@ pub fn gather_from(ledger: &Ledger) -> Result<Facts> {
         }
     }
     f.rounds = rows.into_values().filter(|r| !r.class.is_empty()).collect();
+    f.champion_round = state.champion.as_ref().map(|c| c.round);
     for c in ledger.calls()? {
         let clean = c.exit_code == Some(0) && !c.timed_out && c.launch_error.is_none();
         let e = f.calls.entry(c.tool).or_default();
@@ -253,211 +276,13 @@ fn interval(row: &RoundRow) -> Option<(f64, f64)> {
     Counts::new("round", k, n).and_then(|c| wilson(c, 0.95)).ok()
 }
 
+/// Text made safe inside HTML elements and attributes.
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
-/// The metric per round with 95% Wilson intervals, the champion line and the target, as SVG.
-fn metric_svg(f: &Facts) -> String {
-    let (w, h, pad) = (720.0, 300.0, 40.0);
-    let n = f.rounds.len().max(2) as f64;
-    let x = |r: usize| pad + (w - 2.0 * pad) * r as f64 / (n - 1.0);
-    let y = |v: f64| h - pad - (h - 2.0 * pad) * v.clamp(0.0, 1.0);
-    let mut s = format!(r#"<svg viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-label="metric per round"><rect width="{w}" height="{h}" fill="white"/>"#);
-    for t in [0.0, 0.25, 0.5, 0.75, 1.0] {
-        let _ = write!(s, r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#eee"/><text x="4" y="{}" font-size="11">{t:.2}</text>"##, w - pad, y(t) + 4.0, y = y(t));
-    }
-    if f.target.is_finite() {
-        let _ = write!(
-            s,
-            r##"<line x1="{pad}" x2="{}" y1="{y}" y2="{y}" stroke="#2a7" stroke-dasharray="6 4"/><text x="{}" y="{}" font-size="11" fill="#2a7">target {:.2}</text>"##,
-            w - pad,
-            w - pad - 70.0,
-            y(f.target) - 4.0,
-            f.target,
-            y = y(f.target)
-        );
-    }
-    let champ: Vec<String> = f.rounds.iter().enumerate().filter_map(|(i, r)| r.champion.map(|c| format!("{:.1},{:.1}", x(i), y(c)))).collect();
-    if !champ.is_empty() {
-        let _ = write!(s, r##"<polyline points="{}" fill="none" stroke="#c33" stroke-width="2"/>"##, champ.join(" "));
-    }
-    for (i, r) in f.rounds.iter().enumerate() {
-        if let (Some(v), Some((lo, hi))) = (r.value, interval(r)) {
-            let colour = if matches!(r.verdict.as_str(), "BASELINE" | "PROGRESS") { "#c33" } else { "#36c" };
-            let _ = write!(
-                s,
-                r#"<line x1="{x}" x2="{x}" y1="{}" y2="{}" stroke="{colour}"/><circle cx="{x}" cy="{}" r="4" fill="{colour}"><title>round {}: {v:.3} [{lo:.3}, {hi:.3}] {}</title></circle>"#,
-                y(lo),
-                y(hi),
-                y(v),
-                r.round,
-                esc(&r.verdict),
-                x = x(i)
-            );
-        }
-        let _ = write!(s, r#"<text x="{}" y="{}" font-size="11" text-anchor="middle">{}</text>"#, x(i), h - pad + 16.0, r.round);
-    }
-    s.push_str("</svg>");
-    s
-}
-
-/// Each round's e-value path across its looks, on a log scale, with that comparison's
-/// promotion line `1/alpha_i` (alpha shrinks with every comparison of the campaign).
-fn evalue_svg(f: &Facts) -> Option<String> {
-    let paths: Vec<&RoundRow> = f.rounds.iter().filter(|r| !r.e_values.is_empty()).collect();
-    if paths.is_empty() {
-        return None;
-    }
-    let (w, h, pad) = (720.0, 240.0, 44.0);
-    let total: usize = paths.iter().map(|r| r.e_values.len()).sum();
-    let slot = (w - 2.0 * pad) / total as f64;
-    let lines = paths.iter().filter_map(|r| r.alpha.map(|a| 1.0 / a));
-    let values = paths.iter().flat_map(|r| r.e_values.iter().map(|e| e.max(1e-6)));
-    let top = values.clone().chain(lines).fold(1.0 / f.alpha, f64::max).log10().ceil().max(1.0);
-    let bottom = values.fold(1.0, f64::min).log10().floor().min(-1.0);
-    let x = |look: usize| pad + slot * (look as f64 + 0.5);
-    let y = |e: f64| h - pad - (h - 2.0 * pad) * (e.max(1e-6).log10() - bottom) / (top - bottom);
-    let mut s = format!(r#"<svg viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-label="e-value paths"><rect width="{w}" height="{h}" fill="white"/>"#);
-    for t in (bottom as i32)..=(top as i32) {
-        let v = 10f64.powi(t);
-        let _ = write!(s, r##"<line x1="{pad}" x2="{}" y1="{y:.1}" y2="{y:.1}" stroke="#eee"/><text x="4" y="{:.1}" font-size="11">1e{t}</text>"##, w - pad, y(v) + 4.0, y = y(v));
-    }
-    let mut start = 0;
-    for r in paths {
-        let n = r.e_values.len();
-        let (x0, x1) = (x(start) - slot / 2.0, x(start + n - 1) + slot / 2.0);
-        if let Some(a) = r.alpha {
-            let _ = write!(
-                s,
-                r##"<line x1="{x0:.1}" x2="{x1:.1}" y1="{y:.1}" y2="{y:.1}" stroke="#c33" stroke-dasharray="5 3"><title>round {}: 1/alpha = {:.1}</title></line>"##,
-                r.round,
-                1.0 / a,
-                y = y(1.0 / a)
-            );
-        }
-        let colour = if r.verdict == "PROGRESS" { "#c33" } else { "#36c" };
-        let points: Vec<String> = r.e_values.iter().enumerate().map(|(i, e)| format!("{:.1},{:.1}", x(start + i), y(*e))).collect();
-        let _ = write!(s, r##"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.5"/>"##, points.join(" "));
-        for (i, e) in r.e_values.iter().enumerate() {
-            let _ = write!(s, r##"<circle cx="{:.1}" cy="{:.1}" r="2.5" fill="{colour}"><title>round {} look {}: e = {e:.3}</title></circle>"##, x(start + i), y(*e), r.round, i + 1);
-        }
-        let _ = write!(
-            s,
-            r##"<text x="{:.1}" y="{}" font-size="11" text-anchor="middle">r{}</text><line x1="{x1:.1}" x2="{x1:.1}" y1="{pad}" y2="{}" stroke="#ddd"/>"##,
-            (x0 + x1) / 2.0,
-            h - pad + 16.0,
-            r.round,
-            h - pad
-        );
-        start += n;
-    }
-    s.push_str("</svg>");
-    Some(s)
-}
-
-fn table(head: &[&str], rows: impl IntoIterator<Item = Vec<String>>) -> String {
-    let mut s = String::from("<table><tr>");
-    for h in head {
-        let _ = write!(s, "<th>{}</th>", esc(h));
-    }
-    s.push_str("</tr>");
-    for r in rows {
-        s.push_str("<tr>");
-        for c in r {
-            let _ = write!(s, "<td>{}</td>", esc(&c));
-        }
-        s.push_str("</tr>");
-    }
-    s.push_str("</table>");
-    s
-}
-
 fn fmt_opt(v: Option<f64>) -> String {
     v.map_or("-".into(), |v| format!("{v:.3}"))
-}
-
-/// The self-contained HTML page.
-pub fn html(f: &Facts) -> String {
-    let mut s = String::from(
-        "<!doctype html><html><head><meta charset=\"utf-8\"><title>agentic-robotics report</title><style>body{font:14px system-ui,sans-serif;max-width:900px;margin:2em auto;color:#222}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:13px}th{background:#f4f4f4}code{background:#f4f4f4;padding:0 3px}</style></head><body>",
-    );
-    let _ = write!(
-        s,
-        "<h1>Run {}</h1><p>Suite <code>{}</code>, metric <code>{}</code>, target {:.2}, gate <code>{}</code> (alpha {}). Objective <code>{}</code>.</p><p><b>{}</b></p>",
-        esc(&f.run_id),
-        esc(&f.suite),
-        esc(&f.metric),
-        f.target,
-        esc(&f.rule),
-        f.alpha,
-        esc(&f.objective_digest),
-        esc(f.exit.as_deref().unwrap_or("not exited (resumable)"))
-    );
-    let _ = write!(s, "<h2>Metric per round</h2><p>Points: the host's measurement with its 95% Wilson interval (red: promoted). Line: the champion. Dashed: the target.</p>{}", metric_svg(f));
-    match evalue_svg(f) {
-        Some(svg) => {
-            let _ = write!(
-                s,
-                "<h2>E-values</h2><p>The anytime-valid evidence for each round's candidate over the champion, look by look (each look a fresh block); promotion needs the e-value to reach that comparison's 1/alpha (dashed), which rises as the campaign spends its alpha.</p>{svg}"
-            );
-        }
-        None => s.push_str("<h2>E-values</h2><p>This run's gate is not anytime-valid (no e-values recorded).</p>"),
-    }
-    s.push_str("<h2>Rounds</h2>");
-    s.push_str(&table(
-        &["round", "class", "metric", "95% interval", "looks", "alpha", "verdict", "champion", "what it did", "why", "chosen by"],
-        f.rounds.iter().map(|r| {
-            let iv = interval(r).map_or("-".into(), |(lo, hi)| format!("[{lo:.3}, {hi:.3}]"));
-            let alpha = r.alpha.map_or("-".into(), |a| format!("{a:.5}"));
-            vec![
-                r.round.to_string(),
-                r.class.clone(),
-                fmt_opt(r.value),
-                iv,
-                r.looks.to_string(),
-                alpha,
-                r.verdict.clone(),
-                fmt_opt(r.champion),
-                r.summary.clone(),
-                r.rationale.clone(),
-                r.controller_cost(),
-            ]
-        }),
-    ));
-    let _ = write!(s, "<p>{} comparison(s) spent {:.5} of the campaign's alpha {} (the i-th may spend alpha &times; 6/(&pi;&sup2; i&sup2;)).</p>", f.comparisons, f.alpha_spent, f.alpha);
-    let _ = write!(s, "<p>{}</p>", esc(&f.episodes_line()));
-    if !f.acceptance.is_empty() {
-        s.push_str("<h2>Exit reads</h2><p>Signed host reads of the champion that decide the exit, one per champion whose selection reads met the target: on the acceptance holdout, or on a fresh evaluation block no selection used; with 95% Wilson intervals and the exit criterion's bound.</p>");
-        s.push_str(&table(&["verdict", "reading"], f.acceptance.iter().map(|(v, d)| vec![v.clone(), d.clone()])));
-    }
-    s.push_str("<h2>Tool quality</h2>");
-    if f.quality.is_empty() {
-        s.push_str("<p>No tool was measured directly in this run (every tool stays unvalidated here).</p>");
-    } else {
-        s.push_str(&table(&["tool", "benchmark", "successes / trials", "measured in round"], f.quality.iter().map(|(t, b, k, n, r)| vec![t.clone(), b.clone(), format!("{k}/{n}"), r.to_string()])));
-    }
-    s.push_str("<h2>Skill lifecycle</h2>");
-    s.push_str(&table(&["skill", "rounds", "improving", "lifecycle"], f.skills.iter().map(|(k, (r, i, l))| vec![k.clone(), r.to_string(), i.to_string(), l.clone()])));
-    s.push_str("<h2>Calls per tool</h2>");
-    s.push_str(&table(&["tool", "calls", "clean", "failed"], f.calls.iter().map(|(t, (n, ok))| vec![t.clone(), n.to_string(), ok.to_string(), (n - ok).to_string()])));
-    if !f.shards.is_empty() {
-        let _ = write!(
-            s,
-            "<h2>Where shards ran</h2><p>Every evaluation is split into shards evaluated at once; a shard counts only once the fence accepts it under its wait ({} partial(s) refused: stale, duplicate or for another evaluation).</p><details><summary>{} shard(s)</summary>",
-            f.refused_partials,
-            f.shards.len()
-        );
-        s.push_str(&table(
-            &["round", "evaluation", "shard", "attempt", "ran on", "seconds"],
-            f.shards.iter().map(|(r, subject, shard, attempt, on, ms)| vec![r.to_string(), subject.clone(), shard.to_string(), attempt.to_string(), on.clone(), format!("{:.2}", *ms as f64 / 1e3)]),
-        ));
-        s.push_str("</details>");
-    }
-    s.push_str("<h2>Time per phase</h2>");
-    s.push_str(&table(&["phase", "count", "total s", "mean s"], f.phase_time.iter().map(|(p, (n, t))| vec![p.clone(), n.to_string(), format!("{t:.2}"), format!("{:.2}", t / *n as f64)])));
-    s.push_str("</body></html>\n");
-    s
 }
 
 /// The Markdown summary (terminals, pull requests).
@@ -472,6 +297,13 @@ pub fn markdown(f: &Facts) -> String {
     let _ = writeln!(s, "\n{}", f.episodes_line());
     for (verdict, reading) in &f.acceptance {
         let _ = writeln!(s, "\nExit read: {verdict}, {reading}.");
+    }
+    if let Some(c) = f.champion_round.and_then(|c| f.rounds.iter().find(|r| r.round == c)) {
+        let per_task: Vec<String> = c.per_task.iter().map(|(t, (k, n))| format!("{t} {k}/{n}")).collect();
+        let _ = writeln!(s, "\nChampion: round {} ({}), {}{}.", c.round, c.class, fmt_opt(c.value), if per_task.is_empty() { String::new() } else { format!(" ({})", per_task.join(", ")) });
+        if let Some(path) = &c.checkpoint {
+            let _ = writeln!(s, "Checkpoint: `RUN/{path}` (measure it with `agentic-robot measure RUN/{path} --run RUN`).");
+        }
     }
     let promoted: Vec<&str> = f.skills.iter().filter(|(_, v)| v.2 == "validated").map(|(k, _)| k.as_str()).collect();
     let deprecated: Vec<&str> = f.skills.iter().filter(|(_, v)| v.2 == "deprecated").map(|(k, _)| k.as_str()).collect();
@@ -490,7 +322,7 @@ pub fn write(run_dir: &Path, out: Option<&Path>) -> Result<(PathBuf, PathBuf)> {
     let dir = out.unwrap_or(run_dir);
     std::fs::create_dir_all(dir)?;
     let (h, m) = (dir.join("report.html"), dir.join("report.md"));
-    agentic_core::artifacts::write_atomic(&h, html(&f).as_bytes())?;
+    agentic_core::artifacts::write_atomic(&h, html::page(&f).as_bytes())?;
     agentic_core::artifacts::write_atomic(&m, markdown(&f).as_bytes())?;
     Ok((h, m))
 }
@@ -543,16 +375,48 @@ mod tests {
     fn the_html_is_self_contained_and_escapes_what_it_shows() {
         let mut f = facts();
         f.rounds[0].rationale = "<script>alert(1)</script>".into();
-        let page = html(&f);
+        let page = html::page(&f);
         assert!(!page.contains("<script>") && page.contains("&lt;script&gt;"));
         assert!(!page.contains("http://") && !page.contains("https://") && !page.contains("src="), "no network");
+        assert!(page.contains("default-src 'none'"), "a policy that forbids every load");
         assert_eq!(page.matches("<circle").count(), 3, "one point per round");
         assert!(page.contains("not anytime-valid"));
         // Round 1's path over three looks, against its own 1/alpha_1 = 32.9.
         f.rounds[1].e_values = vec![2.0, 9.0, 40.0];
         f.rounds[1].alpha = Some(agentic_gate::procedure::spending(0.05, 1));
-        let page = html(&f);
-        assert!(page.contains("round 1: 1/alpha = 32.9") && page.contains("round 1 look 3: e = 40.000"), "{page}");
+        let page = html::page(&f);
+        assert!(page.contains("1/alpha of its comparison (promotion line) = 32.9") && page.contains("round 1 look 3: e = 40"), "{page}");
+        assert!(page.contains(">1.3<") && page.contains(">40<"), "looks labelled round.look, the last e-value printed: {page}");
         assert_eq!(page.matches("<polyline").count(), 2, "the champion line and one e-value path");
+    }
+
+    #[test]
+    fn the_html_tells_the_story_per_task_with_training_and_the_champion_checkpoint() {
+        let mut f = facts();
+        f.tasks = vec!["reach".into(), "push".into()];
+        f.champion_round = Some(1);
+        f.exit = Some("EXIT_BUDGET_SPENT: budget.max_rounds = 3 reached".into());
+        f.exit_reason = Some("EXIT_BUDGET_SPENT".into());
+        f.rounds[1].per_task = [("reach".to_string(), (4, 20)), ("push".to_string(), (18, 20))].into();
+        f.rounds[1].checkpoint = Some("checkpoints/abc.npz".into());
+        f.rounds[1].loss_curve = vec![(250.0, 0.5), (500.0, 0.0033393355552107096)];
+        f.rounds[1].made = serde_json::json!({"training": {"steps": 500, "loss": 0.0033393355552107096}});
+        for r in &mut f.rounds {
+            r.rationale = "the same words every round".into();
+        }
+        let page = html::page(&f);
+        // The lead: the baseline, the champion and the exit.
+        assert!(page.contains("The baseline read 0.300 [0.219, 0.396]; 1 gated promotion(s) later the champion is round 1"), "{page}");
+        assert!(page.contains("+0.150 over the baseline") && page.contains("<b>EXIT_BUDGET_SPENT: budget.max_rounds = 3 reached</b>"));
+        assert!(page.contains("Decided by the budget or stagnation rule"));
+        // The per-task table (the champion's column starred), each rate with its counts.
+        assert!(page.contains("<th>1 ★</th>") && page.contains("0.20<small> 4/20</small>") && page.contains("0.90<small> 18/20</small>"), "{page}");
+        assert!(page.contains("per task: push 0.90 (18/20), reach 0.20 (4/20)"));
+        // The checkpoint and how to load it; the loss curve, its last value printed.
+        assert!(page.contains("agentic-robot measure RUN/checkpoints/abc.npz --run RUN"));
+        assert!(page.contains("training loss of each round") && page.contains(">0.003339<"), "{page}");
+        assert!(page.contains("500 training steps, loss 0.003339") && !page.contains("0.0033393355552107096"), "rounded numbers only");
+        // The rationale shown once, not per row.
+        assert_eq!(page.matches("the same words every round").count(), 1);
     }
 }
