@@ -25,6 +25,7 @@ pub enum BenchCommand {
     },
     /// Invocation-pipeline overhead over a bare spawn of the same process.
     Invoke {
+        /// Calls timed (each through the pipeline and as a bare spawn).
         #[arg(long, default_value_t = 300)]
         calls: usize,
     },
@@ -33,6 +34,7 @@ pub enum BenchCommand {
     /// Rust, Python and JavaScript): component size, cold compile, cached load and the cost of
     /// one run on its first fixture.
     Skills {
+        /// Skill runs timed per language.
         #[arg(long, default_value_t = 2000)]
         runs: usize,
         /// The guests' workspace (its release build holds the hostile/bench module).
@@ -87,8 +89,10 @@ pub enum BenchCommand {
     },
     /// Registry load and lookup latency for many tools.
     Registry {
+        /// Descriptors in the registry loaded.
         #[arg(long, default_value_t = 1000)]
         tools: usize,
+        /// Lookups timed.
         #[arg(long, default_value_t = 100_000)]
         lookups: usize,
     },

@@ -257,7 +257,7 @@ impl<'s> Replay<'s> {
 
     fn event(&mut self, e: &'s Event) -> Result<(), Violation> {
         if let Some(reason) = self.exited {
-            return Err(v(Invariant::ExitOnlyTermination, at(e), format!("event after the run exited ({reason:?})")));
+            return Err(v(Invariant::ExitOnlyTermination, at(e), format!("event after the run exited ({})", reason.as_str())));
         }
         if e.seq == 0 {
             let EventKind::RunCreated { objective_digest, objective, .. } = &e.kind else {
@@ -395,7 +395,14 @@ impl<'s> Replay<'s> {
                     return Err(v(
                         Invariant::VerifiedTransitions,
                         at(e),
-                        format!("skill {skill} moved {from:?} -> {to:?} on {improving}/{rounds}, but the committed verdicts give {}/{} and the rule gives {rule:?}", seen.1, seen.0),
+                        format!(
+                            "skill {skill} moved {} -> {} on {improving}/{rounds}, but the committed verdicts give {}/{} and the rule gives {}",
+                            from.as_str(),
+                            to.as_str(),
+                            seen.1,
+                            seen.0,
+                            rule.as_str()
+                        ),
                     ));
                 }
                 Ok(())
@@ -511,7 +518,7 @@ impl<'s> Replay<'s> {
         let judged = agentic_tools::acceptance::judge(o.exit_criterion, o.comparison, m.successes, m.episodes, target, spending(o.gate.alpha, read))
             .map_err(|err| v(Invariant::ControllerOwnedMeasurement, at(e), err.to_string()))?;
         if judged.passed != (verdict == agentic_ledger::AcceptanceVerdict::AcceptancePassed) {
-            return fail(format!("exit read {} of {}/{} against {target} gives passed = {}, the verdict says {verdict:?}", read, m.successes, m.episodes, judged.passed));
+            return fail(format!("exit read {} of {}/{} against {target} gives passed = {}, the verdict says {}", read, m.successes, m.episodes, judged.passed, verdict.as_str()));
         }
         if block.is_some() {
             self.blocks += 1;
@@ -869,7 +876,7 @@ impl<'s> Replay<'s> {
                 }
             };
             if !ok {
-                return Err(v(Invariant::ExitOnlyTermination, at(e), format!("{reason:?} but the ledger does not satisfy that exit condition")));
+                return Err(v(Invariant::ExitOnlyTermination, at(e), format!("{} but the ledger does not satisfy that exit condition", reason.as_str())));
             }
         }
         self.exited = Some(reason);

@@ -21,25 +21,31 @@ pub enum GateCommand {
         /// Challenger successes/trials.
         #[arg(long, value_parser = parse_counts)]
         challenger: (u64, u64),
+        /// The objective's direction: >= or > (higher is better), <= or < (lower is better).
         #[arg(long, default_value = ">=", value_parser = parse_comparison)]
         comparison: Comparison,
         /// Outright-promotion threshold replacing margin x half-width.
         #[arg(long)]
         min_delta: Option<f64>,
+        /// Promotion needs a difference above this many Agresti-Caffo half-widths.
         #[arg(long, default_value_t = 1.5)]
         margin: f64,
     },
     /// McNemar's test on discordant counts (b = champion-only, c = challenger-only successes).
     Mcnemar {
+        /// Pairs where only the champion succeeded.
         #[arg(long)]
         b: u64,
+        /// Pairs where only the challenger succeeded.
         #[arg(long)]
         c: u64,
     },
     /// Wilson score interval of K/N.
     Wilson {
+        /// Successes/trials, e.g. 46/100.
         #[arg(value_parser = parse_counts)]
         counts: (u64, u64),
+        /// The interval's confidence level, in (0, 1).
         #[arg(long, default_value_t = 0.95)]
         confidence: f64,
     },
@@ -48,6 +54,7 @@ pub enum GateCommand {
         /// champion.jsonl,challenger.jsonl; episodes pair by (task, seed).
         #[arg(long, value_delimiter = ',', required = true)]
         outcomes: Vec<PathBuf>,
+        /// The test's level: it rejects when the e-value reaches 1/alpha.
         #[arg(long, default_value_t = 0.05)]
         alpha: f64,
         /// e-process (betting, design prior), agrapa (betting, no prior), or msprt.
@@ -56,6 +63,7 @@ pub enum GateCommand {
         /// Episodes per look (the path has one point per look).
         #[arg(long, default_value_t = 100)]
         look: usize,
+        /// The objective's direction: >= or > (higher is better), <= or < (lower is better).
         #[arg(long, default_value = ">=", value_parser = parse_comparison)]
         comparison: Comparison,
     },
@@ -68,14 +76,19 @@ pub enum GateCommand {
 pub struct StudyArgs {
     #[command(subcommand)]
     kind: Option<StudyKind>,
+    /// Monte-Carlo replicates (more: tighter estimates, longer run).
     #[arg(long, default_value_t = 200_000)]
     replicates: u64,
+    /// The random seed (the same seed reproduces the same figures).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// The episode model: independent arms, shared (fixed-seed episodes both arms read alike), or arm-drift (shared, plus per-look drift of each arm).
     #[arg(long, value_enum, default_value = "independent")]
     noise: Noise,
+    /// The true improvement of the better challenger, in success-rate points (0.08 = 8 points).
     #[arg(long, default_value_t = 0.08)]
     effect: f64,
+    /// The level every rule is held to.
     #[arg(long, default_value_t = 0.05)]
     alpha: f64,
 }
@@ -85,12 +98,16 @@ enum StudyKind {
     /// The engine's own procedure over a campaign: false promotions with equal candidates,
     /// power and episodes by effect and comparison index, optimism, the task trade-off null.
     Campaign {
+        /// Monte-Carlo replicates (more: tighter estimates, longer run).
         #[arg(long, default_value_t = 10_000)]
         replicates: u64,
+        /// The random seed (the same seed reproduces the same figures).
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// The episode model: independent arms, shared (fixed-seed episodes both arms read alike), or arm-drift (shared, plus per-look drift of each arm).
         #[arg(long, value_enum, default_value = "independent")]
         noise: Noise,
+        /// The campaign's alpha (spent across its comparisons).
         #[arg(long, default_value_t = 0.05)]
         alpha: f64,
         /// Equal challengers per campaign in the false-promotion count.
@@ -108,8 +125,10 @@ enum StudyKind {
         /// Candidates read per selection, 2 to 10,000.
         #[arg(long, default_value_t = 27, value_parser = clap::value_parser!(u32).range(2..=10_000))]
         k: u32,
+        /// Monte-Carlo replicates (more: tighter estimates, longer run).
         #[arg(long, default_value_t = 200_000)]
         replicates: u64,
+        /// The random seed (the same seed reproduces the same figures).
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
@@ -243,8 +262,15 @@ fn study_cmd(args: StudyArgs, json: bool) -> Result<()> {
     let r = study::run(&config)?;
     print(json, serde_json::to_value(&r)?, || {
         let mut out = vec![format!(
-            "operating characteristics: p0 {:.3}, effect {:+.3}, {} per look up to {}, alpha {}, noise {:?}, {} replicates ({:.1} s)",
-            config.p0, config.effect, config.look, config.max_episodes, config.alpha, config.noise, config.replicates, r.seconds
+            "operating characteristics: p0 {:.3}, effect {:+.3}, {} per look up to {}, alpha {}, noise {}, {} replicates ({:.1} s)",
+            config.p0,
+            config.effect,
+            config.look,
+            config.max_episodes,
+            config.alpha,
+            noise_name(config.noise),
+            config.replicates,
+            r.seconds
         )];
         out.push(format!("{:<18} {:>16} {:>16} {:>10}   {}", "rule", "Type-I (±se)", "power (±se)", "episodes", "paper (Type-I / power / episodes)"));
         for x in &r.rules {
@@ -256,11 +282,21 @@ fn study_cmd(args: StudyArgs, json: bool) -> Result<()> {
     Ok(())
 }
 
+/// The noise model as `--noise` spells it (`arm-drift`), never its Rust name.
+fn noise_name(noise: Noise) -> String {
+    clap::ValueEnum::to_possible_value(&noise).map_or_else(String::new, |v| v.get_name().to_string())
+}
+
 fn campaign_table(r: &study::campaign::Report) -> String {
     let c = &r.config;
     let mut out = vec![format!(
-        "campaign study (the engine's Procedure): p0 {:.3}, looks of {} paired episodes, campaign alpha {}, noise {:?}, {} replicates ({:.1} s)",
-        c.p0, c.look, c.alpha, c.noise, c.replicates, r.seconds
+        "campaign study (the engine's Procedure): p0 {:.3}, looks of {} paired episodes, campaign alpha {}, noise {}, {} replicates ({:.1} s)",
+        c.p0,
+        c.look,
+        c.alpha,
+        noise_name(c.noise),
+        c.replicates,
+        r.seconds
     )];
     out.push(format!("{:<10} {:>22} {:>10} {:>22} {:>14} {:>22}", "rule", format!("false promotions/{}", c.candidates), "any", "optimism sel / exit", "episodes (null)", "trade-off Type-I (±se)"));
     for x in &r.rules {

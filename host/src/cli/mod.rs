@@ -559,9 +559,37 @@ fn replay_cmd(run: &Path, json: bool) -> Result<i32> {
         );
     } else {
         match &result {
-            Ok(r) => println!("OK — {} rounds replay consistently ({} events, {} generations, {} measurements)", r.rounds, r.events, r.generations, r.measurements),
+            Ok(r) => println!("OK — {} round(s) replay consistently ({} event(s), {} generation(s), {} measurement(s))", r.rounds, r.events, r.generations, r.measurements),
             Err(v) => println!("REPLAY VIOLATION: {v}"),
         }
     }
     Ok(if result.is_ok() { 0 } else { 1 })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every command and every argument a person can see says what it is for.
+    #[test]
+    fn every_command_and_argument_has_help() {
+        fn walk(cmd: &clap::Command, path: &str, missing: &mut Vec<String>) {
+            for arg in cmd.get_arguments().filter(|a| !a.is_hide_set() && !matches!(a.get_id().as_str(), "help" | "version")) {
+                if arg.get_help().is_none() && arg.get_long_help().is_none() {
+                    missing.push(format!("{path} {}", arg.get_id()));
+                }
+            }
+            for sub in cmd.get_subcommands().filter(|s| !s.is_hide_set() && s.get_name() != "help") {
+                let here = format!("{path} {}", sub.get_name());
+                if sub.get_about().is_none() {
+                    missing.push(format!("{here} (the command)"));
+                }
+                walk(sub, &here, missing);
+            }
+        }
+        let mut missing = Vec::new();
+        walk(&Cli::command(), "agentic-robot", &mut missing);
+        assert!(missing.is_empty(), "no help text: {missing:#?}");
+        Cli::command().debug_assert();
+    }
 }

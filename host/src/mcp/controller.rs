@@ -114,6 +114,11 @@ pub fn backend_view(server: &Server, state: &RunState, classes: &[&str]) -> Resu
 /// the gate read it.
 fn history_row(r: &agentic_engine::report::RoundRow) -> Value {
     let per_task: Map<String, Value> = r.per_task.iter().map(|(t, (k, n))| (t.clone(), json!({ "successes": k, "episodes": n }))).collect();
+    // The loss curve is the report's (up to 1000 points); a controller reads the final loss.
+    let mut made = r.made.clone();
+    if let Some(training) = made.get_mut("training").and_then(Value::as_object_mut) {
+        training.remove("loss_curve");
+    }
     json!({
         "round": r.round,
         "class": r.class,
@@ -123,7 +128,7 @@ fn history_row(r: &agentic_engine::report::RoundRow) -> Value {
         "controller": r.controller,
         "candidate": r.candidate,
         "summary": r.summary,
-        "made": r.made,
+        "made": made,
         "successes": r.successes,
         "episodes": r.episodes,
         "per_task": per_task,

@@ -74,7 +74,7 @@ fn run_status_export_replay_resume_round_trip() {
     bin().args(["run", obj.to_str().unwrap()]).assert().code(1).stderr(predicate::str::contains("a run already exists"));
 
     bin().args(["resume", run_s, "--quiet"]).assert().success().stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
-    bin().args(["replay", run_s]).assert().success().stdout(predicate::str::starts_with("OK — 3 rounds replay consistently"));
+    bin().args(["replay", run_s]).assert().success().stdout(predicate::str::starts_with("OK — 3 round(s) replay consistently"));
     // Resuming an exited run does nothing and says so.
     bin().args(["resume", run_s]).assert().success().stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
 
@@ -358,5 +358,107 @@ fn a_closed_pipe_ends_a_reader_quietly_and_never_stops_a_campaign() {
         let out = child.wait_with_output().unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!stderr.contains("panicked") && out.status.code() != Some(101), "{command}: {stderr}");
+    }
+}
+
+/// A run is named the same way everywhere: first argument or `--run`, and the two agree.
+#[test]
+fn every_command_on_a_run_takes_it_as_the_first_argument_or_as_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 2);
+    bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
+    let run = common::run_dir(dir.path());
+    let run_s = run.to_str().unwrap();
+    for command in [&["status"][..], &["replay"], &["verify"], &["export"]] {
+        let positional = bin().args(command).arg(run_s).assert().success().get_output().stdout.clone();
+        let flag = bin().args(command).args(["--run", run_s]).assert().success().get_output().stdout.clone();
+        assert_eq!(positional, flag, "{command:?}");
+    }
+    bin().args(["status", run_s, "--run", run_s]).assert().code(2).stderr(predicate::str::contains("cannot be used with"));
+    // An objective likewise: `validate OBJECTIVE` or `validate --objective OBJECTIVE`.
+    bin().args(["validate", "--objective", obj.to_str().unwrap()]).assert().success().stdout(predicate::str::starts_with("OK sha256:"));
+    bin().args(["runs", "--objective", obj.to_str().unwrap()]).assert().success().stdout(predicate::str::contains("EXITED: EXIT_BUDGET_SPENT"));
+}
+
+/// The exit status says how a run ended: 0 when the target was met, 5 when the budget ran out;
+/// `--json` prints the ending as one object, and an error as one too (on stdout, with its code).
+#[test]
+fn exit_codes_and_json_say_how_a_run_ended() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 2);
+    let out = bin().args(["run", obj.to_str().unwrap(), "--json"]).assert().code(5).get_output().stdout.clone();
+    let end: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!((end["outcome"].as_str(), end["exit"]["reason"].as_str(), end["exit_code"].as_i64(), end["ok"].as_bool()), (Some("exited"), Some("EXIT_BUDGET_SPENT"), Some(5), Some(false)), "{end}");
+    assert_eq!(end["rounds"], 2);
+
+    // A target the baseline meets: its exit read passes and the run ends with 0.
+    let met = tempfile::tempdir().unwrap();
+    let obj = common::objective(met.path(), 4);
+    std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace("target: 0.8", "target: 0.05")).unwrap();
+    let out = bin().args(["run", obj.to_str().unwrap()]).assert().code(0).get_output().stdout.clone();
+    assert!(String::from_utf8_lossy(&out).contains("EXIT_TARGET_MET"), "{}", String::from_utf8_lossy(&out));
+
+    // Errors under --json: the message and the code as a JSON object on stdout.
+    let out = bin().args(["status", "/no/such/run", "--json"]).assert().code(2).get_output().stdout.clone();
+    let err: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!((err["ok"].as_bool(), err["error"]["exit_code"].as_i64()), (Some(false), Some(2)), "{err}");
+    assert!(err["error"]["message"].as_str().unwrap().contains("no run at /no/such/run"), "{err}");
+    let out = bin().args(["status", "--json", "--no-such-flag"]).assert().code(2).get_output().stdout.clone();
+    let err: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert!(err["error"]["message"].as_str().unwrap().contains("--no-such-flag"), "a usage error names the argument: {err}");
+    // Every command a script calls answers --json with one document.
+    let reported = bin().args(["report", common::run_dir(dir.path()).to_str().unwrap(), "--json"]).assert().success().get_output().stdout.clone();
+    let reported: serde_json::Value = serde_json::from_slice(&reported).unwrap();
+    assert!(std::path::Path::new(reported["html"].as_str().unwrap()).is_file(), "{reported}");
+    let (tools, skills) = (concat!(env!("CARGO_MANIFEST_DIR"), "/../tools"), concat!(env!("CARGO_MANIFEST_DIR"), "/../skills"));
+    for args in [&["tools", "check", "--tools", tools][..], &["skill", "check", "--skills", skills]] {
+        let out = bin().args(args).arg("--json").assert().success().get_output().stdout.clone();
+        let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        assert_eq!(v["ok"], true, "{args:?}: {v}");
+    }
+}
+
+/// Once the objective's run has exited, `run` starts the next one beside it (so the README's
+/// commands work in the order it gives them after `make demo`); `runs` lists both; `compare`
+/// pairs the two champions on the episodes both were read on.
+#[test]
+fn a_second_run_of_an_objective_goes_beside_the_first_and_compares_with_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = common::objective(dir.path(), 2);
+    bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
+    bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5).stderr(predicate::str::contains("this run is").and(predicate::str::contains("runs/quick-2")));
+    let listed = bin().args(["runs", obj.to_str().unwrap(), "--json"]).assert().success().get_output().stdout.clone();
+    let listed: serde_json::Value = serde_json::from_slice(&listed).unwrap();
+    let dirs: Vec<&str> = listed["runs"].as_array().unwrap().iter().map(|r| r["dir"].as_str().unwrap()).collect();
+    assert_eq!(dirs.len(), 2, "{listed}");
+    assert!(dirs[0].ends_with("runs/quick") && dirs[1].ends_with("runs/quick-2"), "oldest first: {dirs:?}");
+    assert!(listed["runs"].as_array().unwrap().iter().all(|r| r["exited"] == true && r["objective_unchanged"] == true));
+    // The same objective on the same seeds: the scripted backend reads the same episodes alike.
+    let (a, b) = (common::run_dir(dir.path()), dir.path().join("runs/quick-2"));
+    let out = bin().args(["compare", a.to_str().unwrap(), b.to_str().unwrap(), "--out", dir.path().to_str().unwrap(), "--json"]).assert().success().get_output().stdout.clone();
+    let c: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let p = &c["paired"][0]["detail"];
+    assert!(p["episodes"].as_u64().unwrap() > 0 && p["only_a"] == 0 && p["only_b"] == 0, "{c}");
+    assert_eq!(p["test"]["method"], "inconclusive");
+    let page = std::fs::read_to_string(dir.path().join("compare.html")).unwrap();
+    assert!(page.contains(">quick<") && page.contains(">quick-2<") && page.contains("champion per round, each run"), "both curves, named");
+    // A run that has not exited is resumed, never passed over.
+    let paused = tempfile::tempdir().unwrap();
+    let obj = common::objective(paused.path(), 2);
+    bin().args(["run", obj.to_str().unwrap(), "--max-phases", "3"]).assert().success();
+    bin().args(["run", obj.to_str().unwrap()]).assert().code(1).stderr(predicate::str::contains("has not exited: continue it with `agentic-robot resume"));
+    // `--run DIR` puts a run where it is told.
+    let elsewhere = paused.path().join("elsewhere");
+    bin().args(["run", obj.to_str().unwrap(), "--run", elsewhere.to_str().unwrap(), "--quiet"]).assert().code(5);
+    assert!(elsewhere.join("ledger.redb").exists());
+}
+
+/// `completions SHELL` prints a script that completes every command.
+#[test]
+fn shell_completions_name_the_commands() {
+    let out = bin().args(["completions", "bash"]).assert().success().get_output().stdout.clone();
+    let script = String::from_utf8(out).unwrap();
+    for command in ["resume", "compare", "runs", "export", "mcp"] {
+        assert!(script.contains(command), "{command}");
     }
 }

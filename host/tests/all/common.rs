@@ -62,3 +62,64 @@ pub fn tool_output(tools: &Path, name: &str, args: &serde_json::Value, at: &[&st
     assert!(e["output_error"].is_null() && e["error"].is_null(), "{name}: {e}");
     e["output"].clone()
 }
+
+/// The repository's root (the checkout the tests run in).
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Loads `page` in Debian's headless Chromium (scripts/setup-browser.sh installs it), writes a
+/// full-width screenshot to `png`, and returns every console message the page logged (the
+/// report has no script, so any message is a fault: a blocked load, a CSP violation).
+pub fn browse(page: &Path, png: &Path) -> Vec<String> {
+    let browser = ["chromium-headless-shell", "chromium"]
+        .into_iter()
+        .find(|b| std::process::Command::new("sh").args(["-c", &format!("command -v {b}")]).output().is_ok_and(|o| o.status.success()))
+        .expect("headless Chromium is missing: run scripts/setup-browser.sh (make setup does)");
+    let page = std::path::absolute(page).unwrap();
+    let out = std::process::Command::new("timeout")
+        .args(["120", browser, "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--enable-logging=stderr", "--v=0", "--window-size=1000,4200"])
+        .arg(format!("--screenshot={}", png.display()))
+        .arg(format!("file://{}", page.display()))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{browser} failed on {}: {}", page.display(), String::from_utf8_lossy(&out.stderr));
+    assert!(std::fs::metadata(png).map(|m| m.len() > 10_000).unwrap_or(false), "no screenshot at {}", png.display());
+    String::from_utf8_lossy(&out.stderr).lines().filter(|l| l.contains(":CONSOLE")).map(str::to_owned).collect()
+}
+
+/// Where `make test` leaves files for a person to look at (screenshots): `target/test-artifacts`.
+pub fn artifacts_dir() -> PathBuf {
+    let dir = repo_root().join("target/test-artifacts");
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Runs `script` with the MLflow export venv's Python (`.venv-mlflow`, scripts/setup-mlflow.sh)
+/// and returns its stdout as JSON.
+pub fn mlflow_python(script: &str, args: &[&str]) -> serde_json::Value {
+    let python = repo_root().join(".venv-mlflow/bin/python");
+    assert!(python.exists(), "{} is missing: run scripts/setup-mlflow.sh (make setup does)", python.display());
+    let out = std::process::Command::new(python).arg("-c").arg(script).args(args).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(out.stdout.trim_ascii()).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)))
+}
+
+/// Reads an MLflow store back with MLflow's own client: the runs of one experiment, each with
+/// its params, tags, every metric's history and its artifact paths (two levels deep).
+pub const MLFLOW_READ_BACK: &str = r#"
+import json, sys
+from mlflow.tracking import MlflowClient
+uri, experiment = sys.argv[1], sys.argv[2]
+c = MlflowClient(uri)
+exp = c.get_experiment_by_name(experiment)
+out = []
+for r in c.search_runs([exp.experiment_id]):
+    rid = r.info.run_id
+    history = {k: [[m.step, m.value] for m in sorted(c.get_metric_history(rid, k), key=lambda m: m.step)] for k in r.data.metrics}
+    files = []
+    for f in c.list_artifacts(rid):
+        files += [g.path for g in c.list_artifacts(rid, f.path)] if f.is_dir else [f.path]
+    out.append({"run_id": rid, "status": r.info.status, "params": r.data.params, "tags": {k: v for k, v in r.data.tags.items() if not k.startswith("mlflow.") or k == "mlflow.runName"}, "metrics": history, "files": sorted(files)})
+print(json.dumps(out))
+"#;

@@ -126,12 +126,15 @@ fn a_small_real_campaign_replays_and_verifies() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let first = String::from_utf8_lossy(&out.stdout).into_owned();
     let out = common::bin().current_dir(dir.path()).args(["resume", "runs/mw"]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(5), "a spent budget without the target is exit 5: {}", String::from_utf8_lossy(&out.stderr));
     let stdout = first + &String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("BASELINE") && stdout.contains("EXIT_BUDGET_SPENT"), "{stdout}");
+    // Each round announces itself before its ACT runs (the first line comes at once).
+    assert!(stdout.contains("round   1  ") && stdout.contains(" starts: "), "{stdout}");
     let run = dir.path().join("runs/mw");
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
+    the_report_of_a_real_run_reads_in_a_browser_and_exports_to_mlflow(&run);
     // The autopilot's rounds record the params their skills got: the backend's defaults.
     let events = agentic_ledger::Ledger::open_read_only(&run).unwrap().events().unwrap();
     let baseline = events.iter().find_map(|e| match &e.kind {
@@ -156,6 +159,54 @@ fn a_small_real_campaign_replays_and_verifies() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("evaluator: the evaluator descriptor now hashes to"), "{}", String::from_utf8_lossy(&out.stdout));
 }
 
+/// The report of a real MetaWorld run: per-task results, a training-loss curve per trained
+/// candidate and the champion's checkpoint, loaded in headless Chromium with no console message
+/// (the screenshot stays in target/test-artifacts/ for a person to look at); then the run
+/// logged to MLflow and read back with MLflow's own client.
+fn the_report_of_a_real_run_reads_in_a_browser_and_exports_to_mlflow(run: &Path) {
+    let out = common::bin().args(["report", run.to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let paths: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let html = PathBuf::from(paths["html"].as_str().unwrap());
+    let page = std::fs::read_to_string(&html).unwrap();
+    let facts = agentic_engine::report::gather(run).unwrap();
+    let champion = facts.rounds.iter().find(|r| Some(r.round) == facts.champion_round).unwrap();
+    let checkpoint = champion.checkpoint.clone().expect("a MetaWorld champion is a checkpoint file");
+    assert!(run.join(&checkpoint).is_file() && page.contains(&format!("agentic-robot measure RUN/{checkpoint} --run RUN")), "{checkpoint}");
+    assert!(facts.rounds.iter().all(|r| r.loss_curve.len() >= 2 && r.per_task.contains_key("reach")), "every round trained and was read on reach: {:?}", facts.rounds);
+    assert!(page.contains("training loss of each round") && page.contains("<th>task \\ round</th>"), "loss curves and the per-task table");
+    let png = common::artifacts_dir().join("report-metaworld.png");
+    let console = common::browse(&html, &png);
+    assert!(console.is_empty(), "the report logged to the console: {console:#?}");
+    eprintln!("report screenshot: {}", png.display());
+
+    let store = tempfile::tempdir().unwrap();
+    let out = common::bin().args(["export", run.to_str().unwrap(), "--mlflow", store.path().to_str().unwrap(), "--experiment", "mw-test", "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let uri = format!("sqlite:///{}", store.path().join("mlflow.db").display());
+    let runs = common::mlflow_python(common::MLFLOW_READ_BACK, &[&uri, "mw-test"]);
+    let [logged] = runs.as_array().unwrap().as_slice() else { panic!("one MLflow run: {runs}") };
+    assert_eq!(logged["tags"]["agentic.run_id"], facts.run_id.as_str());
+    assert_eq!(logged["params"]["gate.rule"], "fixed");
+    assert_eq!(logged["params"]["tasks"], "[\"reach\"]");
+    let rounds: Vec<Value> = facts.rounds.iter().map(|r| json!([r.round, r.value.unwrap()])).collect();
+    assert_eq!(logged["metrics"]["candidate.success_rate"], json!(rounds), "one step per round, the host's value");
+    assert_eq!(logged["metrics"]["candidate.success_rate.reach"].as_array().unwrap().len(), facts.rounds.len());
+    assert_eq!(logged["metrics"]["training.loss"].as_array().unwrap().len(), facts.rounds.len());
+    for r in &facts.rounds {
+        assert_eq!(logged["tags"][format!("round.{}.verdict", r.round)], r.verdict.as_str());
+    }
+    let files: Vec<&str> = logged["files"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
+    let name = Path::new(&checkpoint).file_name().unwrap().to_str().unwrap();
+    for f in [format!("champion/{name}"), "report/report.html".into(), "report/report.md".into(), "ledger/ledger.jsonl".into(), format!("checkpoints/round-0/{}", Path::new(facts.rounds[0].checkpoint.as_deref().unwrap()).file_name().unwrap().to_str().unwrap())] {
+        assert!(files.contains(&f.as_str()), "{f} not among {files:?}");
+    }
+    assert_eq!(logged["status"], "FINISHED");
+    // Exported again: the tracker still holds one copy of the run.
+    common::bin().args(["export", run.to_str().unwrap(), "--mlflow", store.path().to_str().unwrap(), "--experiment", "mw-test"]).assert().success();
+    assert_eq!(common::mlflow_python(common::MLFLOW_READ_BACK, &[&uri, "mw-test"]).as_array().unwrap().len(), 1);
+}
+
 /// A real skill that fails in ACT (here out of fuel under the objective's skill_limits) makes
 /// its round ERROR with the failure's class, spends no episodes, and the campaign goes on to
 /// its budget instead of stopping with an error a person has to read; replay agrees.
@@ -166,7 +217,7 @@ fn a_skill_that_fails_in_act_is_an_error_round_and_the_campaign_goes_on() {
     let text = std::fs::read_to_string(&objective).unwrap().replace("allowed_executables: [python]", "allowed_executables: [python]\nskill_limits: { fuel: 1000 }");
     std::fs::write(&objective, text).unwrap();
     let out = common::bin().args(["run", objective.to_str().unwrap()]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(5), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("EXIT_BUDGET_SPENT"), "{stdout}");
     let run = dir.path().join("runs/mw");
