@@ -76,11 +76,7 @@ pub fn new_run_dir(loaded: &Loaded, chosen: Option<&Path>) -> Result<PathBuf> {
         }
         let state = Ledger::open_read_only(&dir).and_then(|l| l.state()).with_context(|| format!("reading the run at {}", dir.display()))?;
         if state.exit.is_none() {
-            anyhow::bail!(
-                "a run already exists at {} and has not exited: continue it with `agentic-robot resume {}`, or start another with `--run DIR`",
-                dir.display(),
-                dir.display()
-            );
+            anyhow::bail!("a run already exists at {} and has not exited: continue it with `agentic-robot resume {}`, or start another with `--run DIR`", dir.display(), dir.display());
         }
     }
     anyhow::bail!("{}: ten thousand runs beside it; give `--run DIR`", loaded.run_dir.display())
@@ -297,13 +293,6 @@ pub fn drive(ledger: Ledger, loaded: Loaded, opts: &RunOptions) -> Result<Outcom
         w.finish();
     }
     outcome
-}
-
-/// A line on stdout for the person watching. A closed stdout (`run | head`) ends the lines, never
-/// the campaign: an unattended run does not stop because nobody reads it any more.
-pub fn say(line: &str) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stdout().lock(), "{line}");
 }
 
 /// The backend the objective names, for a run whose ledger is `ledger`.

@@ -173,7 +173,7 @@ impl MetaWorldBackend {
         let hooks = &mut agentic_backend::Hooks { on_progress: nothing, stop: &|| false };
         let f = agentic_backend::call(&config, "agentic_backend.suite:check", &json!({ "suite": suite.to_json() }), scratch.path(), std::time::Duration::from_secs(120), hooks);
         let agentic_backend::CallEnd::Answered(agentic_backend::protocol::Outcome::Ok(out)) = &f.end else {
-            bail!("suite {}: checking its ids in {}'s venv failed: {:?}\n{}", suite.name, evaluator.name(), f.end, String::from_utf8_lossy(&f.stderr));
+            bail!("suite {}: checking its ids in {}'s venv failed: {}\n{}", suite.name, evaluator.name(), f.end, String::from_utf8_lossy(&f.stderr));
         };
         let problems: Vec<String> =
             out.get("problems").and_then(Value::as_array).into_iter().flatten().map(|p| format!("  {}: {}", p["field"].as_str().unwrap_or("suite"), p["message"].as_str().unwrap_or(""))).collect();

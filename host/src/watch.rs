@@ -28,7 +28,7 @@ impl Watch {
 
     /// A line on stdout that the live line does not tear.
     fn say(&self, line: &str) {
-        self.bar.suspend(|| crate::campaign::say(line));
+        self.bar.suspend(|| say(line));
     }
 
     /// Says what `step` changed, and what the campaign is doing next.
@@ -71,6 +71,13 @@ impl Watch {
     pub fn finish(&self) {
         self.bar.finish_and_clear();
     }
+}
+
+/// A line on stdout for the person watching. A closed stdout (`run | head`) ends the lines, never
+/// the campaign: an unattended run does not stop because nobody reads it any more.
+pub fn say(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stdout().lock(), "{line}");
 }
 
 fn rate(k: u64, n: u64) -> String {

@@ -82,6 +82,22 @@ pub enum CallEnd {
     Crashed { exit_code: Option<i32>, signal: Option<i32>, reason: String },
 }
 
+impl std::fmt::Display for CallEnd {
+    /// How a call ended, as a person reads it (never the Rust names of the variants).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CallEnd::Answered(Outcome::Ok(_)) => f.write_str("answered"),
+            CallEnd::Answered(Outcome::Exception { kind, message, .. }) => write!(f, "raised {kind}: {message}"),
+            CallEnd::Answered(Outcome::BadRequest(why)) => write!(f, "bad request: {why}"),
+            CallEnd::TimedOut => f.write_str("timed out (the worker was killed)"),
+            CallEnd::Cancelled => f.write_str("cancelled (the worker was killed)"),
+            CallEnd::Crashed { exit_code: Some(code), reason, .. } => write!(f, "the worker exited with status {code}: {reason}"),
+            CallEnd::Crashed { signal: Some(signal), reason, .. } => write!(f, "the worker was killed by signal {signal}: {reason}"),
+            CallEnd::Crashed { reason, .. } => write!(f, "the worker died: {reason}"),
+        }
+    }
+}
+
 /// Starts `cmd` from one long-lived thread. A child's `PR_SET_PDEATHSIG` fires when the
 /// *thread* that forked it exits, so a worker (or a Ray head) started from a short-lived thread
 /// (an MCP `tools/call`, a fan-out's shard thread) would be killed as soon as that thread

@@ -833,7 +833,16 @@ impl<'s> Replay<'s> {
         let after = str_of("champion_after");
         let expected_after = if score.verdict.promotes() { self.round_measurement.map(|m| m.candidate_digest.clone()) } else { self.champion.clone() };
         if str_of("champion_before") != self.champion || after != expected_after {
-            return Err(v(Invariant::VerifiedTransitions, at(e), format!("champion moved to {after:?} on a {} verdict; expected {expected_after:?}", score.verdict.as_str())));
+            return Err(v(
+                Invariant::VerifiedTransitions,
+                at(e),
+                format!(
+                    "champion moved to {} on a {} verdict; expected {}",
+                    after.as_ref().map_or("none", |d| d.as_str()),
+                    score.verdict.as_str(),
+                    expected_after.as_ref().map_or("none", |d| d.as_str())
+                ),
+            ));
         }
         let stagnation = score.verdict.next_stagnation(self.stagnation);
         if r.effect.get("stagnation_after").and_then(Value::as_u64) != Some(u64::from(stagnation)) {
@@ -945,11 +954,11 @@ impl<'s> Replay<'s> {
                 Invariant::LogBeforeAdvance,
                 "state table".into(),
                 format!(
-                    "state says round {} after {:?}, the log says round {} after {:?} (or champion/stagnation/exit differ)",
+                    "state says round {} after {}, the log says round {} after {} (or champion/stagnation/exit differ)",
                     st.round.round,
-                    st.round.completed.map(Phase::as_str),
+                    st.round.completed.map_or("none", Phase::as_str),
                     self.round,
-                    self.completed.map(Phase::as_str)
+                    self.completed.map_or("none", Phase::as_str)
                 ),
             ));
         }

@@ -406,7 +406,7 @@ pub enum LedgerError {
     LostCommits { path: PathBuf, tip_seq: u64, found: String },
     #[error("ledger format {found} is not the supported format {FORMAT_VERSION}")]
     Format { found: String },
-    #[error("receipt for ({key}, {phase:?}) already exists; receipts are frozen")]
+    #[error("receipt for ({key}, {}) already exists; receipts are frozen", phase.as_str())]
     ReceiptExists { key: String, phase: Phase },
     #[error(
         "ledger {path} ran out of space ({reason}): the disk is full, or a quota or file-size limit was hit; that transaction was not committed and the run is at its last committed state: free space, then `agentic-robot resume` it"

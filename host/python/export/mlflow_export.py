@@ -4,7 +4,9 @@ as JSON on stdin; prints {"run_id", "experiment_id", "tracking_uri", "replaced"}
 
 A folder becomes a SQLite tracking store (DIR/mlflow.db, artifacts under DIR/artifacts): MLflow
 3 keeps the file store in maintenance mode. Exporting the same run again replaces its earlier
-MLflow run (found by the tag agentic.run_id), so the tracker holds one copy of each run.
+MLflow run (found by the tag agentic.run_id in any experiment), so the tracker holds one live copy
+of each run; the earlier one is marked deleted, as MLflow deletes (`mlflow gc` removes it and its
+files for good).
 """
 
 import json
@@ -35,7 +37,8 @@ def main():
     else:
         exp_id = exp.experiment_id
     run_id_tag = doc["tags"]["agentic.run_id"]
-    replaced = [r.info.run_id for r in client.search_runs([exp_id], filter_string=f"tags.`agentic.run_id` = '{run_id_tag}'")]
+    every = [e.experiment_id for e in client.search_experiments()]
+    replaced = [r.info.run_id for r in client.search_runs(every, filter_string=f"tags.`agentic.run_id` = '{run_id_tag}'")]
     for old in replaced:
         client.delete_run(old)
 

@@ -47,22 +47,32 @@ pub fn run(args: &ExportArgs, json: bool) -> Result<i32> {
     let run = args.run.path();
     match &args.mlflow {
         Some(target) => mlflow(&run, target, args.experiment.as_deref(), json),
-        None => jsonl(&run, args.out.as_deref()),
+        None => {
+            let events = jsonl(&run, args.out.as_deref())?;
+            // With --out, stdout is free for the answer; without, it holds the events.
+            if json && let Some(out) = &args.out {
+                println!("{}", json!({ "ok": true, "out": out, "events": events }));
+            }
+            Ok(super::code::OK)
+        }
     }
 }
 
-fn jsonl(run: &Path, out: Option<&Path>) -> Result<i32> {
+/// Writes every ledger event as a JSON line to `out` (or stdout); returns how many.
+fn jsonl(run: &Path, out: Option<&Path>) -> Result<u64> {
     let ledger = Ledger::open_read_only(run)?;
     let mut sink: Box<dyn Write> = match out {
         Some(p) => Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
         None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
     };
+    let mut n = 0;
     for e in ledger.events()? {
         serde_json::to_writer(&mut sink, &e)?;
         sink.write_all(b"\n")?;
+        n += 1;
     }
     sink.flush()?;
-    Ok(super::code::OK)
+    Ok(n)
 }
 
 /// The MLflow venv's Python: the override, else `.venv-mlflow` in the current folder or in a
@@ -128,7 +138,10 @@ fn mlflow(run: &Path, target: &str, experiment: Option<&str>, json: bool) -> Res
     }
     let answer: Value = serde_json::from_slice(out.stdout.trim_ascii()).with_context(|| format!("the MLflow client's answer: {}", String::from_utf8_lossy(&out.stdout)))?;
     if json {
-        println!("{}", json!({ "ok": true, "mlflow": answer, "experiment": experiment, "metrics": doc["metrics"].as_array().map_or(0, Vec::len), "files": doc["files"].as_array().map_or(0, Vec::len) }));
+        println!(
+            "{}",
+            json!({ "ok": true, "mlflow": answer, "experiment": experiment, "metrics": doc["metrics"].as_array().map_or(0, Vec::len), "files": doc["files"].as_array().map_or(0, Vec::len) })
+        );
     } else {
         println!(
             "logged {} to MLflow: experiment \"{experiment}\", run {} ({} metric point(s), {} file(s)) at {}",

@@ -106,7 +106,8 @@ enum Command {
     },
     /// Start a run from an objective and drive it to its exit condition. The run goes in the
     /// objective's `run_dir`; once the run there has exited, a new run goes beside it
-    /// (`RUN_DIR-2`, ...); a run that has not exited is resumed, never replaced.
+    /// (`RUN_DIR-2`, ...). A run that has not exited is never replaced or passed over: `run`
+    /// refuses and names the `resume` command that continues it.
     Run {
         #[command(flatten)]
         objective: ObjectiveArg,
@@ -286,7 +287,14 @@ fn on_interrupt_say_resume(run_dir: &Path) {
 fn only_prints(command: &Command) -> bool {
     matches!(
         command,
-        Command::Validate { .. } | Command::Status { .. } | Command::Runs { .. } | Command::Compare(_) | Command::Replay { .. } | Command::Verify { .. } | Command::Gate(_) | Command::Completions { .. }
+        Command::Validate { .. }
+            | Command::Status { .. }
+            | Command::Runs { .. }
+            | Command::Compare(_)
+            | Command::Replay { .. }
+            | Command::Verify { .. }
+            | Command::Gate(_)
+            | Command::Completions { .. }
     ) || matches!(command, Command::Export(e) if !e.to_mlflow())
         || matches!(command, Command::Tools(t) if !matches!(t, tools::ToolsCommand::Call { .. }))
         || matches!(command, Command::Skill(s) if matches!(s, skill::SkillCommand::List { .. } | skill::SkillCommand::Show { .. } | skill::SkillCommand::Check { .. }))
@@ -329,19 +337,20 @@ fn dispatch(command: Command, json: bool) -> Result<i32> {
         Command::Init { objective } => init(&objective, json),
         Command::Run { objective, run, no_start, opts } => {
             let objective = objective.path();
-            // The run folder the objective names (its own error, if any, comes from `run`).
+            // Where the run will go (a problem with the objective or the folder is `run`'s to report).
             let loaded = agentic_objective::load(&objective).ok();
-            let run_dir = run.clone().or_else(|| loaded.as_ref().and_then(|l| campaign::new_run_dir(l, None).ok())).unwrap_or_else(|| PathBuf::from("RUN"));
-            on_interrupt_say_resume(&run_dir);
+            let placed = loaded.as_ref().and_then(|l| campaign::new_run_dir(l, run.as_deref()).ok());
+            if let (Some(l), Some(dir), None) = (&loaded, &placed, &run)
+                && *dir != l.run_dir
+            {
+                eprintln!("note: {} holds an earlier run that has exited; this run is {} (`agentic-robot runs {}` lists them)", l.run_dir.display(), dir.display(), objective.display());
+            }
+            if let Some(dir) = &placed {
+                on_interrupt_say_resume(dir);
+            }
             let mut options = opts.options(json);
             if no_start {
                 options.max_phases = Some(0);
-            }
-            if let Some(l) = &loaded
-                && run.is_none()
-                && run_dir != l.run_dir
-            {
-                eprintln!("note: {} holds an earlier run that has exited; this run is {} (`agentic-robot runs {}` lists them)", l.run_dir.display(), run_dir.display(), objective.display());
             }
             let (run_dir, outcome) = campaign::run(&objective, run.as_deref(), &options)?;
             if no_start {
@@ -349,7 +358,7 @@ fn dispatch(command: Command, json: bool) -> Result<i32> {
                 if json {
                     println!("{}", json!({ "ok": true, "run": run_dir, "outcome": "created" }));
                 } else {
-                    campaign::say(&format!("{run}: created; drive it over MCP (`agentic-robot mcp {run}`) or with the autopilot (`agentic-robot resume {run}`)"));
+                    crate::watch::say(&format!("{run}: created; drive it over MCP (`agentic-robot mcp {run}`) or with the autopilot (`agentic-robot resume {run}`)"));
                 }
                 return Ok(code::OK);
             }
@@ -430,7 +439,7 @@ fn report_outcome(run_dir: &Path, outcome: &Outcome, json: bool) -> Result<i32> 
         doc["episodes_spent"] = json!(state.episodes_spent);
         println!("{doc}");
     } else {
-        campaign::say(&said);
+        crate::watch::say(&said);
     }
     Ok(status)
 }
@@ -493,6 +502,7 @@ fn status(run: &Path, json: bool) -> Result<i32> {
     let outside = ledger.outside()?;
     if json {
         let v = serde_json::json!({
+            "ok": true,
             "run_id": header.run_id,
             "objective_digest": header.objective_digest,
             "round": state.round.round,
@@ -530,7 +540,7 @@ fn status(run: &Path, json: bool) -> Result<i32> {
 fn runs(objective: &Path, json: bool) -> Result<i32> {
     let runs = campaign::runs_of(objective)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&json!({ "objective": objective, "runs": runs }))?);
+        println!("{}", serde_json::to_string_pretty(&json!({ "ok": true, "objective": objective, "runs": runs }))?);
         return Ok(code::OK);
     }
     if runs.is_empty() {

@@ -187,24 +187,38 @@ pub fn run(cmd: SkillCommand, json: bool) -> Result<i32> {
         SkillCommand::Show { name, lib } => {
             let l = library(&lib.root())?;
             let e = entry(&l, &name)?;
-            println!("{}", serde_json::to_string_pretty(&json!({ "manifest": e.manifest, "caller": e.caller(), "component": e.component_path }))?);
-            println!("{}", e.body);
+            if json {
+                println!("{}", serde_json::to_string_pretty(&json!({ "manifest": e.manifest, "caller": e.caller(), "component": e.component_path, "body": e.body }))?);
+            } else {
+                println!("{}", serde_json::to_string_pretty(&json!({ "manifest": e.manifest, "caller": e.caller(), "component": e.component_path }))?);
+                println!("{}", e.body);
+            }
             Ok(0)
         }
         SkillCommand::Check { lib } => check(&lib.root(), json),
         SkillCommand::New { name, lang, lib, sources } => {
             let root = lib.root();
-            for path in super::scaffold::new_skill(&root, &sources, &name, lang)? {
-                println!("wrote {}", path.display());
-            }
-            println!("next: agentic-robot skill build --skills {} && agentic-robot skill test {name} --skills {}", root.display(), root.display());
-            Ok(0)
+            let mut said: Vec<String> = super::scaffold::new_skill(&root, &sources, &name, lang)?.iter().map(|p| format!("wrote {}", p.display())).collect();
+            said.push(format!("next: agentic-robot skill build --skills {} && agentic-robot skill test {name} --skills {}", root.display(), root.display()));
+            done(json, &said)
         }
-        SkillCommand::Build { lib, sources } => build(&lib.root(), &sources),
-        SkillCommand::Admit { name, component, lib } => admit(&lib.root(), &name, &component),
+        SkillCommand::Build { lib, sources } => done(json, &build(&lib.root(), &sources)?),
+        SkillCommand::Admit { name, component, lib } => done(json, &admit(&lib.root(), &name, &component)?),
         SkillCommand::Test { name, fixture, digest, lib } => test(&lib.root(), &name, &fixture, digest.as_deref(), json),
         SkillCommand::Run { name, input, tools, run, digest, lib } => run_skill(lib.skills.as_deref(), &name, &input, tools.as_deref(), run.as_deref(), digest.as_deref()),
     }
+}
+
+/// Prints what a command did, line by line, or as `{"ok": true, "done": [...]}` under `--json`.
+fn done(json: bool, said: &[String]) -> Result<i32> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(&json!({ "ok": true, "done": said }))?);
+    } else {
+        for line in said {
+            println!("{line}");
+        }
+    }
+    Ok(0)
 }
 
 fn entry<'a>(l: &'a Library, name: &str) -> Result<&'a Entry> {
@@ -252,7 +266,8 @@ fn check(root: &Path, json: bool) -> Result<i32> {
     }
 }
 
-fn build(root: &Path, sources: &Sources) -> Result<i32> {
+/// Builds and installs every skill; returns what it did, a line per skill.
+fn build(root: &Path, sources: &Sources) -> Result<Vec<String>> {
     let dirs = library::skill_dirs(root)?;
     let mut skills = Vec::new();
     for dir in dirs {
@@ -265,6 +280,7 @@ fn build(root: &Path, sources: &Sources) -> Result<i32> {
     let rt = runtime()?;
     let mut lock = read_lock(root)?;
     let mut installs = Vec::new();
+    let mut said = Vec::new();
     for (dir, m) in &skills {
         let name = &m.name;
         let built = match m.metadata.language {
@@ -276,7 +292,7 @@ fn build(root: &Path, sources: &Sources) -> Result<i32> {
             language => match build_unreproducible(dir, m, language, sources, &lock, &rt)? {
                 Some(built) => built,
                 None => {
-                    println!("{name} {} up to date (its source is what the version was locked with)", m.metadata.version);
+                    said.push(format!("{name} {} up to date (its source is what the version was locked with)", m.metadata.version));
                     continue;
                 }
             },
@@ -284,10 +300,10 @@ fn build(root: &Path, sources: &Sources) -> Result<i32> {
         installs.push(install(root, dir, &rt, built, &mut lock)?);
     }
     for i in installs {
-        println!("{}", i.apply()?);
+        said.push(i.apply()?);
     }
     write_lock(root, &lock)?;
-    Ok(0)
+    Ok(said)
 }
 
 /// A component to install, and the digest of the source it was built from when its toolchain is
@@ -414,7 +430,8 @@ fn collect_files(p: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
     Ok(())
 }
 
-fn admit(root: &Path, name: &str, component_path: &Path) -> Result<i32> {
+/// Admits a new component for `name`; returns what it did.
+fn admit(root: &Path, name: &str, component_path: &Path) -> Result<Vec<String>> {
     let component = std::fs::read(component_path).with_context(|| format!("--component {}", component_path.display()))?;
     let dir = root.join(name);
     let manifest = read_manifest(&dir)?.0;
@@ -425,9 +442,9 @@ fn admit(root: &Path, name: &str, component_path: &Path) -> Result<i32> {
         bail!("{name}: the component describes itself as {} {}, its SKILL.md as {} {}", info.name, info.version, manifest.name, manifest.metadata.version);
     }
     let mut lock = read_lock(root)?;
-    println!("{}", install(root, &dir, &rt, Built { component, source: None }, &mut lock)?.apply()?);
+    let said = install(root, &dir, &rt, Built { component, source: None }, &mut lock)?.apply()?;
     write_lock(root, &lock)?;
-    Ok(0)
+    Ok(vec![said])
 }
 
 fn read_lock(root: &Path) -> Result<Lock> {

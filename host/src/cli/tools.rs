@@ -160,7 +160,9 @@ pub fn run(cmd: ToolsCommand, json: bool) -> Result<i32> {
     match cmd {
         ToolsCommand::Conformance { name, tools, history, crashes, seed } => {
             let registry = load_registry(&tools, None)?;
-            let tool = registry.get(&name).ok_or_else(|| super::BadInput(format!("no tool {name:?} in {} (rejected: {})", tools.display(), registry.rejected.iter().map(ToString::to_string).collect::<Vec<_>>().join("; "))))?;
+            let tool = registry
+                .get(&name)
+                .ok_or_else(|| super::BadInput(format!("no tool {name:?} in {} (rejected: {})", tools.display(), registry.rejected.iter().map(ToString::to_string).collect::<Vec<_>>().join("; "))))?;
             if tool.descriptor.effects.contract != agentic_tools::effect::Contract::Keyed {
                 return Err(super::BadInput(format!("{name}: effects.contract is not `keyed`; the suite tests a backend that keeps keys itself")).into());
             }

@@ -92,14 +92,14 @@ fn the_target_ends_the_run_only_once_the_holdout_accepts_the_champion() {
     r.bin().args(["report", r.run_dir().to_str().unwrap()]).assert().success();
     let md = std::fs::read_to_string(r.run_dir().join("report.md")).unwrap();
     assert!(md.contains(&format!("Exit read: ACCEPTANCE_PASSED, round-0 champion: {}", a.figure())), "{md}");
-    assert!(std::fs::read_to_string(r.run_dir().join("report.html")).unwrap().contains("<h2>Exit reads</h2>"));
+    assert!(std::fs::read_to_string(r.run_dir().join("report.html")).unwrap().contains("Decided by the exit read round-0 champion"));
 }
 
 #[test]
 fn acceptance_failed_continues_and_each_champion_is_read_once() {
     let r = Run::new();
     let obj = objective(r.dir.path(), 5, 0.99);
-    let out = r.bin().args(["run", obj.to_str().unwrap()]).assert().success().get_output().stdout.clone();
+    let out = r.bin().args(["run", obj.to_str().unwrap()]).assert().code(5).get_output().stdout.clone();
     let out = String::from_utf8(out).unwrap();
     assert!(out.contains("ACCEPTANCE_FAILED (the campaign continues)"), "{out}");
     assert!(out.contains("EXIT_BUDGET_SPENT"), "{out}");

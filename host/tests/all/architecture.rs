@@ -152,7 +152,7 @@ fn violations(g: &BTreeMap<String, BTreeSet<String>>, floors: &[&[&str]]) -> Vec
 
 /// The module floors of the crates with several top-level modules, top first.
 const MODULE_FLOORS: &[(&str, &[&[&str]])] = &[
-    ("agentic-robotics", &[&["cli"], &["bench", "mcp"], &["campaign"], &["autopilot"], &["metaworld", "worker"], &["ray"]]),
+    ("agentic-robotics", &[&["cli"], &["bench", "mcp"], &["campaign"], &["autopilot", "watch"], &["metaworld", "worker"], &["ray"]]),
     ("agentic-engine", &[&["replay", "report", "scripted"], &["round"], &["fanout"], &["notebook"]]),
     ("agentic-skills", &[&["fixture", "host"], &["runtime"], &["abi"]]),
     ("agentic-measure", &[&["verify"], &["signing"]]),

@@ -145,7 +145,7 @@ fn python_tools_give_error_envelopes_through_tools_call() {
     let tools = fixtures().join("tools-python");
     let dir = tempfile::tempdir().unwrap();
     let out = common::bin().args(["tools", "call", "boom", "--tools", tools.to_str().unwrap(), "--dir", dir.path().to_str().unwrap(), "--args", r#"{"why":"on purpose"}"#]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(1), "a tool that failed is exit 1, its envelope on stdout: {}", String::from_utf8_lossy(&out.stderr));
     let e: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(e["exit_code"], 1);
     assert_eq!(e["error"], "ValueError: bad thing: on purpose");

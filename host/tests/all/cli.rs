@@ -73,7 +73,7 @@ fn run_status_export_replay_resume_round_trip() {
     // A second `run` of the same objective refuses to clobber the run.
     bin().args(["run", obj.to_str().unwrap()]).assert().code(1).stderr(predicate::str::contains("a run already exists"));
 
-    bin().args(["resume", run_s, "--quiet"]).assert().success().stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
+    bin().args(["resume", run_s, "--quiet"]).assert().code(5).stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
     bin().args(["replay", run_s]).assert().success().stdout(predicate::str::starts_with("OK — 3 round(s) replay consistently"));
     // Resuming an exited run does nothing and says so.
     bin().args(["resume", run_s]).assert().success().stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
@@ -91,7 +91,7 @@ fn tampering_with_the_ledger_file_is_reported_by_replay() {
     let dir = tempfile::tempdir().unwrap();
     let obj = common::objective(dir.path(), 2);
     let run = common::run_dir(dir.path());
-    bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
     // Forge a measurement owner directly in the redb file, as an attacker with file access could.
     {
         let db = redb::Database::create(run.join("ledger.redb")).unwrap();
@@ -234,7 +234,7 @@ fn runs_of_a_suite_share_its_notebook() {
     let second = dir.path().join("second.yaml");
     std::fs::write(&second, std::fs::read_to_string(&first).unwrap().replace("run_dir: runs/quick", "run_dir: runs/quick-2")).unwrap();
     for obj in [&first, &second] {
-        bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+        bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
     }
     let notebook = dir.path().join("notebooks/quick.jsonl");
     let rows = agentic_engine::notebook::read(&notebook).unwrap();
@@ -265,7 +265,7 @@ fn a_run_that_never_completed_a_phase_replays_verifies_and_reports() {
     common::bin().args(["replay", run_s]).assert().success().stdout(predicates::str::contains("OK"));
     common::bin().args(["status", run_s]).assert().success();
     common::bin().args(["report", run_s]).assert().success();
-    common::bin().args(["resume", run_s, "--quiet"]).assert().success();
+    common::bin().args(["resume", run_s, "--quiet"]).assert().code(5);
     common::bin().args(["replay", run_s]).assert().success();
 }
 
@@ -343,7 +343,7 @@ fn a_closed_pipe_ends_a_reader_quietly_and_never_stops_a_campaign() {
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_agentic-robot")).arg("run").arg(&obj).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
     drop(child.stdout.take());
     let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(common::finished(&out.status), "{}", String::from_utf8_lossy(&out.stderr));
     let run = common::run_dir(dir.path());
     bin().arg("status").arg(&run).assert().success().stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
     for command in ["status", "export", "replay"] {

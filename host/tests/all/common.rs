@@ -106,7 +106,7 @@ pub fn mlflow_python(script: &str, args: &[&str]) -> serde_json::Value {
 }
 
 /// Reads an MLflow store back with MLflow's own client: the runs of one experiment, each with
-/// its params, tags, every metric's history and its artifact paths (two levels deep).
+/// its params, tags, every metric's history and every artifact's path.
 pub const MLFLOW_READ_BACK: &str = r#"
 import json, sys
 from mlflow.tracking import MlflowClient
@@ -117,9 +117,16 @@ out = []
 for r in c.search_runs([exp.experiment_id]):
     rid = r.info.run_id
     history = {k: [[m.step, m.value] for m in sorted(c.get_metric_history(rid, k), key=lambda m: m.step)] for k in r.data.metrics}
-    files = []
-    for f in c.list_artifacts(rid):
-        files += [g.path for g in c.list_artifacts(rid, f.path)] if f.is_dir else [f.path]
+    files, folders = [], [None]
+    while folders:
+        for f in c.list_artifacts(rid, folders.pop()):
+            (folders if f.is_dir else files).append(f.path)
     out.append({"run_id": rid, "status": r.info.status, "params": r.data.params, "tags": {k: v for k, v in r.data.tags.items() if not k.startswith("mlflow.") or k == "mlflow.runName"}, "metrics": history, "files": sorted(files)})
 print(json.dumps(out))
 "#;
+
+/// Whether a drive (`run`, `resume`) reached its exit condition: the target met (exit 0) or the
+/// budget spent without it (exit 5).
+pub fn finished(status: &std::process::ExitStatus) -> bool {
+    matches!(status.code(), Some(0 | 5))
+}

@@ -61,7 +61,7 @@ fn run_cmd(args: &[&str], failpoints: Option<&str>) -> std::process::ExitStatus 
 
 fn resume_to_exit(run: &Path) {
     for _ in 0..5 {
-        if run_cmd(&["resume", run.to_str().unwrap()], None).success() {
+        if common::finished(&run_cmd(&["resume", run.to_str().unwrap()], None)) {
             return;
         }
     }
@@ -74,7 +74,7 @@ fn finish(run: &Path, objective: &Path) {
     if run.join("ledger.redb").exists() {
         resume_to_exit(run);
     } else {
-        assert!(run_cmd(&["run", objective.to_str().unwrap()], None).success(), "re-run after a crash before creation");
+        assert!(common::finished(&run_cmd(&["run", objective.to_str().unwrap()], None)), "re-run after a crash before creation");
     }
 }
 
@@ -126,7 +126,7 @@ fn outcome_of(snap: &Snapshot) -> Outcome {
 fn golden(rounds: u64, seed_start: u64) -> Outcome {
     let dir = tempfile::tempdir().unwrap();
     let obj = write_objective(dir.path(), rounds, seed_start);
-    assert!(run_cmd(&["run", obj.to_str().unwrap()], None).success());
+    assert!(common::finished(&run_cmd(&["run", obj.to_str().unwrap()], None)));
     let snap = Snapshot::read(&Ledger::open_read_only(&common::run_dir(dir.path())).unwrap()).unwrap();
     outcome_of(&snap)
 }
@@ -143,7 +143,7 @@ fn sweep(rounds: u64, seed_start: u64, budget: u64, tally: &mut Tally) {
             let obj = write_objective(dir.path(), rounds, seed_start);
             let run = common::run_dir(dir.path());
             let status = run_cmd(&["run", obj.to_str().unwrap()], Some(&format!("{boundary}={k}*off->return")));
-            if status.success() {
+            if common::finished(&status) {
                 break; // the boundary is passed fewer than k+1 times in this campaign
             }
             assert_eq!(std::os::unix::process::ExitStatusExt::signal(&status), Some(6), "{boundary} pass {k}: expected an abort, got {status}");
@@ -192,7 +192,7 @@ fn sigkill_at_random_instants_loses_and_duplicates_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let obj = write_objective(dir.path(), 6, 0);
     let t = Instant::now();
-    assert!(run_cmd(&["run", obj.to_str().unwrap()], None).success());
+    assert!(common::finished(&run_cmd(&["run", obj.to_str().unwrap()], None)));
     let span_us = t.elapsed().as_micros() as u64;
     let mut rng = 0x9e3779b97f4a7c15u64;
     let mut tally = Tally::default();
@@ -210,7 +210,7 @@ fn sigkill_at_random_instants_loses_and_duplicates_nothing() {
             std::thread::sleep(delay);
             let _ = child.kill();
             let status = child.wait().unwrap();
-            if status.success() {
+            if common::finished(&status) {
                 break;
             }
             landed += 1;
@@ -247,7 +247,7 @@ fn a_full_disk_stops_the_run_cleanly_and_resume_loses_nothing() {
         let obj = write_objective(dir.path(), 3, 0);
         let run = common::run_dir(dir.path());
         let out = run_with_file_limit(&["run", obj.to_str().unwrap(), "--quiet"], limit);
-        if out.status.success() {
+        if common::finished(&out.status) {
             break; // the whole campaign fits under this limit
         }
         let stderr = String::from_utf8_lossy(&out.stderr);
@@ -270,7 +270,7 @@ fn a_full_disk_stops_the_run_cleanly_and_resume_loses_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let obj = write_objective(dir.path(), 1, 0);
     let run = common::run_dir(dir.path());
-    assert!(run_cmd(&["run", obj.to_str().unwrap()], None).success());
+    assert!(common::finished(&run_cmd(&["run", obj.to_str().unwrap()], None)));
     assert!(Command::new(BIN).args(["report", run.to_str().unwrap()]).output().unwrap().status.success());
     let report = std::fs::read(run.join("report.html")).unwrap();
     let out = run_with_file_limit(&["report", run.to_str().unwrap()], 1024);
@@ -293,7 +293,7 @@ fn a_kill_during_measure_resumes_only_the_missing_shards() {
     assert_eq!(std::os::unix::process::ExitStatusExt::signal(&status), Some(6), "expected the injected abort, got {status}");
     let before = crate::fanout::accepted(&run);
     assert_eq!(before.iter().map(|p| p.token.shard).collect::<Vec<_>>(), vec![0, 1], "two shards were durable before the kill");
-    assert!(run_cmd(&["resume", run.to_str().unwrap()], None).success());
+    assert!(common::finished(&run_cmd(&["resume", run.to_str().unwrap()], None)));
     let events = agentic_ledger::Ledger::open_read_only(&run).unwrap().events().unwrap();
     let dead = before[0].token.generation;
     // Every result that arrived after the kill, accepted or refused: each is one evaluation.

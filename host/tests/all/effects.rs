@@ -82,7 +82,7 @@ fn store_rows(run: &Path, sql: &str) -> Vec<Vec<Value>> {
 fn a_collect_demos_round_killed_during_training_reruns_only_the_trainer() {
     let reference = tempfile::tempdir().unwrap();
     let objective = crate::metaworld::objective_in(reference.path(), "[reach]", 5, 1);
-    common::bin().args(["run", objective.to_str().unwrap(), "--quiet"]).assert().success();
+    common::bin().args(["run", objective.to_str().unwrap(), "--quiet"]).assert().code(5);
     let candidate = |run: &Path| Ledger::open_read_only(run).unwrap().state().unwrap().champion.map(|c| c.candidate_digest);
     let expected = candidate(&reference.path().join("runs/mw"));
     assert!(expected.is_some());

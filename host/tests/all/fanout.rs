@@ -90,7 +90,7 @@ fn a_campaigns_signed_numbers_do_not_depend_on_the_executor() {
         let dir = tempfile::tempdir().unwrap();
         let obj = common::objective(dir.path(), 3);
         std::fs::write(&obj, format!("{}\nexecutor: {executor}\n", std::fs::read_to_string(&obj).unwrap())).unwrap();
-        common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+        common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
         let run = common::run_dir(dir.path());
         common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
         common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
@@ -183,7 +183,7 @@ fn a_campaign_on_two_ray_nodes_loses_nothing_when_a_node_dies_mid_measure() {
 
     let reference = tempfile::tempdir().unwrap();
     let obj = objective(reference.path(), 6, "{ kind: local, workers: 2, shards: 4 }");
-    common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
     let expected = numbers(&reference.path().join("runs/mw"), false);
 
     let obj = objective(dir.path(), 6, &format!("{{ kind: ray, address: \"{address}\", workers: 2, shards: 4 }}"));
@@ -251,7 +251,7 @@ fn tools_with_a_straggler(dir: &Path) -> PathBuf {
 fn a_straggler_is_started_again_and_the_first_valid_result_wins() {
     let reference = tempfile::tempdir().unwrap();
     let obj = objective(reference.path(), 4, "{ workers: 2, shards: 4 }");
-    common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
     // The evaluator's descriptor differs (it straggles), so compare everything but its provenance.
     let outcomes = |run: &Path| numbers(run, false).into_iter().map(|r| Value::Array(r.as_array().unwrap()[..6].to_vec())).collect::<Vec<_>>();
     let expected = outcomes(&reference.path().join("runs/mw"));

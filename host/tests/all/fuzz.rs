@@ -160,7 +160,7 @@ proptest! {
 fn damaged_ledger_files_are_refused_not_panicked_on() {
     let dir = tempfile::tempdir().unwrap();
     let obj = common::objective(dir.path(), 2);
-    common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
     let run = common::run_dir(dir.path());
     let file = run.join(ledger::LEDGER_FILE);
     let pristine = std::fs::read(&file).unwrap();

@@ -108,7 +108,7 @@ fn a_campaign_runs_under_each_gate_rule_and_replays() {
         let text = std::fs::read_to_string(&obj).unwrap().replace("rule: e-process", &format!("rule: {rule}"));
         std::fs::write(&obj, text).unwrap();
         let run = common::run_dir(dir.path());
-        bin().args(["run", obj.to_str().unwrap()]).assert().success().stdout(predicate::str::contains("round   3"));
+        bin().args(["run", obj.to_str().unwrap()]).assert().code(5).stdout(predicate::str::contains("round   3"));
         bin().args(["replay", run.to_str().unwrap()]).assert().success();
         let events = bin().args(["export", run.to_str().unwrap(), "--jsonl"]).assert().success().get_output().stdout.clone();
         let scores: Vec<Value> = String::from_utf8(events)

@@ -198,7 +198,13 @@ fn the_report_of_a_real_run_reads_in_a_browser_and_exports_to_mlflow(run: &Path)
     }
     let files: Vec<&str> = logged["files"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
     let name = Path::new(&checkpoint).file_name().unwrap().to_str().unwrap();
-    for f in [format!("champion/{name}"), "report/report.html".into(), "report/report.md".into(), "ledger/ledger.jsonl".into(), format!("checkpoints/round-0/{}", Path::new(facts.rounds[0].checkpoint.as_deref().unwrap()).file_name().unwrap().to_str().unwrap())] {
+    for f in [
+        format!("champion/{name}"),
+        "report/report.html".into(),
+        "report/report.md".into(),
+        "ledger/ledger.jsonl".into(),
+        format!("checkpoints/round-0/{}", Path::new(facts.rounds[0].checkpoint.as_deref().unwrap()).file_name().unwrap().to_str().unwrap()),
+    ] {
         assert!(files.contains(&f.as_str()), "{f} not among {files:?}");
     }
     assert_eq!(logged["status"], "FINISHED");
@@ -300,7 +306,7 @@ fn trajectory(run: &Path) -> Vec<(u64, String, String, String)> {
 fn a_real_campaign_killed_mid_round_resumes_to_the_same_final_state() {
     let reference = tempfile::tempdir().unwrap();
     let objective = objective_in(reference.path(), "[reach]", 5, 3);
-    common::bin().args(["run", objective.to_str().unwrap(), "--quiet"]).assert().success();
+    common::bin().args(["run", objective.to_str().unwrap(), "--quiet"]).assert().code(5);
     let expected = trajectory(&reference.path().join("runs/mw"));
     assert_eq!(expected.len(), 3, "{expected:?}");
 
@@ -366,7 +372,7 @@ fn ctrl_c_says_how_to_resume_and_leaves_no_worker_running() {
     });
     assert!(gone, "the worker {worker} outlived the interrupted host");
     let run = dir.path().join("runs/mw");
-    common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).assert().success();
+    common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).assert().code(5);
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     common::bin().args(["verify", run.to_str().unwrap()]).assert().success();
 }

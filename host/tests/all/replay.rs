@@ -205,7 +205,7 @@ fn the_champion_moves_only_on_a_promoting_verdict() {
     edit_receipt(&mut s, seq, |r| r.effect["champion_after"] = "sha256:usurper".into());
     let v = violation(&s);
     assert_eq!(v.invariant, Invariant::VerifiedTransitions);
-    assert!(v.what.starts_with("champion moved to Some(\"sha256:usurper\")"), "{}", v.what);
+    assert!(v.what.starts_with("champion moved to sha256:usurper"), "{}", v.what);
 }
 
 #[test]
@@ -216,13 +216,13 @@ fn exits_are_justified_and_final() {
     *reason = ExitReason::ExitTargetMet;
     s.state.exit.as_mut().unwrap().reason = ExitReason::ExitTargetMet;
     let v = violation(&s);
-    assert_eq!((v.invariant, v.what.as_str()), (Invariant::ExitOnlyTermination, "ExitTargetMet but the ledger does not satisfy that exit condition"));
+    assert_eq!((v.invariant, v.what.as_str()), (Invariant::ExitOnlyTermination, "EXIT_TARGET_MET but the ledger does not satisfy that exit condition"));
 
     let (_d, mut s) = honest();
     let mut after = s.events[s.events.len() - 2].clone();
     after.seq = s.events.len() as u64;
     s.events.push(after);
-    assert_eq!(violation(&s).what, "event after the run exited (ExitBudgetSpent)");
+    assert_eq!(violation(&s).what, "event after the run exited (EXIT_BUDGET_SPENT)");
 }
 
 #[test]
@@ -267,7 +267,7 @@ fn skill_lifecycles_move_only_on_committed_evidence() {
     if let EventKind::SkillLifecycleChanged { to, .. } = &mut early.events[seq].kind {
         *to = agentic_library::Lifecycle::Deprecated;
     }
-    assert!(violation(&early).what.contains("the rule gives Validated"));
+    assert!(violation(&early).what.contains("the rule gives validated"));
 }
 
 /// The last look event of the first round that compared, as (seq, its progress).

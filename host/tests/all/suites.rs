@@ -51,7 +51,7 @@ fn a_fetch_round_runs_from_a_suite_file_with_the_trainer_the_objective_chose() {
     let obj = objective(dir.path(), "fetch.toml", "kinds: { trainer: trainer-b }\n");
     let out = common::bin().args(["run", obj.to_str().unwrap()]).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(common::finished(&out.status), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("round   0  baseline"), "{stdout}");
     let run = dir.path().join("runs/fetch");
 
@@ -115,7 +115,7 @@ fn a_suite_file_edited_after_the_run_bound_it_stops_the_run() {
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     // Restored, the run goes on.
     std::fs::copy(repo().join("suites/fetch.toml"), &suite).unwrap();
-    common::bin().args(["resume", run.to_str().unwrap()]).assert().success();
+    common::bin().args(["resume", run.to_str().unwrap()]).assert().code(5);
 }
 
 #[test]

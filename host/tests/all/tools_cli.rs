@@ -80,7 +80,7 @@ fn calls_into_a_run_are_recorded_and_refusals_logged() {
     let env: Value = serde_json::from_slice(&out).unwrap();
     assert_eq!(env["output"]["argv"][1], format!("--path={}", std::fs::canonicalize(&run).unwrap().join("sub/f").display()), "{env}");
     // The run continues to its exit and still replays.
-    bin().args(["resume", run_s, "--quiet"]).assert().success();
+    bin().args(["resume", run_s, "--quiet"]).assert().code(5);
     bin().args(["replay", run_s]).assert().success();
     bin().args(["tools", "call", "echo", "--tools", &tools, "--run", run_s, "--args", r#"{"value": "x"}"#]).assert().code(1).stderr(predicate::str::contains("its ledger is sealed"));
     bin().args(["tools", "quality", "echo", "--tools", &tools, "--run", run_s]).assert().success().stdout(predicate::str::contains("echo: unvalidated on quick — never measured on quick"));

@@ -23,7 +23,7 @@ impl Fixture {
         let dir = tempfile::tempdir().unwrap();
         let obj = common::objective(dir.path(), 3);
         let f = Fixture { run: common::run_dir(dir.path()), dir };
-        f.bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+        f.bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
         f
     }
 

@@ -11,9 +11,15 @@ pub const PALETTE: &[&str] = &["#c33", "#36c", "#2a7", "#c80", "#84c", "#088", "
 /// How values map to positions along one axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Scale {
-    Linear { min: f64, max: f64 },
+    Linear {
+        min: f64,
+        max: f64,
+    },
     /// Base-10, between two powers of ten (`10^lo ..= 10^hi`).
-    Log { lo: i32, hi: i32 },
+    Log {
+        lo: i32,
+        hi: i32,
+    },
 }
 
 impl Scale {
@@ -230,12 +236,17 @@ impl Chart {
         let (x0, x1, y0, y1) = (LEFT, WIDTH - RIGHT, height - BOTTOM, top);
         let px = |v: f64| x0 + (x1 - x0) * self.x.scale.unit(v);
         let py = |v: f64| y0 - (y0 - y1) * self.y.scale.unit(v);
-        let mut s = format!(r#"<svg class="chart" viewBox="0 0 {WIDTH} {height}" width="{WIDTH}" height="{height}" role="img" aria-label="{}" font-family="sans-serif" font-size="11"><title>{}</title><rect width="{WIDTH}" height="{height}" fill="white"/>"#, esc(&self.title), esc(&self.title));
+        let mut s = format!(
+            r#"<svg class="chart" viewBox="0 0 {WIDTH} {height}" width="{WIDTH}" height="{height}" role="img" aria-label="{}" font-family="sans-serif" font-size="11"><title>{}</title><rect width="{WIDTH}" height="{height}" fill="white"/>"#,
+            esc(&self.title),
+            esc(&self.title)
+        );
         for (i, row) in legend.iter().enumerate() {
             let y = 14.0 + 16.0 * i as f64;
             for (name, colour, dashed, x) in row {
                 let dash = if *dashed { r#" stroke-dasharray="5 3""# } else { "" };
-                let _ = write!(s, r#"<line x1="{x:.1}" x2="{:.1}" y1="{y}" y2="{y}" stroke="{colour}" stroke-width="2"{dash}/><text x="{:.1}" y="{}">{}</text>"#, x + 20.0, x + 26.0, y + 4.0, esc(name));
+                let _ =
+                    write!(s, r#"<line x1="{x:.1}" x2="{:.1}" y1="{y}" y2="{y}" stroke="{colour}" stroke-width="2"{dash}/><text x="{:.1}" y="{}">{}</text>"#, x + 20.0, x + 26.0, y + 4.0, esc(name));
             }
         }
         // Grid and ticks.
@@ -254,13 +265,22 @@ impl Chart {
         for r in &self.references {
             let (a, b) = r.span.map_or((x0, x1), |(a, b)| (px(a), px(b)));
             let y = py(r.y);
-            let _ = write!(s, r#"<line x1="{a:.1}" x2="{b:.1}" y1="{y:.1}" y2="{y:.1}" stroke="{}" stroke-dasharray="5 3"><title>{}</title></line>"#, r.colour, esc(&format!("{} = {}", r.name, significant(r.y))));
+            let _ = write!(
+                s,
+                r#"<line x1="{a:.1}" x2="{b:.1}" y1="{y:.1}" y2="{y:.1}" stroke="{}" stroke-dasharray="5 3"><title>{}</title></line>"#,
+                r.colour,
+                esc(&format!("{} = {}", r.name, significant(r.y)))
+            );
         }
         for series in &self.series {
             let c = &series.colour;
             let pts: Vec<(f64, f64)> = series.points.iter().map(|p| (px(p.x), py(p.y))).collect();
             let path: Vec<String> = match series.style {
-                Style::Step => pts.iter().enumerate().flat_map(|(i, &(x, y))| if i == 0 { vec![format!("{x:.1},{y:.1}")] } else { vec![format!("{x:.1},{:.1}", pts[i - 1].1), format!("{x:.1},{y:.1}")] }).collect(),
+                Style::Step => pts
+                    .iter()
+                    .enumerate()
+                    .flat_map(|(i, &(x, y))| if i == 0 { vec![format!("{x:.1},{y:.1}")] } else { vec![format!("{x:.1},{:.1}", pts[i - 1].1), format!("{x:.1},{y:.1}")] })
+                    .collect(),
                 _ => pts.iter().map(|(x, y)| format!("{x:.1},{y:.1}")).collect(),
             };
             if series.style != Style::Points && pts.len() > 1 {
@@ -268,7 +288,20 @@ impl Chart {
             }
             for (p, &(x, y)) in series.points.iter().zip(&pts) {
                 if let Some((lo, hi)) = p.interval {
-                    let _ = write!(s, r#"<line x1="{x:.1}" x2="{x:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}"/><line x1="{:.1}" x2="{:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}"/><line x1="{:.1}" x2="{:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}"/>"#, py(lo), py(hi), x - 3.0, x + 3.0, py(lo), py(lo), x - 3.0, x + 3.0, py(hi), py(hi));
+                    let _ = write!(
+                        s,
+                        r#"<line x1="{x:.1}" x2="{x:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}"/><line x1="{:.1}" x2="{:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}"/><line x1="{:.1}" x2="{:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}"/>"#,
+                        py(lo),
+                        py(hi),
+                        x - 3.0,
+                        x + 3.0,
+                        py(lo),
+                        py(lo),
+                        x - 3.0,
+                        x + 3.0,
+                        py(hi),
+                        py(hi)
+                    );
                 }
                 if matches!(series.style, Style::Points | Style::Line) {
                     let tip = p.tip.as_deref().map(|t| format!("<title>{}</title>", esc(t))).unwrap_or_default();
@@ -286,9 +319,12 @@ impl Chart {
     }
 }
 
+/// A heatmap's row: its name, and per column the successes and trials (none: not read).
+pub type HeatRow = (String, Vec<Option<(u64, u64)>>);
+
 /// A table whose cells are coloured by rate (white 0 to green 1) and print their value: rows
 /// are named down the left, columns across the top, with a colour key.
-pub fn heatmap(corner: &str, columns: &[String], rows: &[(String, Vec<Option<(u64, u64)>>)], key: &str) -> String {
+pub fn heatmap(corner: &str, columns: &[String], rows: &[HeatRow], key: &str) -> String {
     let mut s = format!(r#"<table class="heat"><tr><th>{}</th>"#, esc(corner));
     for c in columns {
         let _ = write!(s, "<th>{}</th>", esc(c));
@@ -307,7 +343,14 @@ pub fn heatmap(corner: &str, columns: &[String], rows: &[(String, Vec<Option<(u6
         }
         s.push_str("</tr>");
     }
-    let _ = write!(s, r#"</table><p class="key">{} <span style="background:{}">0.0</span><span style="background:{}">0.5</span><span style="background:{}">1.0</span></p>"#, esc(key), shade(0.0), shade(0.5), shade(1.0));
+    let _ = write!(
+        s,
+        r#"</table><p class="key">{} <span style="background:{}">0.0</span><span style="background:{}">0.5</span><span style="background:{}">1.0</span></p>"#,
+        esc(key),
+        shade(0.0),
+        shade(0.5),
+        shade(1.0)
+    );
     s
 }
 
@@ -341,7 +384,12 @@ mod tests {
             title: "metric per round".into(),
             x: Axis::new("round", Scale::Linear { min: 0.0, max: 2.0 }).labelled(vec![(0.0, "0".into()), (1.0, "1".into()), (2.0, "2".into())]),
             y: Axis::new("success rate", Scale::Linear { min: 0.0, max: 1.0 }),
-            series: vec![Series { name: "candidate".into(), colour: PALETTE[1].into(), style: Style::Points, points: vec![Point { label: Some("0.45".into()), interval: Some((0.35, 0.55)), ..Point::at(1.0, 0.45) }] }],
+            series: vec![Series {
+                name: "candidate".into(),
+                colour: PALETTE[1].into(),
+                style: Style::Points,
+                points: vec![Point { label: Some("0.45".into()), interval: Some((0.35, 0.55)), ..Point::at(1.0, 0.45) }],
+            }],
             references: vec![Reference { name: "target 0.8".into(), y: 0.8, colour: PALETTE[2].into(), span: None }],
         };
         let svg = chart.svg();

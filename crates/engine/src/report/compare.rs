@@ -1,8 +1,9 @@
 //! Comparing runs: each run's champion with its 95% Wilson interval, the champions' curves over
 //! rounds overlaid, and for each pair of runs whose champions were read on the same episodes
-//! ((task, seed) pairs, which start from the same state in every process), McNemar's paired
-//! test from the gate library on exactly those episodes. Runs read on disjoint episodes are
-//! compared by their intervals alone, and the page says so.
+//! ((task, seed) pairs of the same suite under the same evaluator, which start from the same
+//! state in every process), McNemar's paired test from the gate library on exactly those
+//! episodes. Runs read on disjoint episodes, or on another suite or evaluator, are compared by
+//! their intervals alone, and the page says why.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -22,7 +23,13 @@ use agentic_ledger::Ledger;
 pub struct RunSide {
     pub dir: PathBuf,
     pub run_id: String,
+    /// How the run is shown: its folder's name, or `parent/name` where two runs share a name.
+    pub name: String,
     pub suite: String,
+    /// The suite and evaluator as the objective names them: only runs that agree on both read
+    /// a (task, seed) episode the same way.
+    #[serde(skip)]
+    pub protocol: String,
     pub exit: Option<String>,
     pub rounds: usize,
     /// The champion's round, digest, pooled successes / episodes over its own round's looks, and
@@ -61,7 +68,8 @@ pub struct Comparison {
     pub runs: Vec<RunSide>,
     /// One entry per pair of runs with common episodes; pairs without any are listed in `unpaired`.
     pub paired: Vec<Paired>,
-    pub unpaired: Vec<(usize, usize)>,
+    /// Pairs of runs with no paired test, and why.
+    pub unpaired: Vec<(usize, usize, String)>,
 }
 
 /// Reads one run for a comparison (read-only: a controller may be driving it).
@@ -87,6 +95,8 @@ pub fn side(run_dir: &Path) -> Result<RunSide> {
     Ok(RunSide {
         dir: run_dir.to_path_buf(),
         run_id: f.run_id.clone(),
+        name: run_dir.file_name().map_or_else(|| f.run_id.clone(), |n| n.to_string_lossy().into_owned()),
+        protocol: serde_json::json!([f.objective["suite"], f.objective["evaluator"]]).to_string(),
         suite: f.suite.clone(),
         exit: f.exit.clone(),
         rounds: f.rounds.len(),
@@ -101,6 +111,7 @@ pub fn side(run_dir: &Path) -> Result<RunSide> {
 }
 
 /// McNemar's test on the episodes both champions were read on; `None` when they share none.
+/// The caller checks that the two read episodes alike ([`RunSide::protocol`]).
 pub fn paired(a: &RunSide, b: &RunSide, ia: usize, ib: usize) -> Option<Paired> {
     let common: Vec<(&bool, &bool)> = a.outcomes.iter().filter_map(|(k, x)| b.outcomes.get(k).map(|y| (x, y))).collect();
     if common.is_empty() {
@@ -123,22 +134,33 @@ pub fn paired(a: &RunSide, b: &RunSide, ia: usize, ib: usize) -> Option<Paired> 
 
 /// Compares the runs at `dirs`, in the order given.
 pub fn compare(dirs: &[PathBuf]) -> Result<Comparison> {
-    let runs: Vec<RunSide> = dirs.iter().map(|d| side(d)).collect::<Result<_>>()?;
+    let mut runs: Vec<RunSide> = dirs.iter().map(|d| side(d)).collect::<Result<_>>()?;
+    let names: Vec<String> = runs.iter().map(|r| r.name.clone()).collect();
+    for r in &mut runs {
+        if names.iter().filter(|n| **n == r.name).count() > 1 {
+            let parent = r.dir.parent().and_then(Path::file_name).map(|p| p.to_string_lossy().into_owned()).unwrap_or_default();
+            r.name = format!("{parent}/{} ({})", r.name, r.run_id);
+        }
+    }
     let mut out = Comparison { runs, paired: Vec::new(), unpaired: Vec::new() };
     for i in 0..out.runs.len() {
         for j in i + 1..out.runs.len() {
+            if out.runs[i].protocol != out.runs[j].protocol {
+                out.unpaired.push((i, j, "another suite or evaluator: the same (task, seed) is not the same episode".into()));
+                continue;
+            }
             match paired(&out.runs[i], &out.runs[j], i, j) {
                 Some(p) => out.paired.push(p),
-                None => out.unpaired.push((i, j)),
+                None => out.unpaired.push((i, j, "no episode read by both champions".into())),
             }
         }
     }
     Ok(out)
 }
 
-/// A run's short name on the page: its folder's name.
+/// A run's name on the page ([`RunSide::name`]).
 pub fn name(side: &RunSide) -> String {
-    side.dir.file_name().map_or_else(|| side.run_id.clone(), |n| n.to_string_lossy().into_owned())
+    side.name.clone()
 }
 
 /// The champions' curves over rounds, one series per run.
@@ -207,8 +229,8 @@ pub fn page(c: &Comparison) -> String {
     for p in &c.paired {
         let _ = write!(s, "<p>{}</p>", esc(&paired_figure(c, p)));
     }
-    for (a, b) in &c.unpaired {
-        let _ = write!(s, "<p>{} and {}: no common episode, so no paired test (compare their intervals).</p>", esc(&name(&c.runs[*a])), esc(&name(&c.runs[*b])));
+    for (a, b, why) in &c.unpaired {
+        let _ = write!(s, "<p>{} and {}: no paired test ({}); compare their intervals.</p>", esc(&name(&c.runs[*a])), esc(&name(&c.runs[*b])), esc(why));
     }
     s.push_str("</body></html>\n");
     s
@@ -222,7 +244,9 @@ mod tests {
         RunSide {
             dir: PathBuf::from("/runs/x"),
             run_id: "run-x".into(),
+            name: "x".into(),
             suite: "quick".into(),
+            protocol: String::new(),
             exit: None,
             rounds: 1,
             champion_round: Some(0),

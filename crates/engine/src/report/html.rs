@@ -7,7 +7,7 @@
 use std::fmt::Write as _;
 
 pub use super::chart::significant;
-use super::chart::{Axis, Chart, PALETTE, Point, Reference, Scale, Series, Style, heatmap};
+use super::chart::{Axis, Chart, HeatRow, PALETTE, Point, Reference, Scale, Series, Style, heatmap};
 use super::{Facts, RoundRow, esc, interval};
 use serde_json::Value;
 
@@ -44,6 +44,31 @@ pub fn readable(v: &Value) -> String {
         Value::Object(m) => m.iter().filter(|(_, v)| !v.is_null()).map(|(k, v)| format!("{k}={}", readable(v))).collect::<Vec<_>>().join(", "),
         other => other.to_string(),
     }
+}
+
+/// Text with every long decimal in it (`loss 0.0008148530614562333`, a skill's own words)
+/// cut to four significant digits (`loss 0.0008149`).
+pub fn round_numbers_in(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut token = String::new();
+    let flush = |token: &mut String, out: &mut String| {
+        let decimals = token.split_once('.').map_or(0, |(_, d)| d.len());
+        match token.parse::<f64>() {
+            Ok(v) if decimals > 4 => out.push_str(&significant(v)),
+            _ => out.push_str(token),
+        }
+        token.clear();
+    };
+    for c in text.chars() {
+        if c.is_ascii_digit() || (c == '.' && !token.is_empty() && !token.contains('.')) {
+            token.push(c);
+        } else {
+            flush(&mut token, &mut out);
+            out.push(c);
+        }
+    }
+    flush(&mut token, &mut out);
+    out
 }
 
 /// `12 ms`, `3.4 s`, `2 min 5 s`.
@@ -166,7 +191,7 @@ fn per_task_table(f: &Facts) -> Option<String> {
     }
     tasks.dedup();
     let columns: Vec<String> = rounds.iter().map(|r| format!("{}{}", r.round, if promoted(r) { " ★" } else { "" })).collect();
-    let rows: Vec<(String, Vec<Option<(u64, u64)>>)> = tasks.iter().map(|t| (t.clone(), rounds.iter().map(|r| r.per_task.get(t).copied()).collect())).collect();
+    let rows: Vec<HeatRow> = tasks.iter().map(|t| (t.clone(), rounds.iter().map(|r| r.per_task.get(t).copied()).collect())).collect();
     Some(heatmap("task \\ round", &columns, &rows, "success rate of the round's candidate over its looks (★: it became the champion):"))
 }
 
@@ -306,7 +331,8 @@ fn rounds(f: &Facts) -> String {
             if shared.is_none() && !r.rationale.is_empty() {
                 let _ = write!(details, "<p><b>why</b> {}</p>", esc(&r.rationale));
             }
-            let _ = write!(details, "<p><b>did</b> {}</p>", esc(&r.summary));
+            let summary = round_numbers_in(&r.summary);
+            let _ = write!(details, "<p><b>did</b> {}</p>", esc(&summary));
             if !r.params.is_null() {
                 let _ = write!(details, "<p><b>params</b> {}</p>", esc(&readable(&r.params)));
             }
@@ -326,7 +352,7 @@ fn rounds(f: &Facts) -> String {
                 r.e_value.map_or("-".into(), significant),
                 r.verdict.clone(),
                 r.champion.map_or("-".into(), |c| format!("{c:.3}")),
-                format!("<details><summary>{}</summary>{details}</details>", if r.summary.is_empty() { "details".into() } else { esc(&shorten(&r.summary, 48)) }),
+                format!("<details><summary>{}</summary>{details}</details>", if r.summary.is_empty() { "details".into() } else { esc(&shorten(&summary, 48)) }),
             ]
         }),
     ));
@@ -435,6 +461,8 @@ mod tests {
         assert_eq!(significant(3000.0), "3000");
         assert_eq!(significant(0.8), "0.8");
         assert_eq!(readable(&serde_json::json!({"loss": 0.0033393355552107096, "steps": 3000, "tasks": ["reach"], "none": null})), "loss=0.003339, steps=3000, tasks=[reach]");
+        assert_eq!(round_numbers_in("trained 3000 steps (loss 0.0008148530614562333), 2.5 s."), "trained 3000 steps (loss 0.0008149), 2.5 s.");
+        assert_eq!(round_numbers_in("v1.2.3 at 10.25"), "v1.2.3 at 10.25");
         assert_eq!(duration(0.012), "12 ms");
         assert_eq!(duration(3.44), "3.4 s");
         assert_eq!(duration(125.0), "2 min 5 s");

@@ -120,9 +120,12 @@ pub fn files(f: &Facts, run_dir: &Path) -> Vec<(std::path::PathBuf, String)> {
 /// The whole document the exporter logs.
 pub fn document(f: &Facts, run_dir: &Path, experiment: &str) -> Value {
     let files: Vec<Value> = files(f, run_dir).into_iter().map(|(p, at)| json!({ "path": p, "artifact_path": at })).collect();
+    // The objective names where its first run goes; this run's own folder is the one to show.
+    let mut params = params(&f.objective);
+    params.insert("run_dir".into(), Value::String(run_dir.display().to_string()));
     json!({
         "experiment": experiment,
-        "params": params(&f.objective),
+        "params": params,
         "metrics": metrics(f),
         "summary": { "alpha_spent": f.alpha_spent, "comparisons": f.comparisons, "episodes_spent": f.episodes_spent, "rounds": f.rounds.len() },
         "tags": tags(f, run_dir),
