@@ -1,5 +1,5 @@
 # Sourced by the setup scripts: installs from a lock file only when the lock changed since the
-# last install (a copy of it is kept as the install's stamp).
+# last install (a copy of it is kept as the install's stamp), and Debian packages with apt.
 
 # venv_from_lock PYTHON VENV LOCK WHAT: a venv made by PYTHON, with LOCK's packages.
 venv_from_lock() {
@@ -26,5 +26,25 @@ npm_from_lock() {
     (cd "$dir" && npm ci --silent --no-audit --no-fund --ignore-scripts)
     cp "$dir/package-lock.json" "$dir/node_modules/.installed-lock"
     echo "setup: $what ready ($dir/node_modules)"
+  fi
+}
+
+# apt_install WHAT MISSING_HINT PKG...: Debian packages with apt-get (through sudo unless root),
+# refreshing the package lists once if the first try fails. A machine without apt-get gets the
+# hint instead; a failed install is said, not fatal (what needs the packages says so itself).
+apt_install() {
+  local what=$1 hint=$2
+  shift 2
+  if ! command -v apt-get >/dev/null; then
+    echo "setup: no apt-get: $hint" >&2
+    return 0
+  fi
+  local sudo=""
+  [ "$(id -u)" -ne 0 ] && sudo="sudo"
+  if $sudo apt-get install -y -qq "$@" >/dev/null 2>&1 \
+    || { $sudo apt-get update -qq >/dev/null && $sudo apt-get install -y -qq "$@" >/dev/null; }; then
+    echo "setup: $what installed"
+  else
+    echo "setup: could not install $*; $hint" >&2
   fi
 }

@@ -3,7 +3,7 @@
 //! phase, elapsed time, episodes against the budget) that ticks while a phase runs, so a long
 //! ACT or MEASURE never looks hung.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use agentic_engine::round::{Phase, RunState, Step};
 use agentic_gate::{self as gate, Counts};
@@ -15,15 +15,14 @@ pub struct Watch {
     objective: Objective,
     /// The live line; hidden when stderr is not a terminal (logs, CI, pipes).
     bar: ProgressBar,
-    started: Instant,
 }
 
 impl Watch {
     pub fn new(objective: &Objective) -> Watch {
         let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
-        bar.set_style(ProgressStyle::with_template("{spinner} {msg} · {elapsed}").unwrap_or_else(|_| ProgressStyle::default_spinner()));
+        bar.set_style(ProgressStyle::with_template("{spinner} {msg} · this drive {elapsed}").unwrap_or_else(|_| ProgressStyle::default_spinner()));
         bar.enable_steady_tick(Duration::from_millis(250));
-        Watch { objective: objective.clone(), bar, started: Instant::now() }
+        Watch { objective: objective.clone(), bar }
     }
 
     /// A line on stdout that the live line does not tear.
@@ -63,7 +62,9 @@ impl Watch {
         let rounds = b.max_rounds.map_or(String::new(), |m| format!(" of {m}"));
         let episodes = b.max_episodes.map_or(format!("{} episodes", state.episodes_spent), |m| format!("{} of {m} episodes", state.episodes_spent));
         let phase = state.next_phase().map_or("EXITED", |p| p.as_str());
-        let wall = b.max_wall_time_s.map_or(String::new(), |m| format!(" · wall {:.0} of {m:.0} s", self.started.elapsed().as_secs_f64()));
+        // The run's wall time (a resumed run's clock started when the run was created).
+        let ran = agentic_ledger::now_us().saturating_sub(state.created_at_us) as f64 / 1e6;
+        let wall = b.max_wall_time_s.map_or(String::new(), |m| format!(" · wall {ran:.0} of {m:.0} s"));
         format!("campaign: round {}{rounds} · {phase} · {episodes}{wall}", state.round.round)
     }
 

@@ -76,7 +76,7 @@ fn run_status_export_replay_resume_round_trip() {
     bin().args(["resume", run_s, "--quiet"]).assert().code(5).stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
     bin().args(["replay", run_s]).assert().success().stdout(predicate::str::starts_with("OK — 3 round(s) replay consistently"));
     // Resuming an exited run does nothing and says so.
-    bin().args(["resume", run_s]).assert().success().stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
+    bin().args(["resume", run_s]).assert().code(5).stdout(predicate::str::contains("EXIT_BUDGET_SPENT"));
 
     let out = bin().args(["export", run_s, "--jsonl"]).assert().success().get_output().stdout.clone();
     let lines: Vec<serde_json::Value> = String::from_utf8(out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();

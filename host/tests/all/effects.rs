@@ -99,7 +99,7 @@ fn a_collect_demos_round_killed_during_training_reruns_only_the_trainer() {
     std::thread::sleep(Duration::from_millis(300));
     child.kill().unwrap();
     child.wait().unwrap();
-    common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).assert().success();
+    common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).assert().code(5);
 
     // The backend's store: the recorder ran once, the trainer twice (the killed run and its redo),
     // and the calibrator once, describing the candidate after the skill returned.

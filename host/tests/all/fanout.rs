@@ -207,7 +207,7 @@ fn a_campaign_on_two_ray_nodes_loses_nothing_when_a_node_dies_mid_measure() {
         }
     }
     let out = campaign.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(common::finished(&out.status), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(numbers(&run, false), expected, "the node's death changed no number");
     let shards = accepted(&run);
     assert!(shards.iter().all(|p| p.ran_on.contains("ray node")), "{shards:?}");
@@ -261,7 +261,7 @@ fn a_straggler_is_started_again_and_the_first_valid_result_wins() {
     let obj = objective(dir.path(), 4, "{ workers: 2, shards: 4 }");
     std::fs::write(&obj, std::fs::read_to_string(&obj).unwrap().replace(&format!("tools: {}", repo().join("tools").display()), &format!("tools: {}", tools.display()))).unwrap();
     let began = Instant::now();
-    common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    common::bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
     // The straggling call sleeps 120 s: a run that ends sooner did not wait for it (it was cancelled).
     assert!(began.elapsed() < Duration::from_secs(110), "the run waited for the straggler: {:?}", began.elapsed());
     let run = dir.path().join("runs/mw");

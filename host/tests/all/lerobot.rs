@@ -84,7 +84,7 @@ fn a_lerobot_campaign_trains_rolls_out_and_measures_act() {
     let obj = small_campaign(dir.path(), 6, 3, 60, 30, 2);
     let out = common::bin().args(["run", obj.to_str().unwrap()]).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(common::finished(&out.status), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
     let run = dir.path().join("runs/lerobot");
     let ledger = agentic_ledger::Ledger::open_read_only(&run).unwrap();
     let tools: Vec<String> = ledger.calls().unwrap().into_iter().map(|c| c.tool).collect();
@@ -130,7 +130,7 @@ fn a_lerobot_campaign_killed_during_training_resumes_without_recording_again() {
     assert!(training().is_empty(), "a training outlived the host that ran it");
 
     let run = dir.path().join("runs/lerobot");
-    common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).assert().success();
+    assert!(common::finished(&common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).output().unwrap().status), "the resumed campaign reaches its exit");
     let ledger = agentic_ledger::Ledger::open_read_only(&run).unwrap();
     let calls = ledger.calls().unwrap();
     let recorded: Vec<_> = calls.iter().filter(|c| c.tool == "recorder").collect();

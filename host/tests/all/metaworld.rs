@@ -328,7 +328,7 @@ fn a_real_campaign_killed_mid_round_resumes_to_the_same_final_state() {
         child.wait().unwrap();
     }
     assert!(kills >= 3, "at least three kills landed mid-run ({kills})");
-    common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).assert().success();
+    common::bin().args(["resume", run.to_str().unwrap(), "--quiet"]).assert().code(5);
     assert_eq!(trajectory(&run), expected, "the killed campaign ends where the uninterrupted one did");
     common::bin().args(["replay", run.to_str().unwrap()]).assert().success();
     common::bin().args(["verify", run.to_str().unwrap()]).assert().success();

@@ -173,7 +173,7 @@ fn a_measurement_replayed_from_another_round_or_run_is_detected() {
     let f = Fixture::new();
     let other = tempfile::tempdir().unwrap();
     let obj = common::objective(other.path(), 3);
-    f.bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().success();
+    f.bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5);
     let other_run = common::run_dir(other.path());
     let db = redb::Database::open(other_run.join("ledger.redb")).unwrap();
     let foreign: Value = {

@@ -240,6 +240,17 @@ fn lead(f: &Facts) -> String {
         }
         _ => s.push_str("No baseline was measured. "),
     }
+    // What each strategy class did for the champion: the campaign's lesson, class by class.
+    let mut classes: std::collections::BTreeMap<&str, (u32, u32)> = std::collections::BTreeMap::new();
+    for r in f.rounds.iter().filter(|r| r.verdict != "BASELINE" && !r.verdict.is_empty()) {
+        let c = classes.entry(r.class.as_str()).or_default();
+        c.0 += 1;
+        c.1 += u32::from(r.verdict == "PROGRESS");
+    }
+    if !classes.is_empty() {
+        let learned: Vec<String> = classes.iter().map(|(c, (tried, won))| format!("<code>{}</code> promoted {won} of {tried}", esc(c))).collect();
+        let _ = write!(s, "What was learned: {}. ", learned.join(", "));
+    }
     match &f.exit {
         Some(x) => {
             let _ = write!(s, "The run ended: <b>{}</b>.", esc(x));

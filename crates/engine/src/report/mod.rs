@@ -408,6 +408,7 @@ mod tests {
         // The lead: the baseline, the champion and the exit.
         assert!(page.contains("The baseline read 0.300 [0.219, 0.396]; 1 gated promotion(s) later the champion is round 1"), "{page}");
         assert!(page.contains("+0.150 over the baseline") && page.contains("<b>EXIT_BUDGET_SPENT: budget.max_rounds = 3 reached</b>"));
+        assert!(page.contains("What was learned: <code>c</code> promoted 1 of 2."), "{page}");
         assert!(page.contains("Decided by the budget or stagnation rule"));
         // The per-task table (the champion's column starred), each rate with its counts.
         assert!(page.contains("<th>1 ★</th>") && page.contains("0.20<small> 4/20</small>") && page.contains("0.90<small> 18/20</small>"), "{page}");
