@@ -175,6 +175,15 @@ fn the_report_of_a_real_run_reads_in_a_browser_and_exports_to_mlflow(run: &Path)
     assert!(run.join(&checkpoint).is_file() && page.contains(&format!("agentic-robot measure RUN/{checkpoint} --run RUN")), "{checkpoint}");
     assert!(facts.rounds.iter().all(|r| r.loss_curve.len() >= 2 && r.per_task.contains_key("reach")), "every round trained and was read on reach: {:?}", facts.rounds);
     assert!(page.contains("training loss of each round") && page.contains("<th>task \\ round</th>"), "loss curves and the per-task table");
+    // `measure --run RUN` measures as the run's bound objective says, the same as `--objective`.
+    let objective = Ledger::open_read_only(run).unwrap().header().unwrap().objective_path;
+    let by = |flag: &str, value: &str| -> Value {
+        let out = common::bin().args(["measure", run.join(&checkpoint).to_str().unwrap(), flag, value, "--json"]).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let (by_run, by_objective) = (by("--run", run.to_str().unwrap()), by("--objective", &objective));
+    assert_eq!((&by_run["outcomes_digest"], &by_run["episodes"]), (&by_objective["outcomes_digest"], &by_objective["episodes"]), "{by_run} {by_objective}");
     let png = common::artifacts_dir().join("report-metaworld.png");
     let console = common::browse(&html, &png);
     assert!(console.is_empty(), "the report logged to the console: {console:#?}");
