@@ -68,13 +68,26 @@ pub fn new_run_dir(loaded: &Loaded, chosen: Option<&Path>) -> Result<PathBuf> {
         if has_run(dir) {
             return Err(agentic_ledger::LedgerError::Exists(dir.to_path_buf()).into());
         }
+        if dir.exists() && !dir.is_dir() {
+            anyhow::bail!("--run {}: not a folder; name a folder for the new run", dir.display());
+        }
         return Ok(dir.to_path_buf());
     }
+    let ours = |path: &str| same_file(Path::new(path), &loaded.path);
     for dir in run_dirs_of(&loaded.run_dir).take(10_000) {
+        // A file in the way, or another objective's run (objectives may share a run_dir): not
+        // this objective's to resume or replace; the next name is tried.
+        if dir.exists() && !dir.is_dir() {
+            continue;
+        }
         if !has_run(&dir) {
             return Ok(dir);
         }
-        let state = Ledger::open_read_only(&dir).and_then(|l| l.state()).with_context(|| format!("reading the run at {}", dir.display()))?;
+        let ledger = Ledger::open_read_only(&dir).with_context(|| format!("reading the run at {}", dir.display()))?;
+        if !ours(&ledger.header()?.objective_path) {
+            continue;
+        }
+        let state = ledger.state().with_context(|| format!("reading the run at {}", dir.display()))?;
         if state.exit.is_none() {
             anyhow::bail!("a run already exists at {} and has not exited: continue it with `agentic-robot resume {}`, or start another with `--run DIR`", dir.display(), dir.display());
         }
@@ -86,6 +99,14 @@ pub fn new_run_dir(loaded: &Loaded, chosen: Option<&Path>) -> Result<PathBuf> {
 pub fn run_dirs_of(base: &Path) -> impl Iterator<Item = PathBuf> + '_ {
     let name = base.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     std::iter::once(base.to_path_buf()).chain((2u64..).map(move |n| base.with_file_name(format!("{name}-{n}"))))
+}
+
+/// Whether two paths name the same file (resolved where both exist, else made absolute).
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => std::path::absolute(a).ok() == std::path::absolute(b).ok(),
+    }
 }
 
 /// One run of an objective, as `runs` lists it.
@@ -108,17 +129,13 @@ pub struct RunListing {
 /// oldest first.
 pub fn runs_of(objective_path: &Path) -> Result<Vec<RunListing>> {
     let loaded = objective::load(objective_path)?;
-    let same = |a: &Path, b: &Path| match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => std::path::absolute(a).ok() == std::path::absolute(b).ok(),
-    };
     let parent = loaded.run_dir.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut out = Vec::new();
     let Ok(entries) = std::fs::read_dir(&parent) else { return Ok(out) };
     for dir in entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|d| d.join(agentic_ledger::LEDGER_FILE).exists()) {
         let Ok(ledger) = Ledger::open_read_only(&dir) else { continue };
         let (header, state) = (ledger.header()?, ledger.state()?);
-        if !same(Path::new(&header.objective_path), objective_path) {
+        if !same_file(Path::new(&header.objective_path), objective_path) {
             continue;
         }
         let status = match (&state.exit, state.next_phase()) {

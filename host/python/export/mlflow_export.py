@@ -18,7 +18,14 @@ import time
 def main():
     doc = json.load(sys.stdin)
     target = doc["target"]
-    if "://" in target:
+    # A server that does not answer fails in seconds, not after MLflow's default retries.
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "1")
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "20")
+    if target.startswith("sqlite:///"):
+        # Artifacts beside the database, never in the caller's current folder.
+        db = os.path.abspath(target[len("sqlite:///"):])
+        uri, artifacts = "sqlite:///" + db, os.path.join(os.path.dirname(db), "artifacts")
+    elif "://" in target:
         uri, artifacts = target, None
     else:
         root = os.path.abspath(target)
@@ -39,8 +46,6 @@ def main():
     run_id_tag = doc["tags"]["agentic.run_id"]
     every = [e.experiment_id for e in client.search_experiments()]
     replaced = [r.info.run_id for r in client.search_runs(every, filter_string=f"tags.`agentic.run_id` = '{run_id_tag}'")]
-    for old in replaced:
-        client.delete_run(old)
 
     run = client.create_run(exp_id, tags=doc["tags"])
     rid = run.info.run_id
@@ -58,6 +63,9 @@ def main():
     status = "FINISHED" if doc["tags"].get("agentic.exit_reason") else "RUNNING"
     if status == "FINISHED":
         client.set_terminated(rid, status)
+    # Only once the new copy is whole does the earlier one go.
+    for old in replaced:
+        client.delete_run(old)
     print(json.dumps({"run_id": rid, "experiment_id": exp_id, "tracking_uri": uri, "replaced": replaced}))
 
 

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use serde_json::json;
 
 use agentic_engine::report::compare::{self, champion_figure, name, paired_figure};
@@ -27,9 +27,9 @@ pub fn run(args: &CompareArgs, json: bool) -> Result<i32> {
         return Err(super::BadInput(format!("compare: give two or more runs (RUN RUN... or --run RUN --run RUN), got {}", runs.len())).into());
     }
     let c = compare::compare(&runs)?;
-    std::fs::create_dir_all(&args.out)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("--out {}: cannot make the folder", args.out.display()))?;
     let page = args.out.join("compare.html");
-    agentic_core::artifacts::write_atomic(&page, compare::page(&c).as_bytes())?;
+    agentic_core::artifacts::write_atomic(&page, compare::page(&c).as_bytes()).with_context(|| format!("--out {}: cannot write {}", args.out.display(), page.display()))?;
     if json {
         let paired: Vec<_> = c.paired.iter().map(|p| json!({ "a": c.runs[p.a].dir, "b": c.runs[p.b].dir, "detail": p })).collect();
         let unpaired: Vec<_> = c.unpaired.iter().map(|(a, b, why)| json!({ "a": c.runs[*a].dir, "b": c.runs[*b].dir, "why": why })).collect();

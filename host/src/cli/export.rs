@@ -26,7 +26,9 @@ pub struct ExportArgs {
     #[arg(long, conflicts_with = "mlflow")]
     jsonl: bool,
     /// Log the run to MLflow instead: a folder (a SQLite tracking store DIR/mlflow.db, artifacts
-    /// under DIR/artifacts) or a tracking URI (`http://HOST:PORT`, `sqlite:///FILE`).
+    /// under DIR/artifacts) or a tracking URI (`http://HOST:PORT`; `sqlite:////ABSOLUTE/FILE`,
+    /// artifacts beside it). Exporting a run again replaces its earlier MLflow run, in any
+    /// experiment (MLflow marks it deleted).
     #[arg(long, value_name = "DIR|URI")]
     mlflow: Option<String>,
     /// The MLflow experiment (default: the objective's folder and file name, `metaworld-quick/objective`).
@@ -48,6 +50,13 @@ pub fn run(args: &ExportArgs, json: bool) -> Result<i32> {
     match &args.mlflow {
         Some(target) => mlflow(&run, target, args.experiment.as_deref(), json),
         None => {
+            // Never inside the run folder: `--out RUN/ledger.redb` would empty the ledger it reads.
+            if let Some(out) = &args.out
+                && let (Ok(o), Ok(r)) = (std::path::absolute(out), std::path::absolute(&run))
+                && agentic_objective::preflight::normalize(&o).starts_with(agentic_objective::preflight::normalize(&r))
+            {
+                return Err(super::BadInput(format!("--out {}: inside the run folder {}; write the export elsewhere", out.display(), run.display())).into());
+            }
             let events = jsonl(&run, args.out.as_deref())?;
             // With --out, stdout is free for the answer; without, it holds the events.
             if json && let Some(out) = &args.out {

@@ -12,11 +12,12 @@ use agentic_tools::invoke::CallContext;
 use agentic_tools::registry::Registry;
 
 #[derive(clap::Args, Debug)]
+#[command(group(clap::ArgGroup::new("episodes").required(true).args(["objective", "run"])))]
 pub struct MeasureArgs {
     /// The checkpoint to measure (a trainer checkpoint, or `{"policy": "expert"}` JSON).
     checkpoint: PathBuf,
     /// The objective whose evaluator, tasks and seeds define the measurement.
-    #[arg(long, required_unless_present = "run")]
+    #[arg(long)]
     objective: Option<PathBuf>,
     /// A run instead: the objective it is bound to (its stored bytes) defines the measurement.
     #[arg(long, conflicts_with = "objective")]

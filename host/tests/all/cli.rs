@@ -442,6 +442,13 @@ fn a_second_run_of_an_objective_goes_beside_the_first_and_compares_with_it() {
     assert_eq!(p["test"]["method"], "inconclusive");
     let page = std::fs::read_to_string(dir.path().join("compare.html")).unwrap();
     assert!(page.contains(">quick<") && page.contains(">quick-2<") && page.contains("champion per round, each run"), "both curves, named");
+    // A file in the way of the next name is passed over, never written into.
+    std::fs::write(dir.path().join("runs/quick-3"), "not a run").unwrap();
+    bin().args(["run", obj.to_str().unwrap(), "--quiet"]).assert().code(5).stderr(predicate::str::contains("runs/quick-4"));
+    // An export never writes inside the run it reads (`--out RUN/ledger.redb` would empty it).
+    let ledger = std::fs::read(a.join("ledger.redb")).unwrap();
+    bin().args(["export", a.to_str().unwrap(), "--out", a.join("ledger.redb").to_str().unwrap()]).assert().code(2).stderr(predicate::str::contains("inside the run folder"));
+    assert_eq!(std::fs::read(a.join("ledger.redb")).unwrap(), ledger);
     // A run that has not exited is resumed, never passed over.
     let paused = tempfile::tempdir().unwrap();
     let obj = common::objective(paused.path(), 2);

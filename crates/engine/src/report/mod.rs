@@ -14,7 +14,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 
 use crate::round::Phase;
 use agentic_core::artifacts::ArtifactStore;
@@ -320,7 +320,7 @@ pub fn markdown(f: &Facts) -> String {
 pub fn write(run_dir: &Path, out: Option<&Path>) -> Result<(PathBuf, PathBuf)> {
     let f = gather(run_dir)?;
     let dir = out.unwrap_or(run_dir);
-    std::fs::create_dir_all(dir)?;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot make the report's folder {}", dir.display()))?;
     let (h, m) = (dir.join("report.html"), dir.join("report.md"));
     agentic_core::artifacts::write_atomic(&h, html::page(&f).as_bytes())?;
     agentic_core::artifacts::write_atomic(&m, markdown(&f).as_bytes())?;
