@@ -118,7 +118,7 @@ fn mlflow(run: &Path, target: &str, experiment: Option<&str>, json: bool) -> Res
     let run_abs = std::path::absolute(run)?;
     // The reports go along: written fresh into a scratch folder, never over the run's own.
     let scratch = tempfile::tempdir()?;
-    let (html, md) = report::write(run, Some(scratch.path()))?;
+    let (html, md) = report::write_facts(&facts, scratch.path())?;
     let events = scratch.path().join("ledger.jsonl");
     jsonl(run, Some(&events))?;
     let experiment = experiment.map_or_else(|| default_experiment(&header.objective_path), str::to_owned);

@@ -352,7 +352,8 @@ fn dispatch(command: Command, json: bool) -> Result<i32> {
             if no_start {
                 options.max_phases = Some(0);
             }
-            let (run_dir, outcome) = campaign::run(&objective, run.as_deref(), &options)?;
+            // The folder placed above, so the note and the interrupt message name the run made.
+            let (run_dir, outcome) = campaign::run(&objective, placed.as_deref().or(run.as_deref()), &options)?;
             if no_start {
                 let run = run_dir.display();
                 if json {

@@ -170,7 +170,7 @@ fn the_report_of_a_real_run_reads_in_a_browser_and_exports_to_mlflow(run: &Path)
     let html = PathBuf::from(paths["html"].as_str().unwrap());
     let page = std::fs::read_to_string(&html).unwrap();
     let facts = agentic_engine::report::gather(run).unwrap();
-    let champion = facts.rounds.iter().find(|r| Some(r.round) == facts.champion_round).unwrap();
+    let champion = facts.champion().unwrap();
     let checkpoint = champion.checkpoint.clone().expect("a MetaWorld champion is a checkpoint file");
     assert!(run.join(&checkpoint).is_file() && page.contains(&format!("agentic-robot measure RUN/{checkpoint} --run RUN")), "{checkpoint}");
     assert!(facts.rounds.iter().all(|r| r.loss_curve.len() >= 2 && r.per_task.contains_key("reach")), "every round trained and was read on reach: {:?}", facts.rounds);

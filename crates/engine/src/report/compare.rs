@@ -13,9 +13,9 @@ use anyhow::Result;
 use serde::Serialize;
 
 use super::chart::{Axis, Chart, PALETTE, Point, Scale, Series, Style};
-use super::{Facts, esc, gather_from};
+use super::{Facts, esc, gather_from, interval};
 use agentic_core::artifacts::ArtifactStore;
-use agentic_gate::{Counts, McNemar, discordant, mcnemar, wilson};
+use agentic_gate::{McNemar, discordant, mcnemar};
 use agentic_ledger::Ledger;
 
 /// One run's side of a comparison.
@@ -76,7 +76,7 @@ pub struct Comparison {
 pub fn side(run_dir: &Path) -> Result<RunSide> {
     let ledger = Ledger::open_read_only(run_dir)?;
     let f: Facts = gather_from(&ledger)?;
-    let champion = f.champion_round.and_then(|c| f.rounds.iter().find(|r| r.round == c));
+    let champion = f.champion();
     let digest = champion.and_then(|c| c.candidate.clone());
     let mut outcomes = BTreeMap::new();
     if let Some(d) = &digest {
@@ -91,7 +91,7 @@ pub fn side(run_dir: &Path) -> Result<RunSide> {
         }
     }
     let (successes, episodes) = (champion.and_then(|c| c.successes), champion.and_then(|c| c.episodes));
-    let wilson95 = successes.zip(episodes).and_then(|(k, n)| Counts::new("champion", k, n).and_then(|c| wilson(c, 0.95)).ok());
+    let wilson95 = champion.and_then(interval);
     Ok(RunSide {
         dir: run_dir.to_path_buf(),
         run_id: f.run_id.clone(),

@@ -220,7 +220,7 @@ fn table(head: &[&str], rows: impl IntoIterator<Item = Vec<String>>) -> String {
 /// The story in three sentences: where the champion started, where it ended, why the run stopped.
 fn lead(f: &Facts) -> String {
     let first = f.rounds.iter().find(|r| r.verdict == "BASELINE");
-    let champion = f.champion_round.and_then(|c| f.rounds.iter().find(|r| r.round == c));
+    let champion = f.champion();
     let promotions = f.rounds.iter().filter(|r| r.verdict == "PROGRESS").count();
     let mut s = format!("{} round(s) on <code>{}</code> ({} task(s)). ", f.rounds.len(), esc(&f.suite), f.tasks.len());
     match (first, champion) {
@@ -286,7 +286,7 @@ fn ending(f: &Facts) -> String {
 
 /// The champion: its reading per task, and where its checkpoint is and how to use it.
 fn champion(f: &Facts) -> String {
-    let Some(c) = f.champion_round.and_then(|c| f.rounds.iter().find(|r| r.round == c)) else {
+    let Some(c) = f.champion() else {
         return "<h2>Champion</h2><p>None yet.</p>".into();
     };
     let mut s = format!("<h2>Champion: round {} ({})</h2><p>{} {} over its looks", c.round, esc(&c.class), esc(&f.metric), with_interval(c));

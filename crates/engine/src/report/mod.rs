@@ -118,6 +118,11 @@ pub struct Facts {
 }
 
 impl Facts {
+    /// The champion's round as the run ended (or stands), if any.
+    pub fn champion(&self) -> Option<&RoundRow> {
+        self.champion_round.and_then(|c| self.rounds.iter().find(|r| r.round == c))
+    }
+
     /// `1200 evaluation episodes; between rounds, 3 call(s) of 800 episode(s) in 4.2 s.`
     pub fn episodes_line(&self) -> String {
         let o = &self.outside;
@@ -271,6 +276,7 @@ fn gate_reading(score: &Value) -> Value {
     reading
 }
 
+/// A round's pooled read as its 95% Wilson interval.
 fn interval(row: &RoundRow) -> Option<(f64, f64)> {
     let (k, n) = (row.successes?, row.episodes?);
     Counts::new("round", k, n).and_then(|c| wilson(c, 0.95)).ok()
@@ -298,7 +304,7 @@ pub fn markdown(f: &Facts) -> String {
     for (verdict, reading) in &f.acceptance {
         let _ = writeln!(s, "\nExit read: {verdict}, {reading}.");
     }
-    if let Some(c) = f.champion_round.and_then(|c| f.rounds.iter().find(|r| r.round == c)) {
+    if let Some(c) = f.champion() {
         let per_task: Vec<String> = c.per_task.iter().map(|(t, (k, n))| format!("{t} {k}/{n}")).collect();
         let _ = writeln!(s, "\nChampion: round {} ({}), {}{}.", c.round, c.class, fmt_opt(c.value), if per_task.is_empty() { String::new() } else { format!(" ({})", per_task.join(", ")) });
         if let Some(path) = &c.checkpoint {
@@ -318,12 +324,15 @@ pub fn markdown(f: &Facts) -> String {
 
 /// Writes `report.html` and `report.md` into `out` (default: the run folder); returns the paths.
 pub fn write(run_dir: &Path, out: Option<&Path>) -> Result<(PathBuf, PathBuf)> {
-    let f = gather(run_dir)?;
-    let dir = out.unwrap_or(run_dir);
+    write_facts(&gather(run_dir)?, out.unwrap_or(run_dir))
+}
+
+/// [`write`] of facts already gathered (an export that also reads them), into `dir`.
+pub fn write_facts(f: &Facts, dir: &Path) -> Result<(PathBuf, PathBuf)> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot make the report's folder {}", dir.display()))?;
     let (h, m) = (dir.join("report.html"), dir.join("report.md"));
-    agentic_core::artifacts::write_atomic(&h, html::page(&f).as_bytes())?;
-    agentic_core::artifacts::write_atomic(&m, markdown(&f).as_bytes())?;
+    agentic_core::artifacts::write_atomic(&h, html::page(f).as_bytes())?;
+    agentic_core::artifacts::write_atomic(&m, markdown(f).as_bytes())?;
     Ok((h, m))
 }
 
